@@ -1,0 +1,5 @@
+import sys
+
+from qdgset.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Gripper models and their frames (DESIGN §2)."""

@@ -1,0 +1,1 @@
+"""qdgset.search"""

@@ -1,0 +1,166 @@
+"""Compile the static MuJoCo scene of one object and the free-floating Panda hand (once per object).
+
+World frame = gripper frame ``G`` at the start of a trial: the hand sits at the origin and is driven
+kinematically (stiff position servos) along two joints, ``shake_z`` (slide along ``z``) and
+``shake_rx`` (hinge about ``x``); the object is a free body whose initial pose is
+``inv(T_object_gripper)`` composed with the mesh-frame offsets. Per-trial state is only the object's
+free-joint ``qpos``: the model is compiled once and every trial, query and re-trial reuses it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from qdgset.grippers import panda
+from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.protocol import Protocol
+
+
+@dataclass
+class Scene:
+    """A compiled model and the indices trials need."""
+
+    model: mujoco.MjModel
+    object_body: int
+    object_qpos: slice  # 7 entries: position (3), quaternion wxyz (4)
+    object_geoms: np.ndarray
+    hand_geoms: np.ndarray
+    left_geoms: np.ndarray
+    right_geoms: np.ndarray
+    act_z: int
+    act_rx: int
+    act_width: int
+    object_friction: float
+    object_mass: float
+
+
+def _fmt(a: np.ndarray) -> str:
+    return " ".join(f"{x:.9g}" for x in np.asarray(a, dtype=float).ravel())
+
+
+def _inertia_attr(inertia: np.ndarray) -> str:
+    i = inertia
+    return _fmt([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+
+
+def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
+    """The MJCF text of the scene (object parts and hand hulls inline, no files needed)."""
+    g = panda.hand_geometry()
+    p = protocol
+    hand_ext = g.hand.max(0) - g.hand.min(0)
+    hand_i = panda.box_inertia(panda.HAND_MASS, hand_ext)
+    fing_ext = g.finger_left.max(0) - g.finger_left.min(0)
+    fing_i = panda.box_inertia(panda.FINGER_MASS, fing_ext)
+    hand_z_mass = panda.HAND_MASS + 2 * panda.FINGER_MASS
+    kv_z = 2.0 * p.hand_damping_ratio * np.sqrt(p.hand_kp * hand_z_mass)
+    rot_inertia = hand_i[0] + hand_z_mass * 0.06**2
+    kp_rx = p.hand_kp * rot_inertia / hand_z_mass
+    kv_rx = 2.0 * p.hand_damping_ratio * np.sqrt(kp_rx * rot_inertia)
+    mu = obj.friction
+    assets = [
+        f'<mesh name="hand" vertex="{_fmt(g.hand)}"/>',
+        f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
+        f'<mesh name="finger_right" vertex="{_fmt(g.finger_right)}"/>',
+    ]
+    obj_geoms = []
+    for k, part in enumerate(obj.parts):
+        assets.append(f'<mesh name="part{k}" vertex="{_fmt(part)}"/>')
+        obj_geoms.append(
+            f'<geom name="obj{k}" type="mesh" mesh="part{k}" class="object"/>'
+        )
+    z_hand_com = 0.5 * (g.hand.max(0)[2] + g.hand.min(0)[2])
+    pad_com = 0.5 * (g.finger_left.max(0) + g.finger_left.min(0))
+    pad_com_r = 0.5 * (g.finger_right.max(0) + g.finger_right.min(0))
+    return f"""
+<mujoco model="qdgset-{obj.name}">
+  <compiler angle="radian" inertiafromgeom="false" boundmass="1e-6" boundinertia="1e-9"/>
+  <option timestep="{p.timestep}" gravity="0 0 0" integrator="implicitfast" cone="pyramidal"
+          noslip_iterations="{p.noslip_iterations}">
+    <flag warmstart="enable"/>
+  </option>
+  <size memory="8M"/>
+  <default>
+    <geom solref="{p.solref_timeconst} 1" solimp="0.95 0.99 0.001 0.5 2" margin="0" gap="0"/>
+    <default class="hand">
+      <geom contype="1" conaffinity="2" condim="4" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
+    </default>
+    <default class="object">
+      <geom contype="2" conaffinity="1" condim="4" priority="1"
+            friction="{mu:.9g} {p.torsional_friction} {p.rolling_friction}" rgba="0.8 0.4 0.2 1"/>
+    </default>
+  </default>
+  <asset>
+    {chr(10).join(assets)}
+  </asset>
+  <worldbody>
+    <body name="hand_z">
+      <joint name="shake_z" type="slide" axis="0 0 1" armature="0.01"/>
+      <inertial pos="0 0 0" mass="1e-3" diaginertia="1e-6 1e-6 1e-6"/>
+      <body name="hand">
+        <joint name="shake_rx" type="hinge" axis="1 0 0" pos="0 0 {p.rotation_pivot_z}" armature="0.001"/>
+        <inertial pos="0 0 {z_hand_com:.6g}" mass="{panda.HAND_MASS}" diaginertia="{_fmt(hand_i)}"/>
+        <geom name="hand" type="mesh" mesh="hand" class="hand"/>
+        <body name="finger_left" pos="0 0 {panda.FINGER_JOINT_Z}">
+          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {panda.MAX_FINGER}" damping="0.5"/>
+          <inertial pos="{_fmt(pad_com)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
+          <geom name="finger_left" type="mesh" mesh="finger_left" class="hand"/>
+        </body>
+        <body name="finger_right" pos="0 0 {panda.FINGER_JOINT_Z}">
+          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {panda.MAX_FINGER}" damping="0.5"/>
+          <inertial pos="{_fmt(pad_com_r)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
+          <geom name="finger_right" type="mesh" mesh="finger_right" class="hand"/>
+        </body>
+      </body>
+    </body>
+    <body name="object">
+      <freejoint name="object"/>
+      <inertial pos="{_fmt(obj.com)}" mass="{obj.mass:.9g}" fullinertia="{_inertia_attr(obj.inertia)}"/>
+      {chr(10).join(obj_geoms)}
+    </body>
+  </worldbody>
+  <tendon>
+    <fixed name="width"><joint joint="finger_left" coef="1"/><joint joint="finger_right" coef="1"/></fixed>
+  </tendon>
+  <equality>
+    <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>
+  </equality>
+  <actuator>
+    <position name="shake_z" joint="shake_z" kp="{p.hand_kp:.9g}" kv="{kv_z:.9g}"/>
+    <position name="shake_rx" joint="shake_rx" kp="{kp_rx:.9g}" kv="{kv_rx:.9g}"/>
+    <general name="width" tendon="width" gaintype="fixed" gainprm="{p.finger_kp:.9g}"
+             biastype="affine" biasprm="0 {-p.finger_kp:.9g} {-p.finger_kv:.9g}"
+             forcelimited="true" forcerange="{-p.grasp_force:.9g} {p.grasp_force:.9g}"
+             ctrlrange="0 {panda.MAX_OPENING}" ctrllimited="true"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
+    """Compile the scene for ``obj`` under ``protocol``."""
+    model = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol))
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
+    jnt = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "object")
+    adr = int(model.jnt_qposadr[jnt])
+
+    def geoms_of(name: str) -> np.ndarray:
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        return np.flatnonzero(model.geom_bodyid == b)
+
+    return Scene(
+        model=model,
+        object_body=body,
+        object_qpos=slice(adr, adr + 7),
+        object_geoms=geoms_of("object"),
+        hand_geoms=geoms_of("hand"),
+        left_geoms=geoms_of("finger_left"),
+        right_geoms=geoms_of("finger_right"),
+        act_z=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_z"),
+        act_rx=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_rx"),
+        act_width=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "width"),
+        object_friction=obj.friction,
+        object_mass=obj.mass,
+    )
