@@ -19,8 +19,9 @@ class Protocol:
     Timeline of one trial (DESIGN §3), no gravity, hand kinematically driven:
 
     1. collision query with the hand open (``penetration_tol``): penetration → invalid, no stepping;
-    2. ``close_time``: the width target ramps from open to 0; the fingers squeeze with at most
-       ``grasp_force`` each, then ``settle_time`` at rest; touch/success read from contacts;
+    2. ``close_time + settle_time``: a constant closing force ``grasp_force`` per finger, with joint
+       damping that bounds the free closing speed to ``close_speed`` (opening-width rate); a blocked
+       finger squeezes with the full force; touch/success are read from the contacts afterwards;
     3. shake 1, ``shake_time``: the hand moves ``+shake_distance`` along its approach axis and back,
        then ``-shake_distance`` and back (cosine profile, zero velocity at the ends);
     4. shake 2, ``shake_time``: the same with a rotation of ``±shake_angle`` about the hand's x axis
@@ -31,23 +32,30 @@ class Protocol:
     name: str = "qdg-shake"
     version: int = 1
     timestep: float = 0.004
-    close_time: float = 0.12
+    close_time: float = 0.2
     settle_time: float = 0.04
     shake_time: float = 0.8
     shake_distance: float = 0.2
     shake_angle: float = 0.7853981633974483
     rotation_pivot_z: float = 0.0
     grasp_force: float = 70.0
-    finger_kp: float = 20000.0
-    finger_kv: float = 30.0
-    hand_kp: float = 200000.0
+    close_speed: float = 0.4  # opening-width rate while closing (m/s; 0.2 m/s per finger)
+    # Reflected inertia of the finger drive (motor rotor through the gearbox), kg per finger joint.
+    finger_armature: float = 0.1
+    hand_kp: float = 50000.0
     hand_damping_ratio: float = 1.0
     penetration_tol: float = 0.0005
     contact_dist: float = 0.001
     torsional_friction: float = 0.005
     rolling_friction: float = 0.0001
-    solref_timeconst: float = 0.02
+    # Stiff contacts: a light object squeezed with 70 N sinks ~5 mm into the fingers with MuJoCo's
+    # default softness and then slides out of the grip; this keeps penetration under 0.5 mm.
+    solref_timeconst: float = 0.008
+    solimp_dmin: float = 0.99
+    solimp_dmax: float = 0.9999
     noslip_iterations: int = 0
+    cone: str = "elliptic"
+    impratio: float = 10.0  # elliptic cones + impratio stop the slow frictional creep of soft contacts
     # Domain randomisation (DESIGN §3 item 5).
     dr_trials: int = 10
     dr_position_sigma: float = 0.005

@@ -1,7 +1,10 @@
 """Compile the static MuJoCo scene of one object and the free-floating Panda hand (once per object).
 
 World frame = gripper frame ``G`` at the start of a trial: the hand sits at the origin and is driven
-kinematically (stiff position servos) along two joints, ``shake_z`` (slide along ``z``) and
+by stiff position servos (spring + implicitly integrated damping + velocity feed-forward; the Euler
+integrator folds joint damping into the constraint solve, so contact friction sees the same hand
+motion the servo produces — implicit actuator damping under ``implicitfast`` does not, and a
+grasped object then slides in its grip) along two joints, ``shake_z`` (slide along ``z``) and
 ``shake_rx`` (hinge about ``x``); the object is a free body whose initial pose is
 ``inv(T_object_gripper)`` composed with the mesh-frame offsets. Per-trial state is only the object's
 free-joint ``qpos``: the model is compiled once and every trial, query and re-trial reuses it.
@@ -31,7 +34,9 @@ class Scene:
     left_geoms: np.ndarray
     right_geoms: np.ndarray
     act_z: int
+    act_z_ff: int
     act_rx: int
+    act_rx_ff: int
     act_width: int
     object_friction: float
     object_mass: float
@@ -60,6 +65,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
     kp_rx = p.hand_kp * rot_inertia / hand_z_mass
     kv_rx = 2.0 * p.hand_damping_ratio * np.sqrt(kp_rx * rot_inertia)
     mu = obj.friction
+    finger_damping = p.grasp_force / (0.5 * p.close_speed)
     assets = [
         f'<mesh name="hand" vertex="{_fmt(g.hand)}"/>',
         f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
@@ -77,15 +83,15 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
     return f"""
 <mujoco model="qdgset-{obj.name}">
   <compiler angle="radian" inertiafromgeom="false" boundmass="1e-6" boundinertia="1e-9"/>
-  <option timestep="{p.timestep}" gravity="0 0 0" integrator="implicitfast" cone="pyramidal"
+  <option timestep="{p.timestep}" gravity="0 0 0" integrator="Euler" cone="{p.cone}" impratio="{p.impratio}"
           noslip_iterations="{p.noslip_iterations}">
     <flag warmstart="enable"/>
   </option>
   <size memory="8M"/>
   <default>
-    <geom solref="{p.solref_timeconst} 1" solimp="0.95 0.99 0.001 0.5 2" margin="0" gap="0"/>
+    <geom solref="{p.solref_timeconst} 1" solimp="{p.solimp_dmin} {p.solimp_dmax} 0.001 0.5 2"/>
     <default class="hand">
-      <geom contype="1" conaffinity="2" condim="4" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
+      <geom contype="1" conaffinity="2" condim="4" margin="{p.contact_dist}" gap="{p.contact_dist}" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="object">
       <geom contype="2" conaffinity="1" condim="4" priority="1"
@@ -97,19 +103,19 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
   </asset>
   <worldbody>
     <body name="hand_z">
-      <joint name="shake_z" type="slide" axis="0 0 1" armature="0.01"/>
+      <joint name="shake_z" type="slide" axis="0 0 1" armature="0.01" damping="{kv_z:.9g}"/>
       <inertial pos="0 0 0" mass="1e-3" diaginertia="1e-6 1e-6 1e-6"/>
       <body name="hand">
-        <joint name="shake_rx" type="hinge" axis="1 0 0" pos="0 0 {p.rotation_pivot_z}" armature="0.001"/>
+        <joint name="shake_rx" type="hinge" axis="1 0 0" pos="0 0 {p.rotation_pivot_z}" armature="0.001" damping="{kv_rx:.9g}"/>
         <inertial pos="0 0 {z_hand_com:.6g}" mass="{panda.HAND_MASS}" diaginertia="{_fmt(hand_i)}"/>
         <geom name="hand" type="mesh" mesh="hand" class="hand"/>
         <body name="finger_left" pos="0 0 {panda.FINGER_JOINT_Z}">
-          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {panda.MAX_FINGER}" damping="0.5"/>
+          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {panda.MAX_FINGER}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
           <inertial pos="{_fmt(pad_com)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
           <geom name="finger_left" type="mesh" mesh="finger_left" class="hand"/>
         </body>
         <body name="finger_right" pos="0 0 {panda.FINGER_JOINT_Z}">
-          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {panda.MAX_FINGER}" damping="0.5"/>
+          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {panda.MAX_FINGER}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
           <inertial pos="{_fmt(pad_com_r)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
           <geom name="finger_right" type="mesh" mesh="finger_right" class="hand"/>
         </body>
@@ -128,12 +134,15 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
     <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>
   </equality>
   <actuator>
-    <position name="shake_z" joint="shake_z" kp="{p.hand_kp:.9g}" kv="{kv_z:.9g}"/>
-    <position name="shake_rx" joint="shake_rx" kp="{kp_rx:.9g}" kv="{kv_rx:.9g}"/>
-    <general name="width" tendon="width" gaintype="fixed" gainprm="{p.finger_kp:.9g}"
-             biastype="affine" biasprm="0 {-p.finger_kp:.9g} {-p.finger_kv:.9g}"
-             forcelimited="true" forcerange="{-p.grasp_force:.9g} {p.grasp_force:.9g}"
-             ctrlrange="0 {panda.MAX_OPENING}" ctrllimited="true"/>
+    <!-- Hand servos: a stiff spring to the reference position plus a feed-forward of c·v_ref that
+         cancels the joint's own (implicitly integrated) damping c·v while tracking. -->
+    <position name="shake_z" joint="shake_z" kp="{p.hand_kp:.9g}"/>
+    <motor name="shake_z_ff" joint="shake_z" gear="{kv_z:.9g}"/>
+    <position name="shake_rx" joint="shake_rx" kp="{kp_rx:.9g}"/>
+    <motor name="shake_rx_ff" joint="shake_rx" gear="{kv_rx:.9g}"/>
+    <!-- Closing motor on the opening width: constant force, limited to the grasp force; the
+         fingers' joint damping bounds the closing speed to grasp_force / finger_damping. -->
+    <motor name="width" tendon="width" forcelimited="true" forcerange="{-p.grasp_force:.9g} {p.grasp_force:.9g}"/>
   </actuator>
 </mujoco>
 """
@@ -159,7 +168,9 @@ def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
         left_geoms=geoms_of("finger_left"),
         right_geoms=geoms_of("finger_right"),
         act_z=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_z"),
+        act_z_ff=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_z_ff"),
         act_rx=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_rx"),
+        act_rx_ff=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_rx_ff"),
         act_width=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "width"),
         object_friction=obj.friction,
         object_mass=obj.mass,

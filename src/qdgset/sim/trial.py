@@ -1,0 +1,411 @@
+"""Batched, deterministic grasp trials ("qdg-shake", DESIGN §3) on one prepared object.
+
+Usage::
+
+    ev = Evaluator(prepare_object("mug.obj", mass=0.12), protocol="qdg-shake", threads=1)
+    res = ev.evaluate(poses, seed=0)          # poses: (N,4,4) T_object_gripper
+    res.success, res.robust, res.quality      # (N,) arrays
+
+How a batch runs (each stage only for the trials still alive, so hopeless poses cost little):
+
+1. collision query of the open hand at every pose (no stepping): penetration → ``valid = 0``;
+2. close the fingers (``mujoco.rollout``, all valid trials in one call); contacts → touched/success;
+3. shake 1 (translation) for the successes; both fingers still in contact → fitness 1;
+4. shake 2 (rotation) for the survivors → fitness 2;
+5. domain-randomised re-trials of every success (object pose noise, friction and mass factors),
+   all in one batched rollout of per-trial model copies, each run through the same stages.
+
+Determinism: every trial starts from a state built only from its pose (and, for re-trials, from noise
+drawn from ``(seed, pose bytes, re-trial index)``), with a zero warm-start, on a model compiled once;
+so outcomes are bit-identical whatever the batch size, thread count or order.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from qdgset.errors import ConfigError
+from qdgset.grippers import panda
+from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.protocol import Protocol, get_protocol
+from qdgset.sim.randomise import dr_perturbations
+from qdgset.sim.scene import Scene, build_scene
+
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@dataclass
+class TrialResults:
+    """Outcome arrays, one row per pose (labels of DESIGN §5) and cost counters."""
+
+    valid: np.ndarray
+    touched: np.ndarray
+    success: np.ndarray
+    fitness: np.ndarray
+    robust: np.ndarray
+    quality: np.ndarray  # DR success fraction, NaN where not measured
+    dr_holds: np.ndarray
+    dr_trials: np.ndarray
+    steps: np.ndarray  # simulated timesteps spent on each pose (re-trials included)
+    trials: np.ndarray  # simulated trials counted for the budget: 1 + re-trials
+    timings: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.valid)
+
+    def labels(self) -> dict[str, np.ndarray]:
+        """The label columns of the grasp file (``grasps/qualities/qdgset/*``)."""
+        return {
+            "valid": self.valid.astype(np.int8),
+            "touched": self.touched.astype(np.int8),
+            "success": self.success.astype(np.int8),
+            "fitness": self.fitness.astype(np.int8),
+            "robust": self.robust.astype(np.int8),
+            "quality": self.quality.astype(np.float64),
+            "dr_holds": self.dr_holds.astype(np.int16),
+            "dr_trials": self.dr_trials.astype(np.int16),
+        }
+
+    @staticmethod
+    def concatenate(parts: list["TrialResults"]) -> "TrialResults":
+        names = ["valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "steps", "trials"]
+        out = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+        timings: dict = {}
+        for p in parts:
+            for k, v in p.timings.items():
+                timings[k] = timings.get(k, 0.0) + v
+        return TrialResults(**out, timings=timings)
+
+
+def pose_keys(poses: np.ndarray) -> np.ndarray:
+    """A 63-bit integer per pose from its float64 bytes: the grasp's identity for noise streams."""
+    poses = np.ascontiguousarray(poses, dtype=np.float64)
+    keys = np.empty(len(poses), dtype=np.uint64)
+    for i, p in enumerate(poses):
+        keys[i] = int.from_bytes(hashlib.blake2b(p.tobytes(), digest_size=8).digest(), "little") >> 1
+    return keys
+
+
+def check_poses(poses: np.ndarray) -> np.ndarray:
+    """Validate an (N,4,4) array of rigid transforms (raises ConfigError) and return it as float64."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim == 2 and poses.shape == (4, 4):
+        poses = poses[None]
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ConfigError(f"poses must be an (N,4,4) array of transforms, got shape {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ConfigError("poses contain NaN or infinite values")
+    R = poses[:, :3, :3]
+    err = np.abs(R @ np.transpose(R, (0, 2, 1)) - np.eye(3)).max(axis=(1, 2)) if len(poses) else np.zeros(0)
+    bad = np.flatnonzero((err > 1e-5) | (np.linalg.det(R) < 0) | np.any(np.abs(poses[:, 3] - [0, 0, 0, 1]) > 1e-9, axis=1))
+    if len(bad):
+        raise ConfigError(f"{len(bad)} poses are not rigid transforms (first: index {bad[0]}); rotation must be orthonormal, last row 0 0 0 1")
+    return poses
+
+
+def object_qpos(poses: np.ndarray) -> np.ndarray:
+    """Free-joint qpos (pos, quat wxyz) of the object in the gripper frame for each T_object_gripper."""
+    R = poses[:, :3, :3]
+    t = poses[:, :3, 3]
+    Rt = np.transpose(R, (0, 2, 1))  # R_G_obj
+    pos = -np.einsum("nij,nj->ni", Rt, t)
+    quat = np.empty((len(poses), 4))
+    for i in range(len(poses)):
+        mujoco.mju_mat2Quat(quat[i], np.ascontiguousarray(Rt[i]).ravel())
+    return np.concatenate([pos, quat], axis=1)
+
+
+class Evaluator:
+    """Judges grasp poses on one object under one protocol (compile once, evaluate many batches).
+
+    ``threads``: rollout threads (1 = the calling thread only). ``chunk``: trials per rollout call
+    (bounds memory; results do not depend on it).
+    """
+
+    def __init__(
+        self,
+        obj: PreparedObject,
+        protocol: str | Protocol = "qdg-shake",
+        *,
+        threads: int = 1,
+        chunk: int = 256,
+        robust_k: int = 3,
+    ) -> None:
+        if threads < 1:
+            raise ConfigError(f"threads must be ≥ 1, got {threads}")
+        self.obj = obj
+        self.protocol = get_protocol(protocol)
+        self.scene: Scene = build_scene(obj, self.protocol)
+        self.threads = int(threads)
+        self.chunk = int(chunk)
+        self.robust_k = int(robust_k)
+        m = self.scene.model
+        self._query = mujoco.MjData(m)
+        self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
+        self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
+        self._nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
+        self._template = self._initial_template()
+        self._controls = self._stage_controls()
+        self._is_obj = np.zeros(m.ngeom, dtype=bool)
+        self._is_obj[self.scene.object_geoms] = True
+        self._side = np.zeros(m.ngeom, dtype=np.int8)  # 1 left finger, 2 right finger, 3 hand body
+        self._side[self.scene.left_geoms] = 1
+        self._side[self.scene.right_geoms] = 2
+        self._side[self.scene.hand_geoms] = 3
+
+    # ------------------------------------------------------------------ setup
+    def _initial_template(self) -> np.ndarray:
+        m, d = self.scene.model, self._query
+        mujoco.mj_resetData(m, d)
+        for name in ("finger_left", "finger_right"):
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            d.qpos[m.jnt_qposadr[j]] = panda.MAX_FINGER
+        state = np.empty(self._nstate)
+        mujoco.mj_getState(m, d, state, _STATE_SPEC)
+        # State layout of mjSTATE_FULLPHYSICS starts with time, then qpos.
+        assert np.allclose(state[1 : 1 + m.nq], d.qpos)
+        return state
+
+    def _stage_controls(self) -> dict[str, np.ndarray]:
+        """Open-loop controls of each stage, (nstep, nu): references and feed-forward velocities."""
+        p, s = self.protocol, self.scene
+        nu = self.scene.model.nu
+        close = np.zeros((p.close_steps, nu))
+        close[:, s.act_width] = -p.grasp_force
+        t = (np.arange(p.shake_steps) + 1) * p.timestep
+        phase = np.clip(t / p.shake_time, 0.0, 1.0)
+        # Out to +1 and back, then to -1 and back; zero velocity at both ends and in the middle.
+        sign = np.where(phase <= 0.5, 1.0, -1.0)
+        profile = 0.5 * (1.0 - np.cos(4.0 * np.pi * phase)) * sign
+        dprofile = 0.5 * 4.0 * np.pi / p.shake_time * np.sin(4.0 * np.pi * phase) * sign
+        stages = {"close": close}
+        for name, act, ff, amp in (
+            ("shake_z", s.act_z, s.act_z_ff, p.shake_distance),
+            ("shake_rx", s.act_rx, s.act_rx_ff, p.shake_angle),
+        ):
+            c = np.zeros((p.shake_steps, nu))
+            c[:, s.act_width] = -p.grasp_force
+            c[:, act] = amp * profile
+            c[:, ff] = amp * dprofile
+            stages[name] = c
+        return stages
+
+    # ------------------------------------------------------------------ queries
+    def _states_for(self, qpos_obj: np.ndarray) -> np.ndarray:
+        states = np.repeat(self._template[None], len(qpos_obj), axis=0)
+        sl = self.scene.object_qpos
+        states[:, 1 + sl.start : 1 + sl.stop] = qpos_obj
+        return states
+
+    def _penetrates(self, qpos_obj: np.ndarray) -> np.ndarray:
+        """True where the open hand penetrates the object deeper than the tolerance."""
+        m, d = self.scene.model, self._query
+        sl = self.scene.object_qpos
+        tol = -self.protocol.penetration_tol
+        out = np.zeros(len(qpos_obj), dtype=bool)
+        base = self._template[1 : 1 + m.nq]
+        for i, q in enumerate(qpos_obj):
+            d.qpos[:] = base
+            d.qpos[sl] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            n = d.ncon
+            if n:
+                out[i] = bool(np.any(d.contact.dist[:n] < tol))
+        return out
+
+    def collides(self, poses: np.ndarray) -> np.ndarray:
+        """Collision query only: True where the open hand at ``T_object_gripper`` penetrates the object."""
+        poses = check_poses(poses)
+        return self._penetrates(object_qpos(poses))
+
+    def _contacts(self, states: np.ndarray, models: list[mujoco.MjModel] | None = None) -> np.ndarray:
+        """(n,2) bools: left and right finger touch the object, for each full-physics state."""
+        m, d = self.scene.model, self._query
+        out = np.zeros((len(states), 2), dtype=bool)
+        dist_max = self.protocol.contact_dist
+        for i, st in enumerate(states):
+            mm = models[i] if models is not None else m
+            mujoco.mj_setState(mm, d, st, _STATE_SPEC)
+            mujoco.mj_kinematics(mm, d)
+            mujoco.mj_collision(mm, d)
+            n = d.ncon
+            if not n:
+                continue
+            g = d.contact.geom[:n]
+            close = d.contact.dist[:n] <= dist_max
+            obj1 = self._is_obj[g[:, 0]]
+            obj2 = self._is_obj[g[:, 1]]
+            other = np.where(obj1, g[:, 1], g[:, 0])
+            touching = close & (obj1 ^ obj2)
+            side = self._side[other[touching]]
+            out[i, 0] = bool(np.any(side == 1))
+            out[i, 1] = bool(np.any(side == 2))
+        return out
+
+    # ------------------------------------------------------------------ rollout
+    def _rollout(self, states: np.ndarray, control: np.ndarray, models=None) -> np.ndarray:
+        """Final state of each trajectory after applying ``control`` (nstep, nu) from ``states``."""
+        n = len(states)
+        final = np.empty((n, self._nstate))
+        nv = self.scene.model.nv
+        for a in range(0, n, self.chunk):
+            b = min(n, a + self.chunk)
+            model = self.scene.model if models is None else list(models[a:b])
+            warm = np.zeros((b - a, nv))
+            if self._runner is not None:
+                st, _ = self._runner.rollout(
+                    model, self._datas, states[a:b], control[None], initial_warmstart=warm
+                )
+            else:
+                st, _ = mj_rollout.rollout(model, self._datas[0], states[a:b], control[None], initial_warmstart=warm)
+            final[a:b] = st[:, -1]
+        return final
+
+    def _run_stages(self, states: np.ndarray, models=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Close, shake 1, shake 2 with early exits. Returns touched, success, fitness, steps, timings."""
+        p = self.protocol
+        n = len(states)
+        touched = np.zeros(n, bool)
+        success = np.zeros(n, bool)
+        fitness = np.zeros(n, np.int8)
+        steps = np.zeros(n, np.int64)
+        timings = {"close": 0.0, "shake_z": 0.0, "shake_rx": 0.0, "contacts": 0.0}
+        if n == 0:
+            return touched, success, fitness, steps, timings
+
+        def sub(idx):
+            return None if models is None else [models[i] for i in idx]
+
+        t0 = time.perf_counter()
+        st = self._rollout(states, self._controls["close"], models)
+        steps += p.close_steps
+        t1 = time.perf_counter()
+        c = self._contacts(st, models)
+        timings["close"] += t1 - t0
+        timings["contacts"] += time.perf_counter() - t1
+        touched[:] = c.any(axis=1)
+        success[:] = c.all(axis=1)
+        alive = np.flatnonzero(success)
+        for stage in ("shake_z", "shake_rx"):
+            if len(alive) == 0:
+                break
+            t0 = time.perf_counter()
+            st_alive = self._rollout(st[alive], self._controls[stage], sub(alive))
+            steps[alive] += p.shake_steps
+            t1 = time.perf_counter()
+            held = self._contacts(st_alive, sub(alive)).all(axis=1)
+            timings[stage] += t1 - t0
+            timings["contacts"] += time.perf_counter() - t1
+            fitness[alive[held]] += 1
+            st[alive] = st_alive
+            alive = alive[held]
+        return touched, success, fitness, steps, timings
+
+    # ------------------------------------------------------------------ public
+    def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
+        """Run the full protocol on each ``T_object_gripper`` in ``poses`` (N,4,4).
+
+        ``dr_trials``: randomised re-trials per success (None → the protocol's ``dr_trials``;
+        0 → none, quality stays NaN). ``robust`` = survived both shakes and held in all of the first
+        ``robust_k`` re-trials (only the shakes when no re-trials are run).
+        """
+        poses = check_poses(poses)
+        n = len(poses)
+        ndr = self.protocol.dr_trials if dr_trials is None else int(dr_trials)
+        if ndr < 0:
+            raise ConfigError(f"dr_trials must be ≥ 0, got {ndr}")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        q = object_qpos(poses)
+        invalid = self._penetrates(q)
+        timings["collision"] = time.perf_counter() - t0
+        valid = ~invalid
+        touched = np.zeros(n, bool)
+        success = np.zeros(n, bool)
+        fitness = np.zeros(n, np.int8)
+        steps = np.zeros(n, np.int64)
+        vidx = np.flatnonzero(valid)
+        tch, suc, fit, stp, tim = self._run_stages(self._states_for(q[vidx]))
+        touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
+        for k, v in tim.items():
+            timings[k] = timings.get(k, 0.0) + v
+        quality = np.full(n, np.nan)
+        dr_holds = np.zeros(n, np.int16)
+        dr_count = np.zeros(n, np.int16)
+        robust_dr = np.ones(n, bool)
+        sidx = np.flatnonzero(success)
+        if ndr > 0 and len(sidx):
+            t0 = time.perf_counter()
+            holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
+            timings["dr"] = time.perf_counter() - t0
+            dr_holds[sidx] = holds.sum(axis=1)
+            dr_count[sidx] = ndr
+            quality[sidx] = holds.mean(axis=1)
+            robust_dr[sidx] = holds[:, : min(self.robust_k, ndr)].all(axis=1)
+            steps[sidx] += dr_steps
+        robust = (fitness == 2) & robust_dr
+        trials = np.ones(n, np.int64) + dr_count
+        return TrialResults(
+            valid=valid,
+            touched=touched,
+            success=success,
+            fitness=fitness,
+            robust=robust,
+            quality=quality,
+            dr_holds=dr_holds,
+            dr_trials=dr_count,
+            steps=steps,
+            trials=trials,
+            timings=timings,
+        )
+
+    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose."""
+        p, s = self.protocol, self.scene
+        n = len(poses)
+        keys = pose_keys(poses)
+        pert = dr_perturbations(keys, seed, ndr, p)
+        base = object_qpos(poses)
+        qpos = np.empty((n, ndr, 7))
+        com = self.obj.com
+        for i in range(n):
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, base[i, 3:])
+            R = R.reshape(3, 3)
+            com_w = base[i, :3] + R @ com
+            for j in range(ndr):
+                dR = pert.rotations[i, j]
+                R2 = dR @ R
+                pos2 = com_w + pert.positions[i, j] - R2 @ com
+                quat = np.empty(4)
+                mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R2).ravel())
+                qpos[i, j, :3] = pos2
+                qpos[i, j, 3:] = quat
+        flat = qpos.reshape(n * ndr, 7)
+        pen = self._penetrates(flat)
+        holds = np.zeros(n * ndr, bool)
+        steps = np.zeros(n * ndr, np.int64)
+        ok = np.flatnonzero(~pen)
+        if len(ok):
+            models = [self._randomised_model(pert.friction[i // ndr, i % ndr], pert.mass[i // ndr, i % ndr]) for i in ok]
+            _, _, fit, stp, _ = self._run_stages(self._states_for(flat[ok]), models)
+            holds[ok] = fit == 2
+            steps[ok] = stp
+        return holds.reshape(n, ndr), steps.reshape(n, ndr).sum(axis=1)
+
+    def _randomised_model(self, friction_factor: float, mass_factor: float) -> mujoco.MjModel:
+        """A copy of the compiled model with the object's friction and mass scaled (nothing leaks back)."""
+        s = self.scene
+        m = copy.copy(s.model)
+        m.geom_friction[s.object_geoms, 0] = s.object_friction * friction_factor
+        m.body_mass[s.object_body] = s.object_mass * mass_factor
+        m.body_inertia[s.object_body] = s.model.body_inertia[s.object_body] * mass_factor
+        return m
