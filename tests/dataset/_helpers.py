@@ -55,3 +55,24 @@ def write_box(path: Path, extents=(0.05, 0.06, 0.08)) -> Path:
     trimesh.creation.box(extents=extents).export(path)
     return path
 
+
+
+def make_dataset(root: Path, names=("box_a", "box_b"), *, source="procedural", seed=0, protocol="qdg-shake@1",
+                 sizes=None, done=True, code_version="test"):
+    """A small dataset folder with box meshes and synthetic grasp files (no physics)."""
+    from qdgset.dataset.folder import Dataset
+
+    root = Path(root)
+    with Dataset.create(root) as ds:
+        for i, name in enumerate(names):
+            ext = (sizes[i] if sizes else (0.05 + 0.01 * i, 0.06, 0.08))
+            mesh = write_box(root.parent / f"_src_{root.name}" / f"{name}.obj", ext)
+            core = None
+            if "_aug" in name:
+                core = name.split("_aug")[0]
+            ds.add_mesh(name, mesh, source=source, mass=0.2, core_object=core,
+                        augmentation=np.diag([1.1, 0.9, 1.0]) if core else None,
+                        augmentation_index=0 if core else None)
+            if done:
+                ds.write_grasps(name, make_grasps(20 + i, seed=seed + i, protocol=protocol, code_version=code_version))
+    return root
