@@ -98,3 +98,22 @@ def finger_points(width: float) -> np.ndarray:
     """Pad centres of both fingers in ``G`` for an opening ``width`` (m): rows left, right."""
     half = 0.5 * float(width)
     return np.array([[half, 0.0, TCP_Z], [-half, 0.0, TCP_Z]])
+
+
+def grasp_pose(tcp: np.ndarray, approach: np.ndarray, closing: np.ndarray, tcp_z: float = TCP_Z) -> np.ndarray:
+    """``T_object_gripper`` whose pad centre sits at ``tcp`` (object frame, m).
+
+    ``approach`` is the gripper's +z in the object frame; ``closing`` the direction the fingers close
+    along (made orthogonal to ``approach``). ``tcp_z`` is how far along +z the point ``tcp`` lies
+    from the hand base (default: the pad centre).
+    """
+    z = np.asarray(approach, dtype=float)
+    z = z / np.linalg.norm(z)
+    x = np.asarray(closing, dtype=float)
+    x = x - z * np.dot(x, z)
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
+    T[:3, 3] = np.asarray(tcp, dtype=float) - z * tcp_z
+    return T

@@ -41,7 +41,7 @@ class Protocol:
     grasp_force: float = 70.0
     close_speed: float = 0.4  # opening-width rate while closing (m/s; 0.2 m/s per finger)
     # Reflected inertia of the finger drive (motor rotor through the gearbox), kg per finger joint.
-    finger_armature: float = 0.1
+    finger_armature: float = 1.0
     hand_kp: float = 50000.0
     hand_damping_ratio: float = 1.0
     penetration_tol: float = 0.0005
@@ -51,6 +51,7 @@ class Protocol:
     # Stiff contacts: a light object squeezed with 70 N sinks ~5 mm into the fingers with MuJoCo's
     # default softness and then slides out of the grip; this keeps penetration under 0.5 mm.
     solref_timeconst: float = 0.008
+    solref_dampratio: float = 1.0
     solimp_dmin: float = 0.99
     solimp_dmax: float = 0.9999
     noslip_iterations: int = 0

@@ -89,7 +89,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
   </option>
   <size memory="8M"/>
   <default>
-    <geom solref="{p.solref_timeconst} 1" solimp="{p.solimp_dmin} {p.solimp_dmax} 0.001 0.5 2"/>
+    <geom solref="{p.solref_timeconst} {p.solref_dampratio}" solimp="{p.solimp_dmin} {p.solimp_dmax} 0.001 0.5 2"/>
     <default class="hand">
       <geom contype="1" conaffinity="2" condim="4" margin="{p.contact_dist}" gap="{p.contact_dist}" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
     </default>
