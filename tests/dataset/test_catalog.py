@@ -4,6 +4,7 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -54,6 +55,8 @@ def test_add_claim_done_failed(tmp_path):
         with pytest.raises(DatasetError, match="not usable as a file name"):
             cat.add_object("../evil", "x", "y")
         # stale running objects can be reclaimed
+        time.sleep(0.01)
+        assert cat.claim("w2", reclaim_after_s=3600, names=["o0"]) is None
         assert cat.claim("w2", reclaim_after_s=0.0, names=["o0"]).attempts == 2
 
 

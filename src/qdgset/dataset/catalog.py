@@ -415,7 +415,7 @@ class Catalog:
             where[0] += " OR status = 'failed'"
         if reclaim_after_s is not None:
             cutoff = datetime.fromtimestamp(time.time() - reclaim_after_s, timezone.utc).isoformat(timespec="milliseconds")
-            where[0] += " OR (status = 'running' AND COALESCE(heartbeat_at, started_at, updated_at) < ?)"
+            where[0] += " OR (status = 'running' AND COALESCE(heartbeat_at, started_at, updated_at) <= ?)"
             params.append(cutoff)
         where[0] += ")"
         if source is not None:

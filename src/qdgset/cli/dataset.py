@@ -1,0 +1,192 @@
+"""Dataset commands: ``subset``, ``merge``, ``export``, ``import-acronym``, ``info``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "subset",
+        help="write a filtered copy of a dataset",
+        description="Copy the objects of DATASET that pass every filter (with their meshes and grasp files) "
+        "to a new dataset folder.",
+    )
+    p.add_argument("dataset", metavar="DATASET", type=Path)
+    p.add_argument("--out", required=True, type=Path, metavar="NEW", help="new dataset folder (absent or empty)")
+    p.add_argument("--source", action="append", metavar="S", help="keep objects from this source (repeatable)")
+    p.add_argument("--min-size", type=float, metavar="M", help="minimum bounding-box diagonal (m)")
+    p.add_argument("--max-size", type=float, metavar="M", help="maximum bounding-box diagonal (m)")
+    p.add_argument("--min-quality", type=float, metavar="Q",
+                   help="keep only grasps whose DR quality is at least Q (unmeasured quality fails); "
+                   "objects left without grasps are left out")
+    kind = p.add_mutually_exclusive_group()
+    kind.add_argument("--core-only", action="store_true", help="only core (not augmented) objects")
+    kind.add_argument("--augmented-only", action="store_true", help="only augmented objects")
+    p.add_argument("--status", default="done", metavar="S",
+                   help="catalog statuses to keep, comma-separated, or 'any' (default: done)")
+    p.add_argument("--no-verify", action="store_true", help="skip checksum verification of the source files")
+    p.set_defaults(func=cmd_subset)
+
+    p = subparsers.add_parser(
+        "merge",
+        help="merge datasets into a new one",
+        description="Merge datasets made by different people. Every grasp file is validated and every checksum "
+        "and provenance record (code version, protocol) verified first; conflicting objects (same name with a "
+        "different mesh or protocol) are refused by name.",
+    )
+    p.add_argument("datasets", nargs="+", metavar="DATASET", type=Path)
+    p.add_argument("--out", required=True, type=Path, metavar="M")
+    p.add_argument("--on-duplicate", choices=("error", "first", "concat"), default="error",
+                   help="an object done in several datasets with different grasp files: refuse (default), keep "
+                   "the first dataset's, or stack the grasps")
+    p.add_argument("--allow-mixed-protocols", action="store_true",
+                   help="merge datasets labelled under different protocols (per object they must still agree)")
+    p.set_defaults(func=cmd_merge)
+
+    p = subparsers.add_parser(
+        "export",
+        help="export a dataset as ACRONYM h5, JSON or Zarr",
+        description="Export the done objects of DATASET. acronym: OUT/grasps/<name>.h5 with ACRONYM's keys "
+        "(mesh root: OUT); json: OUT/<name>.json; zarr: OUT/grasps.zarr with flat arrays (needs zarr).",
+    )
+    p.add_argument("dataset", metavar="DATASET", type=Path)
+    p.add_argument("--format", required=True, choices=("acronym", "json", "zarr"), dest="fmt")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.add_argument("--success-only", action="store_true", help="export only the success archive (success = 1)")
+    p.set_defaults(func=cmd_export)
+
+    p = subparsers.add_parser(
+        "import-acronym",
+        help="import ACRONYM grasp files into a dataset",
+        description="Read ACRONYM-style grasp files (grasps/transforms, grasps/qualities/flex/object_in_gripper, "
+        "object/file, object/scale, object/mass) into a qdgset dataset. The original labels are kept as "
+        "grasps/qualities/acronym/object_in_gripper; without --relabel, qdgset's labels are derived from them "
+        "(protocol 'acronym-flex').",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", type=Path)
+    p.add_argument("--out", required=True, type=Path, metavar="DATASET", help="dataset folder (created or extended)")
+    p.add_argument("--mesh-root", type=Path, metavar="DIR",
+                   help="folder that object/file is relative to (default: beside the file, then its parent)")
+    p.add_argument("--source", default="acronym", help="source name recorded in the catalog (default: acronym)")
+    p.add_argument("--relabel", action="store_true", help="re-label every grasp with qdgset's MuJoCo trial")
+    p.add_argument("--protocol", default="qdg-shake", help="trial protocol for --relabel (default: qdg-shake)")
+    p.add_argument("--dr", type=int, metavar="N", help="randomised re-trials per success for --relabel")
+    p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials (default: 0)")
+    p.add_argument("--threads", type=int, default=1, help="simulation threads for --relabel")
+    p.add_argument("--keep-going", action="store_true", help="record failing files as failed and go on")
+    p.set_defaults(func=cmd_import_acronym)
+
+    p = subparsers.add_parser("info", help="summarise a dataset", description="Objects by status and source, grasp counts.")
+    p.add_argument("dataset", metavar="DATASET", type=Path)
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_info)
+
+
+def _print_report(rep: Any) -> None:
+    for line in rep.lines():
+        print(line)
+
+
+def cmd_subset(args: argparse.Namespace) -> int:
+    from qdgset.dataset.ops import subset_dataset
+
+    statuses = None if args.status.strip() == "any" else [s.strip() for s in args.status.split(",") if s.strip()]
+    kind = "core" if args.core_only else "augmented" if args.augmented_only else None
+    rep = subset_dataset(
+        args.dataset, args.out, sources=args.source, min_size=args.min_size, max_size=args.max_size,
+        min_quality=args.min_quality, kind=kind, statuses=statuses, verify=not args.no_verify,
+    )
+    _print_report(rep)
+    return 0
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from qdgset.dataset.ops import merge_datasets
+
+    rep = merge_datasets(args.datasets, args.out, on_duplicate=args.on_duplicate,
+                         allow_mixed_protocols=args.allow_mixed_protocols)
+    _print_report(rep)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from qdgset.dataset.export import export_dataset
+
+    index = export_dataset(args.dataset, args.out, args.fmt, success_only=args.success_only)
+    n = sum(o["grasps"] for o in index["objects"])
+    print(f"{args.out}: {len(index['objects'])} objects, {n} grasps ({args.fmt})")
+    return 0
+
+
+def cmd_import_acronym(args: argparse.Namespace) -> int:
+    from qdgset.dataset.acronym import import_acronym, sim_relabeler
+
+    relabel = None
+    if args.relabel:
+        relabel = sim_relabeler(args.protocol, threads=args.threads, seed=args.seed, dr=args.dr)
+    rep = import_acronym(args.files, args.out, mesh_root=args.mesh_root, relabel=relabel,
+                         protocol=args.protocol if args.relabel else None, source=args.source,
+                         keep_going=args.keep_going, progress=lambda s: print(s, file=sys.stderr))
+    _print_report(rep)
+    return 1 if any(why == "failed" for _, why in rep.skipped) else 0
+
+
+def dataset_info(dataset: Path) -> dict[str, Any]:
+    """The numbers ``qdgset info`` prints."""
+    from qdgset.dataset.catalog import open_catalog
+
+    with open_catalog(dataset) as cat:
+        rows = cat.summary()
+        return {
+            "dataset": str(dataset),
+            "objects": len(cat),
+            "by_status": cat.count_by_status(),
+            "rows": rows,
+            "grasps": sum(r["grasps"] for r in rows),
+            "successes": sum(r["successes"] for r in rows),
+            "robust": sum(r["robust"] for r in rows),
+            "evaluations": sum(r["evaluations"] for r in rows),
+            "protocols": cat.distinct("protocol"),
+            "code_versions": cat.distinct("code_version"),
+            "failed": [(r.name, r.error) for r in cat.objects(status="failed")][:5],
+            "meta": cat.meta(),
+        }
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    info = dataset_info(args.dataset)
+    if args.json:
+        print(json.dumps(info, indent=1, default=str))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    st = info["by_status"]
+    console.print(
+        f"[bold]{info['dataset']}[/bold]: {info['objects']} objects "
+        f"({', '.join(f'{k} {v}' for k, v in st.items() if v)}), {info['grasps']} grasps, "
+        f"{info['successes']} successes, {info['robust']} robust, {info['evaluations']} evaluations"
+    )
+    table = Table(show_edge=False)
+    for col, just in (("source", "left"), ("kind", "left"), ("status", "left"), ("objects", "right"),
+                      ("grasps", "right"), ("successes", "right"), ("robust", "right"),
+                      ("robust/object", "right"), ("evaluations", "right")):
+        table.add_column(col, justify=just)
+    for r in info["rows"]:
+        per = f"{r['robust'] / r['objects']:.0f}" if r["status"] == "done" and r["objects"] else ""
+        table.add_row(r["source"] or "-", r["kind"], r["status"], str(r["objects"]), str(r["grasps"]),
+                      str(r["successes"]), str(r["robust"]), per, str(r["evaluations"]))
+    console.print(table)
+    if info["protocols"]:
+        console.print("protocols: " + ", ".join(info["protocols"]))
+    if info["code_versions"]:
+        console.print("code versions: " + ", ".join(info["code_versions"]))
+    for name, err in info["failed"]:
+        console.print(f"[red]failed[/red] {name}: {err}")
+    return 0
