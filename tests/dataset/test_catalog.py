@@ -11,7 +11,6 @@ import pytest
 
 from qdgset.dataset.catalog import (
     SCHEMA_VERSION,
-    Catalog,
     create_catalog,
     load_dataset_arrays,
     load_dataset_grasps,

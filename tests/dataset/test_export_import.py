@@ -160,3 +160,26 @@ def test_cli_import_export(tmp_path, capsys):
     assert main(["import-acronym", str(p), "--out", str(tmp_path / "ds")]) == 0
     assert main(["export", str(tmp_path / "ds"), "--format", "json", "--out", str(tmp_path / "j")]) == 0
     assert "1 objects, 12 grasps (json)" in capsys.readouterr().out
+
+
+def test_import_acronym_sim_relabel(tmp_path):
+    """The --relabel path with qdgset's own evaluator on a box (a few poses, no DR beyond 2)."""
+    pytest.importorskip("qdgset.sim.trial")
+
+    root = tmp_path / "acr"
+    write_box(root / "meshes" / "box.obj", (0.04, 0.04, 0.1))
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (+z) pointing down at the box top
+    T[:, 2, 3] = [0.0, 0.12, 0.5]  # penetrating, a top grasp, far away
+    with h5py.File(root / "g.h5", "w") as f:
+        f["grasps/transforms"] = T
+        f["grasps/qualities/flex/object_in_gripper"] = np.ones(3)
+        f["object/file"] = np.bytes_("meshes/box.obj")
+        f["object/scale"] = 1.0
+        f["object/mass"] = 0.1
+    assert main(["import-acronym", str(root / "g.h5"), "--out", str(tmp_path / "ds"), "--relabel", "--dr", "2"]) == 0
+    g = load_dataset_grasps(tmp_path / "ds")["g"]
+    np.testing.assert_array_equal(g.labels["valid"], [0, 1, 1])
+    assert g.labels["success"][2] == 0 and g.run["protocol"] == "qdg-shake@1" and "protocol_json" in g.run
+    assert g.run["evaluations_total"] >= 2 and g.obj.mass == pytest.approx(0.1)
+    np.testing.assert_array_equal(g.extra_qualities["acronym/object_in_gripper"], [1, 1, 1])

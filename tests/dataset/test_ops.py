@@ -1,10 +1,7 @@
 from __future__ import annotations
 
 import json
-import os
 
-import h5py
-import numpy as np
 import pytest
 
 from qdgset.cli import main
@@ -14,7 +11,7 @@ from qdgset.dataset.folder import Dataset
 from qdgset.dataset.graspfile import file_sha256, read_grasp_file
 from qdgset.dataset.ops import merge_datasets, subset_dataset
 
-from ._helpers import make_dataset, make_grasps, write_box
+from ._helpers import make_dataset
 
 
 @pytest.fixture

@@ -270,7 +270,8 @@ def sim_relabeler(
             v = getattr(res, k, None)
             if v is not None:
                 out[k] = np.asarray(v)
-        out.update(protocol=proto.id, protocol_json=proto.to_json(), seed=int(seed))
+        out.update(protocol=proto.id, protocol_json=proto.to_json(), seed=int(seed),
+                   dr_trials_per_success=int(proto.dr_trials if dr is None else dr))
         trials = getattr(res, "trials", None)
         if trials is not None:
             out["evaluations_total"] = int(np.sum(trials))

@@ -17,7 +17,7 @@ Layout (fixed; extend, never rename)::
     object/file                                str              mesh path RELATIVE to the grasp file's folder
     object/scale, mass, density, friction      float            (NaN where unknown)
     object/com                                 float64 (3,)     centre of mass, object mesh frame
-    object/name, object/sha256                 str              optional
+    object/name, object/sha256                 str              optional; sha256 = of the mesh FILE's bytes
     gripper/type                               str              "panda"
     gripper/configuration                      str or float     e.g. opening width 0.08 or a JSON string
     run/ (attributes)                          method, protocol, seed, code_version, evaluations_total,

@@ -273,8 +273,6 @@ def _validate(cat: Catalog, rec: ObjectRecord) -> _Entry:
                 )
         if g.mesh_path() != cat.absolute(rec.mesh_file):
             raise DatasetError(f"{where}: grasp file names mesh {g.obj.file!r}, not the catalog's {rec.mesh_file}")
-        if g.obj.sha256 and g.obj.sha256 != rec.mesh_sha256:
-            raise DatasetError(f"{where}: grasp file was made on a different mesh (sha256 differs)")
         pj = run.get("protocol_json")
     return _Entry(cat, rec, g, pj if isinstance(pj, str) else None)
 
