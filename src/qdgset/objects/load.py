@@ -17,6 +17,7 @@ Every failure is a :class:`qdgset.errors.MeshError` naming the file and the prob
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -281,8 +282,13 @@ def read_mesh_file(
             f"(simplify it first, or raise max_faces)"
         )
     kwargs = {"skip_materials": True} if ext == ".obj" else {}
+    source: str | io.BytesIO = str(p)
+    if ext == ".stl" and n_faces is not None and size > 84 + 50 * n_faces:
+        # binary STL with bytes after the last triangle: trimesh refuses it, so hand it just the triangles
+        with open(p, "rb") as fh:
+            source = io.BytesIO(fh.read(84 + 50 * n_faces))
     try:
-        loaded = trimesh.load(str(p), file_type=ext.lstrip("."), process=False, **kwargs)
+        loaded = trimesh.load(source, file_type=ext.lstrip("."), process=False, **kwargs)
     except MeshError:
         raise
     except Exception as exc:  # trimesh raises many types for garbage input
