@@ -34,6 +34,7 @@ from mujoco import rollout as mj_rollout
 from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.scene import Scene, build_scene
@@ -159,6 +160,7 @@ class Evaluator:
         self._side[self.scene.left_geoms] = 1
         self._side[self.scene.right_geoms] = 2
         self._side[self.scene.hand_geoms] = 3
+        self.screen = PenetrationScreen.build(obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol))
 
     # ------------------------------------------------------------------ setup
     def _initial_template(self) -> np.ndarray:
@@ -204,14 +206,24 @@ class Evaluator:
         states[:, 1 + sl.start : 1 + sl.stop] = qpos_obj
         return states
 
-    def _penetrates(self, qpos_obj: np.ndarray) -> np.ndarray:
-        """True where the open hand penetrates the object deeper than the tolerance."""
+    def _penetrates(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
+        """True where the open hand penetrates the object deeper than the tolerance.
+
+        With ``poses`` (the same configurations as T_object_gripper), a vectorised conservative
+        pre-screen (:mod:`qdgset.sim.collision`) settles the clear cases; MuJoCo answers the rest.
+        """
         m, d = self.scene.model, self._query
         sl = self.scene.object_qpos
         tol = -self.protocol.penetration_tol
         out = np.zeros(len(qpos_obj), dtype=bool)
+        todo = np.arange(len(qpos_obj))
+        if poses is not None and len(poses):
+            free, pen = self.screen.screen(poses)
+            out[pen] = True
+            todo = np.flatnonzero(~(free | pen))
         base = self._template[1 : 1 + m.nq]
-        for i, q in enumerate(qpos_obj):
+        for i in todo:
+            q = qpos_obj[i]
             d.qpos[:] = base
             d.qpos[sl] = q
             mujoco.mj_kinematics(m, d)
@@ -224,7 +236,7 @@ class Evaluator:
     def collides(self, poses: np.ndarray) -> np.ndarray:
         """Collision query only: True where the open hand at ``T_object_gripper`` penetrates the object."""
         poses = check_poses(poses)
-        return self._penetrates(object_qpos(poses))
+        return self._penetrates(object_qpos(poses), poses)
 
     def _contacts(self, states: np.ndarray, models: list[mujoco.MjModel] | None = None) -> np.ndarray:
         """(n,2) bools: left and right finger touch the object, for each full-physics state."""
@@ -325,7 +337,7 @@ class Evaluator:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         q = object_qpos(poses)
-        invalid = self._penetrates(q)
+        invalid = self._penetrates(q, poses)
         timings["collision"] = time.perf_counter() - t0
         valid = ~invalid
         touched = np.zeros(n, bool)

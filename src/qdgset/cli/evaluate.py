@@ -1,0 +1,156 @@
+"""``qdgset evaluate``: judge given grasp poses on one mesh and write a grasp file (DESIGN §5);
+``qdgset demo``: evaluate a few hundred poses around a built-in object and print the outcomes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qdgset import code_version
+from qdgset.errors import ConfigError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="judge given poses (an (N,4,4) .npy of T_object_gripper) on a mesh")
+    p.add_argument("mesh", help="object mesh (any format trimesh reads), metres, object frame")
+    p.add_argument("poses", help=".npy file holding an (N,4,4) array of T_object_gripper")
+    _physics_options(p)
+    p.add_argument("--engine", choices=["mujoco", "pybullet"], default="mujoco", help="physics engine (pybullet: second opinion)")
+    p.add_argument("--out", required=True, help="grasp file to write (.h5)")
+    p.set_defaults(func=run_evaluate)
+
+    d = sub.add_parser("demo", help="evaluate a few hundred poses around a built-in object and print the outcome counts")
+    d.add_argument("--n", type=int, default=300, help="number of poses (default 300)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--dr", type=int, default=3, help="randomised re-trials per success (default 3)")
+    d.set_defaults(func=run_demo)
+
+
+def _physics_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mass", type=float, default=None, help="object mass in kg (default: density × volume)")
+    p.add_argument("--density", type=float, default=None, help="density in kg/m³ when no mass is given")
+    p.add_argument("--friction", type=float, default=1.0, help="friction coefficient of the object (default 1.0)")
+    p.add_argument("--protocol", default="qdg-shake", help="trial protocol name (default qdg-shake)")
+    p.add_argument("--dr", type=int, default=None, help="randomised re-trials per success (default: the protocol's; 0 = none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials")
+    p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
+
+
+def make_evaluator(obj, protocol: str, engine: str, threads: int):
+    """The trial engine for ``engine`` ('mujoco' or 'pybullet')."""
+    if engine == "mujoco":
+        from qdgset.sim.trial import Evaluator
+
+        return Evaluator(obj, protocol, threads=threads)
+    try:
+        from qdgset.sim.pybullet_engine import PyBulletEvaluator
+    except ImportError as exc:  # pragma: no cover - depends on the optional extra
+        raise ConfigError(f"the pybullet engine needs the 'pybullet' extra: pip install 'qdgset[pybullet]' ({exc})") from exc
+    return PyBulletEvaluator(obj, protocol)
+
+
+def load_poses(path: str) -> np.ndarray:
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"{p}: no such file")
+    try:
+        poses = np.load(p, allow_pickle=False)
+    except Exception as exc:
+        raise ConfigError(f"{p}: not a readable .npy array ({exc})") from exc
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ConfigError(f"{p}: expected an (N,4,4) array of transforms, got shape {poses.shape}")
+    return poses
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
+    from qdgset.objects.prepare import prepare_object
+
+    poses = load_poses(args.poses)
+    out = Path(args.out)
+    if out.suffix not in (".h5", ".hdf5"):
+        raise ConfigError(f"--out {out}: expected a .h5 file name")
+    if args.threads < 1:
+        raise ConfigError("--threads must be at least 1")
+    obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
+    ev = make_evaluator(obj, args.protocol, args.engine, args.threads)
+    t0 = time.perf_counter()
+    res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
+    elapsed = time.perf_counter() - t0
+    grasps = GraspSet.from_result(
+        poses,
+        res.labels(),
+        obj=ObjectInfo(
+            file=Path(args.mesh).name, mass=obj.mass, com=obj.com, density=obj.density,
+            friction=obj.friction, name=obj.name, sha256=file_sha256(args.mesh),
+        ),
+        run={
+            "method": f"evaluate:{args.engine}",
+            "protocol": ev.protocol.id,
+            "protocol_json": ev.protocol.to_json(),
+            "seed": args.seed,
+            "code_version": code_version(),
+            "evaluations_total": int(res.trials.sum()),
+            "evaluations_valid_first": int(res.valid.sum()),
+            "elapsed_s": elapsed,
+            "simulated_steps": int(res.steps.sum()),
+        },
+    )
+    write_grasp_file(out, grasps, mesh_path=args.mesh)
+    print(_summary(res, elapsed))
+    print(f"wrote {out}")
+    return 0
+
+
+def _summary(res, elapsed: float) -> str:
+    n = len(res)
+    q = res.quality[~np.isnan(res.quality)]
+    parts = [
+        f"{n} poses: {int(res.valid.sum())} valid, {int(res.touched.sum())} touched, {int(res.success.sum())} success,",
+        f"fitness 0/1/2 = {np.bincount(res.fitness[res.success], minlength=3).tolist()} among successes,",
+        f"{int(res.robust.sum())} robust; mean quality {q.mean():.2f} over {len(q)} measured" if len(q) else f"{int(res.robust.sum())} robust",
+        f"({int(res.trials.sum())} simulated trials in {elapsed:.1f} s)",
+    ]
+    return " ".join(parts)
+
+
+def demo_poses(mesh, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Poses around a mesh: pad centre up to 3.5 cm inside a surface point along a tilted inward normal."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from qdgset.grippers import panda
+
+    pts, fid = trimesh.sample.sample_surface(mesh, n, seed=int(rng.integers(2**31)))
+    normals = mesh.face_normals[fid]
+    tilt = Rotation.from_rotvec(rng.normal(0.0, 0.35, (n, 3))).as_matrix()
+    approach = np.einsum("nij,nj->ni", tilt, -normals)
+    closing = np.cross(approach, rng.normal(size=(n, 3)))
+    depth = rng.uniform(0.0, 0.035, n)
+    return np.stack([panda.grasp_pose(p + a * d, a, c) for p, a, c, d in zip(pts, approach, closing, depth)])
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    import trimesh
+
+    from qdgset.objects.prepare import prepare_object
+    from qdgset.sim.trial import Evaluator
+
+    if args.n < 1:
+        raise ConfigError("--n must be at least 1")
+    rng = np.random.default_rng(args.seed)
+    mesh = trimesh.creation.box(extents=[0.05, 0.07, 0.12])
+    obj = prepare_object(mesh, mass=0.2, name="box_5x7x12cm")
+    ev = Evaluator(obj)
+    poses = demo_poses(mesh, args.n, rng)
+    t0 = time.perf_counter()
+    res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
+    elapsed = time.perf_counter() - t0
+    print(f"object: built-in box 5 x 7 x 12 cm, 0.2 kg, protocol {ev.protocol.id}")
+    print(_summary(res, elapsed))
+    print(json.dumps({k: int(getattr(res, k).sum()) for k in ("valid", "touched", "success", "robust")}))
+    return 0

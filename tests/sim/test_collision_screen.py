@@ -1,0 +1,27 @@
+"""The vectorised penetration pre-screen never changes a label of the exact MuJoCo query."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from qdgset.cli.evaluate import demo_poses
+from qdgset.objects.prepare import prepare_object
+from qdgset.sim.trial import Evaluator, object_qpos
+
+
+def test_screen_agrees_with_exact_query_on_a_concave_object():
+    a = trimesh.creation.box(extents=[0.08, 0.02, 0.03])
+    b = trimesh.creation.box(extents=[0.02, 0.08, 0.03])
+    b.apply_translation([-0.03, 0.03, 0.0])
+    mesh = trimesh.boolean.union([a, b], engine="manifold")
+    ev = Evaluator(prepare_object(mesh, mass=0.1))
+    rng = np.random.default_rng(4)
+    poses = np.concatenate([demo_poses(mesh, 600, rng), demo_poses(mesh, 100, rng)])
+    poses[600:, :3, 3] += rng.normal(0, 0.3, (100, 3))  # some far away
+    exact = ev._penetrates(object_qpos(poses))
+    free, pen = ev.screen.screen(poses)
+    assert not np.any(pen & ~exact), "screen called a pose penetrating that MuJoCo finds free"
+    assert not np.any(free & exact), "screen called a pose free that MuJoCo finds penetrating"
+    assert pen.sum() > 50 and free.sum() > 10  # it does decide many poses
+    np.testing.assert_array_equal(ev.collides(poses), exact)
