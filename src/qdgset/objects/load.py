@@ -172,19 +172,23 @@ def load_object_mesh(
         raw = _scaled(raw, total)
     report.scale = float(total[0]) if np.allclose(total, total[0]) else [float(x) for x in total]
 
-    check_mesh(raw, name=str(p), max_faces=max_faces, max_extent=max_extent)
     if repair:
+        # cheap checks first (non-finite, extents, flat) so that repair never sees such a mesh
+        _check_basic(raw, name=str(p), max_faces=max_faces, max_extent=max_extent)
         mesh, rec = repair_mesh(raw, fill_holes=fill_holes)
         report.repaired = True
         report.repair = rec
         check_mesh(mesh, name=str(p), max_faces=max_faces, max_extent=max_extent)
+        report.watertight = rec.watertight
+        report.boundary_edges, report.non_manifold_edges = rec.boundary_edges, rec.non_manifold_edges
     else:
+        check_mesh(raw, name=str(p), max_faces=max_faces, max_extent=max_extent)
         mesh = geometry_only(raw)
+        report.watertight = bool(mesh.is_watertight)
+        report.boundary_edges, report.non_manifold_edges = edge_counts(mesh)
 
     report.vertices = len(mesh.vertices)
     report.faces = len(mesh.faces)
-    report.watertight = bool(mesh.is_watertight)
-    report.boundary_edges, report.non_manifold_edges = edge_counts(mesh)
     report.extents = [float(x) for x in mesh.extents]
     if report.non_manifold_edges:
         report.warnings.append(f"{report.non_manifold_edges} non-manifold edges (shared by more than two faces)")
@@ -225,6 +229,12 @@ def check_mesh(
 ) -> None:
     """Raise MeshError unless ``mesh`` is usable: non-empty, under ``max_faces``, finite, with faces
     indexing real vertices, not larger than ``max_extent`` metres (None: no limit), not flat, with volume."""
+    used = _check_basic(mesh, name=name, max_faces=max_faces, max_extent=max_extent)
+    _check_volume(used, name)
+
+
+def _check_basic(mesh: trimesh.Trimesh, *, name: str, max_faces: int, max_extent: float | None) -> np.ndarray:
+    """Every check_mesh check but the hull volume; returns the referenced vertices."""
     if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
         raise MeshError(f"{name}: mesh has no faces")
     if len(mesh.faces) > max_faces:
@@ -244,11 +254,28 @@ def check_mesh(
         )
     if np.sort(extent)[1] <= 1e-6 or np.linalg.matrix_rank(used - used.mean(axis=0), tol=1e-7) < 3:
         raise MeshError(f"{name}: mesh is flat or degenerate (extents {np.round(extent, 6).tolist()} m), it has no volume")
+    return used
+
+
+#: Hull volumes at or below this (m³) count as zero.
+_MIN_HULL_VOLUME = 1e-12
+_HULL_SAMPLE = 20_000
+
+
+def _check_volume(used: np.ndarray, name: str) -> None:
+    pts = used
+    if len(used) > _HULL_SAMPLE:
+        # the hull of a subset (every k-th point plus the extreme ones) bounds the volume from below:
+        # enough to pass a real object without a full hull of a million points
+        idx = np.concatenate([np.arange(0, len(used), len(used) // _HULL_SAMPLE), used.argmin(0), used.argmax(0)])
+        pts = used[np.unique(idx)]
     try:
-        hull_volume = float(trimesh.convex.convex_hull(used).volume)
+        hull_volume = float(trimesh.convex.convex_hull(pts).volume)
+        if hull_volume <= _MIN_HULL_VOLUME and pts is not used:
+            hull_volume = float(trimesh.convex.convex_hull(used).volume)
     except Exception as exc:
         raise MeshError(f"{name}: cannot compute a convex hull ({exc})") from exc
-    if hull_volume <= 1e-12:
+    if hull_volume <= _MIN_HULL_VOLUME:
         raise MeshError(f"{name}: zero volume (convex hull volume {hull_volume:.3g} m³)")
 
 

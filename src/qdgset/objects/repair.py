@@ -67,11 +67,33 @@ def geometry_only(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     )
 
 
+def _row_keys(rows: np.ndarray) -> np.ndarray:
+    """One int64 (or, for huge index ranges, void) key per row of non-negative ints, equal iff rows are."""
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    if rows.size == 0:
+        return np.zeros(len(rows), dtype=np.int64)
+    base = int(rows.max()) + 1
+    if base ** rows.shape[1] < 2**63:
+        key = np.zeros(len(rows), dtype=np.int64)
+        for j in range(rows.shape[1]):
+            key = key * base + rows[:, j]
+        return key
+    return rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+
+
+def _edge_multiplicity(faces: np.ndarray) -> np.ndarray:
+    """For each of the 3 n edges (faces' (0,1), (1,2), (2,0)), how many faces share it."""
+    und = np.sort(np.asarray(faces, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, inv, counts = np.unique(_row_keys(und), return_inverse=True, return_counts=True)
+    return counts[inv.ravel()]
+
+
 def edge_counts(mesh: trimesh.Trimesh) -> tuple[int, int]:
     """(number of boundary edges, number of non-manifold edges) of ``mesh``."""
     if len(mesh.faces) == 0:
         return 0, 0
-    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    und = np.sort(np.asarray(mesh.faces, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, counts = np.unique(_row_keys(und), return_counts=True)
     return int((counts == 1).sum()), int((counts > 2).sum())
 
 
@@ -117,7 +139,7 @@ def _repair(mesh: trimesh.Trimesh, *, merge: bool, fix_winding: bool, fill_holes
             m.update_faces(keep)
     if len(m.faces):
         # the same three vertices in any order and winding is a duplicate face
-        _, first = np.unique(np.sort(m.faces, axis=1), axis=0, return_index=True)
+        _, first = np.unique(_row_keys(np.sort(m.faces, axis=1)), return_index=True)
         rec.removed_duplicate_faces = len(m.faces) - len(first)
         if rec.removed_duplicate_faces:
             mask = np.zeros(len(m.faces), dtype=bool)
@@ -230,9 +252,7 @@ def outward_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
         coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)), directed=False
     )
     # parts with a boundary (or non-manifold) edge are open
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, inv, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-    bad_face = (counts[inv.ravel()] != 2).reshape(-1, 3).any(axis=1)
+    bad_face = (_edge_multiplicity(faces) != 2).reshape(-1, 3).any(axis=1)
     open_part = np.zeros(labels.max() + 1, dtype=bool)
     open_part[labels[bad_face]] = True
     v = np.asarray(vertices, dtype=float)[faces]
@@ -252,9 +272,7 @@ def small_hole_faces(faces: np.ndarray, max_edges: int = 4) -> np.ndarray:
     match their neighbours. Holes through vertices shared by several holes are left open."""
     faces = np.asarray(faces, dtype=np.int64)
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    und = np.sort(directed, axis=1)
-    _, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-    boundary = directed[counts[inv.ravel()] == 1]
+    boundary = directed[_edge_multiplicity(faces) == 1]
     if len(boundary) < 3:
         return np.zeros((0, 3), dtype=np.int64)
     out_deg = np.bincount(boundary[:, 0])
