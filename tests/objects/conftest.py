@@ -70,11 +70,12 @@ def grid_triangles(n: int) -> np.ndarray:
 
 
 @pytest.fixture(scope="session")
-def huge_stl(tmp_path_factory) -> Path:
-    """A real 2,000,000-triangle binary STL (100 MB), written once per session."""
+def huge_stl(tmp_path_factory):
+    """A real 2,000,000-triangle binary STL (100 MB), written once per session and deleted after."""
     path = tmp_path_factory.mktemp("huge") / "grid_2M.stl"
     write_binary_stl(path, grid_triangles(1000))
-    return path
+    yield path
+    path.unlink(missing_ok=True)
 
 
 @pytest.fixture
