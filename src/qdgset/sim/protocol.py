@@ -31,7 +31,7 @@ class Protocol:
 
     name: str = "qdg-shake"
     version: int = 1
-    timestep: float = 0.004
+    timestep: float = 0.002
     close_time: float = 0.2
     settle_time: float = 0.04
     shake_time: float = 0.8
@@ -105,7 +105,7 @@ class Protocol:
 PROTOCOLS: dict[str, Protocol] = {
     "qdg-shake": Protocol(),
     # The same trial at half the timestep: the reference for checking that labels do not depend on dt.
-    "qdg-shake-fine": Protocol(name="qdg-shake-fine", timestep=0.002),
+    "qdg-shake-fine": Protocol(name="qdg-shake-fine", timestep=0.001),
 }
 
 
