@@ -1,0 +1,81 @@
+"""``qdgset generate [CONFIG] --out DATASET [--workers N] [--scheduler tcp://HOST:PORT] [--seed S]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "generate",
+        help="generate (or resume) a whole dataset: search core objects, bootstrap their augmentations",
+        description=(
+            "Generate a dataset from the sources of CONFIG (TOML or YAML; see qdgset.pipeline.config), or with no "
+            "CONFIG the built-in default job (3 procedural shapes and the pybullet mug, 2 augmentations each; a few "
+            "minutes on a laptop). Core objects are searched from scratch; each augmentation is bootstrapped from "
+            "its core's success archive and stopped after that. The catalog drives the run: kill it at any moment "
+            "and run the same command again to finish it. The same config and seed give the same dataset."
+        ),
+    )
+    p.add_argument("config", nargs="?", metavar="CONFIG", help="job file (.toml, .yaml); default: the built-in job")
+    p.add_argument("--out", required=True, metavar="DATASET", help="dataset folder (created; resumed when it exists)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default 1; 0 = run in this process)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the tasks on this Dask distributed scheduler (needs the 'cluster' extra)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="master seed (overrides the config's)")
+    p.add_argument("--budget", type=int, default=None, metavar="N",
+                   help="simulated trials per core object (overrides the config's)")
+    p.add_argument("--limit", type=int, default=None, metavar="N", help="at most N core objects (overrides the config's)")
+    p.add_argument("--augmentations", type=int, default=None, metavar="K", help="augmentations per core object (overrides)")
+    p.add_argument("--retry-failed", action="store_true", help="try failed objects again")
+    p.add_argument("--no-report", action="store_true", help="do not build the report at the end")
+    p.add_argument("--report", action="store_true", help="build the report at the end (the default job always tries)")
+    p.add_argument("--quiet", action="store_true", help="no progress display or messages, only the final line")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from qdgset.errors import ConfigError
+    from qdgset.pipeline.config import default_config, load_config, validate
+    from qdgset.pipeline.runner import SUMMARY_NAME, generate
+
+    if args.workers is not None and args.scheduler:
+        raise ConfigError("give either --workers (local processes) or --scheduler (Dask), not both")
+    cfg = load_config(args.config) if args.config else default_config()
+    cfg = cfg.with_seed(args.seed)
+    changes = {}
+    for opt, key, lo in (("budget", "budget", 1), ("limit", "limit", 0), ("augmentations", "augmentations", 0)):
+        v = getattr(args, opt)
+        if v is not None:
+            if v < lo:
+                raise ConfigError(f"--{opt} must be >= {lo}, got {v}")
+            changes[key] = v
+    if changes:
+        cfg = replace(cfg, **changes)
+        validate(cfg, "command line")
+    report = False if args.no_report else (True if args.report else None)
+    summary = generate(
+        cfg,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=sys.stderr.isatty() and not args.quiet,
+        quiet=args.quiet,
+        retry_failed=args.retry_failed,
+        report=report,
+    )
+    st = summary["catalog"]
+    ds = summary["dataset"]
+    run_ = summary["this_run"]
+    print(
+        f"{args.out}: {st['done']} done ({ds['core_done']} core, {ds['augmented_done']} augmented), "
+        f"{st['failed']} failed, {st['pending']} pending; {ds['grasps']:,} grasps, {ds['robust']:,} robust; "
+        f"this run {run_['objects_finished']} objects in {summary['wall_s']:.1f} s "
+        f"({run_['objects_per_hour']:.0f} objects/h, {run_['robust_per_core_hour']:.0f} robust grasps/core-hour); "
+        f"summary: {args.out}/{SUMMARY_NAME}"
+    )
+    return 0

@@ -1,0 +1,343 @@
+"""Configuration of ``qdgset generate``: a TOML or YAML file, or the built-in default job.
+
+Schema (every key optional; unknown keys are refused with the list of known ones)::
+
+    seed = 0                      # master seed; per-object seeds derive from (seed, object name)
+    protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol)
+    method = "contact-me-scs"     # search method for core objects (see qdgset.pipeline.searching)
+    budget = 5000                 # simulated trials per core object (DR re-trials included)
+    dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
+    batch_size = 500              # offspring per generation
+    limit = 0                     # most core objects over all sources (0 = no limit)
+    masses = "masses.json"        # {name: kg} table or a JSON file (relative to the config file)
+    density = 400.0               # kg/m³ for objects without a mass
+    friction = 1.0                # object friction coefficient
+    keep = "archive+negatives"    # grasp-file rows: archive | archive+negatives | all
+    report = false                # build the report at the end (the default job always tries)
+
+    [augmentation]
+    count = 2                     # K augmented copies per core object
+    range = [0.5, 1.5]            # each scale factor ai ~ U[lo, hi]
+
+    [transfer]
+    threshold = 500               # a transfer succeeds when at least this many grasps carry over
+    continue_budget = 0           # extra search trials after bootstrapping (0 = stop, as the paper)
+
+    [[sources]]                   # one table per source, in order
+    kind = "ycb"                  # ycb, kit, 3dnet, egad, shapenetcore, shapenetsem, graspnet, folder, builtin
+    root = "/data/ycb"            # relative paths are relative to the config file
+    options = { variant = "google_16k" }
+    masses = "objects.json"       # optional, this source only
+    limit = 10                    # optional, this source only
+
+The same keys in YAML. Settings that change results (seed, protocol, method, budget, dr_trials,
+batch_size, keep, density, friction, augmentation, transfer) are stored in the dataset's catalog;
+a later run on the same dataset must use the same ones (sources and limits may grow).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from qdgset.errors import ConfigError
+
+#: Defaults of the built-in job (``qdgset generate --out DIR`` with no config): the four objects of
+#: :data:`qdgset.objects.builtin.DEFAULT_SET` and two augmentations each, sized to finish in a few
+#: minutes on a 2-vCPU laptop (see ``qdgset bench generate``).
+DEFAULT_BUDGET = 5000
+DEFAULT_JOB_BUDGET = 3000
+DEFAULT_JOB_AUGMENTATIONS = 2
+
+KEEP_CHOICES = ("archive", "archive+negatives", "all")
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """One object source: ``kind`` (see qdgset.objects.sources), ``root``, adapter ``options``."""
+
+    kind: str
+    root: str | None = None
+    options: dict = field(default_factory=dict)
+    masses: Any = None
+    limit: int | None = None
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything a generation run needs besides the output folder and the executor."""
+
+    sources: tuple[SourceSpec, ...] = (SourceSpec("builtin", options={"names": "default"}),)
+    seed: int = 0
+    protocol: str = "qdg-shake"
+    method: str = "contact-me-scs"
+    budget: int = DEFAULT_BUDGET
+    dr_trials: int = 3
+    batch_size: int = 500
+    limit: int = 0
+    masses: Any = None
+    density: float | None = None
+    friction: float = 1.0
+    keep: str = "archive+negatives"
+    augmentations: int = DEFAULT_JOB_AUGMENTATIONS
+    augmentation_range: tuple[float, float] = (0.5, 1.5)
+    transfer_threshold: int = 500
+    continue_budget: int = 0
+    report: bool = False
+    path: str | None = None  # the config file, where there is one
+    is_default: bool = False
+
+    def with_seed(self, seed: int | None) -> "GenerateConfig":
+        return self if seed is None else replace(self, seed=_int(seed, "seed", lo=0))
+
+    def result_settings(self) -> dict:
+        """The settings that change results: stored in the catalog, compared on resume."""
+        return {
+            "seed": self.seed,
+            "protocol": self.protocol,
+            "method": self.method,
+            "budget": self.budget,
+            "dr_trials": self.dr_trials,
+            "batch_size": self.batch_size,
+            "keep": self.keep,
+            "density": self.density,
+            "friction": self.friction,
+            "augmentations": self.augmentations,
+            "augmentation_range": list(self.augmentation_range),
+            "transfer_threshold": self.transfer_threshold,
+            "continue_budget": self.continue_budget,
+        }
+
+    def settings_hash(self) -> str:
+        text = json.dumps(self.result_settings(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sources"] = [asdict(s) for s in self.sources]
+        d["augmentation_range"] = list(self.augmentation_range)
+        return json.loads(json.dumps(d, default=str))
+
+
+def default_config() -> GenerateConfig:
+    """The built-in default job: DEFAULT_SET (3 convex shapes + the pybullet mug), K = 2."""
+    return GenerateConfig(budget=DEFAULT_JOB_BUDGET, augmentations=DEFAULT_JOB_AUGMENTATIONS, report=True, is_default=True)
+
+
+# --------------------------------------------------------------------------------------------
+# parsing
+
+_TOP_KEYS = {
+    "seed", "protocol", "method", "budget", "dr_trials", "batch_size", "limit", "masses", "density",
+    "friction", "keep", "report", "augmentation", "transfer", "sources",
+}
+_AUG_KEYS = {"count", "range"}
+_TRANSFER_KEYS = {"threshold", "continue_budget"}
+_SOURCE_KEYS = {"kind", "root", "options", "masses", "limit"}
+
+
+def load_config(path: str | os.PathLike) -> GenerateConfig:
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) config file; ConfigError on any problem."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such config file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read the config file ({exc})") from exc
+    ext = p.suffix.lower()
+    if ext == ".toml":
+        import tomllib
+
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from exc
+    elif ext in (".yaml", ".yml"):
+        import yaml
+
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ConfigError(f"{p}: not valid YAML{where} ({problem})") from exc
+        if data is None:
+            data = {}
+    else:
+        raise ConfigError(f"{p}: config files must be TOML (.toml) or YAML (.yaml, .yml), not {ext or 'no extension'!r}")
+    return parse_config(data, base_dir=p.resolve().parent, name=str(p))
+
+
+def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: str = "config") -> GenerateConfig:
+    """Validate a config mapping (the parsed file) into a :class:`GenerateConfig`."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{name}: the config must be a table of settings, not {type(data).__name__}")
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    _unknown(data, _TOP_KEYS, name)
+    d = GenerateConfig()
+    kw: dict[str, Any] = {}
+    if "seed" in data:
+        kw["seed"] = _int(data["seed"], f"{name}: seed", lo=0)
+    for key in ("protocol", "method", "keep"):
+        if key in data:
+            if not isinstance(data[key], str) or not data[key]:
+                raise ConfigError(f"{name}: {key} must be a non-empty string, got {data[key]!r}")
+            kw[key] = data[key]
+    if "budget" in data:
+        kw["budget"] = _int(data["budget"], f"{name}: budget", lo=1)
+    if "dr_trials" in data:
+        kw["dr_trials"] = _int(data["dr_trials"], f"{name}: dr_trials", lo=0)
+    if "batch_size" in data:
+        kw["batch_size"] = _int(data["batch_size"], f"{name}: batch_size", lo=1)
+    if "limit" in data:
+        kw["limit"] = _int(data["limit"], f"{name}: limit", lo=0)
+    if "masses" in data:
+        kw["masses"] = _masses(data["masses"], base, f"{name}: masses")
+    if "density" in data:
+        kw["density"] = _float(data["density"], f"{name}: density", positive=True)
+    if "friction" in data:
+        kw["friction"] = _float(data["friction"], f"{name}: friction", positive=False)
+    if "report" in data:
+        if not isinstance(data["report"], bool):
+            raise ConfigError(f"{name}: report must be true or false, got {data['report']!r}")
+        kw["report"] = data["report"]
+    if "augmentation" in data:
+        aug = data["augmentation"]
+        if isinstance(aug, int) and not isinstance(aug, bool):
+            aug = {"count": aug}
+        if not isinstance(aug, dict):
+            raise ConfigError(f"{name}: augmentation must be a table (count, range), got {aug!r}")
+        _unknown(aug, _AUG_KEYS, f"{name}: augmentation")
+        if "count" in aug:
+            kw["augmentations"] = _int(aug["count"], f"{name}: augmentation.count", lo=0)
+        if "range" in aug:
+            r = aug["range"]
+            if not (isinstance(r, (list, tuple)) and len(r) == 2):
+                raise ConfigError(f"{name}: augmentation.range must be [lo, hi], got {r!r}")
+            lo = _float(r[0], f"{name}: augmentation.range[0]", positive=True)
+            hi = _float(r[1], f"{name}: augmentation.range[1]", positive=True)
+            if lo > hi:
+                raise ConfigError(f"{name}: augmentation.range must satisfy 0 < lo <= hi, got [{lo}, {hi}]")
+            kw["augmentation_range"] = (lo, hi)
+    if "transfer" in data:
+        tr = data["transfer"]
+        if not isinstance(tr, dict):
+            raise ConfigError(f"{name}: transfer must be a table (threshold, continue_budget), got {tr!r}")
+        _unknown(tr, _TRANSFER_KEYS, f"{name}: transfer")
+        if "threshold" in tr:
+            kw["transfer_threshold"] = _int(tr["threshold"], f"{name}: transfer.threshold", lo=0)
+        if "continue_budget" in tr:
+            kw["continue_budget"] = _int(tr["continue_budget"], f"{name}: transfer.continue_budget", lo=0)
+    if "sources" in data:
+        kw["sources"] = _sources(data["sources"], base, name)
+    cfg = replace(d, **kw, path=name)
+    validate(cfg, name)
+    return cfg
+
+
+def validate(cfg: GenerateConfig, name: str = "config") -> None:
+    """Check names that need other layers (protocol, method, keep, source kinds)."""
+    from qdgset.objects.sources import ALIASES, SOURCES
+    from qdgset.pipeline.searching import check_method
+    from qdgset.sim.protocol import get_protocol
+
+    try:
+        get_protocol(cfg.protocol)
+    except (ConfigError, ValueError) as exc:
+        raise ConfigError(f"{name}: protocol: {exc}") from exc
+    try:
+        check_method(cfg.method)
+    except ConfigError as exc:
+        raise ConfigError(f"{name}: method: {exc}") from exc
+    if cfg.keep not in KEEP_CHOICES:
+        raise ConfigError(f"{name}: keep must be one of {', '.join(KEEP_CHOICES)}, not {cfg.keep!r}")
+    if not cfg.sources:
+        raise ConfigError(f"{name}: sources is empty; give at least one source (e.g. kind = \"builtin\")")
+    for i, s in enumerate(cfg.sources):
+        key = ALIASES.get(s.kind.lower(), s.kind.lower())
+        if key not in SOURCES:
+            raise ConfigError(f"{name}: sources[{i}]: unknown kind {s.kind!r} (known: {', '.join(SOURCES)})")
+
+
+def _sources(value: Any, base: Path, name: str) -> tuple[SourceSpec, ...]:
+    if isinstance(value, dict):
+        value = [value]
+    if not isinstance(value, list):
+        raise ConfigError(f"{name}: sources must be a list of tables (kind, root, options), got {type(value).__name__}")
+    out = []
+    for i, s in enumerate(value):
+        where = f"{name}: sources[{i}]"
+        if not isinstance(s, dict):
+            raise ConfigError(f"{where} must be a table with kind, root, options; got {s!r}")
+        _unknown(s, _SOURCE_KEYS, where)
+        kind = s.get("kind")
+        if not isinstance(kind, str) or not kind:
+            raise ConfigError(f"{where}: kind is missing (e.g. kind = \"ycb\")")
+        root = s.get("root")
+        if root is not None:
+            if not isinstance(root, str) or not root:
+                raise ConfigError(f"{where}: root must be a folder path, got {root!r}")
+            rp = Path(os.path.expanduser(root))
+            root = str(rp if rp.is_absolute() else (base / rp))
+        elif kind.lower() != "builtin":
+            raise ConfigError(f"{where}: source {kind!r} needs a root folder")
+        opts = s.get("options", {}) or {}
+        if not isinstance(opts, dict):
+            raise ConfigError(f"{where}: options must be a table, got {opts!r}")
+        limit = s.get("limit")
+        if limit is not None:
+            limit = _int(limit, f"{where}: limit", lo=0)
+        masses = _masses(s["masses"], base, f"{where}: masses") if "masses" in s else None
+        out.append(SourceSpec(kind=kind, root=root, options=dict(opts), masses=masses, limit=limit))
+    return tuple(out)
+
+
+def _masses(value: Any, base: Path, where: str) -> Any:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        p = Path(os.path.expanduser(value))
+        p = p if p.is_absolute() else base / p
+        if not p.is_file():
+            raise ConfigError(f"{where}: no such mass table {p}")
+        return str(p)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            out[str(k)] = _float(v, f"{where}: {k}", positive=True)
+        return out
+    raise ConfigError(f"{where} must be a JSON file or a table {{name = kg}}, got {value!r}")
+
+
+def _unknown(d: dict, known: set[str], where: str) -> None:
+    bad = sorted(set(map(str, d)) - known)
+    if bad:
+        raise ConfigError(
+            f"{where}: unknown key{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))} (known: {', '.join(sorted(known))})"
+        )
+
+
+def _int(v: Any, where: str, *, lo: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        else:
+            raise ConfigError(f"{where} must be an integer, got {v!r}")
+    if lo is not None and v < lo:
+        raise ConfigError(f"{where} must be >= {lo}, got {v}")
+    return int(v)
+
+
+def _float(v: Any, where: str, *, positive: bool) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {v!r}")
+    f = float(v)
+    if f != f or f in (float("inf"), float("-inf")) or (positive and f <= 0) or f < 0:
+        raise ConfigError(f"{where} must be a {'positive' if positive else 'non-negative'} finite number, got {v!r}")
+    return f

@@ -1,0 +1,481 @@
+"""The driver of ``qdgset generate``: the catalog drives everything; the driver is its only writer.
+
+1. Lock the dataset folder (one driver at a time), check that it was made with the same result
+   settings (:meth:`GenerateConfig.result_settings`), put ``running`` rows left by a dead run back
+   to ``pending``, drop stale temporary files.
+2. Register: every source object not yet in the catalog is prepared by a worker
+   (:func:`qdgset.pipeline.objects.prepare_entry`: mesh and K augmentations written atomically)
+   and added with its augmentations in one transaction (idempotent); an unusable mesh is recorded as
+   a failed object with its error, and the run goes on.
+3. Work: claim objects (core objects first; an augmented object only once its core is done), hand
+   each to the executor, and on completion mark it done from its published grasp file (counts,
+   checksum, provenance) or failed with the error. A task whose worker was lost is resubmitted
+   (:data:`Executor.max_attempts`); a duplicate completion of an object already done is ignored.
+   Augmentations of a failed core are marked failed.
+4. Write ``run_summary.json`` in the dataset folder; build the report where asked and available.
+
+Killing the driver at any moment loses nothing: files are published atomically under deterministic
+names, the catalog is only updated after, and a rerun reclaims the dead run's ``running`` rows,
+reuses grasp files that were published but not yet recorded, and finishes the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import time
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterator
+
+from qdgset.errors import ConfigError
+from qdgset.pipeline.config import GenerateConfig
+
+SUMMARY_NAME = "run_summary.json"
+LOCK_NAME = ".qdgset-generate.lock"
+META_SETTINGS = "generate_settings"
+POLL_S = 0.05
+
+
+@contextmanager
+def dataset_lock(root: Path) -> Iterator[None]:
+    """An exclusive lock on the dataset folder for this driver (ConfigError when another holds it)."""
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / LOCK_NAME
+    fh = open(path, "a+")
+    try:
+        try:
+            import fcntl
+
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.seek(0)
+                other = fh.read().strip()
+                raise ConfigError(
+                    f"{root}: another 'qdgset generate' is working on this dataset ({other or 'pid unknown'}); "
+                    "wait for it or use another --out"
+                ) from None
+        except ImportError:  # pragma: no cover - not POSIX: no lock
+            pass
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} since {_now()}\n")
+        fh.flush()
+        yield
+    finally:
+        fh.close()
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+class _Stats:
+    def __init__(self) -> None:
+        self.completed: list[dict] = []
+        self.failed: list[dict] = []
+        self.duplicates = 0
+        self.resubmitted = 0
+        self.reused = 0
+        self.busy_s = 0.0
+
+
+def generate(
+    cfg: GenerateConfig,
+    out: str | os.PathLike,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    quiet: bool = False,
+    retry_failed: bool = False,
+    report: bool | None = None,
+    executor: Any = None,
+) -> dict:
+    """Generate (or resume) the dataset ``out`` for ``cfg``; return the run summary (also written
+    to ``out/run_summary.json``). See the module docstring for the steps."""
+    from qdgset.dataset.folder import Dataset
+    from qdgset.dataset.graspfile import remove_stale_temp_files
+    from qdgset.pipeline.executors import make_executor
+    from qdgset.pipeline.progress import RunProgress
+
+    root = Path(out)
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"{root}: exists and is not a folder")
+    t_start = time.time()
+    started = _now()
+    stats = _Stats()
+    with dataset_lock(root):
+        with Dataset.create(root) as ds:
+            cat = ds.catalog
+            _check_settings(cat, cfg, root)
+            for sub in ("grasps", "meshes"):
+                if (root / sub).is_dir():
+                    remove_stale_temp_files(root / sub, older_than_s=600.0)
+            reclaimed = cat.requeue(statuses=("running",))
+            retried = cat.requeue(statuses=("failed",)) if retry_failed else 0
+            ex = executor if executor is not None else make_executor(workers, scheduler)
+            with RunProgress(progress, quiet=quiet) as prog:
+                if reclaimed:
+                    prog.log(f"reclaimed {reclaimed} object(s) left running by an earlier run")
+                if retried:
+                    prog.log(f"retrying {retried} failed object(s)")
+                try:
+                    entries = _register(cfg, ds, ex, prog, stats)
+                    _work(ds, ex, prog, stats)
+                finally:
+                    # tasks still in flight after an interruption: back to pending (a kill skips this;
+                    # the next run reclaims them instead)
+                    cat.requeue(statuses=("running",))
+                    desc = ex.describe()
+                    if executor is None:
+                        ex.close()
+            summary = _summary(cfg, ds, stats, desc, started, t_start, reclaimed, entries)
+            _write_json(root / SUMMARY_NAME, summary)
+    want_report = cfg.report if report is None else report
+    if want_report:
+        summary["report"] = _maybe_report(root, quiet)
+        _write_json(root / SUMMARY_NAME, summary)
+    return summary
+
+
+# --------------------------------------------------------------------------------------------
+# steps
+
+
+def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
+    want = cfg.result_settings()
+    have = cat.get_meta(META_SETTINGS)
+    if have is None:
+        cat.set_meta(META_SETTINGS, want)
+        return
+    have_d = json.loads(have)
+    diff = [k for k in sorted(set(want) | set(have_d)) if want.get(k) != have_d.get(k)]
+    if diff:
+        detail = ", ".join(f"{k}: {have_d.get(k)!r} there, {want.get(k)!r} now" for k in diff[:5])
+        raise ConfigError(
+            f"{root} was generated with other settings ({detail}); resume it with the same config and seed, "
+            "or generate into a new --out"
+        )
+
+
+def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats) -> int:
+    from qdgset.pipeline.objects import catalog_rows, entry_task, enumerate_objects, prepare_entry
+
+    cat = ds.catalog
+    entries = enumerate_objects(cfg)
+    todo = []
+    for e in entries:
+        if e.name not in cat:
+            todo.append(e)
+        else:
+            rec = cat.get(e.name)
+            if rec.status == "pending" and rec.mesh_sha256 == "":  # a failed preparation being retried
+                todo.append(e)
+    if not todo:
+        return len(entries)
+    prog.update(done=0, total=len(todo), stage="prepare meshes")
+    inflight: dict[Any, tuple[str, dict, int]] = {}
+    queue = list(todo)
+    done = 0
+    while queue or inflight:
+        while queue and len(inflight) < ex.capacity:
+            e = queue.pop(0)
+            task = entry_task(e, cfg, ds.root)
+            fut = ex.submit(prepare_entry, task, key=f"qdgset-prepare-{e.name}-{secrets.token_hex(3)}")
+            inflight[fut] = (e.name, task, 1)
+        finished = [f for f in inflight if f.done()]
+        if not finished:
+            time.sleep(POLL_S)
+            continue
+        lost = []
+        for fut in finished:
+            name, task, attempt = inflight.pop(fut)
+            try:
+                res = fut.result()
+            except BaseException as exc:  # noqa: BLE001
+                if ex.is_lost(exc) and attempt < ex.max_attempts:
+                    lost.append((fut, name, task, attempt + 1))
+                    continue
+                res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}"}
+            done += 1
+            if res.get("ok"):
+                rows = catalog_rows(res["objects"], cfg)
+                core = rows[0]
+                if core["name"] in cat:  # a failed preparation, now fixed: fill its row in
+                    cols = {k: v for k, v in core.items() if k not in ("name", "extra")}
+                    cols["extra_json"] = json.dumps(core["extra"], sort_keys=True, default=str)
+                    cat.update(core["name"], **cols, error=None)
+                    cat.add_objects([r for r in rows[1:] if r["name"] not in cat])
+                else:
+                    cat.add_objects(rows)
+            else:
+                _record_unusable(cat, cfg, name, task, res.get("error", "unknown error"))
+                stats.failed.append({"name": name, "stage": "prepare", "error": res.get("error")})
+                prog.log(f"failed: {name}: {res.get('error')}")
+            prog.update(done=done, total=len(todo), failed=len(stats.failed), running=len(inflight))
+        if lost:
+            ex.recover([f for f, *_ in lost])
+            for _f, name, task, attempt in lost:
+                stats.resubmitted += 1
+                fut = ex.submit(prepare_entry, task, key=f"qdgset-prepare-{name}-{secrets.token_hex(3)}")
+                inflight[fut] = (name, task, attempt)
+            # tasks still in flight on a broken local pool come back as lost too; handled next round
+    return len(entries)
+
+
+def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error: str) -> None:
+    """A source object whose mesh cannot be prepared: a failed row with no mesh, and the error."""
+    from qdgset.pipeline.objects import catalog_rows
+
+    entry = task["entry"]
+    if name not in cat:
+        row = catalog_rows(
+            [{"name": name, "mesh_file": f"meshes/{name}", "mesh_sha256": "", "source": entry.get("source"),
+              "source_path": str(entry.get("path")), "mass": entry.get("mass"),
+              "extra": {"kind": "core", "stage": "prepare", "category": entry.get("category")}}],
+            cfg,
+        )[0]
+        cat.add_objects([row])
+    cat.mark_failed(name, f"cannot prepare the mesh: {error}")
+
+
+def _work(ds: Any, ex: Any, prog: Any, stats: _Stats) -> None:
+    from qdgset.pipeline.tasks import _matches, grasp_rel, object_task, run_object, worker_id
+    from qdgset.sim.protocol import get_protocol
+
+    cat = ds.catalog
+    me = f"driver:{worker_id()}"
+    inflight: dict[Any, tuple[str, dict, int]] = {}
+
+    def show() -> None:
+        counts = cat.count_by_status()
+        total = sum(counts.values())
+        rows = [r for r in cat.summary() if r["status"] == "done"]
+        g = (sum(r["grasps"] for r in rows), sum(r["robust"] for r in rows))
+        prog.update(done=counts["done"] + counts["failed"], total=total, grasps=int(g[0]), robust=int(g[1]),
+                    failed=counts["failed"], running=len(inflight), stage="generate")
+
+    def submit(name: str, spec: dict, attempt: int) -> None:
+        fut = ex.submit(run_object, spec, key=f"qdgset-object-{name}-{attempt}-{secrets.token_hex(3)}")
+        inflight[fut] = (name, spec, attempt)
+
+    show()
+    while True:
+        while len(inflight) < ex.capacity:
+            rec = cat.claim(me, wait_for_core=True)
+            if rec is None:
+                break
+            core = cat.get(rec.core_object) if rec.core_object is not None else None
+            try:
+                spec = object_task(rec, ds.root, core)
+            except Exception as exc:  # noqa: BLE001 - a row the task cannot be built from
+                cat.mark_failed(rec.name, f"{type(exc).__name__}: {exc}", worker=me)
+                stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
+                continue
+            final = ds.root / grasp_rel(rec.name)
+            if final.is_file() and _matches(final, spec, get_protocol(spec["protocol"]).id):
+                # published by an earlier run that died before recording it
+                _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": me}, stats, prog)
+                show()
+                continue
+            submit(rec.name, spec, 1)
+        if not inflight:
+            if _fail_orphans(cat, stats, prog):
+                show()
+                continue
+            break
+        finished = [f for f in inflight if f.done()]
+        if not finished:
+            time.sleep(POLL_S)
+            continue
+        lost = []
+        for fut in finished:
+            name, spec, attempt = inflight.pop(fut)
+            try:
+                res = fut.result()
+            except BaseException as exc:  # noqa: BLE001
+                if ex.is_lost(exc):
+                    lost.append((fut, name, spec, attempt, exc))
+                    continue
+                res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
+            _done(cat, name, res, stats, prog)
+        if lost:
+            ex.recover([f for f, *_ in lost])
+            for _f, name, spec, attempt, exc in lost:
+                if attempt < ex.max_attempts:
+                    stats.resubmitted += 1
+                    prog.log(f"{name}: its worker was lost ({type(exc).__name__}); resubmitting (attempt {attempt + 1})")
+                    submit(name, spec, attempt + 1)
+                else:
+                    _done(cat, name, {"ok": False, "name": name, "worker": None,
+                                      "error": f"worker lost {attempt} times while working on it ({type(exc).__name__}: {exc})"}, stats, prog)
+        show()
+
+
+def _done(cat: Any, name: str, res: dict, stats: _Stats, prog: Any) -> None:
+    from qdgset.dataset.errors import DatasetError
+
+    rec = cat.get(name)
+    if rec.status == "done":  # a duplicate completion: the object is recorded once
+        stats.duplicates += 1
+        return
+    stats.busy_s += float(res.get("task_s") or 0.0)
+    if res.get("ok"):
+        try:
+            rec = cat.mark_done(name, res["grasp_file"])
+        except (DatasetError, OSError, ValueError) as exc:
+            res = {"ok": False, "error": f"grasp file not usable: {exc}", "worker": res.get("worker")}
+        else:
+            extra = rec.extra
+            if res.get("transfer") is not None:
+                extra["transfer"] = res["transfer"]
+            elif res.get("reused"):
+                tr = _transfer_from_file(cat, rec)
+                if tr is not None:
+                    extra["transfer"] = tr
+            cat.update(name, extra_json=json.dumps(extra, sort_keys=True, default=str), worker=res.get("worker"))
+            if res.get("reused"):
+                stats.reused += 1
+            stats.completed.append({"name": name, "task_s": res.get("task_s"), "grasps": rec.grasps,
+                                    "successes": rec.successes, "robust": rec.robust, "evaluations": rec.evaluations,
+                                    "augmented": rec.core_object is not None, "reused": bool(res.get("reused"))})
+            return
+    err = res.get("error") or "unknown error"
+    cat.mark_failed(name, err, worker=res.get("worker"))
+    stats.failed.append({"name": name, "stage": "search" if rec.core_object is None else "transfer", "error": err})
+    prog.log(f"failed: {name}: {err}")
+
+
+def _transfer_from_file(cat: Any, rec: Any) -> dict | None:
+    from qdgset.dataset.graspfile import read_run_attrs
+
+    try:
+        t = read_run_attrs(cat.absolute(rec.grasp_file)).get("transfer")
+        return json.loads(t) if isinstance(t, str) else None
+    except Exception:
+        return None
+
+
+def _fail_orphans(cat: Any, stats: _Stats, prog: Any) -> int:
+    """Mark failed the pending augmentations whose core object failed; return how many."""
+    n = 0
+    for rec in cat.objects(status="pending", kind="augmented"):
+        if rec.core_object not in cat:
+            continue
+        core = cat.get(rec.core_object)
+        if core.status == "failed":
+            err = f"core object {core.name} failed: {core.error}"
+            cat.mark_failed(rec.name, err)
+            stats.failed.append({"name": rec.name, "stage": "core", "error": err})
+            n += 1
+    if n:
+        prog.log(f"{n} augmentation(s) not run: their core object failed")
+    return n
+
+
+# --------------------------------------------------------------------------------------------
+# summary and report
+
+
+def _summary(cfg: GenerateConfig, ds: Any, stats: _Stats, executor: dict, started: str, t_start: float,
+             reclaimed: int, entries: int) -> dict:
+    cat = ds.catalog
+    wall = time.time() - t_start
+    done = cat.objects(status="done")
+    core_done = [r for r in done if r.core_object is None]
+    aug_done = [r for r in done if r.core_object is not None]
+    ran = [c for c in stats.completed if not c["reused"]]
+    busy = sum(float(c.get("task_s") or 0.0) for c in ran)
+    robust_run = sum(int(c.get("robust") or 0) for c in ran)
+    transfers = [r.extra.get("transfer") for r in aug_done if r.extra.get("transfer")]
+    workers = executor.get("workers") or 1
+
+    def tot(rows: list, col: str) -> int:
+        return int(sum(getattr(r, col) or 0 for r in rows))
+
+    return {
+        "format": "qdgset-run-summary/1",
+        "started_at": started,
+        "finished_at": _now(),
+        "wall_s": round(wall, 3),
+        "config": cfg.path or ("built-in default job" if cfg.is_default else None),
+        "settings": cfg.result_settings(),
+        "settings_hash": cfg.settings_hash(),
+        "executor": executor,
+        "source_objects": entries,
+        "catalog": cat.count_by_status(),
+        "this_run": {
+            "objects_finished": len(stats.completed),
+            "objects_searched": len(ran),
+            "objects_reused": stats.reused,
+            "objects_failed": len(stats.failed),
+            "reclaimed_running": reclaimed,
+            "resubmitted_lost_tasks": stats.resubmitted,
+            "duplicate_completions_ignored": stats.duplicates,
+            "worker_busy_s": round(busy, 3),
+            "objects_per_hour": round(len(ran) / wall * 3600.0, 2) if wall > 0 and ran else 0.0,
+            "robust_grasps": robust_run,
+            "robust_per_core_hour": round(robust_run / (wall * workers) * 3600.0, 1) if wall > 0 else 0.0,
+            "robust_per_busy_hour": round(robust_run / busy * 3600.0, 1) if busy > 0 else 0.0,
+        },
+        "dataset": {
+            "core_done": len(core_done),
+            "augmented_done": len(aug_done),
+            "grasps": tot(done, "grasps"),
+            "successes": tot(done, "successes"),
+            "robust": tot(done, "robust"),
+            "evaluations": tot(done, "evaluations"),
+            "robust_core": tot(core_done, "robust"),
+            "robust_augmented": tot(aug_done, "robust"),
+            "evaluations_core": tot(core_done, "evaluations"),
+            "evaluations_augmented": tot(aug_done, "evaluations"),
+        },
+        "transfer": {
+            "augmented": len(transfers),
+            "threshold": cfg.transfer_threshold,
+            "successful": sum(1 for t in transfers if t.get("success")),
+            "mean_rate": round(sum(t.get("rate", 0.0) for t in transfers) / len(transfers), 4) if transfers else None,
+        },
+        "failures": [{"name": r.name, "error": r.error} for r in cat.objects(status="failed")][:50],
+    }
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _maybe_report(root: Path, quiet: bool) -> dict:
+    """``qdgset.report.build_report(dataset_dir, out_dir)`` where the report layer offers it."""
+    import importlib
+    import importlib.util
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, flush=True)
+
+    if importlib.util.find_spec("qdgset.report") is None:
+        say("report skipped: qdgset.report is not installed")
+        return {"built": False, "reason": "qdgset.report not installed"}
+    try:
+        mod = importlib.import_module("qdgset.report")
+    except Exception as exc:  # noqa: BLE001 - a broken report layer must not fail the run
+        say(f"report skipped: qdgset.report cannot be imported ({type(exc).__name__}: {exc})")
+        return {"built": False, "reason": f"import failed: {exc}"}
+    build = getattr(mod, "build_report", None)
+    if build is None:
+        say("report skipped: qdgset.report has no build_report(dataset_dir, out_dir) yet")
+        return {"built": False, "reason": "qdgset.report has no build_report"}
+    out_dir = root / "report"
+    try:
+        result = build(root, out_dir)
+    except Exception as exc:  # noqa: BLE001
+        say(f"report failed: {type(exc).__name__}: {exc}")
+        return {"built": False, "reason": f"build_report failed: {exc}"}
+    say(f"report: {out_dir}")
+    return {"built": True, "dir": str(out_dir), "result": str(result) if result is not None else None}

@@ -1,0 +1,89 @@
+"""The pipeline's use of the search layer: method names, one search, its result as a grasp set.
+
+Methods are those of :mod:`qdgset.search.methods` (``contact-me-scs``, ``contact-me-rand``,
+``SPACE-random``, the baseline samplers, ``default`` = the search layer's chosen default). A config
+names one; the pipeline stores the resolved name so a dataset never depends on what ``default``
+means in a later version.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+
+
+def check_method(name: str) -> str:
+    """The resolved method name (``default`` → the search layer's default); ConfigError if unknown."""
+    try:
+        from qdgset.search.methods import get_method
+    except ImportError as exc:  # pragma: no cover - the search layer ships with the package
+        raise ConfigError(f"the search layer is not available ({exc})") from exc
+    return get_method(name).name
+
+
+def search_result_grasps(result: Any, *, keep: str = "archive+negatives") -> dict[str, Any]:
+    """Rows of a :class:`qdgset.search.loop.SearchResult` for a grasp file.
+
+    Returns ``transforms`` (N,4,4), ``labels`` {key: (N,)}, ``genomes`` (N,G) or None, and the
+    cost counters. ``keep``: ``archive`` (the success archive: one elite per successful voxel),
+    ``archive+negatives`` (plus every simulated non-success, ACRONYM-style labelled negatives) or
+    ``all`` (every simulated sample).
+    """
+    rows = result.output_rows(keep)
+    s = result.samples
+    labels = {k: np.asarray(v)[rows] for k, v in s["labels"].items()}
+    genomes = s["genomes"][rows] if s["genomes"].shape[1] else None
+    return {
+        "transforms": np.asarray(s["poses"])[rows],
+        "labels": labels,
+        "genomes": genomes,
+        "evaluations_total": int(result.counters.evaluations_total),
+        "evaluations_valid_first": int(result.counters.evaluations_valid_first),
+        "counters": result.counters.as_dict(),
+        "stats": result.archive.stats().as_dict(),
+        "elapsed_s": float(result.elapsed_s),
+        "method": result.method,
+        "protocol": result.protocol_id,
+        "protocol_json": result.protocol_json,
+    }
+
+
+def run_object_search(
+    evaluator: Any,
+    method: str,
+    *,
+    budget: int,
+    seed: int,
+    batch_size: int = 500,
+    robust_k: int | None = None,
+    initial_poses: np.ndarray | None = None,
+    stop_after_initial: bool = False,
+    continue_budget: int = 0,
+) -> Any:
+    """Run one search (a bootstrapped one with ``initial_poses``) and return the SearchResult.
+
+    With ``initial_poses`` and ``stop_after_initial``, the search evaluates exactly those poses as
+    its initial population and stops (QDGset's bootstrapping). With ``initial_poses`` and
+    ``continue_budget`` > 0 it goes on searching for that many more simulated trials.
+    """
+    from qdgset.search.methods import build_search
+
+    if initial_poses is None:
+        return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k).run()
+    search = build_search(
+        method,
+        evaluator,
+        budget=max(1, int(budget)),
+        seed=seed,
+        batch_size=batch_size,
+        robust_k=robust_k,
+        initial_poses=initial_poses,
+        stop_after_initial=continue_budget <= 0,
+    )
+    if continue_budget > 0:
+        search.step()  # generation 0: the transferred poses, whatever they cost
+        search.settings.budget = search.spent + int(continue_budget)
+    return search.run()
