@@ -25,3 +25,18 @@ def test_screen_agrees_with_exact_query_on_a_concave_object():
     assert not np.any(free & exact), "screen called a pose free that MuJoCo finds penetrating"
     assert pen.sum() > 50 and free.sum() > 10  # it does decide many poses
     np.testing.assert_array_equal(ev.collides(poses), exact)
+
+
+def test_unreachable_poses_really_close_on_air():
+    """Poses skipped as 'outside the swept volume' are not touched when simulated anyway."""
+    mesh = trimesh.creation.box(extents=[0.05, 0.06, 0.07])
+    ev = Evaluator(prepare_object(mesh, mass=0.1))
+    rng = np.random.default_rng(9)
+    poses = demo_poses(mesh, 400, rng)
+    poses[:, :3, 3] += rng.normal(0, 0.03, (400, 3))
+    q = object_qpos(poses)
+    pen, reach = ev._query(q, poses)
+    skipped = np.flatnonzero(~pen & ~reach)
+    assert len(skipped) > 20
+    touched, *_ = ev._run_stages(ev._states_for(q[skipped]))
+    assert not touched.any()

@@ -55,7 +55,18 @@ def test_closing_on_air_fails(cube_eval):
     r = cube_eval.evaluate(T[None], seed=0)
     assert r.valid[0] and not r.touched[0] and not r.success[0]
     assert r.fitness[0] == 0 and np.isnan(r.quality[0])
-    assert r.steps[0] == cube_eval.protocol.close_steps  # early exit after closing
+    assert r.steps[0] == 0  # the object is outside the fingers' swept volume: no simulation needed
+
+
+def test_object_beside_the_fingers_is_not_simulated(cube_eval):
+    # The cube is 6 cm off to the side (along y, across the finger width): closing cannot touch it.
+    T = panda.grasp_pose([0, 0.06, 0], DOWN, X)
+    r = cube_eval.evaluate(T[None], seed=0)
+    assert r.valid[0] and not r.touched[0] and r.steps[0] == 0
+    # Just touching the swept volume is simulated and judged by the physics.
+    T2 = panda.grasp_pose([0, 0.03, 0], DOWN, X)
+    r2 = cube_eval.evaluate(T2[None], seed=0, dr_trials=0)
+    assert r2.valid[0] and r2.steps[0] > 0
 
 
 def test_pose_through_object_is_invalid_and_not_simulated(cube_eval):

@@ -4,7 +4,8 @@ MuJoCo's exact query (``mj_collision`` per pose) costs tens of microseconds on a
 Most poses a search proposes are either far from the object or deep inside it; both can be decided
 for a whole batch with numpy, and only the rest goes to MuJoCo:
 
-- **certainly free**: the hand's bounding sphere misses the object's bounding sphere;
+- **certainly free**: the bounding sphere of the hand and of the volume its fingers sweep while
+  closing misses the object's bounding sphere (so the pose is valid and closes on air);
 - **certainly penetrating**: a probe point lying at least ``probe_depth`` inside one of the hand's
   convex hulls also lies, according to a depth grid of the object's convex parts, at least
   ``probe_depth`` inside one part. Those two convex shapes then share a ball of that radius, so their
@@ -91,7 +92,8 @@ class PenetrationScreen:
             _inner_points(open_left, 0.006, probe_depth),
             _inner_points(open_right, 0.006, probe_depth),
         ])
-        hand_all = np.concatenate([g.hand, open_left, open_right])
+        closed = np.array([0.0, 0.0, panda.FINGER_JOINT_Z])
+        hand_all = np.concatenate([g.hand, open_left, open_right, g.finger_left + closed, g.finger_right + closed])
         hc = 0.5 * (hand_all.min(0) + hand_all.max(0))
         oc = 0.5 * (lo + hi)
         return cls(

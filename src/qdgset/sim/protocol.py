@@ -26,7 +26,8 @@ class Protocol:
        then ``-shake_distance`` and back (cosine profile, zero velocity at the ends);
     4. shake 2, ``shake_time``: the same with a rotation of ``±shake_angle`` about the hand's x axis
        through the point ``(0, 0, rotation_pivot_z)`` of the gripper frame;
-    after each shake the object is held when both fingers still touch it.
+    the object is held through a shake when both fingers touch it at each of ``shake_checks``
+    evenly spaced checks (the last at the end); a trial stops at the first check it fails.
     """
 
     name: str = "qdg-shake"
@@ -38,6 +39,8 @@ class Protocol:
     shake_distance: float = 0.2
     shake_angle: float = 0.7853981633974483
     rotation_pivot_z: float = 0.0
+    # Contacts are checked this many times per shake; a grasp that has lost a finger is out then.
+    shake_checks: int = 4
     grasp_force: float = 70.0
     close_speed: float = 0.4  # opening-width rate while closing (m/s; 0.2 m/s per finger)
     # Reflected inertia of the finger drive (motor rotor through the gearbox), kg per finger joint.

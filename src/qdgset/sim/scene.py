@@ -40,6 +40,9 @@ class Scene:
     act_width: int
     object_friction: float
     object_mass: float
+    query_model: mujoco.MjModel  # the same scene plus the finger-sweep geoms, for collision queries only
+    query_object_geoms: np.ndarray
+    query_sweep_geoms: np.ndarray
 
 
 def _fmt(a: np.ndarray) -> str:
@@ -51,8 +54,21 @@ def _inertia_attr(inertia: np.ndarray) -> str:
     return _fmt([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
 
 
-def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
-    """The MJCF text of the scene (object parts and hand hulls inline, no files needed)."""
+def sweep_hulls() -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (gripper frame) of the volumes each finger sweeps while closing from open to shut."""
+    g = panda.hand_geometry()
+    z = np.array([0.0, 0.0, panda.FINGER_JOINT_Z])
+    left = np.concatenate([g.finger_left + z, g.finger_left + z + [panda.MAX_FINGER, 0, 0]])
+    right = np.concatenate([g.finger_right + z, g.finger_right + z - [panda.MAX_FINGER, 0, 0]])
+    return left, right
+
+
+def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -> str:
+    """The MJCF text of the scene (object parts and hand hulls inline, no files needed).
+
+    ``sweep`` adds, for the collision query only, two contact-only geoms covering the volumes the
+    fingers sweep while closing: a pose whose object meets neither cannot be touched by a finger.
+    """
     g = panda.hand_geometry()
     p = protocol
     hand_ext = g.hand.max(0) - g.hand.min(0)
@@ -71,6 +87,15 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
         f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
         f'<mesh name="finger_right" vertex="{_fmt(g.finger_right)}"/>',
     ]
+    sweep_geoms = ""
+    if sweep:
+        sl, sr = sweep_hulls()
+        assets.append(f'<mesh name="sweep_left" vertex="{_fmt(sl)}"/>')
+        assets.append(f'<mesh name="sweep_right" vertex="{_fmt(sr)}"/>')
+        sweep_geoms = (
+            f'<geom name="sweep_left" type="mesh" mesh="sweep_left" contype="1" conaffinity="0" mass="0" margin="{p.contact_dist}" gap="0"/>'
+            f'<geom name="sweep_right" type="mesh" mesh="sweep_right" contype="1" conaffinity="0" mass="0" margin="{p.contact_dist}" gap="0"/>'
+        )
     obj_geoms = []
     for k, part in enumerate(obj.parts):
         assets.append(f'<mesh name="part{k}" vertex="{_fmt(part)}"/>')
@@ -109,6 +134,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
         <joint name="shake_rx" type="hinge" axis="1 0 0" pos="0 0 {p.rotation_pivot_z}" armature="0.001" damping="{kv_rx:.9g}"/>
         <inertial pos="0 0 {z_hand_com:.6g}" mass="{panda.HAND_MASS}" diaginertia="{_fmt(hand_i)}"/>
         <geom name="hand" type="mesh" mesh="hand" class="hand"/>
+        {sweep_geoms}
         <body name="finger_left" pos="0 0 {panda.FINGER_JOINT_Z}">
           <joint name="finger_left" type="slide" axis="1 0 0" range="0 {panda.MAX_FINGER}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
           <inertial pos="{_fmt(pad_com)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
@@ -151,6 +177,8 @@ def scene_xml(obj: PreparedObject, protocol: Protocol) -> str:
 def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
     """Compile the scene for ``obj`` under ``protocol``."""
     model = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol))
+    query = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol, sweep=True))
+    assert query.nq == model.nq
     body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
     jnt = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "object")
     adr = int(model.jnt_qposadr[jnt])
@@ -174,4 +202,9 @@ def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
         act_width=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "width"),
         object_friction=obj.friction,
         object_mass=obj.mass,
+        query_model=query,
+        query_object_geoms=np.flatnonzero(query.geom_bodyid == body),
+        query_sweep_geoms=np.array(
+            [mujoco.mj_name2id(query, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("sweep_left", "sweep_right")]
+        ),
     )

@@ -148,7 +148,10 @@ class Evaluator:
         self.chunk = int(chunk)
         self.robust_k = int(robust_k)
         m = self.scene.model
-        self._query = mujoco.MjData(m)
+        self._query_data = mujoco.MjData(self.scene.query_model)
+        self._q_is_sweep = np.zeros(self.scene.query_model.ngeom, dtype=bool)
+        self._q_is_sweep[self.scene.query_sweep_geoms] = True
+        self._data = mujoco.MjData(m)
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
         self._nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
@@ -164,7 +167,7 @@ class Evaluator:
 
     # ------------------------------------------------------------------ setup
     def _initial_template(self) -> np.ndarray:
-        m, d = self.scene.model, self._query
+        m, d = self.scene.model, self._data
         mujoco.mj_resetData(m, d)
         for name in ("finger_left", "finger_right"):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -206,32 +209,47 @@ class Evaluator:
         states[:, 1 + sl.start : 1 + sl.stop] = qpos_obj
         return states
 
-    def _penetrates(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
-        """True where the open hand penetrates the object deeper than the tolerance.
+    def _query(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(penetrating, reachable) for each object configuration, with the hand open.
 
-        With ``poses`` (the same configurations as T_object_gripper), a vectorised conservative
-        pre-screen (:mod:`qdgset.sim.collision`) settles the clear cases; MuJoCo answers the rest.
+        penetrating: the open hand cuts into the object deeper than the protocol's tolerance.
+        reachable: the object meets the volume a finger sweeps while closing; where it does not,
+        closing cannot touch it (exact, no simulation needed). With ``poses`` (the same
+        configurations as T_object_gripper), a vectorised conservative pre-screen
+        (:mod:`qdgset.sim.collision`) settles the clear cases; MuJoCo answers the rest.
         """
-        m, d = self.scene.model, self._query
-        sl = self.scene.object_qpos
+        s = self.scene
+        m, d = s.query_model, self._query_data
+        sl = s.object_qpos
         tol = -self.protocol.penetration_tol
-        out = np.zeros(len(qpos_obj), dtype=bool)
-        todo = np.arange(len(qpos_obj))
-        if poses is not None and len(poses):
-            free, pen = self.screen.screen(poses)
-            out[pen] = True
-            todo = np.flatnonzero(~(free | pen))
+        reach_dist = self.protocol.contact_dist
+        n = len(qpos_obj)
+        pen = np.zeros(n, dtype=bool)
+        reach = np.zeros(n, dtype=bool)
+        todo = np.arange(n)
+        if poses is not None and n:
+            free, certain = self.screen.screen(poses)
+            pen[certain] = True
+            todo = np.flatnonzero(~(free | certain))
         base = self._template[1 : 1 + m.nq]
+        is_sweep = self._q_is_sweep
         for i in todo:
-            q = qpos_obj[i]
             d.qpos[:] = base
-            d.qpos[sl] = q
+            d.qpos[sl] = qpos_obj[i]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            n = d.ncon
-            if n:
-                out[i] = bool(np.any(d.contact.dist[:n] < tol))
-        return out
+            k = d.ncon
+            if k:
+                g = d.contact.geom[:k]
+                dist = d.contact.dist[:k]
+                sweep = is_sweep[g[:, 0]] | is_sweep[g[:, 1]]
+                pen[i] = bool(np.any((dist < tol) & ~sweep))
+                reach[i] = bool(np.any((dist <= reach_dist) & sweep))
+        return pen, reach
+
+    def _penetrates(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
+        """True where the open hand penetrates the object deeper than the tolerance."""
+        return self._query(qpos_obj, poses)[0]
 
     def collides(self, poses: np.ndarray) -> np.ndarray:
         """Collision query only: True where the open hand at ``T_object_gripper`` penetrates the object."""
@@ -240,7 +258,7 @@ class Evaluator:
 
     def _contacts(self, states: np.ndarray, models: list[mujoco.MjModel] | None = None) -> np.ndarray:
         """(n,2) bools: left and right finger touch the object, for each full-physics state."""
-        m, d = self.scene.model, self._query
+        m, d = self.scene.model, self._data
         out = np.zeros((len(states), 2), dtype=bool)
         dist_max = self.protocol.contact_dist
         for i, st in enumerate(states):
@@ -307,18 +325,21 @@ class Evaluator:
         success[:] = c.all(axis=1)
         alive = np.flatnonzero(success)
         for stage in ("shake_z", "shake_rx"):
-            if len(alive) == 0:
-                break
-            t0 = time.perf_counter()
-            st_alive = self._rollout(st[alive], self._controls[stage], sub(alive))
-            steps[alive] += p.shake_steps
-            t1 = time.perf_counter()
-            held = self._contacts(st_alive, sub(alive)).all(axis=1)
-            timings[stage] += t1 - t0
-            timings["contacts"] += time.perf_counter() - t1
-            fitness[alive[held]] += 1
-            st[alive] = st_alive
-            alive = alive[held]
+            control = self._controls[stage]
+            bounds = np.linspace(0, len(control), max(1, p.shake_checks) + 1).round().astype(int)
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                if len(alive) == 0 or b <= a:
+                    continue
+                t0 = time.perf_counter()
+                st_alive = self._rollout(st[alive], control[a:b], sub(alive))
+                steps[alive] += b - a
+                t1 = time.perf_counter()
+                held = self._contacts(st_alive, sub(alive)).all(axis=1)
+                timings[stage] += t1 - t0
+                timings["contacts"] += time.perf_counter() - t1
+                st[alive] = st_alive
+                alive = alive[held]
+            fitness[alive] += 1
         return touched, success, fitness, steps, timings
 
     # ------------------------------------------------------------------ public
@@ -337,14 +358,14 @@ class Evaluator:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         q = object_qpos(poses)
-        invalid = self._penetrates(q, poses)
+        invalid, reachable = self._query(q, poses)
         timings["collision"] = time.perf_counter() - t0
         valid = ~invalid
         touched = np.zeros(n, bool)
         success = np.zeros(n, bool)
         fitness = np.zeros(n, np.int8)
         steps = np.zeros(n, np.int64)
-        vidx = np.flatnonzero(valid)
+        vidx = np.flatnonzero(valid & reachable)  # valid but unreachable: closes on air, no simulation
         tch, suc, fit, stp, tim = self._run_stages(self._states_for(q[vidx]))
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
         for k, v in tim.items():
@@ -402,10 +423,10 @@ class Evaluator:
                 qpos[i, j, :3] = pos2
                 qpos[i, j, 3:] = quat
         flat = qpos.reshape(n * ndr, 7)
-        pen = self._penetrates(flat)
+        pen, reach = self._query(flat)
         holds = np.zeros(n * ndr, bool)
         steps = np.zeros(n * ndr, np.int64)
-        ok = np.flatnonzero(~pen)
+        ok = np.flatnonzero(~pen & reach)
         if len(ok):
             models = [self._randomised_model(pert.friction[i // ndr, i % ndr], pert.mass[i // ndr, i % ndr]) for i in ok]
             _, _, fit, stp, _ = self._run_stages(self._states_for(flat[ok]), models)
