@@ -1,0 +1,134 @@
+"""Baseline grasp samplers from "A Billion Ways to Grasp" (Eppner et al., ISRR 2019), vectorised.
+
+Each sampler is ``sampler(n, rng) -> (poses (n,4,4), ok (n,) bool)`` over one object; they feed
+the same evaluator and archive as the QD search (their samples carry no genome). Geometric
+rejections (no antipodal partner, a ray that misses) cost no simulated trial; the antipodal
+sampler oversamples so that it usually returns ``n`` accepted poses.
+
+- ``uniform``: wrist uniform in the archive cube, rotation uniform on SO(3).
+- ``surface-normal``: a fresh uniform surface point, approach along ``-n``, uniform roll, the
+  point at gripper depth ``PALM_Z + d`` with ``d ~ U[0, 0.046]`` (as the contact space with
+  ``nu = 0``).
+- ``antipodal``: a fresh surface point, the inward ray along ``-n`` to the opposite surface;
+  accepted when the normals are within 15° of antiparallel and the width ≤ 0.08 m; uniform rotation
+  about the contact axis, midpoint at a uniform gripper depth in ``ANTIPODAL_DEPTH``.
+- ``polar``: a direction ``u`` uniform on the sphere; the approach runs along ``-u`` on the ray
+  through the centre of mass; the first surface point hit from outside sits at depth
+  ``PALM_Z + d``, ``d ~ U[0, 0.046]``; uniform roll.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import trimesh
+
+from qdgset.grippers import panda
+from qdgset.objects.prepare import PreparedObject
+from qdgset.search import geometry as geo
+from qdgset.search.geometry import ANTIPODAL_MAX_ANGLE, ANTIPODAL_MAX_WIDTH, STANDOFF_MAX
+from qdgset.search.spaces import ANTIPODAL_DEPTH
+
+Sampler = Callable[[int, np.random.Generator], tuple[np.ndarray, np.ndarray]]
+
+
+def _surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    pts, face = trimesh.sample.sample_surface(mesh, int(n), seed=int(rng.integers(2**63)))
+    return np.asarray(pts, float), geo.normalize(np.asarray(mesh.face_normals, float)[face])
+
+
+def uniform_sampler(obj: PreparedObject, center: np.ndarray, side: float) -> Sampler:
+    """Uniform SE(3) over the cube ``center ± side/2`` (the archive's cube)."""
+    center = np.asarray(center, float)
+
+    def sample(n: int, rng: np.random.Generator):
+        t = center + (rng.random((n, 3)) - 0.5) * side
+        R = geo.uniform_rotations(n, rng)
+        return geo.poses_from(R, t), np.ones(n, bool)
+
+    return sample
+
+
+def surface_normal_sampler(obj: PreparedObject) -> Sampler:
+    def sample(n: int, rng: np.random.Generator):
+        p, nrm = _surface(obj.mesh, n, rng)
+        R = geo.roll_about_z(geo.frame_from_z(-nrm), rng.uniform(0, 2 * np.pi, n))
+        d = rng.uniform(0.0, STANDOFF_MAX, n)
+        return geo.poses_from(R, geo.wrist_for(p, R, panda.PALM_Z + d)), np.ones(n, bool)
+
+    return sample
+
+
+def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8) -> Sampler:
+    cos_max = np.cos(ANTIPODAL_MAX_ANGLE)
+    fn = np.asarray(obj.mesh.face_normals, float)
+
+    def sample(n: int, rng: np.random.Generator):
+        got_p1, got_p2 = [], []
+        have = 0
+        m = max(16, 2 * n)
+        for _ in range(max_rounds):
+            p1, n1 = _surface(obj.mesh, m, rng)
+            hit, p2, face = geo.first_hits(obj.mesh, p1 - 1e-5 * n1, -n1)
+            ok = hit.copy()
+            ok[hit] = -np.einsum("ij,ij->i", fn[face[hit]], n1[hit]) >= cos_max
+            w = np.linalg.norm(np.nan_to_num(p2) - p1, axis=1)
+            ok &= (w <= ANTIPODAL_MAX_WIDTH) & (w > 1e-4)
+            got_p1.append(p1[ok])
+            got_p2.append(p2[ok])
+            have += int(ok.sum())
+            if have >= n:
+                break
+            rate = max(have, 1) / (m * len(got_p1))
+            m = int(min(50 * n, max(m, 1.5 * (n - have) / rate)))
+        p1 = np.concatenate(got_p1)[:n]
+        p2 = np.concatenate(got_p2)[:n]
+        k = len(p1)
+        x = geo.normalize(p2 - p1)
+        theta = rng.uniform(0, 2 * np.pi, k)
+        depth = rng.uniform(*ANTIPODAL_DEPTH, k)
+        u0 = geo.perpendicular(x)
+        a = np.cos(theta)[:, None] * u0 + np.sin(theta)[:, None] * np.cross(x, u0)
+        R = geo.frame_from_zx(a, x)
+        poses = np.tile(np.eye(4), (n, 1, 1))
+        poses[:k] = geo.poses_from(R, geo.wrist_for(0.5 * (p1 + p2), R, depth))
+        ok = np.zeros(n, bool)
+        ok[:k] = True
+        return poses, ok
+
+    return sample
+
+
+def polar_sampler(obj: PreparedObject) -> Sampler:
+    com = np.asarray(obj.com, float)
+    reach = float(np.linalg.norm(obj.extents)) + 0.1
+
+    def sample(n: int, rng: np.random.Generator):
+        u = geo.normalize(rng.normal(size=(n, 3)))
+        roll = rng.uniform(0, 2 * np.pi, n)
+        d = rng.uniform(0.0, STANDOFF_MAX, n)
+        hit, p, _ = geo.first_hits(obj.mesh, com + reach * u, -u)
+        R = geo.roll_about_z(geo.frame_from_z(-u), roll)
+        poses = geo.poses_from(R, geo.wrist_for(np.nan_to_num(p), R, panda.PALM_Z + d))
+        poses[~hit] = np.eye(4)
+        return poses, hit
+
+    return sample
+
+
+SAMPLERS = ("uniform", "surface-normal", "antipodal", "polar")
+
+
+def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float) -> Sampler:
+    if name == "uniform":
+        return uniform_sampler(obj, center, side)
+    if name == "surface-normal":
+        return surface_normal_sampler(obj)
+    if name == "antipodal":
+        return antipodal_sampler(obj)
+    if name == "polar":
+        return polar_sampler(obj)
+    from qdgset.errors import ConfigError
+
+    raise ConfigError(f"unknown sampler {name!r}; known: {', '.join(SAMPLERS)}")

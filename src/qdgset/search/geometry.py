@@ -1,0 +1,198 @@
+"""Geometry the search needs: surface samples of an object, batched frames and rotations, ray casts.
+
+Plain functions over numpy arrays (trimesh style); everything is vectorised over a batch, nothing
+loops over triangles in Python. Frames follow DESIGN §2: a gripper rotation's columns are the
+gripper ``x`` (closing), ``y`` and ``z`` (approach) axes in the object frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from qdgset.grippers import panda
+
+#: Surface samples per object used by the genome spaces (DESIGN §4: ~10^4).
+DEFAULT_SURFACE_SAMPLES = 10_000
+#: Fixed sampling seed: the same mesh always gives the same samples.
+SURFACE_SEED = 0
+#: Antipodal acceptance (DESIGN §4): normals within this angle of antiparallel (rad) ...
+ANTIPODAL_MAX_ANGLE = np.deg2rad(15.0)
+#: ... and a width the open hand can take (m).
+ANTIPODAL_MAX_WIDTH = panda.MAX_OPENING
+#: Standoff range of the contact and approach spaces (m): the contact point lies between the palm
+#: (``d = 0``: the point is at ``z = PALM_Z`` in the gripper frame) and the fingertips
+#: (``d = FINGERTIP_Z - PALM_Z`` ≈ 0.046 m), i.e. somewhere along the fingers.
+STANDOFF_MAX = panda.FINGERTIP_Z - panda.PALM_Z
+
+
+def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
+    n = np.linalg.norm(v, axis=axis, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def perpendicular(v: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to each unit vector of ``v`` (n,3), continuous away from ±x."""
+    helper = np.zeros_like(v)
+    use_x = np.abs(v[:, 2]) > 0.9
+    helper[use_x, 0] = 1.0
+    helper[~use_x, 2] = 1.0
+    return normalize(np.cross(helper, v))
+
+
+def rot_z(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def rot_y(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 0, 2], R[:, 2, 0], R[:, 2, 2], R[:, 1, 1] = c, s, -s, c, 1.0
+    return R
+
+
+def rot_x(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 1, 1], R[:, 1, 2], R[:, 2, 1], R[:, 2, 2], R[:, 0, 0] = c, -s, s, c, 1.0
+    return R
+
+
+def frame_from_z(z: np.ndarray) -> np.ndarray:
+    """Right-handed rotations (n,3,3) whose third column is the unit vector ``z`` (n,3)."""
+    x = perpendicular(z)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2)
+
+
+def frame_from_zx(z: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Rotations with third column ``z`` and first column ``x`` (orthogonalised against ``z``)."""
+    z = normalize(z)
+    x = normalize(x - np.sum(x * z, axis=1, keepdims=True) * z)
+    return np.stack([x, np.cross(z, x), z], axis=2)
+
+
+def roll_about_z(R: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """Rotate each frame about its own ``z`` (approach) axis by ``roll``."""
+    return R @ rot_z(roll)
+
+
+def poses_from(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(n,4,4) homogeneous transforms from rotations (n,3,3) and translations (n,3)."""
+    T = np.zeros((len(R), 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def wrist_for(point: np.ndarray, R: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Wrist (hand base) position that puts ``point`` at gripper-frame ``z = depth`` on the approach axis."""
+    return point - depth[:, None] * R[:, :, 2]
+
+
+def uniform_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n,3,3) rotations uniform on SO(3) (Shoemake's method from unit quaternions)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
+    w = a * np.sin(2 * np.pi * u2)
+    x = a * np.cos(2 * np.pi * u2)
+    y = b * np.sin(2 * np.pi * u3)
+    z = b * np.cos(2 * np.pi * u3)
+    return quat_wxyz_to_matrix(np.stack([w, x, y, z], axis=1))
+
+
+def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    q = normalize(np.asarray(q, dtype=float))
+    w, x, y, z = q.T
+    R = np.empty((len(q), 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - w * z)
+    R[:, 0, 2] = 2 * (x * z + w * y)
+    R[:, 1, 0] = 2 * (x * y + w * z)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - w * x)
+    R[:, 2, 0] = 2 * (x * z - w * y)
+    R[:, 2, 1] = 2 * (y * z + w * x)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First intersection of each ray with ``mesh``: (hit (n,) bool, point (n,3), face (n,) int, -1 = miss).
+
+    Batched through trimesh's ray intersector (one call for all rays); the nearest hit along each
+    ray is kept.
+    """
+    n = len(origins)
+    hit = np.zeros(n, dtype=bool)
+    pts = np.full((n, 3), np.nan)
+    faces = np.full(n, -1, dtype=np.int64)
+    if n == 0:
+        return hit, pts, faces
+    loc, ray_idx, tri_idx = mesh.ray.intersects_location(origins, directions, multiple_hits=True)
+    if len(ray_idx) == 0:
+        return hit, pts, faces
+    dist = np.einsum("ij,ij->i", loc - origins[ray_idx], directions[ray_idx])
+    order = np.lexsort((dist, ray_idx))
+    ray_s = ray_idx[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = ray_s[1:] != ray_s[:-1]
+    sel = order[first]
+    hit[ray_idx[sel]] = True
+    pts[ray_idx[sel]] = loc[sel]
+    faces[ray_idx[sel]] = tri_idx[sel]
+    return hit, pts, faces
+
+
+@dataclass
+class SurfaceSamples:
+    """~10^4 points on an object's surface with outward normals, and a k-d tree to snap points to them.
+
+    ``partner*`` (filled by :meth:`antipodal`): for each sample, the surface point where the inward
+    ray along ``-normal`` leaves the object, its normal, the width, and whether the pair is
+    antipodal (normals within :data:`ANTIPODAL_MAX_ANGLE` of antiparallel, width ≤ 0.08 m).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    mesh: trimesh.Trimesh
+    tree: cKDTree = field(repr=False)
+    _antipodal: tuple | None = field(default=None, repr=False)
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh, count: int = DEFAULT_SURFACE_SAMPLES, seed: int = SURFACE_SEED) -> "SurfaceSamples":
+        pts, face = trimesh.sample.sample_surface(mesh, int(count), seed=seed)
+        nrm = np.asarray(mesh.face_normals)[face]
+        pts = np.asarray(pts, dtype=float)
+        return cls(points=pts, normals=normalize(np.asarray(nrm, dtype=float)), mesh=mesh, tree=cKDTree(pts))
+
+    def snap(self, query: np.ndarray) -> np.ndarray:
+        """Index of the nearest sample to each query point (n,3)."""
+        _, idx = self.tree.query(np.asarray(query, dtype=float))
+        return np.asarray(idx, dtype=np.int64)
+
+    def antipodal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(ok (n,), partner points (n,3), partner normals (n,3), widths (n,)) for all samples (cached)."""
+        if self._antipodal is None:
+            self._antipodal = antipodal_partners(self.mesh, self.points, self.normals)
+        return self._antipodal
+
+
+def antipodal_partners(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cast a ray from each point along ``-normal`` through the object; test the pair (DESIGN §4)."""
+    eps = 1e-5
+    d = -normals
+    hit, p2, face = first_hits(mesh, points + eps * d, d)
+    n2 = np.full_like(points, np.nan)
+    n2[hit] = np.asarray(mesh.face_normals)[face[hit]]
+    width = np.linalg.norm(p2 - points, axis=1)
+    cosang = -np.einsum("ij,ij->i", np.nan_to_num(n2), normals)
+    ok = hit & (cosang >= np.cos(ANTIPODAL_MAX_ANGLE)) & (width <= ANTIPODAL_MAX_WIDTH) & (width > 1e-4)
+    return ok, p2, n2, np.where(hit, width, np.inf)

@@ -1,0 +1,457 @@
+"""The search loop: ask a generation, screen it, simulate it, insert it, tell the emitters; until the budget.
+
+Budget accounting (DESIGN §4): ``evaluations_total`` counts every simulated trial — the nominal
+trial of every pose handed to the simulator, invalid (penetrating) poses included, and every
+domain-randomised re-trial. ``evaluations_valid_first`` is the reference's count: nominal trials
+of valid poses. Proposals dropped *before* simulation by geometry alone cost nothing and are
+counted apart: genomes without a pose (no antipodal partner), wrists outside the archive cube (they
+have no cell), and — with ``skip_robust_cells`` — wrists in a cell whose elite is already robust
+(a robust elite has the maximal rank, fitness 2 and k/k re-trials held, so no newcomer can replace
+it). No collision query is made outside the simulator, so none needs counting.
+
+Domain-randomised re-trials (``robust_k`` per grasp, "holds in k of k"), ``dr_policy``:
+
+- ``success`` (the reference): every success gets ``robust_k`` re-trials;
+- ``fit2``: only successes that survived both shakes (the only ones that can be robust);
+- ``lazy``: ``fit2`` minus those whose cell already holds a robust elite (they cannot enter it).
+
+With ``fit2``/``lazy`` the nominal trial runs first and the chosen poses are evaluated again with
+re-trials; the nominal trial is deterministic, so its repeat is not counted again (only the
+``robust_k`` re-trials are). Rows without re-trials keep ``quality`` NaN and ``robust`` 0.
+
+``final_dr`` > 0 re-labels every elite of the final success archive with that many re-trials
+(quality = fraction held); re-trials already run for an elite are reused (the noise of re-trial
+``j`` depends only on (seed, pose, j)) and only new ones are counted. The loop reserves that cost:
+it stops when spent + the final pass's cost would exceed the budget. The last generation is cut
+so that its expected cost fits the budget; the total may still overshoot by a few re-trials.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+from qdgset.search.archive import OUTSIDE, REJECTED, AddResult, GridArchive
+from qdgset.search.emitters import Proposal, Scheduler
+from qdgset.search.spaces import GenomeSpace
+
+DR_POLICIES = ("success", "fit2", "lazy")
+LABELS = ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials")
+
+
+@dataclass
+class LoopSettings:
+    """Settings of the loop shared by every method (see the module docstring)."""
+
+    budget: int = 20_000
+    batch_size: int = 500
+    init_size: int = 500
+    robust_k: int = 3
+    dr_policy: str = "success"
+    final_dr: int = 0
+    skip_robust_cells: bool = False
+    stall_generations: int = 200
+
+    def __post_init__(self) -> None:
+        if self.dr_policy not in DR_POLICIES:
+            raise ConfigError(f"unknown dr_policy {self.dr_policy!r}; known: {', '.join(DR_POLICIES)}")
+        if self.budget < 1:
+            raise ConfigError(f"budget must be ≥ 1 simulated trial, got {self.budget}")
+        if self.batch_size < 1 or self.init_size < 0:
+            raise ConfigError("batch_size must be ≥ 1 and init_size ≥ 0")
+        if self.robust_k < 0 or self.final_dr < 0:
+            raise ConfigError("robust_k and final_dr must be ≥ 0")
+        if self.final_dr and self.final_dr < self.robust_k:
+            raise ConfigError(f"final_dr ({self.final_dr}) must be 0 or ≥ robust_k ({self.robust_k})")
+
+
+@dataclass
+class Counters:
+    evaluations_total: int = 0
+    evaluations_valid_first: int = 0
+    nominal_trials: int = 0
+    dr_retrials: int = 0
+    final_dr_retrials: int = 0
+    dropped_no_pose: int = 0
+    dropped_outside: int = 0
+    dropped_robust_cell: int = 0
+    collision_queries: int = 0
+    generations: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class GenerationReport:
+    generation: int
+    evaluated: int
+    evaluations_total: int
+    evaluations_valid_first: int
+    filled: int
+    successful: int
+    robust: int
+    qd_score: float
+    elapsed_s: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class SearchLog:
+    """Every simulated sample in evaluation order: pose, genome (NaN if none), labels, trials spent,
+    generation and emitter index."""
+
+    poses: list = field(default_factory=list)
+    genomes: list = field(default_factory=list)
+    labels: dict = field(default_factory=lambda: {k: [] for k in LABELS})
+    trials: list = field(default_factory=list)
+    generation: list = field(default_factory=list)
+    emitter: list = field(default_factory=list)
+    size: int = 0
+
+    def append(self, poses, genomes, labels, trials, generation, emitter) -> np.ndarray:
+        n = len(poses)
+        ids = np.arange(self.size, self.size + n)
+        self.poses.append(poses)
+        self.genomes.append(genomes)
+        for k in LABELS:
+            self.labels[k].append(labels[k])
+        self.trials.append(trials)
+        self.generation.append(np.full(n, generation, np.int32))
+        self.emitter.append(emitter)
+        self.size += n
+        return ids
+
+    def freeze(self, genome_dim: int) -> dict:
+        def cat(parts, shape, dtype):
+            return np.concatenate(parts) if parts else np.zeros(shape, dtype)
+
+        out = {
+            "poses": cat(self.poses, (0, 4, 4), float),
+            "genomes": cat(self.genomes, (0, genome_dim), float),
+            "trials": cat(self.trials, (0,), np.int64),
+            "generation": cat(self.generation, (0,), np.int32),
+            "emitter": cat(self.emitter, (0,), np.int64),
+        }
+        out["labels"] = {k: cat(v, (0,), float if k == "quality" else np.int64) for k, v in self.labels.items()}
+        return out
+
+
+@dataclass
+class SearchResult:
+    """What a search produced: the archive, every simulated sample, counters and the history."""
+
+    method: str
+    seed: int
+    archive: GridArchive
+    samples: dict
+    counters: Counters
+    history: list[GenerationReport]
+    elapsed_s: float
+    settings: LoopSettings
+    protocol_id: str
+    protocol_json: str
+    space: str | None
+    emitter_names: list[str]
+    emitter_pulls: list[int]
+
+    def elite_rows(self) -> np.ndarray:
+        """Rows of ``samples`` that are elites of the success archive (ascending cell order)."""
+        cells = self.archive.elites(success_only=True)
+        return self.archive.sample[cells]
+
+    def output_rows(self, keep: str = "archive+negatives") -> np.ndarray:
+        """Rows for a grasp file: ``archive`` (success archive), ``archive+negatives`` (plus every
+        simulated non-success, valid or not: ACRONYM-style labelled negatives) or ``all``."""
+        n = len(self.samples["trials"])
+        if keep == "all":
+            return np.arange(n)
+        elites = np.sort(self.elite_rows())
+        if keep == "archive":
+            return elites
+        if keep == "archive+negatives":
+            neg = np.flatnonzero(self.samples["labels"]["success"] == 0)
+            return np.union1d(elites, neg)
+        raise ConfigError(f"unknown keep {keep!r}; known: archive, archive+negatives, all")
+
+    def summary(self) -> dict:
+        st = self.archive.stats()
+        c = self.counters
+        return {
+            "method": self.method,
+            "seed": self.seed,
+            **c.as_dict(),
+            "filled": st.filled,
+            "successful": st.successful,
+            "robust": st.robust,
+            "qd_score": st.qd_score,
+            "mean_quality": st.mean_quality,
+            "evals_per_robust": c.evaluations_total / st.robust if st.robust else float("inf"),
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+class Search:
+    """One search on one object: ``run()`` loops :meth:`step` until the budget is spent.
+
+    ``initial_genomes`` / ``initial_poses`` seed generation 0 (grasp transfer); with neither,
+    generation 0 is ``init_size`` proposals of the first emitter of ``initial``'s scheduler (random
+    genomes for the QD methods). Poses given without genomes get the space's best-effort inverse
+    (:meth:`GenomeSpace.from_poses`) so that they can be parents. The initial population is always
+    evaluated in full; ``stop_after_initial`` ends the run right after it (then the final DR pass).
+    """
+
+    def __init__(
+        self,
+        evaluator,
+        archive: GridArchive,
+        scheduler: Scheduler,
+        settings: LoopSettings,
+        *,
+        seed: int = 0,
+        method: str = "search",
+        space: GenomeSpace | None = None,
+        initial: Scheduler | None = None,
+        initial_genomes: np.ndarray | None = None,
+        initial_poses: np.ndarray | None = None,
+        stop_after_initial: bool = False,
+    ) -> None:
+        self.ev = evaluator
+        self.archive = archive
+        self.scheduler = scheduler
+        self.initial = initial or scheduler
+        self.settings = settings
+        self.seed = int(seed)
+        self.method = method
+        self.space = space
+        self.rng = np.random.default_rng([self.seed, 0x5EA2C4])
+        self.counters = Counters()
+        self.log = SearchLog()
+        self.history: list[GenerationReport] = []
+        self.initial_genomes = initial_genomes
+        self.initial_poses = initial_poses
+        self.stop_after_initial = stop_after_initial
+        self._t0: float | None = None
+        self._stall = 0
+        self._done = False
+        self._cell_dr = np.zeros(archive.cells, np.int64)  # re-trials already run for each cell's elite
+
+    # ------------------------------------------------------------------ budget
+    @property
+    def spent(self) -> int:
+        return self.counters.evaluations_total
+
+    def final_reserve(self) -> int:
+        """Re-trials the final DR pass would add for the current success archive."""
+        k = self.settings.final_dr
+        if k <= 0:
+            return 0
+        cells = self.archive.elites(success_only=True)
+        return int(np.maximum(k - self._cell_dr[cells], 0).sum())
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    # ------------------------------------------------------------------ evaluation
+    def _evaluate(self, poses: np.ndarray, cells: np.ndarray) -> tuple[dict, np.ndarray]:
+        s = self.settings
+        k = s.robust_k
+        if s.dr_policy == "success" or k == 0:
+            res = self.ev.evaluate(poses, seed=self.seed, dr_trials=k)
+            labels = res.labels()
+            trials = res.trials.astype(np.int64)
+            self.counters.nominal_trials += len(poses)
+            self.counters.dr_retrials += int(trials.sum()) - len(poses)
+        else:
+            res = self.ev.evaluate(poses, seed=self.seed, dr_trials=0)
+            labels = res.labels()
+            trials = np.ones(len(poses), np.int64)
+            self.counters.nominal_trials += len(poses)
+            need = res.fitness == 2
+            if s.dr_policy == "lazy":
+                need &= ~self.archive.robust[cells]
+            labels["robust"] = np.zeros(len(poses), np.int8)
+            idx = np.flatnonzero(need)
+            if len(idx):
+                r2 = self.ev.evaluate(poses[idx], seed=self.seed, dr_trials=k)
+                if not np.array_equal(r2.fitness, res.fitness[idx]):  # pragma: no cover - determinism guard
+                    raise RuntimeError("trial outcomes changed between two evaluations of the same poses")
+                l2 = r2.labels()
+                for key in ("robust", "quality", "dr_holds", "dr_trials"):
+                    labels[key] = labels[key].copy()
+                    labels[key][idx] = l2[key]
+                trials[idx] += r2.dr_trials.astype(np.int64)
+                self.counters.dr_retrials += int(r2.dr_trials.sum())
+        self.counters.evaluations_total += int(trials.sum())
+        self.counters.evaluations_valid_first += int(np.asarray(labels["valid"], bool).sum())
+        return labels, trials
+
+    def _process(self, prop: Proposal, generation: int, scheduler: Scheduler | None) -> int:
+        """Screen, simulate and insert one batch of proposals; return how many were simulated."""
+        n = len(prop)
+        arch = self.archive
+        cells = arch.index_of(prop.poses[:, :3, 3])
+        keep = prop.ok & (cells >= 0)
+        self.counters.dropped_no_pose += int((~prop.ok).sum())
+        self.counters.dropped_outside += int((prop.ok & (cells < 0)).sum())
+        if self.settings.skip_robust_cells:
+            robust_cell = keep & arch.robust[np.maximum(cells, 0)]
+            self.counters.dropped_robust_cell += int(robust_cell.sum())
+            keep &= ~robust_cell
+        rows = np.flatnonzero(keep)
+        full = AddResult(
+            cells=cells,
+            status=np.where(cells < 0, OUTSIDE, REJECTED).astype(np.int8),
+            new_success=np.zeros(n, bool),
+            new_robust=np.zeros(n, bool),
+        )
+        trials_all = np.zeros(n, np.int64)
+        if len(rows):
+            sub = prop.select(rows)
+            labels, trials = self._evaluate(sub.poses, cells[rows])
+            genomes = sub.genomes if sub.genomes is not None else np.full((len(rows), arch.genome_dim), np.nan)
+            emitter = sub.emitter if sub.emitter is not None else np.full(len(rows), -1, np.int64)
+            ids = self.log.append(sub.poses, genomes, labels, trials, generation, emitter)
+            res = arch.add(sub.poses, labels, self.rng, genomes=genomes, sample_ids=ids)
+            changed = np.unique(res.cells[res.status > 0])
+            self._cell_dr[changed] = np.asarray(labels["dr_trials"])[arch.sample[changed] - ids[0]]
+            full.status[rows] = res.status
+            full.new_success[rows] = res.new_success
+            full.new_robust[rows] = res.new_robust
+            trials_all[rows] = trials
+        if scheduler is not None:
+            scheduler.tell(prop, full, trials_all)
+        return len(rows)
+
+    def _report(self, generation: int, evaluated: int) -> GenerationReport:
+        st = self.archive.stats()
+        rep = GenerationReport(
+            generation=generation,
+            evaluated=evaluated,
+            evaluations_total=self.counters.evaluations_total,
+            evaluations_valid_first=self.counters.evaluations_valid_first,
+            filled=st.filled,
+            successful=st.successful,
+            robust=st.robust,
+            qd_score=st.qd_score,
+            elapsed_s=time.perf_counter() - self._t0,
+        )
+        self.history.append(rep)
+        return rep
+
+    # ------------------------------------------------------------------ steps
+    def _initial_proposal(self) -> Proposal:
+        parts = []
+        dim = self.archive.genome_dim
+        if self.initial_genomes is not None:
+            if self.space is None:
+                raise ConfigError(f"method {self.method} has no genome space; seed it with poses instead")
+            g = self.space.check(self.initial_genomes)
+            poses, ok = self.space.to_poses(g)
+            parts.append(Proposal(poses=poses, ok=ok, genomes=g))
+        if self.initial_poses is not None:
+            from qdgset.sim.trial import check_poses
+
+            poses = check_poses(self.initial_poses)
+            g = self.space.from_poses(poses) if self.space is not None else None
+            parts.append(Proposal(poses=poses, ok=np.ones(len(poses), bool), genomes=g))
+        if not parts:
+            n = min(self.settings.init_size, self.settings.budget)
+            if n == 0:
+                return Proposal.concatenate([], dim)
+            p = self.initial.ask(self.rng, n)
+            p.emitter = np.full(len(p), -1, np.int64)
+            return p
+        prop = Proposal.concatenate(parts, dim)
+        prop.emitter = np.full(len(prop), -1, np.int64)
+        return prop
+
+    def step(self) -> GenerationReport | None:
+        """Run one generation (generation 0 = the initial population); None when finished."""
+        if self._done:
+            return None
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+        s = self.settings
+        gen = self.counters.generations
+        if gen == 0:
+            prop = self._initial_proposal()
+            evaluated = 0
+            bs = s.batch_size
+            for a in range(0, len(prop), bs):
+                evaluated += self._process(prop.select(np.arange(a, min(len(prop), a + bs))), 0, None)
+            self.counters.generations = 1
+            if self.stop_after_initial:
+                self._done = True
+            return self._report(0, evaluated)
+        remaining = s.budget - self.spent - self.final_reserve()
+        if remaining <= 0:
+            self._done = True
+            return None
+        last = self.history[-1] if self.history else None
+        cost = 1.0
+        if last is not None and last.evaluated and len(self.history) >= 2:
+            cost = max(1.0, (last.evaluations_total - self.history[-2].evaluations_total) / last.evaluated)
+        elif last is not None and last.evaluated:
+            cost = max(1.0, last.evaluations_total / last.evaluated)
+        n = int(min(s.batch_size, max(1, np.floor(remaining / cost))))
+        prop = self.scheduler.ask(self.rng, n)
+        evaluated = self._process(prop, gen, self.scheduler)
+        self.counters.generations += 1
+        self._stall = 0 if evaluated else self._stall + 1
+        if self._stall >= s.stall_generations:
+            self._done = True  # every proposal was screened out for too long: nothing left to simulate
+        return self._report(gen, evaluated)
+
+    def _finalize(self, samples: dict) -> None:
+        """The final DR pass over the success archive (``final_dr`` > 0), on the frozen log."""
+        k = self.settings.final_dr
+        cells = self.archive.elites(success_only=True)
+        if k <= 0 or len(cells) == 0:
+            return
+        rows = self.archive.sample[cells]
+        res = self.ev.evaluate(self.archive.pose[cells], seed=self.seed, dr_trials=k)
+        lab = res.labels()
+        new = np.maximum(res.dr_trials.astype(np.int64) - samples["labels"]["dr_trials"][rows], 0)
+        self.counters.final_dr_retrials += int(new.sum())
+        self.counters.evaluations_total += int(new.sum())
+        for key in ("robust", "quality", "dr_holds", "dr_trials"):
+            samples["labels"][key][rows] = lab[key]
+        samples["trials"][rows] += new
+        self.archive.quality[cells] = lab["quality"]
+        self.archive.robust[cells] = lab["robust"].astype(bool)
+        self._cell_dr[cells] = lab["dr_trials"]
+
+    def run(self, progress: Callable[[GenerationReport], None] | None = None) -> SearchResult:
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+        while not self._done:
+            rep = self.step()
+            if rep is not None and progress is not None:
+                progress(rep)
+        samples = self.log.freeze(self.archive.genome_dim)
+        self._finalize(samples)
+        elapsed = time.perf_counter() - self._t0
+        proto = self.ev.protocol
+        return SearchResult(
+            method=self.method,
+            seed=self.seed,
+            archive=self.archive,
+            samples=samples,
+            counters=self.counters,
+            history=self.history,
+            elapsed_s=elapsed,
+            settings=self.settings,
+            protocol_id=proto.id,
+            protocol_json=proto.to_json(),
+            space=None if self.space is None else self.space.name,
+            emitter_names=[e.name for e in self.scheduler.emitters],
+            emitter_pulls=[int(x) for x in self.scheduler.pulls],
+        )

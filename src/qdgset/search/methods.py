@@ -1,0 +1,169 @@
+"""Named search methods: a genome space or baseline sampler, emitters, and loop settings.
+
+Names (``qdgset search --method NAME``):
+
+- ``SPACE-me-scs`` / ``SPACE-me-rand`` (SPACE = contact, approach, antipodal, raw): QDG-6DoF's
+  MAP-Elites with success-based parent selection (after 500 successful cells) or uniform parents;
+  σ = 0.05 on every gene; 500 offspring per generation; re-trials for every success
+  (``dr_policy="success"``). ``contact-me-scs`` is the paper's reference configuration.
+- ``SPACE-random``: uniform random genomes of the space, no selection.
+- ``uniform``, ``surface-normal``, ``antipodal``, ``polar``: the samplers of "A Billion Ways to
+  Grasp", with the same evaluator, re-trial policy and archive accounting as ``contact-me-scs``.
+- :data:`DEFAULT_METHOD` (see its spec for what it adds to ``contact-me-scs``; the bench measures it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+from qdgset.search.archive import GridArchive
+from qdgset.search.baselines import SAMPLERS, make_sampler
+from qdgset.search.emitters import GaussianEmitter, ParentSelector, RandomEmitter, SamplerEmitter, Scheduler
+from qdgset.search.loop import LoopSettings, Search
+from qdgset.search.spaces import SPACES, make_space
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """How a method is built.
+
+    ``kind``: ``qd`` (Gaussian emitters over ``space``), ``random`` (random genomes of ``space``) or
+    ``sampler`` (the baseline ``sampler``). For ``qd``: one emitter per ``(selection, sigma)`` in
+    ``emitters``, shared through a UCB bandit when ``bandit`` (else round-robin).
+    """
+
+    name: str
+    kind: str
+    space: str | None = None
+    sampler: str | None = None
+    emitters: tuple[tuple[str, float], ...] = (("scs", 0.05),)
+    bandit: bool = False
+    scs_threshold: int = 500
+    dr_policy: str = "success"
+    skip_robust_cells: bool = False
+    description: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _registry() -> dict[str, MethodSpec]:
+    reg: dict[str, MethodSpec] = {}
+    for sp in SPACES:
+        reg[f"{sp}-me-scs"] = MethodSpec(f"{sp}-me-scs", "qd", space=sp, emitters=(("scs", 0.05),), description=f"ME-scs in the {sp} space (QDG-6DoF)")
+        reg[f"{sp}-me-rand"] = MethodSpec(f"{sp}-me-rand", "qd", space=sp, emitters=(("uniform", 0.05),), description=f"ME-rand in the {sp} space")
+        reg[f"{sp}-random"] = MethodSpec(f"{sp}-random", "random", space=sp, description=f"uniform random genomes of the {sp} space")
+    for sa in SAMPLERS:
+        reg[sa] = MethodSpec(sa, "sampler", sampler=sa, description=f"{sa} sampler (Eppner et al. 2019)")
+    reg["contact-lazy"] = MethodSpec(
+        "contact-lazy", "qd", space="contact", dr_policy="lazy", skip_robust_cells=True,
+        description="contact-me-scs with re-trials only where they can change the archive and no simulation of wrists in already-robust cells",
+    )
+    reg["contact-curious"] = MethodSpec(
+        "contact-curious", "qd", space="contact", emitters=(("curiosity", 0.05),), dr_policy="lazy", skip_robust_cells=True,
+        description="contact-lazy with curiosity-weighted parents",
+    )
+    reg["contact-bandit"] = MethodSpec(
+        "contact-bandit", "qd", space="contact",
+        emitters=(("curiosity", 0.02), ("curiosity", 0.05), ("curiosity", 0.15), ("scs", 0.05)),
+        bandit=True, dr_policy="lazy", skip_robust_cells=True,
+        description="contact-lazy with a UCB bandit over curiosity/scs emitters of several mutation sizes",
+    )
+    return reg
+
+
+METHODS: dict[str, MethodSpec] = _registry()
+#: The method ``qdgset search`` uses when none is named (chosen on ``qdgset bench search``).
+DEFAULT_METHOD = "contact-bandit"
+#: The paper's reference QD method.
+REFERENCE_METHOD = "contact-me-scs"
+
+
+def get_method(name: str) -> MethodSpec:
+    if name == "default":
+        name = DEFAULT_METHOD
+    if name not in METHODS:
+        raise ConfigError(f"unknown search method {name!r}; known: {', '.join(METHODS)} (or 'default')")
+    return METHODS[name]
+
+
+def build_search(
+    method: str | MethodSpec,
+    evaluator,
+    *,
+    budget: int = 20_000,
+    seed: int = 0,
+    robust_k: int | None = None,
+    final_dr: int = 0,
+    batch_size: int = 500,
+    init_size: int | None = None,
+    initial_genomes: np.ndarray | None = None,
+    initial_poses: np.ndarray | None = None,
+    stop_after_initial: bool = False,
+    cell_size: float = 0.01,
+    margin: float = 0.02,
+    **overrides,
+) -> Search:
+    """A ready-to-run :class:`Search` of ``method`` on ``evaluator``'s object.
+
+    ``robust_k`` defaults to the evaluator's. ``overrides`` replace :class:`MethodSpec` fields
+    (e.g. ``dr_policy="fit2"``, ``scs_threshold=100``) for experiments.
+    """
+    spec = get_method(method) if isinstance(method, str) else method
+    if overrides:
+        spec = replace(spec, **overrides)
+    obj = evaluator.obj
+    k = evaluator.robust_k if robust_k is None else int(robust_k)
+    if k != evaluator.robust_k:
+        evaluator.robust_k = k
+    settings = LoopSettings(
+        budget=int(budget),
+        batch_size=int(batch_size),
+        init_size=int(batch_size if init_size is None else init_size),
+        robust_k=k,
+        dr_policy=spec.dr_policy,
+        final_dr=int(final_dr),
+        skip_robust_cells=spec.skip_robust_cells,
+    )
+    space = make_space(spec.space, obj) if spec.space else None
+    archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin)
+    if spec.kind == "qd":
+        emitters = [
+            GaussianEmitter(space, ParentSelector(sel, threshold=spec.scs_threshold), sigma, name=f"{sel}-{sigma:g}")
+            for sel, sigma in spec.emitters
+        ]
+        initial = Scheduler(archive, [RandomEmitter(space)], batch_size=batch_size)
+    elif spec.kind == "random":
+        emitters = [RandomEmitter(space)]
+        initial = None
+    elif spec.kind == "sampler":
+        sampler = make_sampler(spec.sampler, obj, center=archive.center, side=archive.side)
+        emitters = [SamplerEmitter(sampler, spec.sampler)]
+        initial = None
+    else:
+        raise ConfigError(f"method {spec.name}: unknown kind {spec.kind!r}")
+    scheduler = Scheduler(archive, emitters, batch_size=batch_size, bandit=spec.bandit)
+    if (initial_genomes is not None or initial_poses is not None) and space is None and initial_genomes is not None:
+        raise ConfigError(f"method {spec.name} has no genome space: seed it with poses, not genomes")
+    return Search(
+        evaluator,
+        archive,
+        scheduler,
+        settings,
+        seed=seed,
+        method=spec.name,
+        space=space,
+        initial=initial,
+        initial_genomes=initial_genomes,
+        initial_poses=initial_poses,
+        stop_after_initial=stop_after_initial,
+    )
+
+
+def run_search(obj_or_evaluator, method: str = DEFAULT_METHOD, *, progress=None, threads: int = 1, protocol: str = "qdg-shake", **kwargs):
+    """Search one object (a PreparedObject or an Evaluator) and return the SearchResult."""
+    from qdgset.sim.trial import Evaluator
+
+    ev = obj_or_evaluator if isinstance(obj_or_evaluator, Evaluator) else Evaluator(obj_or_evaluator, protocol=protocol, threads=threads)
+    return build_search(method, ev, **kwargs).run(progress)

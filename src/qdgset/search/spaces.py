@@ -1,0 +1,236 @@
+"""Genome spaces of QDG-6DoF (DESIGN §4): genomes in [-1, 1]^G → gripper poses ``T_object_gripper``.
+
+Every space is vectorised: :meth:`GenomeSpace.to_poses` maps an (n, G) batch to (n, 4, 4) poses
+and an (n,) mask of genomes that give a pose at all (the antipodal space rejects points without an
+antipodal partner; rejected genomes are never simulated). Each gene maps linearly to its range.
+
+- ``contact`` (7 genes ``x y z nu d xi omega``): ``x y z`` pick a point in the object's bounding
+  box, snapped to the nearest of ~10^4 surface samples ``p`` (outward normal ``n``). The approach
+  axis (gripper ``+z``) is ``-n`` tilted by ``nu ∈ [0, π]`` towards the azimuth ``xi ∈ [0, 2π]``
+  (a rotation about the normal) and always passes through ``p``; the hand is placed so that ``p``
+  sits at gripper depth ``z = PALM_Z + d`` with ``d ∈ [0, 0.046]`` m, i.e. between the palm
+  (``d = 0``) and the fingertips (``d = 0.046``): the pads straddle the contact point for
+  ``d ≳ 0.029`` and the fingers wrap deeper for smaller ``d``. ``omega ∈ [0, 2π]`` rolls the hand
+  about the approach axis.
+- ``approach``: the same with ``nu ∈ [0, π/4]``.
+- ``antipodal`` (5 genes ``x y z theta depth``): the snapped point and the point where the inward
+  ray along ``-n`` leaves the object; accepted when the normals are within 15° of antiparallel and
+  the width is ≤ 0.08 m. The fingers close along the line through both points, the hand is turned
+  by ``theta ∈ [0, 2π]`` about it, and the midpoint sits at gripper depth
+  ``depth ∈ [ANTIPODAL_DEPTH]`` (from just above the palm to the fingertips).
+- ``raw`` (6 genes ``x y z a b c``): the wrist in a ball around the object's centre (radius: half
+  the bounding-box diagonal plus the fingertip length; the cube of genes is mapped radially onto
+  the ball) and ZYX Euler angles ``a, c ∈ [-π, π]``, ``b ∈ [-π/2, π/2]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+from qdgset.grippers import panda
+from qdgset.objects.prepare import PreparedObject
+from qdgset.search import geometry as geo
+from qdgset.search.geometry import STANDOFF_MAX, SurfaceSamples
+
+#: Gripper depth range of the antipodal midpoint (m, gripper ``z``): just above the palm to the tips.
+ANTIPODAL_DEPTH = (panda.PALM_Z + 0.010, panda.FINGERTIP_Z - 0.004)
+
+
+def _scale(g: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return lo + 0.5 * (np.clip(g, -1.0, 1.0) + 1.0) * (hi - lo)
+
+
+def _unscale(v: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    return np.clip(2.0 * (v - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+
+
+class GenomeSpace:
+    """Base class: ``dim`` genes named ``genes``; map batches of genomes to poses."""
+
+    name = "space"
+    genes: tuple[str, ...] = ()
+
+    def __init__(self, obj: PreparedObject, samples: SurfaceSamples | None = None) -> None:
+        self.obj = obj
+        self._samples = samples
+
+    @property
+    def dim(self) -> int:
+        return len(self.genes)
+
+    @property
+    def samples(self) -> SurfaceSamples:
+        if self._samples is None:
+            self._samples = SurfaceSamples.of(self.obj.mesh)
+        return self._samples
+
+    def random(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` genomes uniform in [-1, 1]^G."""
+        return rng.uniform(-1.0, 1.0, size=(int(n), self.dim))
+
+    def check(self, genomes: np.ndarray) -> np.ndarray:
+        g = np.asarray(genomes, dtype=float)
+        if g.ndim == 1:
+            g = g[None]
+        if g.ndim != 2 or g.shape[1] != self.dim:
+            raise ConfigError(f"{self.name} genomes must have shape (n, {self.dim}), got {g.shape}")
+        return np.clip(g, -1.0, 1.0)
+
+    def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(poses (n,4,4), ok (n,) bool); poses where ``ok`` is False are identity placeholders."""
+        raise NotImplementedError
+
+    def from_poses(self, poses: np.ndarray) -> np.ndarray:
+        """Best-effort genomes (n, G) that give (about) ``poses``; NaN rows where none is found.
+
+        Used to seed a search with poses found elsewhere (grasp transfer); ``to_poses`` of the
+        result is close to, not always equal to, the given poses.
+        """
+        return np.full((len(poses), self.dim), np.nan)
+
+    def _box_point(self, g: np.ndarray) -> np.ndarray:
+        lo, hi = np.asarray(self.obj.mesh.bounds, dtype=float)
+        return lo + 0.5 * (g + 1.0) * (hi - lo)
+
+    def _box_genes(self, p: np.ndarray) -> np.ndarray:
+        lo, hi = np.asarray(self.obj.mesh.bounds, dtype=float)
+        return np.clip(2.0 * (p - lo) / np.maximum(hi - lo, 1e-12) - 1.0, -1.0, 1.0)
+
+
+class ContactSpace(GenomeSpace):
+    name = "contact"
+    genes = ("x", "y", "z", "nu", "d", "xi", "omega")
+    nu_max = np.pi
+
+    def _normal_frames(self, n: np.ndarray) -> np.ndarray:
+        """Frames F = [v, u, -n] (columns): ``z`` along the inward normal."""
+        u = geo.perpendicular(n)
+        v = np.cross(n, u)
+        return np.stack([v, u, -n], axis=2)
+
+    def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = self.check(genomes)
+        s = self.samples
+        idx = s.snap(self._box_point(g[:, :3]))
+        p, n = s.points[idx], s.normals[idx]
+        nu = _scale(g[:, 3], 0.0, self.nu_max)
+        d = _scale(g[:, 4], 0.0, STANDOFF_MAX)
+        xi = _scale(g[:, 5], 0.0, 2 * np.pi)
+        omega = _scale(g[:, 6], 0.0, 2 * np.pi)
+        R = self._normal_frames(n) @ geo.rot_z(xi) @ geo.rot_y(nu) @ geo.rot_z(omega)
+        wrist = geo.wrist_for(p, R, panda.PALM_Z + d)
+        return geo.poses_from(R, wrist), np.ones(len(g), dtype=bool)
+
+    def from_poses(self, poses: np.ndarray) -> np.ndarray:
+        poses = np.asarray(poses, dtype=float)
+        out = np.full((len(poses), self.dim), np.nan)
+        if len(poses) == 0:
+            return out
+        R, w = poses[:, :3, :3], poses[:, :3, 3]
+        a = R[:, :, 2]
+        hit, p, _ = geo.first_hits(self.obj.mesh, w, a)
+        if not hit.any():
+            return out
+        s = self.samples
+        idx = s.snap(p[hit])
+        ps, ns = s.points[idx], s.normals[idx]
+        Rh = R[hit]
+        F = self._normal_frames(ns)
+        L = np.transpose(F, (0, 2, 1)) @ Rh  # = Rz(xi) Ry(nu) Rz(omega)
+        al = L[:, :, 2]
+        nu = np.arccos(np.clip(al[:, 2], -1.0, 1.0))
+        xi = np.mod(np.arctan2(al[:, 1], al[:, 0]), 2 * np.pi)
+        M = np.transpose(geo.rot_z(xi) @ geo.rot_y(nu), (0, 2, 1)) @ L
+        omega = np.mod(np.arctan2(M[:, 1, 0], M[:, 0, 0]), 2 * np.pi)
+        d = np.einsum("ij,ij->i", ps - w[hit], Rh[:, :, 2]) - panda.PALM_Z
+        out[hit] = np.column_stack(
+            [
+                self._box_genes(ps),
+                _unscale(nu, 0.0, self.nu_max),
+                _unscale(d, 0.0, STANDOFF_MAX),
+                _unscale(xi, 0.0, 2 * np.pi),
+                _unscale(omega, 0.0, 2 * np.pi),
+            ]
+        )
+        return out
+
+
+class ApproachSpace(ContactSpace):
+    name = "approach"
+    nu_max = np.pi / 4
+
+
+class AntipodalSpace(GenomeSpace):
+    name = "antipodal"
+    genes = ("x", "y", "z", "theta", "depth")
+
+    def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = self.check(genomes)
+        s = self.samples
+        idx = s.snap(self._box_point(g[:, :3]))
+        ok_all, p2_all, _, _ = s.antipodal()
+        ok = ok_all[idx]
+        p1 = s.points[idx]
+        p2 = np.where(ok[:, None], p2_all[idx], p1 - 0.01 * s.normals[idx])
+        x = geo.normalize(p2 - p1)
+        theta = _scale(g[:, 3], 0.0, 2 * np.pi)
+        depth = _scale(g[:, 4], *ANTIPODAL_DEPTH)
+        u0 = geo.perpendicular(x)
+        a = np.cos(theta)[:, None] * u0 + np.sin(theta)[:, None] * np.cross(x, u0)
+        R = geo.frame_from_zx(a, x)
+        wrist = geo.wrist_for(0.5 * (p1 + p2), R, depth)
+        poses = geo.poses_from(R, wrist)
+        poses[~ok] = np.eye(4)
+        return poses, ok
+
+
+class RawSpace(GenomeSpace):
+    name = "raw"
+    genes = ("x", "y", "z", "a", "b", "c")
+
+    @property
+    def radius(self) -> float:
+        return 0.5 * float(np.linalg.norm(self.obj.extents)) + panda.FINGERTIP_Z
+
+    def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = self.check(genomes)
+        c = g[:, :3]
+        inf = np.abs(c).max(axis=1)
+        l2 = np.linalg.norm(c, axis=1)
+        ball = c * np.where(l2 > 0, inf / np.where(l2 > 0, l2, 1.0), 0.0)[:, None]
+        wrist = self.obj.center + self.radius * ball
+        a = _scale(g[:, 3], -np.pi, np.pi)
+        b = _scale(g[:, 4], -np.pi / 2, np.pi / 2)
+        cc = _scale(g[:, 5], -np.pi, np.pi)
+        R = geo.rot_z(a) @ geo.rot_y(b) @ geo.rot_x(cc)
+        return geo.poses_from(R, wrist), np.ones(len(g), dtype=bool)
+
+    def from_poses(self, poses: np.ndarray) -> np.ndarray:
+        poses = np.asarray(poses, dtype=float)
+        R = poses[:, :3, :3]
+        ball = (poses[:, :3, 3] - self.obj.center) / self.radius
+        l2 = np.linalg.norm(ball, axis=1)
+        inf = np.abs(ball).max(axis=1)
+        cube = ball * np.where(inf > 0, l2 / np.where(inf > 0, inf, 1.0), 0.0)[:, None]
+        b = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+        a = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+        c = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+        out = np.column_stack([cube, _unscale(a, -np.pi, np.pi), _unscale(b, -np.pi / 2, np.pi / 2), _unscale(c, -np.pi, np.pi)])
+        out[np.any(np.abs(cube) > 1.0 + 1e-9, axis=1)] = np.nan
+        return out
+
+
+SPACES: dict[str, type[GenomeSpace]] = {
+    "contact": ContactSpace,
+    "approach": ApproachSpace,
+    "antipodal": AntipodalSpace,
+    "raw": RawSpace,
+}
+
+
+def make_space(name: str, obj: PreparedObject, samples: SurfaceSamples | None = None) -> GenomeSpace:
+    """The genome space ``name`` (contact, approach, antipodal, raw) on ``obj``."""
+    if name not in SPACES:
+        raise ConfigError(f"unknown genome space {name!r}; known: {', '.join(SPACES)}")
+    return SPACES[name](obj, samples)

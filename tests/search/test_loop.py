@@ -1,0 +1,138 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qdgset.errors import ConfigError
+from qdgset.search.methods import METHODS, build_search, get_method
+
+
+def _run(ev, method, budget=600, seed=0, **kw):
+    return build_search(method, ev, budget=budget, seed=seed, batch_size=100, **kw).run()
+
+
+def _check_accounting(res):
+    c = res.counters
+    s = res.samples
+    lab = s["labels"]
+    assert c.evaluations_total == int(s["trials"].sum())
+    assert c.evaluations_total == c.nominal_trials + c.dr_retrials + c.final_dr_retrials
+    assert c.nominal_trials == len(s["trials"])
+    assert c.evaluations_valid_first == int(lab["valid"].sum())
+    assert np.all(s["trials"] == 1 + lab["dr_trials"])
+    # label implications
+    assert np.all(lab["robust"] <= lab["success"]) and np.all(lab["success"] <= lab["touched"]) and np.all(lab["touched"] <= lab["valid"])
+    assert np.all(lab["fitness"][lab["robust"] == 1] == 2)
+    # the archive agrees with the log
+    a = res.archive
+    cells = a.elites()
+    rows = a.sample[cells]
+    assert np.array_equal(a.success[cells], lab["success"][rows].astype(bool))
+    assert np.array_equal(a.robust[cells], lab["robust"][rows].astype(bool))
+    assert np.allclose(a.pose[cells], s["poses"][rows])
+    assert np.array_equal(a.index_of(s["poses"][rows, :3, 3]), cells)
+    st = a.stats()
+    assert st.robust == int(lab["robust"][res.elite_rows()].sum())
+
+
+def test_contact_me_scs_budget_and_accounting(box_evaluator):
+    res = _run(box_evaluator, "contact-me-scs", budget=700)
+    _check_accounting(res)
+    c = res.counters
+    assert 700 <= c.evaluations_total <= 700 + 3 * 100  # the last generation may overshoot by re-trials
+    assert res.archive.stats().successful > 0
+    assert res.history[-1].evaluations_total == c.evaluations_total
+    assert res.history[0].generation == 0
+
+
+def test_same_seed_same_output(box_evaluator):
+    a = _run(box_evaluator, "contact-bandit", budget=500, seed=3)
+    b = _run(box_evaluator, "contact-bandit", budget=500, seed=3)
+    assert np.array_equal(a.samples["poses"], b.samples["poses"])
+    for k in a.samples["labels"]:
+        assert np.array_equal(a.samples["labels"][k], b.samples["labels"][k], equal_nan=True)
+    assert np.array_equal(a.archive.sample, b.archive.sample)
+    assert a.counters.as_dict() == b.counters.as_dict()
+    c = _run(box_evaluator, "contact-bandit", budget=500, seed=4)
+    assert not np.array_equal(a.samples["poses"][:50], c.samples["poses"][:50])
+
+
+@pytest.mark.parametrize("policy", ["success", "fit2", "lazy"])
+def test_dr_policies(box_evaluator, policy):
+    res = _run(box_evaluator, "contact-me-scs", budget=500, dr_policy=policy)
+    _check_accounting(res)
+    lab = res.samples["labels"]
+    succ = lab["success"] == 1
+    if policy == "success":
+        assert np.all(lab["dr_trials"][succ] == 3)
+    else:
+        assert np.all(lab["dr_trials"][lab["fitness"] < 2] == 0)
+        if policy == "fit2":
+            assert np.all(lab["dr_trials"][(lab["fitness"] == 2) & succ] == 3)
+    # every fitness-2 elite has its re-trials, so its robust label is exact
+    rows = res.elite_rows()
+    f2 = rows[lab["fitness"][rows] == 2]
+    assert np.all(lab["dr_trials"][f2] == 3)
+
+
+def test_final_dr_pass_reuses_retrials(box_evaluator):
+    res = _run(box_evaluator, "contact-me-scs", budget=600, final_dr=6)
+    _check_accounting(res)
+    rows = res.elite_rows()
+    lab = res.samples["labels"]
+    assert np.all(lab["dr_trials"][rows] == 6)
+    q = lab["quality"][rows]
+    assert np.allclose(q, lab["dr_holds"][rows] / 6)
+    c = res.counters
+    assert c.final_dr_retrials == 3 * len(rows)  # 3 of the 6 were run during the search
+    assert c.evaluations_total <= 600 + 3 * 100
+
+
+@pytest.mark.parametrize("method", ["uniform", "surface-normal", "antipodal", "polar", "raw-me-scs", "antipodal-me-scs", "approach-me-rand", "contact-random"])
+def test_every_method_runs(box_evaluator, method):
+    res = _run(box_evaluator, method, budget=250)
+    _check_accounting(res)
+    assert res.counters.evaluations_total >= 250
+    spec = get_method(method)
+    if spec.kind == "sampler":
+        assert np.isnan(res.samples["genomes"]).all() or res.samples["genomes"].shape[1] == 0
+
+
+def test_skip_robust_cells_never_simulates_into_robust_cells(box_evaluator):
+    res = _run(box_evaluator, "contact-lazy", budget=800)
+    _check_accounting(res)
+    s = res.samples
+    a = res.archive
+    cells = a.index_of(s["poses"][:, :3, 3])
+    # when a sample was simulated, its cell's elite at that time was not robust: the robust elite
+    # of each cell is the first robust sample of that cell
+    for c in np.unique(cells[s["labels"]["robust"] == 1]):
+        rows = np.flatnonzero(cells == c)
+        first = rows[s["labels"]["robust"][rows] == 1][0]
+        later = rows[rows > first]
+        assert np.all(s["generation"][later] == s["generation"][first])  # only within the same batch
+
+
+def test_initial_population_hook(box_evaluator):
+    src = _run(box_evaluator, "contact-me-scs", budget=400)
+    rows = src.elite_rows()
+    g = src.samples["genomes"][rows]
+    res = build_search("contact-me-scs", box_evaluator, budget=10_000, seed=1, initial_genomes=g, stop_after_initial=True).run()
+    assert res.counters.nominal_trials == len(rows)
+    assert res.archive.stats().successful == src.archive.stats().successful  # same object, same genomes
+    poses = src.samples["poses"][rows]
+    res2 = build_search("contact-me-scs", box_evaluator, budget=10_000, seed=1, initial_poses=poses, stop_after_initial=True).run()
+    assert np.allclose(res2.samples["poses"], poses)
+    assert res2.archive.stats().successful == len(rows)
+    # poses got genomes from the inverse map, so they can be parents
+    assert (~np.isnan(res2.samples["genomes"]).any(axis=1)).mean() > 0.8
+    with pytest.raises(ConfigError):
+        build_search("uniform", box_evaluator, initial_genomes=g)
+
+
+def test_unknown_names(box_evaluator):
+    with pytest.raises(ConfigError):
+        get_method("nope")
+    with pytest.raises(ConfigError):
+        build_search("contact-me-scs", box_evaluator, dr_policy="sometimes")
+    assert get_method("default").name in METHODS
