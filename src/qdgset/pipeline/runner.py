@@ -112,12 +112,15 @@ def generate(
         with Dataset.create(root) as ds:
             cat = ds.catalog
             _check_settings(cat, cfg, root)
+            ex = executor if executor is not None else make_executor(workers, scheduler)
+            # Temporary files of a dead run: local workers die with their driver, so with local
+            # processes every one is stale; tasks of a dead driver may still finish on a cluster.
+            stale_after = 600.0 if ex.name == "dask" else 0.0
             for sub in ("grasps", "meshes"):
                 if (root / sub).is_dir():
-                    remove_stale_temp_files(root / sub, older_than_s=600.0)
+                    remove_stale_temp_files(root / sub, older_than_s=stale_after)
             reclaimed = cat.requeue(statuses=("running",))
             retried = cat.requeue(statuses=("failed",)) if retry_failed else 0
-            ex = executor if executor is not None else make_executor(workers, scheduler)
             with RunProgress(progress, quiet=quiet) as prog:
                 if reclaimed:
                     prog.log(f"reclaimed {reclaimed} object(s) left running by an earlier run")
