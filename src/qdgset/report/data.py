@@ -1,0 +1,339 @@
+"""What the report, the viewer and ``show-grasp`` read from a dataset folder or a grasp file.
+
+The report needs per-object numbers (catalog counts, sizes, rescale factors, lineage) and a few
+label arrays (quality of the successes, wrist positions for the archive maps). Reading the label
+arrays straight from the fixed HDF5 layout (DESIGN §5) is much faster than a full validated
+:func:`~qdgset.dataset.graspfile.read_grasp_file` per object, and a broken file only costs the report
+one object (listed as a warning) instead of the whole page.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qdgset.dataset.catalog import ObjectRecord, open_catalog
+from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.graspfile import GraspSet, read_grasp_file
+from qdgset.report.history import SEARCHED, History, LogIndex, find_history
+
+_OURS = "grasps/qualities/qdgset"
+
+#: Keys of a catalog row's ``extra`` (or the catalog meta) that record an isotropic rescale factor.
+RESCALE_FACTOR_KEYS = ("rescale_factor", "size_factor", "rescale")
+#: Keys recording the size before rescaling directly (m).
+SIZE_BEFORE_KEYS = ("size_before", "size_before_rescale", "original_size")
+
+
+@dataclass
+class ObjectStats:
+    """One object of a dataset as the report sees it."""
+
+    record: ObjectRecord
+    grasp_path: Path | None = None
+    quality: np.ndarray = field(default_factory=lambda: np.zeros(0))  # DR quality of the successes (NaN dropped)
+    size_after: float | None = None  # bounding-box diagonal (m) of the mesh the grasps refer to
+    size_before: float | None = None  # before rescaling, where a factor is recorded
+    rescale_factor: float | None = None
+    transfer_successes: int | None = None  # successes among the transferred (bootstrap) grasps
+    history: History | None = None
+    error: str | None = None  # why the grasp file could not be read
+
+    @property
+    def name(self) -> str:
+        return self.record.name
+
+    @property
+    def source(self) -> str:
+        return self.record.source or "(no source)"
+
+    @property
+    def augmented(self) -> bool:
+        return self.record.core_object is not None
+
+    @property
+    def kind(self) -> str:
+        return "augmented" if self.augmented else "core"
+
+    @property
+    def done(self) -> bool:
+        return self.record.status == "done"
+
+
+@dataclass
+class DatasetSummary:
+    """A dataset's objects, catalog meta and the warnings met while reading it."""
+
+    root: Path
+    objects: list[ObjectStats]
+    meta: dict[str, str]
+    summary_rows: list[dict[str, Any]]
+    warnings: list[str] = field(default_factory=list)
+    history_searched: list[str] = field(default_factory=list)
+
+    def done(self) -> list[ObjectStats]:
+        return [o for o in self.objects if o.done]
+
+    def sources(self) -> list[str]:
+        return sorted({o.source for o in self.objects})
+
+    def by_name(self) -> dict[str, ObjectStats]:
+        return {o.name: o for o in self.objects}
+
+
+def _finite(x: Any) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) and v > 0 else None
+
+
+def _meta_rescale(meta: dict[str, str]) -> tuple[dict[str, float], dict[str, float]]:
+    """Per-object factors and sizes-before from catalog meta ``rescale`` (RescaleResult.to_dict(),
+    a list of them, or ``{name: factor}``)."""
+    factors: dict[str, float] = {}
+    before: dict[str, float] = {}
+    for key in ("rescale", "rescaling", "rescale_factors"):
+        text = meta.get(key)
+        if not text:
+            continue
+        try:
+            data = json.loads(text)
+        except ValueError:
+            continue
+        blocks = data if isinstance(data, list) else [data]
+        for b in blocks:
+            if not isinstance(b, dict):
+                continue
+            if isinstance(b.get("objects"), list):
+                for o in b["objects"]:
+                    if not isinstance(o, dict) or "name" not in o:
+                        continue
+                    f = _finite(o.get("factor"))
+                    if f is not None:
+                        factors[str(o["name"])] = f
+                    s = _finite(o.get("size_before"))
+                    if s is not None:
+                        before[str(o["name"])] = s
+            else:
+                for name, f in b.items():
+                    v = _finite(f)
+                    if v is not None:
+                        factors[str(name)] = v
+    return factors, before
+
+
+def _rescale_of(rec: ObjectRecord, meta_factors: dict[str, float], meta_before: dict[str, float]) -> tuple[float | None, float | None]:
+    """(factor, size_before) recorded for an object, or (None, None)."""
+    extra = {}
+    try:
+        extra = rec.extra
+    except ValueError:
+        pass
+    factor = None
+    for k in RESCALE_FACTOR_KEYS:
+        v = extra.get(k)
+        if isinstance(v, dict):
+            v = v.get("factor")
+        factor = _finite(v)
+        if factor is not None:
+            break
+    before = None
+    for k in SIZE_BEFORE_KEYS:
+        before = _finite(extra.get(k))
+        if before is not None:
+            break
+    if factor is None:
+        factor = meta_factors.get(rec.name)
+    if before is None:
+        before = meta_before.get(rec.name)
+    if factor is None and before is None and rec.scale is not None and abs(float(rec.scale) - 1.0) > 1e-9:
+        # ACRONYM-style: the stored mesh is the raw one and `scale` maps it into the grasps' frame.
+        factor = float(rec.scale)
+    return factor, before
+
+
+def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
+    """(quality of the measured successes, transferred successes if recorded, run attributes)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        success = np.asarray(f[f"{_OURS}/success"][()]).astype(bool)
+        quality = np.asarray(f[f"{_OURS}/quality"][()], dtype=float)
+        if quality.shape != success.shape:
+            raise DatasetError(f"{path}: quality and success have different lengths")
+        q = quality[success]
+        run = {k: _py(v) for k, v in f["run"].attrs.items()} if "run" in f else {}
+        transferred = None
+        for key in ("bootstrap", "transferred"):
+            p = f"{_OURS}/{key}"
+            if p in f:
+                mark = np.asarray(f[p][()]).astype(bool)
+                if mark.shape == success.shape:
+                    transferred = int((mark & success).sum())
+                break
+    for key in ("transfer_successes", "bootstrap_successes"):
+        v = run.get(key)
+        if transferred is None and v is not None:
+            try:
+                transferred = int(v)
+            except (TypeError, ValueError):
+                pass
+    return q[np.isfinite(q)], transferred, run
+
+
+def _py(v: Any) -> Any:
+    if isinstance(v, bytes):
+        return v.decode("utf-8", "replace")
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> DatasetSummary:
+    """Everything the report shows about a dataset, from its catalog and grasp files."""
+    root = Path(dataset_dir)
+    with open_catalog(root) as cat:
+        records = cat.objects()
+        meta = cat.meta()
+        rows = cat.summary()
+        grasp_paths = {r.name: (cat.absolute(r.grasp_file) if r.grasp_file else None) for r in records}
+        mesh_paths = {r.name: cat.absolute(r.mesh_file) for r in records}
+    meta_factors, meta_before = _meta_rescale(meta)
+    out = DatasetSummary(root=root, objects=[], meta=meta, summary_rows=rows, history_searched=list(SEARCHED))
+    logs = LogIndex(root) if read_files else None
+    for rec in records:
+        o = ObjectStats(record=rec, grasp_path=grasp_paths[rec.name])
+        o.size_after = _finite(rec.size)
+        if o.size_after is None and mesh_paths[rec.name].exists():
+            try:
+                from qdgset.dataset.folder import mesh_size
+
+                o.size_after = mesh_size(mesh_paths[rec.name], rec.scale or 1.0)
+            except DatasetError as exc:
+                out.warnings.append(f"{rec.name}: {exc}")
+        o.rescale_factor, o.size_before = _rescale_of(rec, meta_factors, meta_before)
+        if o.size_before is None and o.rescale_factor is not None and o.size_after is not None:
+            o.size_before = o.size_after / o.rescale_factor
+        if o.rescale_factor is None and o.size_before is not None and o.size_after is not None:
+            o.rescale_factor = o.size_after / o.size_before
+        if o.done and read_files and o.grasp_path is not None:
+            run: dict[str, Any] = {}
+            try:
+                o.quality, o.transfer_successes, run = _read_labels(o.grasp_path)
+            except Exception as exc:  # noqa: BLE001 - any unreadable file becomes a warning
+                o.error = f"{type(exc).__name__}: {exc}"
+                out.warnings.append(f"{rec.name}: cannot read {o.grasp_path.name} ({o.error})")
+            o.history = find_history(logs, rec.name, o.grasp_path if o.error is None else None, run)
+        out.objects.append(o)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# One object's grasps and mesh (viewer, show-grasp, archive maps)
+# --------------------------------------------------------------------------------------------
+@dataclass
+class ObjectGrasps:
+    """An object's grasps with its mesh, in the grasps' frame (``object/scale`` applied)."""
+
+    name: str
+    grasps: GraspSet
+    vertices: np.ndarray
+    faces: np.ndarray
+    record: ObjectRecord | None = None
+
+    @property
+    def opening(self) -> float:
+        """Opening width of the gripper glyph (m): ``gripper/configuration`` when it is a width."""
+        from qdgset.grippers.panda import MAX_OPENING
+
+        cfg = self.grasps.gripper_configuration
+        try:
+            w = float(cfg)
+        except (TypeError, ValueError):
+            return MAX_OPENING
+        return w if 0.0 < w <= MAX_OPENING + 1e-9 else MAX_OPENING
+
+
+def load_mesh_arrays(path: Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (scaled) and faces of a mesh file (URDFs and scenes flattened to one mesh)."""
+    import trimesh
+
+    if not path.exists():
+        raise DatasetError(f"{path}: mesh file not found")
+    try:
+        m = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds
+        raise DatasetError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from exc
+    v = np.asarray(m.vertices, dtype=float)
+    f = np.asarray(m.faces, dtype=np.int64)
+    if v.size == 0 or f.size == 0:
+        raise DatasetError(f"{path}: mesh has no faces")
+    s = float(scale) if scale and math.isfinite(float(scale)) and float(scale) > 0 else 1.0
+    return v * s, f
+
+
+def _did_you_mean(name: str, names: list[str]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
+    if close:
+        return f"; did you mean {', '.join(close)}?"
+    if names:
+        shown = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
+        return f"; objects: {shown}"
+    return "; the dataset has no objects"
+
+
+def load_object(target: str | os.PathLike, name: str | None = None) -> ObjectGrasps:
+    """An object's grasps and mesh from a dataset folder and an object name, or from a grasp file.
+
+    Raises :class:`DatasetError` with one clear message for a missing dataset, an unknown object,
+    an object without grasps yet, or unreadable files.
+    """
+    p = Path(target)
+    if p.is_file():
+        if name is not None:
+            raise DatasetError(f"{p} is a grasp file; give OBJECT only with a dataset folder")
+        g = read_grasp_file(p)
+        v, f = load_mesh_arrays(g.mesh_path(), g.obj.scale)
+        return ObjectGrasps(name=g.obj.name or p.stem, grasps=g, vertices=v, faces=f)
+    if not p.exists():
+        raise DatasetError(f"{p}: no such dataset folder or grasp file")
+    if name is None:
+        raise DatasetError(f"{p} is a dataset folder; name the OBJECT to show")
+    with open_catalog(p) as cat:
+        names = [r.name for r in cat.objects()]
+        if name not in names:
+            raise DatasetError(f"object {name!r} is not in {p}{_did_you_mean(name, names)}")
+        rec = cat.get(name)
+        if rec.grasp_file is None:
+            why = f": {rec.error}" if rec.error else ""
+            raise DatasetError(f"object {name!r} has no grasps yet (status {rec.status}{why})")
+        gpath = cat.absolute(rec.grasp_file)
+    g = read_grasp_file(gpath)
+    v, f = load_mesh_arrays(g.mesh_path(), g.obj.scale)
+    return ObjectGrasps(name=name, grasps=g, vertices=v, faces=f, record=rec)
+
+
+def read_descriptors(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, float]:
+    """(wrist positions, quality, success mask, mesh file, scale) of one grasp file, read quickly."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        d = np.asarray(f["grasps/descriptors"][()], dtype=float)
+        if d.ndim != 2 or d.shape[1] != 3:
+            d = np.asarray(f["grasps/transforms"][()], dtype=float)[:, :3, 3]
+        q = np.asarray(f[f"{_OURS}/quality"][()], dtype=float)
+        s = np.asarray(f[f"{_OURS}/success"][()]).astype(bool)
+        raw = f["object/file"][()]
+        mesh_file = raw.decode() if isinstance(raw, bytes) else str(raw)
+        scale = float(np.asarray(f["object/scale"][()]).reshape(-1)[0]) if "object/scale" in f else 1.0
+    return d, q, s, mesh_file, scale

@@ -1,0 +1,448 @@
+"""The report's figures (matplotlib, Agg, no global pyplot state).
+
+Every function returns a :class:`matplotlib.figure.Figure` whose panels are titled and whose axes
+carry labels with units. Where the dataset does not record what a panel needs, the panel stays
+(titled and labelled, so the reader sees what would be there) and says "not recorded" and why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from qdgset.report.data import DatasetSummary, ObjectStats
+from qdgset.report.glyph import colormap
+
+CORE_COLOR = "tab:red"
+AUG_COLOR = "tab:blue"
+DPI = 100
+
+
+def new_figure(w: float, h: float) -> Figure:
+    fig = Figure(figsize=(w, h), layout="constrained", dpi=DPI)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def not_recorded(ax: Axes, message: str) -> None:
+    """Mark a panel as empty for lack of data (it keeps its title and axis labels)."""
+    ax.text(0.5, 0.5, "not recorded\n\n" + message, ha="center", va="center", transform=ax.transAxes,
+            fontsize=9, color="0.3", wrap=True,
+            bbox=dict(boxstyle="round", facecolor="0.95", edgecolor="0.7"))
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_gid("not-recorded")
+
+
+def _int_axis(ax: Axes, axis: str = "y") -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    (ax.yaxis if axis == "y" else ax.xaxis).set_major_locator(MaxNLocator(integer=True))
+
+
+def _group_label(source: str, augmented: bool) -> str:
+    return f"{source}-aug" if augmented else source
+
+
+def _sources(objs: Sequence[ObjectStats]) -> list[str]:
+    return sorted({o.source for o in objs})
+
+
+# --------------------------------------------------------------------------------------------
+# Objects
+# --------------------------------------------------------------------------------------------
+def objects_per_source(s: DatasetSummary) -> Figure:
+    fig = new_figure(7, 4)
+    ax = fig.subplots()
+    ax.set_title("objects per source")
+    ax.set_xlabel("source")
+    ax.set_ylabel("objects (count)")
+    if not s.objects:
+        not_recorded(ax, "the catalog holds no objects")
+        return fig
+    srcs = s.sources()
+    x = np.arange(len(srcs))
+    core = np.array([sum(1 for o in s.objects if o.source == k and not o.augmented) for k in srcs])
+    aug = np.array([sum(1 for o in s.objects if o.source == k and o.augmented) for k in srcs])
+    ax.bar(x, core, color=CORE_COLOR, label="core")
+    ax.bar(x, aug, bottom=core, color=AUG_COLOR, label="augmented")
+    for i, k in enumerate(srcs):
+        objs = [o for o in s.objects if o.source == k]
+        done = sum(o.done for o in objs)
+        failed = sum(o.record.status == "failed" for o in objs)
+        note = f"{len(objs)}" + (f"\n{done} done" if done != len(objs) else "") + (f", {failed} failed" if failed else "")
+        ax.text(i, core[i] + aug[i], note, ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(x, srcs, rotation=30 if len(srcs) > 5 else 0, ha="right" if len(srcs) > 5 else "center")
+    ax.set_ylim(0, max(1, (core + aug).max()) * 1.25)
+    _int_axis(ax)
+    ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def core_vs_augmented(s: DatasetSummary) -> Figure:
+    srcs = s.sources()
+    fig = new_figure(7, 1.6 + 0.45 * (len(srcs) + 1))
+    ax = fig.subplots()
+    ax.set_title("core vs augmented objects")
+    ax.set_xlabel("share of objects (%)")
+    ax.set_ylabel("source")
+    if not s.objects:
+        not_recorded(ax, "the catalog holds no objects")
+        return fig
+    labels = ["all"] + srcs
+    groups = [s.objects] + [[o for o in s.objects if o.source == k] for k in srcs]
+    n = np.array([len(g) for g in groups], dtype=float)
+    n_aug = np.array([sum(o.augmented for o in g) for g in groups], dtype=float)
+    core_pct = 100.0 * (n - n_aug) / np.maximum(n, 1)
+    aug_pct = 100.0 - core_pct
+    y = np.arange(len(labels))[::-1]
+    ax.barh(y, core_pct, color=CORE_COLOR, label="core")
+    ax.barh(y, aug_pct, left=core_pct, color=AUG_COLOR, label="augmented")
+    for yi, c, a, k in zip(y, core_pct, aug_pct, n):
+        ax.text(1, yi, f"{c:.0f}% core", va="center", ha="left", fontsize=8, color="white")
+        if a > 0:
+            ax.text(99, yi, f"{a:.0f}% aug. (n={int(k)})", va="center", ha="right", fontsize=8, color="white")
+    ax.set_yticks(y, labels)
+    ax.set_xlim(0, 100)
+    fig.legend(handles=ax.containers, labels=["core", "augmented"], loc="outside lower center", ncols=2, fontsize=8)
+    return fig
+
+
+def object_sizes(s: DatasetSummary) -> Figure:
+    """Size histograms (bounding-box diagonal), before and after rescaling, per source."""
+    fig = new_figure(11, 4)
+    ax_b, ax_a = fig.subplots(1, 2, sharex=True)
+    unit = "bounding-box diagonal (m)"
+    for ax, t in ((ax_b, "object sizes before rescaling"), (ax_a, "object sizes after rescaling (as stored)")):
+        ax.set_title(t)
+        ax.set_xlabel(unit)
+        ax.set_ylabel("objects (count)")
+    objs = [o for o in s.objects if o.size_after is not None]
+    if not objs:
+        not_recorded(ax_b, "no object sizes in the catalog")
+        not_recorded(ax_a, "no object sizes in the catalog")
+        return fig
+    rescaled = [o for o in objs if o.size_before is not None]
+    before_all = np.array([o.size_before if o.size_before is not None else o.size_after for o in objs])
+    after_all = np.array([o.size_after for o in objs])
+    lo = float(min(before_all.min(), after_all.min())) * 0.9
+    hi = float(max(before_all.max(), after_all.max())) * 1.1
+    edges = np.geomspace(lo, hi, 26)
+    groups = sorted({_group_label(o.source, o.augmented) for o in objs})
+    colors = _palette(len(groups))
+    sel = [[i for i, o in enumerate(objs) if _group_label(o.source, o.augmented) == g] for g in groups]
+    labels = [f"{g} (n={len(ix)})" for g, ix in zip(groups, sel)]
+    ax_a.hist([after_all[ix] for ix in sel], bins=edges, stacked=True, color=colors, label=labels)
+    if rescaled:
+        ax_b.hist([before_all[ix] for ix in sel], bins=edges, stacked=True, color=colors, label=labels)
+    for ax in (ax_a, ax_b):
+        _int_axis(ax)
+    ax_a.set_xscale("log")
+    ax_a.legend(fontsize=7, loc="upper right")
+    if rescaled:
+        ax_b.legend(fontsize=7, loc="upper right")
+        ax_b.set_title(f"object sizes before rescaling ({len(rescaled)} rescaled)")
+    else:
+        not_recorded(ax_b, "no per-object rescale factors in the catalog\n(extra rescale_factor / size_before,\n"
+                           "meta 'rescale', or a scale column != 1)")
+    return fig
+
+
+def _palette(n: int) -> list:
+    import matplotlib
+
+    cm = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+    return [cm(i % cm.N) for i in range(n)]
+
+
+# --------------------------------------------------------------------------------------------
+# Grasps
+# --------------------------------------------------------------------------------------------
+def _box_groups(objs: Sequence[ObjectStats], value) -> tuple[list[str], list[np.ndarray], list[str]]:
+    labels, data, colors = [], [], []
+    for src in _sources(objs):
+        for aug in (False, True):
+            vals = [value(o) for o in objs if o.source == src and o.augmented == aug]
+            vals = [v for v in vals if v is not None]
+            if vals:
+                labels.append(_group_label(src, aug))
+                data.append(np.asarray(vals, dtype=float))
+                colors.append(AUG_COLOR if aug else CORE_COLOR)
+    return labels, data, colors
+
+
+def _boxplot(ax: Axes, labels, data, colors) -> None:
+    ticks = [f"{lab}\n(n={d.size})" for lab, d in zip(labels, data)]
+    bp = ax.boxplot(data, tick_labels=ticks, patch_artist=True, showfliers=False, widths=0.6)
+    for patch, c in zip(bp["boxes"], colors):
+        patch.set_facecolor(c)
+        patch.set_alpha(0.45)
+    for med in bp["medians"]:
+        med.set_color("black")
+    for i, d in enumerate(data):
+        jitter = np.random.default_rng(i).uniform(-0.15, 0.15, d.size)
+        ax.scatter(np.full(d.size, i + 1) + jitter, d, s=6, color=colors[i], alpha=0.6, zorder=3)
+    allv = np.concatenate(data)
+    pos = allv[allv > 0]
+    if pos.size and pos.max() / max(pos.min(), 1) > 50:
+        ax.set_yscale("symlog", linthresh=1)
+    if len(labels) > 5:
+        ax.tick_params(axis="x", labelrotation=30)
+
+
+def grasps_per_object(s: DatasetSummary) -> Figure:
+    fig = new_figure(11, 4.2)
+    axes = fig.subplots(1, 3)
+    objs = s.done()
+    specs = (
+        ("successful grasps per object", "successful grasps (count)", lambda o: o.record.successes),
+        ("robust grasps per object", "robust grasps (count)", lambda o: o.record.robust),
+        ("stored grasps per object (incl. negatives)", "grasps in the file (count)", lambda o: o.record.grasps),
+    )
+    for ax, (title, ylabel, fn) in zip(axes, specs):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("source (-aug: augmented objects)")
+        ax.set_ylabel(ylabel)
+        labels, data, colors = _box_groups(objs, fn)
+        if not data:
+            not_recorded(ax, "no finished objects")
+            continue
+        _boxplot(ax, labels, data, colors)
+    return fig
+
+
+def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
+    objs = [o for o in s.done() if o.quality.size]
+    srcs = _sources(objs)
+    if len(srcs) > max_panels:
+        # the sources with most measured grasps get a panel each; the rest share one
+        counts = {k: sum(o.quality.size for o in objs if o.source == k) for k in srcs}
+        keep = sorted(srcs, key=lambda k: -counts[k])[: max_panels - 1]
+        panels = [(k, [k]) for k in sorted(keep)] + [("other sources", [k for k in srcs if k not in keep])]
+    else:
+        panels = [(k, [k]) for k in srcs]
+    n = max(1, len(panels))
+    fig = new_figure(min(4.2 * n, 16), 3.8)
+    axes = np.atleast_1d(fig.subplots(1, n, squeeze=False)[0])
+    edges = np.linspace(0.0, 1.0, 21)
+    if not panels:
+        ax = axes[0]
+        ax.set_title("grasp quality, core vs augmented")
+        ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
+        ax.set_ylabel("share of successful grasps (fraction per bin)")
+        not_recorded(ax, "no measured qualities (quality is NaN\nwhere domain randomisation did not run)")
+        return fig
+    for ax, (title, members) in zip(axes, panels):
+        ax.set_title(f"grasp quality: {title}", fontsize=10)
+        ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
+        ax.set_ylabel("share of successful grasps (fraction per bin)")
+        for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented")):
+            sel = [o.quality for o in objs if o.source in members and o.augmented == aug]
+            if not sel:
+                continue
+            q = np.concatenate(sel)
+            ax.hist(q, bins=edges, weights=np.full(q.size, 1.0 / q.size), histtype="step", linewidth=1.8,
+                    color=color, label=f"{label} ({q.size} grasps, mean {q.mean():.2f})")
+        ax.set_xlim(0, 1)
+        ax.legend(fontsize=7, loc="upper left")
+    return fig
+
+
+def transfer_success(s: DatasetSummary, threshold: int = 500) -> Figure:
+    """Transfer from core to augmented objects: successful when ≥ ``threshold`` grasps carry over."""
+    fig = new_figure(11, 4)
+    ax_c, ax_a = fig.subplots(1, 2)
+    ax_c.set_title("successful transfers per core object", fontsize=10)
+    ax_c.set_xlabel(f"augmented objects with >= {threshold} successful grasps (% of its augmentations)")
+    ax_c.set_ylabel("core objects (count)")
+    ax_a.set_xlabel("successful transferred grasps per augmented object (count)")
+    ax_a.set_ylabel("augmented objects (count)")
+    aug = [o for o in s.done() if o.augmented]
+    if not aug:
+        ax_a.set_title("transferred grasps per augmented object", fontsize=10)
+        msg = "no finished augmented objects in this dataset"
+        not_recorded(ax_c, msg)
+        not_recorded(ax_a, msg)
+        return fig
+    vals = np.array([o.transfer_successes if o.transfer_successes is not None else (o.record.successes or 0)
+                     for o in aug], dtype=float)
+    ok = vals >= threshold
+    ax_a.set_title(f"transfer success rate {100 * ok.mean():.0f}% ({int(ok.sum())}/{ok.size} augmented objects)",
+                   fontsize=10)
+    hi = max(float(vals.max()), threshold) * 1.05
+    ax_a.hist(vals, bins=np.linspace(0, hi, 26), color=AUG_COLOR, alpha=0.7)
+    ax_a.axvline(threshold, color="black", linestyle="--", linewidth=1.2, label=f"threshold {threshold}")
+    ax_a.legend(fontsize=8)
+    _int_axis(ax_a)
+    _int_axis(ax_c)
+    by_core: dict[str, list[bool]] = {}
+    for o, good in zip(aug, ok):
+        by_core.setdefault(o.record.core_object, []).append(bool(good))
+    rates = np.array([100.0 * np.mean(v) for v in by_core.values()])
+    full = sum(all(v) for v in by_core.values())
+    ax_c.hist(rates, bins=np.linspace(0, 100, 11), color=CORE_COLOR, alpha=0.7)
+    ax_c.set_xlim(0, 100)
+    ax_c.set_title(f"successful transfers per core object ({full}/{len(by_core)} with all transfers successful)",
+                   fontsize=10)
+    return fig
+
+
+def sample_efficiency(s: DatasetSummary) -> Figure:
+    fig = new_figure(11, 4.2)
+    ax_h, ax_r = fig.subplots(1, 2)
+    ax_h.set_title("robust grasps during the search", fontsize=10)
+    ax_h.set_xlabel("evaluations (simulated trials)")
+    ax_h.set_ylabel("robust grasps in the archive (count)")
+    ax_r.set_title("evaluations per robust grasp", fontsize=10)
+    ax_r.set_xlabel("object kind (core: from scratch, augmented: bootstrapped)")
+    ax_r.set_ylabel("evaluations per robust grasp (trials/grasp)")
+    done = s.done()
+    hist = [o for o in done if o.history is not None and len(o.history)]
+    if hist:
+        what = "robust"
+        if all(o.history.robust is None for o in hist):
+            what = "successes"
+            ax_h.set_ylabel("successful grasps in the archive (count)")
+            ax_h.set_title("successful grasps during the search (robust not logged)", fontsize=10)
+        for aug, color, label in ((False, CORE_COLOR, "core (from scratch)"), (True, AUG_COLOR, "augmented (bootstrapped)")):
+            group = [o for o in hist if o.augmented == aug and getattr(o.history, what) is not None]
+            if not group:
+                continue
+            for o in group:
+                ax_h.plot(o.history.evaluations, getattr(o.history, what), color=color, alpha=0.25, linewidth=0.8)
+            grid = np.linspace(min(o.history.evaluations.min() for o in group),
+                               max(o.history.evaluations.max() for o in group), 100)
+            curves = np.array([np.interp(grid, o.history.evaluations, getattr(o.history, what),
+                                         left=np.nan, right=np.nan) for o in group])
+            with np.errstate(all="ignore"):
+                med = np.nanmedian(curves, axis=0) if len(group) > 1 else curves[0]
+            ax_h.plot(grid, med, color=color, linewidth=2.2, label=f"{label}: median of {len(group)}")
+        ax_h.legend(fontsize=8, loc="upper left")
+    else:
+        not_recorded(ax_h, "no per-generation history in the grasp files or run logs\n"
+                           "(see the report's notes for the places searched)")
+    labels, data, colors, totals = [], [], [], []
+    for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented")):
+        grp = [o for o in done if o.augmented == aug and o.record.evaluations and o.record.robust]
+        if not grp:
+            continue
+        ev = np.array([o.record.evaluations for o in grp], dtype=float)
+        rb = np.array([o.record.robust for o in grp], dtype=float)
+        evf = np.array([o.record.evaluations_valid_first or np.nan for o in grp], dtype=float)
+        labels.append(label)
+        data.append(ev / rb)
+        colors.append(color)
+        tot = f"{label}: {ev.sum() / rb.sum():.1f} trials/robust"
+        if np.isfinite(evf).all():
+            tot += f" ({evf.sum() / rb.sum():.1f} valid-first)"
+        totals.append(tot)
+    if data:
+        _boxplot(ax_r, labels, data, colors)
+        ax_r.text(0.98, 0.97, "all objects together:\n" + "\n".join(totals), transform=ax_r.transAxes,
+                  ha="right", va="top", fontsize=8, bbox=dict(boxstyle="round", facecolor="white", alpha=0.8))
+    else:
+        not_recorded(ax_r, "no finished object with evaluations and robust grasps")
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# Archive maps
+# --------------------------------------------------------------------------------------------
+_PLANES = ((0, 1, "top view (x-y)"), (0, 2, "front view (x-z)"), (1, 2, "side view (y-z)"))
+
+
+def _silhouette(ax: Axes, vertices: np.ndarray, faces: np.ndarray, i: int, j: int) -> None:
+    from matplotlib.collections import PolyCollection
+
+    tri = vertices[faces][:, :, [i, j]]
+    ax.add_collection(PolyCollection(tri, facecolors="0.82", edgecolors="none", zorder=1))
+    # one pass of edges along the convex outline, to give the silhouette a contour
+    try:
+        from scipy.spatial import ConvexHull
+
+        pts = vertices[:, [i, j]]
+        hull = ConvexHull(pts)
+        loop = np.append(hull.vertices, hull.vertices[0])
+        ax.plot(pts[loop, 0], pts[loop, 1], color="0.55", linewidth=0.8, zorder=1)
+    except Exception:  # noqa: BLE001 - degenerate (flat) meshes have no 2-D hull
+        pass
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """A lighter mesh for drawing (quadric decimation; the largest faces when that is unavailable)."""
+    if len(faces) <= max_faces:
+        return vertices, faces
+    try:
+        import fast_simplification
+
+        v, f = fast_simplification.simplify(np.asarray(vertices, np.float32), np.asarray(faces, np.int64),
+                                            target_reduction=1.0 - max_faces / len(faces))
+        if len(f):
+            return np.asarray(v, float), np.asarray(f, np.int64)
+    except Exception:  # noqa: BLE001 - optional speed-up
+        pass
+    tri = vertices[faces]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    keep = np.argsort(-area)[:max_faces]
+    return vertices, faces[keep]
+
+
+def archive_map(name: str, descriptors: np.ndarray, quality: np.ndarray, vertices: np.ndarray | None,
+                faces: np.ndarray | None, *, subtitle: str = "") -> Figure:
+    """The success archive of one object: each wrist position a dot coloured by quality, in three
+    orthogonal projections over the object's silhouette (as the paper's archive figures)."""
+    from matplotlib.colors import Normalize
+
+    # a fixed layout: constrained layout would double the drawing time of these many small maps
+    fig = Figure(figsize=(13, 4.3), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = [fig.add_axes((0.055 + k * 0.295, 0.13, 0.23, 0.7)) for k in range(3)]
+    d = np.asarray(descriptors, float).reshape(-1, 3)
+    q = np.asarray(quality, float).reshape(-1)
+    measured = np.isfinite(q)
+    fig.suptitle(f"success archive of {name}: {len(d)} grasps (wrist positions, colour = quality)"
+                 + (f" — {subtitle}" if subtitle else ""), fontsize=11)
+    cmap = colormap()
+    norm = Normalize(0.0, 1.0)
+    order = np.argsort(np.where(measured, q, -1.0), kind="stable")  # best on top
+    pts = [d]
+    if vertices is not None and faces is not None:
+        vertices, faces = decimate(vertices, faces)
+        pts.append(vertices)
+    allp = np.concatenate(pts)
+    centre = 0.5 * (allp.min(0) + allp.max(0))
+    half = 0.5 * float((allp.max(0) - allp.min(0)).max()) * 1.08 + 1e-3
+    for ax, (i, j, title) in zip(axes, _PLANES):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(f"{'xyz'[i]} (m, object frame)")
+        ax.set_ylabel(f"{'xyz'[j]} (m, object frame)")
+        if vertices is not None and faces is not None:
+            _silhouette(ax, vertices, faces, i, j)
+        if len(d):
+            o = order
+            nm = o[~measured[o]]
+            ax.scatter(d[nm, i], d[nm, j], s=7, color="0.55", alpha=0.8, linewidths=0, zorder=2,
+                       label="quality not measured" if nm.size else None)
+            m = o[measured[o]]
+            ax.scatter(d[m, i], d[m, j], s=7, c=q[m], cmap=cmap, norm=norm, linewidths=0, zorder=3)
+            if nm.size:
+                ax.legend(fontsize=7, loc="lower right")
+        else:
+            ax.text(0.5, 0.9, "no successful grasps", transform=ax.transAxes, ha="center", fontsize=9)
+        ax.set_xlim(centre[i] - half, centre[i] + half)
+        ax.set_ylim(centre[j] - half, centre[j] + half)
+        ax.set_aspect("equal")
+    from matplotlib.cm import ScalarMappable
+
+    cb = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=fig.add_axes((0.93, 0.13, 0.012, 0.7), label="<colorbar>"))
+    cb.set_label("grasp quality (DR success fraction, 0-1)")
+    return fig
+
+
+def save(fig: Figure, path) -> None:
+    fig.savefig(path, dpi=DPI, format="png")
+    fig.clear()

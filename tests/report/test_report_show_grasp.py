@@ -1,0 +1,79 @@
+"""`qdgset show-grasp` and the gripper glyph geometry (DESIGN §2 gripper frame)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qdgset.cli import main
+from qdgset.grippers import panda
+from qdgset.report.data import load_object
+from qdgset.report.glyph import glyph_segments, hand_meshes, placed_segments, quality_colors
+from qdgset.report.render import default_indices, render_grasps
+
+
+def _png_ok(path):
+    from PIL import Image
+
+    img = np.asarray(Image.open(path).convert("RGB"), dtype=float)
+    assert path.stat().st_size > 10000 and img.std() > 10
+    return img
+
+
+def test_glyph_in_the_gripper_frame():
+    seg = glyph_segments()
+    assert seg.shape == (4, 2, 3)
+    pts = seg.reshape(-1, 3)
+    assert np.allclose(pts[:, 1], 0.0)
+    assert pts[:, 2].min() == 0.0 and np.isclose(pts[:, 2].max(), panda.FINGERTIP_Z)
+    assert np.isclose(np.abs(pts[:, 0]).max(), panda.MAX_OPENING / 2)
+    assert np.allclose(seg[1, :, 2], panda.PALM_Z)  # palm bar along x
+    assert np.allclose(seg[2, :, 0], 0.04) and np.allclose(seg[3, :, 0], -0.04)  # fingers at +-x
+    # placed at a pose: the approach axis (+z of the gripper) maps to the pose's third column
+    T = np.eye(4)
+    T[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]  # gripper z -> object +x
+    T[:3, 3] = [0.1, 0.2, 0.3]
+    s = placed_segments(T[None])
+    assert np.allclose(s[0, 1], [0.1 + panda.PALM_Z, 0.2, 0.3])
+    assert np.allclose(s[2, 1], [0.1 + panda.FINGERTIP_Z, 0.2, 0.3 - 0.04])
+
+
+def test_hand_hulls_open_to_the_opening():
+    parts = {name: v for v, _f, name in hand_meshes(0.06)}
+    assert parts["finger_left"][:, 0].min() == pytest.approx(0.03, abs=5e-4)
+    assert parts["finger_right"][:, 0].max() == pytest.approx(-0.03, abs=5e-4)
+    assert parts["finger_left"][:, 2].max() == pytest.approx(panda.FINGERTIP_Z, abs=1e-3)
+    assert parts["hand"][:, 2].max() == pytest.approx(panda.PALM_Z, abs=1e-3)
+
+
+def test_quality_colours():
+    c = quality_colors(np.array([0.0, 1.0, np.nan]))
+    assert c.shape == (3, 3) and np.allclose(c[2], 0.55) and not np.allclose(c[0], c[1])
+
+
+def test_render_one_and_several_grasps(synth_dataset, tmp_path):
+    g = load_object(synth_dataset, "ycb_box")
+    best = default_indices(g, 3)
+    assert g.grasps.labels["robust"][best[0]] == 1
+    one = _png_ok(render_grasps(g, None, tmp_path / "one.png"))
+    several = _png_ok(render_grasps(g, best, tmp_path / "three.png"))
+    assert one.shape == several.shape
+
+
+def test_cli_show_grasp(synth_dataset, tmp_path, capsys, monkeypatch):
+    f = synth_dataset / "grasps" / "ycb_can.h5"
+    out = tmp_path / "g.png"
+    assert main(["show-grasp", str(f), "--index", "3", "-1", "--out", str(out)]) == 0
+    _png_ok(out)
+    assert capsys.readouterr().out.strip() == str(out)
+    monkeypatch.chdir(tmp_path)
+    assert main(["show-grasp", str(synth_dataset), "ycb_ball"]) == 0
+    printed = capsys.readouterr().out.strip()
+    assert printed.startswith(str(tmp_path / "ycb_ball_grasp")) and printed.endswith(".png")
+    assert main(["show-grasp", str(f), "--index", "100000"]) == 2
+    assert "out of range" in capsys.readouterr().err
+    assert main(["show-grasp", str(synth_dataset), "no_such_object"]) == 2
+    assert "not in" in capsys.readouterr().err
+    assert main(["show-grasp", str(synth_dataset), "ycb_todo"]) == 2
+    assert "no grasps yet" in capsys.readouterr().err
+    assert main(["show-grasp", str(synth_dataset)]) == 2
