@@ -50,7 +50,7 @@ from qdgset.errors import ConfigError
 #: :data:`qdgset.objects.builtin.DEFAULT_SET` and two augmentations each, sized to finish in a few
 #: minutes on a 2-vCPU laptop (see ``qdgset bench generate``).
 DEFAULT_BUDGET = 5000
-DEFAULT_JOB_BUDGET = 3000
+DEFAULT_JOB_BUDGET = 2000
 DEFAULT_JOB_AUGMENTATIONS = 2
 
 KEEP_CHOICES = ("archive", "archive+negatives", "all")
