@@ -1,0 +1,597 @@
+"""The grasp trial of :mod:`qdgset.sim.trial` on PyBullet: an independent second opinion on labels.
+
+Usage::
+
+    ev = PyBulletEvaluator(prepare_object("mug.obj", mass=0.12), protocol="qdg-shake")
+    res = ev.evaluate(poses, seed=0)           # poses: (N,4,4) T_object_gripper -> TrialResults
+    agreement(mujoco_evaluator.evaluate(poses), res)
+
+Same protocol, same labels, same public interface as :class:`qdgset.sim.trial.Evaluator` (DESIGN §3):
+collision query of the open hand, close under a constant 70 N per finger, shake along the approach
+axis, shake about the hand's ``x`` axis, early exits after each stage, domain-randomised re-trials of
+every success drawn from :func:`qdgset.sim.randomise.dr_perturbations` (the same noise as MuJoCo's).
+
+How the scene maps onto PyBullet (one DIRECT physics client per evaluator, no gravity; world frame
+= gripper frame ``G`` at the start of a trial):
+
+- hand: one multibody with a fixed, shapeless base at the origin and four links, ``shake_z``
+  (prismatic along ``z``), ``hand`` (revolute about ``x`` through ``(0, 0, rotation_pivot_z)``,
+  the hand hull of :func:`qdgset.grippers.panda.hand_geometry`), ``finger_left`` / ``finger_right``
+  (prismatic along ``±x`` at ``z = FINGER_JOINT_Z``, limits 0–0.04 m, the finger hulls). The two
+  shake joints are position servos that reach the reference exactly each substep (``positionGain =
+  velocityGain = 1``, target velocity 0, 10 kN: kinematic driving through the constraint solver, so
+  contacts see the hand's velocity). Each finger is a velocity motor at ``close_speed / 2`` with a
+  ``grasp_force`` cap (free closing speed as MuJoCo's damping, full force when blocked) and a gear
+  constraint (ratio -1) couples them like MuJoCo's equality constraint. Finger link mass =
+  ``FINGER_MASS + finger_armature`` (the drive's reflected inertia, which PyBullet has no armature for).
+- object: one multibody whose base frame is the object's principal frame at its centre of mass
+  (so PyBullet's inertial-frame conventions cannot shift it), mass and principal moments from the
+  PreparedObject; convex part 0 on the base, each further part on its own link with a fixed joint
+  and a negligible mass (PyBullet keeps at most 16 shapes per compound, and only from files, so no
+  compounds are used: any number of parts works). Lateral friction ``obj.friction`` on the object
+  and 1 on the hand (Bullet multiplies the two, MuJoCo takes the object's: equal), spinning friction
+  ``torsional_friction`` and rolling friction ``rolling_friction`` on the object, 0 on the hand
+  (Bullet combines these as ``a.spin · b.friction + b.spin · a.friction``: equal again). Linear and
+  angular damping 0 (PyBullet's default is 0.04), set once per multibody on its base: PyBullet's
+  ``changeDynamics`` silently applies a whole call to the base when it names a base-only property
+  (damping, collision margin) for a link, so per-link calls carry only per-link properties and
+  :meth:`PyBulletEvaluator.dynamics` reads everything back (tested).
+- collision margin: Bullet pads every convex hull by its margin (1 mm by default, 2 mm per pair).
+  Rather than shrinking the margin (EPA's penetration depths get unreliable near zero margin), every
+  hull is eroded by the margin first (its face planes moved inwards, a halfspace intersection), so
+  that hull + margin is the original solid with edges rounded by 1 mm: distances, contacts and the
+  closed width match the true geometry. Hulls too thin to erode keep their padding (counted in
+  ``info["unshrunk_parts"]``).
+- stepping: ``substeps`` PyBullet steps per protocol timestep (default 2: 1 ms for ``qdg-shake``'s
+  2 ms, 0.5 ms for ``qdg-shake-fine``). Bullet's velocity-level PGS solver (50 iterations) needs
+  the finer step: at 2 ms a 70 N squeeze on a heavy object sinks millimetres into the pads, at 1 ms
+  labels agree with 0.25 ms runs on 99.5 % of the box poses tried. Stage durations and the shake
+  profiles are the protocol's, sampled at every substep. ``steps`` counts protocol timesteps, as
+  MuJoCo's does. Friction anchors are on (``frictionAnchor``): without them Bullet's static
+  friction creeps (a grasped box slid 0.8 mm per rotation shake at 1 ms, 3 mm at 4 ms).
+- contacts: touch / success / held from ``getClosestPoints`` of each finger link with the object at
+  the end of closing and at each of the protocol's ``shake_checks`` checks per shake (out at the
+  first failed one, as MuJoCo's) with ``distance <= contact_dist`` (a fresh query, the equivalent of
+  MuJoCo's ``mj_collision`` on the final state; ``getContactPoints`` would also return cached
+  manifold points up to Bullet's contact-breaking threshold, 2 cm away).
+- clean state: every trial (re-trials included) runs in a freshly reset world
+  (``resetSimulation`` and a rebuild of both bodies, 2–10 ms): no cached manifold, warm-start impulse,
+  broadphase ordering, friction or mass can carry over from an earlier trial, so results do not
+  depend on batch order or on DR re-trials run before (tested).
+
+Quaternions: PyBullet's are ``xyzw`` (scipy's order); MuJoCo's ``wxyz`` never appear here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, HalfspaceIntersection
+from scipy.spatial.transform import Rotation
+
+from qdgset.errors import ConfigError
+from qdgset.grippers import panda
+from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.protocol import Protocol, get_protocol
+from qdgset.sim.randomise import dr_perturbations
+from qdgset.sim.trial import TrialResults, check_poses, pose_keys
+
+#: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
+BULLET_MARGIN = 0.001
+
+# Link indices of the hand multibody.
+_Z, _HAND, _LEFT, _RIGHT = 0, 1, 2, 3
+_SERVO_FORCE = 1.0e4
+
+
+def erode_hull(vertices: np.ndarray, margin: float) -> np.ndarray | None:
+    """Vertices of the convex hull of ``vertices`` with every face plane moved ``margin`` inwards.
+
+    The Minkowski sum of the result with a ball of radius ``margin`` (what Bullet collides) is the
+    original hull with rounded edges. None where the hull is too thin to erode.
+    """
+    v = np.asarray(vertices, dtype=float)
+    if margin <= 0:
+        return v
+    try:
+        hull = ConvexHull(v)
+    except Exception:
+        return None
+    eq = hull.equations.copy()  # n·x + d <= 0 inside, |n| = 1
+    eq[:, 3] += margin
+    centre = v[hull.vertices].mean(axis=0)
+    inside = eq[:, :3] @ centre + eq[:, 3]
+    if inside.max() >= -1e-6:
+        # The centroid is not safely inside: use the Chebyshev centre of the eroded polytope.
+        from scipy.optimize import linprog
+
+        A = np.hstack([eq[:, :3], np.ones((len(eq), 1))])
+        res = linprog([0, 0, 0, -1], A_ub=A, b_ub=-eq[:, 3], bounds=[(None, None)] * 3 + [(0, None)])
+        if not res.success or res.x[3] < 1e-6:
+            return None
+        centre = res.x[:3]
+    try:
+        hs = HalfspaceIntersection(eq, centre)
+        pts = hs.intersections
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        out = pts[ConvexHull(pts).vertices]
+    except Exception:
+        return None
+    return out
+
+
+@dataclass
+class _Built:
+    hand: int
+    obj: int
+    n_obj_links: int
+
+
+class PyBulletEvaluator:
+    """Judges grasp poses on one object under one protocol, on PyBullet (same API as ``Evaluator``).
+
+    ``substeps``: PyBullet steps per protocol timestep. ``solver_iterations``: PGS iterations.
+    Every hull is eroded by :data:`BULLET_MARGIN`, the margin PyBullet gives convex meshes (checked on
+    every build).
+    """
+
+    def __init__(
+        self,
+        obj: PreparedObject,
+        protocol: str | Protocol = "qdg-shake",
+        *,
+        robust_k: int = 3,
+        substeps: int = 2,
+        solver_iterations: int = 50,
+    ) -> None:
+        import pybullet
+        from pybullet_utils import bullet_client
+
+        if substeps < 1:
+            raise ConfigError(f"substeps must be ≥ 1, got {substeps}")
+        self.obj = obj
+        self.protocol = get_protocol(protocol)
+        self.robust_k = int(robust_k)
+        self.substeps = int(substeps)
+        self.solver_iterations = int(solver_iterations)
+        self.margin = BULLET_MARGIN
+        self._pb = pybullet
+        self._c = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.info: dict = {"unshrunk_parts": 0, "unshrunk_hand": 0}
+        self._prepare_geometry()
+        self._prepare_references()
+        self._query: _Built | None = None
+        self._checked = False
+
+    @property
+    def settings(self) -> dict:
+        """Engine settings that, with the protocol, determine the labels (store them with results)."""
+        from importlib.metadata import version
+
+        return {
+            "engine": "pybullet",
+            "pybullet": version("pybullet"),
+            "protocol": self.protocol.id,
+            "substeps": self.substeps,
+            "solver_iterations": self.solver_iterations,
+            "margin": self.margin,
+            "friction_anchor": True,
+        }
+
+    def __enter__(self) -> "PyBulletEvaluator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Disconnect the physics client (also done when the evaluator is garbage-collected)."""
+        c = getattr(self, "_c", None)
+        if c is not None:
+            try:
+                c.disconnect()
+            except Exception:
+                pass
+            self._c = None
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        self.close()
+
+    # ------------------------------------------------------------------ setup
+    def _erode(self, v: np.ndarray, kind: str) -> np.ndarray:
+        out = erode_hull(v, self.margin)
+        if out is None:
+            self.info[kind] += 1
+            return np.asarray(v, dtype=float)
+        return out
+
+    def _prepare_geometry(self) -> None:
+        p, obj = self.protocol, self.obj
+        g = panda.hand_geometry()
+        piv = np.array([0.0, 0.0, p.rotation_pivot_z])
+        self._hand_v = self._erode(g.hand, "unshrunk_hand") - piv  # in the hand link frame (at the pivot)
+        self._left_v = self._erode(g.finger_left, "unshrunk_hand")
+        self._right_v = self._erode(g.finger_right, "unshrunk_hand")
+        self._hand_com = np.array([0.0, 0.0, 0.5 * (g.hand.max(0)[2] + g.hand.min(0)[2])]) - piv
+        self._hand_I = panda.box_inertia(panda.HAND_MASS, g.hand.max(0) - g.hand.min(0))
+        self._left_com = 0.5 * (g.finger_left.max(0) + g.finger_left.min(0))
+        self._right_com = 0.5 * (g.finger_right.max(0) + g.finger_right.min(0))
+        self._finger_mass = panda.FINGER_MASS + p.finger_armature
+        self._finger_I = panda.box_inertia(self._finger_mass, g.finger_left.max(0) - g.finger_left.min(0))
+        self._finger_z = panda.FINGER_JOINT_Z - p.rotation_pivot_z
+        # Object: principal frame P at the centre of mass (right-handed).
+        w, V = np.linalg.eigh(0.5 * (obj.inertia + obj.inertia.T))
+        if np.linalg.det(V) < 0:
+            V[:, 2] = -V[:, 2]
+        self._obj_I = np.maximum(w, 1e-12)
+        self._T_obj_P = np.eye(4)
+        self._T_obj_P[:3, :3] = V
+        self._T_obj_P[:3, 3] = obj.com
+        self._parts_P = [self._erode((np.asarray(part) - obj.com) @ V, "unshrunk_parts") for part in obj.parts]
+        if not self._parts_P:
+            raise ConfigError("object has no convex parts")
+
+    def _prepare_references(self) -> None:
+        """Shake references at the end of every substep (cosine profile of trial.py's Evaluator)."""
+        p = self.protocol
+        n = p.shake_steps * self.substeps
+        t = (np.arange(n) + 1) * (p.timestep / self.substeps)
+        phase = np.clip(t / p.shake_time, 0.0, 1.0)
+        sign = np.where(phase <= 0.5, 1.0, -1.0)
+        self._profile = 0.5 * (1.0 - np.cos(4.0 * np.pi * phase)) * sign
+
+    # ------------------------------------------------------------------ world
+    def _setup_world(self) -> None:
+        c, p = self._c, self.protocol
+        c.resetSimulation()
+        c.setGravity(0.0, 0.0, 0.0)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=p.timestep / self.substeps,
+            numSubSteps=0,
+            numSolverIterations=self.solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
+
+    def _shape(self, vertices: np.ndarray) -> int:
+        s = self._c.createCollisionShape(self._pb.GEOM_MESH, vertices=np.asarray(vertices, float).tolist())
+        if s < 0:
+            raise RuntimeError("PyBullet refused a convex hull")
+        return s
+
+    def _build_hand(self) -> int:
+        c, pb = self._c, self._pb
+        p = self.protocol
+        shapes = [-1, self._shape(self._hand_v), self._shape(self._left_v), self._shape(self._right_v)]
+        q0 = [0.0, 0.0, 0.0, 1.0]
+        hand = c.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            basePosition=[0.0, 0.0, 0.0],
+            baseOrientation=q0,
+            linkMasses=[1e-3, panda.HAND_MASS, self._finger_mass, self._finger_mass],
+            linkCollisionShapeIndices=shapes,
+            linkVisualShapeIndices=[-1] * 4,
+            linkPositions=[[0, 0, 0], [0, 0, p.rotation_pivot_z], [0, 0, self._finger_z], [0, 0, self._finger_z]],
+            linkOrientations=[q0] * 4,
+            linkInertialFramePositions=[[0, 0, 0], self._hand_com.tolist(), self._left_com.tolist(), self._right_com.tolist()],
+            linkInertialFrameOrientations=[q0] * 4,
+            linkParentIndices=[0, 1, 2, 2],  # 0 = base, i + 1 = link i
+            linkJointTypes=[pb.JOINT_PRISMATIC, pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC, pb.JOINT_PRISMATIC],
+            linkJointAxis=[[0, 0, 1], [1, 0, 0], [1, 0, 0], [-1, 0, 0]],
+        )
+        inertias = [[1e-6] * 3, self._hand_I.tolist(), self._finger_I.tolist(), self._finger_I.tolist()]
+        c.changeDynamics(hand, -1, linearDamping=0.0, angularDamping=0.0)  # whole multibody
+        for link in range(4):
+            c.changeDynamics(
+                hand,
+                link,
+                localInertiaDiagonal=inertias[link],
+                lateralFriction=1.0,
+                spinningFriction=0.0,
+                rollingFriction=0.0,
+                restitution=0.0,
+                frictionAnchor=1,
+            )
+        for link in (_LEFT, _RIGHT):
+            c.changeDynamics(hand, link, jointLowerLimit=0.0, jointUpperLimit=panda.MAX_FINGER, jointLimitForce=1e4)
+            c.resetJointState(hand, link, panda.MAX_FINGER, 0.0)
+        gear = c.createConstraint(hand, _LEFT, hand, _RIGHT, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0])
+        c.changeConstraint(gear, gearRatio=-1.0, maxForce=1e4, erp=0.2)
+        # Hold the hand still and the fingers open until a stage drives them.
+        c.setJointMotorControlArray(
+            hand, [_Z, _HAND], pb.POSITION_CONTROL, targetPositions=[0.0, 0.0], targetVelocities=[0.0, 0.0],
+            forces=[_SERVO_FORCE] * 2, positionGains=[1.0, 1.0], velocityGains=[1.0, 1.0],
+        )
+        c.setJointMotorControlArray(hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[0.0, 0.0], forces=[0.0, 0.0])
+        return hand
+
+    def _build_object(self, friction_factor: float = 1.0, mass_factor: float = 1.0) -> tuple[int, int]:
+        c = self._c
+        p, obj = self.protocol, self.obj
+        shapes = [self._shape(v) for v in self._parts_P]
+        nl = len(shapes) - 1
+        q0 = [0.0, 0.0, 0.0, 1.0]
+        body = c.createMultiBody(
+            baseMass=obj.mass * mass_factor,
+            baseCollisionShapeIndex=shapes[0],
+            basePosition=[0.0, 0.0, 50.0],  # out of the way until placed
+            baseOrientation=q0,
+            linkMasses=[1e-9] * nl,
+            linkCollisionShapeIndices=shapes[1:],
+            linkVisualShapeIndices=[-1] * nl,
+            linkPositions=[[0, 0, 0]] * nl,
+            linkOrientations=[q0] * nl,
+            linkInertialFramePositions=[[0, 0, 0]] * nl,
+            linkInertialFrameOrientations=[q0] * nl,
+            linkParentIndices=[0] * nl,
+            linkJointTypes=[self._pb.JOINT_FIXED] * nl,
+            linkJointAxis=[[0, 0, 1]] * nl,
+        )
+        mu = obj.friction * friction_factor
+        c.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)  # whole multibody
+        for link in range(-1, nl):
+            inertia = self._obj_I * mass_factor if link == -1 else np.full(3, 1e-12)
+            c.changeDynamics(
+                body,
+                link,
+                localInertiaDiagonal=inertia.tolist(),
+                lateralFriction=mu,
+                spinningFriction=p.torsional_friction,
+                rollingFriction=p.rolling_friction,
+                restitution=0.0,
+                frictionAnchor=1,
+            )
+        return body, nl
+
+    def _build(self, friction_factor: float = 1.0, mass_factor: float = 1.0) -> _Built:
+        self._setup_world()
+        hand = self._build_hand()
+        body, nl = self._build_object(friction_factor, mass_factor)
+        b = _Built(hand, body, nl)
+        if not self._checked:
+            # getDynamicsInfo reports the margin of base colliders only (links read 0); the tests
+            # check link distances directly.
+            margins = {round(self.dynamics(b)["object/-1"]["margin"], 9)}
+            if margins != {self.margin}:
+                raise RuntimeError(f"PyBullet gave collision margins {margins}, the hulls were eroded by {self.margin}")
+            self._checked = True
+        return b
+
+    def dynamics(self, b: _Built | None = None, *, friction_factor: float = 1.0, mass_factor: float = 1.0) -> dict:
+        """What PyBullet holds for every link (``hand/<i>``, ``object/<i>``; -1 = base): mass,
+        friction, inertia, margin, in a world built for a trial with the given DR factors.
+
+        A check that the settings reached the engine: PyBullet's ``changeDynamics`` silently applies
+        a whole call to the base when it names a base-only property (damping, margin) for a link.
+        """
+        c = self._c
+        if b is None:
+            b = self._build(friction_factor, mass_factor)
+            self._query = None
+        out = {}
+        for name, body, links in (("hand", b.hand, range(-1, 4)), ("object", b.obj, range(-1, b.n_obj_links))):
+            for link in links:
+                d = c.getDynamicsInfo(body, link)
+                out[f"{name}/{link}"] = {
+                    "mass": d[0],
+                    "lateral_friction": d[1],
+                    "inertia": tuple(d[2]),
+                    "rolling_friction": d[6],
+                    "spinning_friction": d[7],
+                    "margin": d[11],
+                }
+        return out
+
+    def _place(self, b: _Built, pose: np.ndarray) -> None:
+        """Put the object's base (frame P) where ``T_object_gripper = pose`` puts it, at rest."""
+        T_G_P = np.linalg.inv(pose) @ self._T_obj_P
+        quat = Rotation.from_matrix(T_G_P[:3, :3]).as_quat()  # xyzw
+        self._c.resetBasePositionAndOrientation(b.obj, T_G_P[:3, 3].tolist(), quat.tolist())
+        self._c.resetBaseVelocity(b.obj, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+    # ------------------------------------------------------------------ queries
+    def _penetrates_world(self, b: _Built) -> bool:
+        tol = -self.protocol.penetration_tol
+        pts = self._c.getClosestPoints(b.hand, b.obj, 0.0)
+        return any(pt[8] < tol for pt in pts)
+
+    def _penetrates(self, poses: np.ndarray) -> np.ndarray:
+        if self._query is None:
+            self._query = self._build()
+        out = np.zeros(len(poses), dtype=bool)
+        for i, T in enumerate(poses):
+            self._place(self._query, T)
+            out[i] = self._penetrates_world(self._query)
+        return out
+
+    def collides(self, poses: np.ndarray) -> np.ndarray:
+        """Collision query only: True where the open hand at ``T_object_gripper`` penetrates the object."""
+        poses = check_poses(poses)
+        self._query = None  # any world left by a trial is rebuilt
+        return self._penetrates(poses)
+
+    def _finger_contacts(self, b: _Built) -> tuple[bool, bool]:
+        d = self.protocol.contact_dist
+        c = self._c
+        left = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=_LEFT))
+        right = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=_RIGHT))
+        return left, right
+
+    # ------------------------------------------------------------------ trial
+    def _trial(self, pose: np.ndarray, friction_factor: float = 1.0, mass_factor: float = 1.0) -> tuple[bool, bool, int, int, dict]:
+        """One full trial from a fresh world: touched, success, fitness, protocol steps, timings."""
+        c, pb, p = self._c, self._pb, self.protocol
+        tim = {"build": 0.0, "close": 0.0, "shake_z": 0.0, "shake_rx": 0.0, "contacts": 0.0}
+        t0 = time.perf_counter()
+        self._query = None
+        b = self._build(friction_factor, mass_factor)
+        self._place(b, pose)
+        t1 = time.perf_counter()
+        tim["build"] += t1 - t0
+        v = 0.5 * p.close_speed
+        c.setJointMotorControlArray(
+            b.hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[-v, -v], forces=[p.grasp_force] * 2
+        )
+        for _ in range(p.close_steps * self.substeps):
+            c.stepSimulation()
+        steps = p.close_steps
+        t2 = time.perf_counter()
+        left, right = self._finger_contacts(b)
+        tim["close"] += t2 - t1
+        tim["contacts"] += time.perf_counter() - t2
+        touched, success = left or right, left and right
+        fitness = 0
+        if not success:
+            return touched, success, fitness, steps, tim
+        # The protocol's contact checks per shake (the last at its end); out at the first one failed.
+        checks = max(1, int(getattr(p, "shake_checks", 1)))
+        bounds = np.linspace(0, p.shake_steps, checks + 1).round().astype(int)
+        sub = self.substeps
+        for stage, joint, amp in (("shake_z", _Z, p.shake_distance), ("shake_rx", _HAND, p.shake_angle)):
+            refs = amp * self._profile
+            held = True
+            for a, b_ in zip(bounds[:-1], bounds[1:]):
+                if b_ <= a:
+                    continue
+                t1 = time.perf_counter()
+                for ref in refs[a * sub : b_ * sub]:
+                    c.setJointMotorControl2(
+                        b.hand, joint, pb.POSITION_CONTROL, targetPosition=float(ref), targetVelocity=0.0,
+                        force=_SERVO_FORCE, positionGain=1.0, velocityGain=1.0,
+                    )
+                    c.stepSimulation()
+                steps += int(b_ - a)
+                t2 = time.perf_counter()
+                held = all(self._finger_contacts(b))
+                tim[stage] += t2 - t1
+                tim["contacts"] += time.perf_counter() - t2
+                if not held:
+                    break
+            if not held:
+                break
+            fitness += 1
+        return touched, success, fitness, steps, tim
+
+    # ------------------------------------------------------------------ public
+    def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
+        """Run the full protocol on each ``T_object_gripper`` in ``poses`` (N,4,4); see ``Evaluator.evaluate``."""
+        poses = check_poses(poses)
+        n = len(poses)
+        ndr = self.protocol.dr_trials if dr_trials is None else int(dr_trials)
+        if ndr < 0:
+            raise ConfigError(f"dr_trials must be ≥ 0, got {ndr}")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        self._query = None
+        invalid = self._penetrates(poses)
+        timings["collision"] = time.perf_counter() - t0
+        valid = ~invalid
+        touched = np.zeros(n, bool)
+        success = np.zeros(n, bool)
+        fitness = np.zeros(n, np.int8)
+        steps = np.zeros(n, np.int64)
+
+        def add(tim: dict) -> None:
+            for k, v in tim.items():
+                timings[k] = timings.get(k, 0.0) + v
+
+        for i in np.flatnonzero(valid):
+            touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i])
+            add(tim)
+        quality = np.full(n, np.nan)
+        dr_holds = np.zeros(n, np.int16)
+        dr_count = np.zeros(n, np.int16)
+        robust_dr = np.ones(n, bool)
+        sidx = np.flatnonzero(success)
+        if ndr > 0 and len(sidx):
+            t0 = time.perf_counter()
+            holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
+            timings["dr"] = time.perf_counter() - t0
+            dr_holds[sidx] = holds.sum(axis=1)
+            dr_count[sidx] = ndr
+            quality[sidx] = holds.mean(axis=1)
+            robust_dr[sidx] = holds[:, : min(self.robust_k, ndr)].all(axis=1)
+            steps[sidx] += dr_steps
+        robust = (fitness == 2) & robust_dr
+        trials = np.ones(n, np.int64) + dr_count
+        return TrialResults(
+            valid=valid,
+            touched=touched,
+            success=success,
+            fitness=fitness,
+            robust=robust,
+            quality=quality,
+            dr_holds=dr_holds,
+            dr_trials=dr_count,
+            steps=steps,
+            trials=trials,
+            timings=timings,
+        )
+
+    def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr).
+
+        The object is turned about its centre of mass and shifted, in the gripper frame, exactly as
+        ``Evaluator._domain_randomised`` does, with the same noise streams.
+        """
+        n = len(poses)
+        pert = dr_perturbations(pose_keys(poses), seed, ndr, self.protocol)
+        com = self.obj.com
+        out = np.empty((n, ndr, 4, 4))
+        for i in range(n):
+            T_G_obj = np.linalg.inv(poses[i])
+            R, pos = T_G_obj[:3, :3], T_G_obj[:3, 3]
+            com_w = pos + R @ com
+            for j in range(ndr):
+                R2 = pert.rotations[i, j] @ R
+                T2 = np.eye(4)
+                T2[:3, :3] = R2
+                T2[:3, 3] = com_w + pert.positions[i, j] - R2 @ com
+                out[i, j] = np.linalg.inv(T2)
+        return out, pert.friction, pert.mass
+
+    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
+        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose."""
+        n = len(poses)
+        pp, fr, ma = self.perturbed_poses(poses, seed, ndr)
+        flat = pp.reshape(n * ndr, 4, 4)
+        self._query = None
+        pen = self._penetrates(flat)
+        holds = np.zeros(n * ndr, bool)
+        steps = np.zeros(n * ndr, np.int64)
+        for k in np.flatnonzero(~pen):
+            i, j = divmod(int(k), ndr)
+            _, _, fit, stp, _ = self._trial(flat[k], fr[i, j], ma[i, j])
+            holds[k] = fit == 2
+            steps[k] = stp
+        return holds.reshape(n, ndr), steps.reshape(n, ndr).sum(axis=1)
+
+
+def agreement(mujoco_results: TrialResults, pybullet_results: TrialResults) -> dict:
+    """How often two engines give the same labels on the same poses.
+
+    Returns ``n``, the fractions of equal ``valid``, ``touched``, ``success``, ``fitness`` and
+    ``robust`` labels, and for valid/success/robust the confusion counts keyed ``"mj{a}_pb{b}"``
+    (``mj1_pb0``: MuJoCo says 1, PyBullet 0), plus Cohen's kappa of ``success`` (NaN when undefined).
+    """
+    a, b = mujoco_results, pybullet_results
+    if len(a) != len(b):
+        raise ConfigError(f"results of different lengths: {len(a)} and {len(b)}")
+    n = len(a)
+    out: dict = {"n": n}
+    for name in ("valid", "touched", "success", "fitness", "robust"):
+        x = np.asarray(getattr(a, name)).astype(int)
+        y = np.asarray(getattr(b, name)).astype(int)
+        out[name] = float(np.mean(x == y)) if n else float("nan")
+        if name in ("valid", "success", "robust"):
+            out[f"{name}_confusion"] = {
+                f"mj{i}_pb{j}": int(np.sum((x == i) & (y == j))) for i in (0, 1) for j in (0, 1)
+            }
+    x = a.success.astype(bool)
+    y = b.success.astype(bool)
+    po = float(np.mean(x == y)) if n else float("nan")
+    pe = float(x.mean() * y.mean() + (1 - x.mean()) * (1 - y.mean())) if n else float("nan")
+    out["success_kappa"] = (po - pe) / (1 - pe) if n and pe < 1 else float("nan")
+    return out
