@@ -20,9 +20,18 @@ from typing import Any
 
 from qdgset.dataset.errors import DatasetError
 from qdgset.report import figures as F
-from qdgset.report.data import DatasetSummary, ObjectStats, collect, load_mesh_arrays, read_descriptors
+from qdgset.report.data import (
+    DatasetSummary,
+    ObjectStats,
+    collect,
+    load_mesh_arrays,
+    read_descriptors,
+    recorded_transfer_threshold,
+)
 
 REPORT_DIR = "report"
+#: The paper's criterion: a transfer succeeds when at least 500 grasps carry over.
+DEFAULT_TRANSFER_THRESHOLD = 500
 HTML_NAME = "index.html"
 
 
@@ -69,17 +78,20 @@ def build_report(
     dataset_dir: str | os.PathLike,
     out_dir: str | os.PathLike | None = None,
     *,
-    transfer_threshold: int = 500,
+    transfer_threshold: int | None = None,
     max_archives: int = 12,
     log: Callable[[str], None] | None = None,
 ) -> Path:
     """Write the figures and ``index.html`` of a dataset's report into ``out_dir`` (default
-    ``DATASET/report``); return the HTML path."""
+    ``DATASET/report``); return the HTML path.
+
+    ``transfer_threshold`` defaults to the one the generating run recorded in the catalog, else 500.
+    """
     t_start = time.perf_counter()
     root = Path(dataset_dir)
     if not root.is_dir():
         raise DatasetError(f"{root}: no such dataset folder")
-    if transfer_threshold < 1:
+    if transfer_threshold is not None and transfer_threshold < 1:
         raise DatasetError(f"the transfer threshold must be at least 1 grasp, got {transfer_threshold}")
     out = Path(out_dir) if out_dir is not None else root / REPORT_DIR
     try:
@@ -93,6 +105,8 @@ def build_report(
     s = collect(root)
     timings["read"] = time.perf_counter() - t0
     say(f"read {len(s.objects)} objects in {timings['read']:.1f} s")
+    if transfer_threshold is None:
+        transfer_threshold = recorded_transfer_threshold(s) or DEFAULT_TRANSFER_THRESHOLD
 
     entries: list[FigureEntry] = []
 
@@ -273,6 +287,19 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
               r["robust"], r["evaluations"]] for r in s.summary_rows],
             left=3,
         ))
+    rs = s.run_summary
+    if rs:
+        this = rs.get("this_run") or {}
+        rows = [["last run", f"{rs.get('started_at', '?')} to {rs.get('finished_at', '?')}"],
+                ["wall time (s)", rs.get("wall_s", "?")],
+                ["config", rs.get("config") or "?"],
+                ["executor", json.dumps(rs.get("executor"), sort_keys=True) if rs.get("executor") else "?"]]
+        for k in ("objects_searched", "objects_reused", "objects_failed", "objects_per_hour", "robust_grasps",
+                  "robust_per_core_hour"):
+            if k in this:
+                rows.append([k.replace("_", " "), this[k]])
+        parts.append("<h3>Last generation run (run_summary.json)</h3>")
+        parts.append(_table(["", "value"], rows, left=2))
     protocols = sorted({o.record.protocol for o in s.objects if o.record.protocol})
     methods = sorted({o.record.method for o in s.objects if o.record.method})
     versions = sorted({o.record.code_version for o in s.objects if o.record.code_version})

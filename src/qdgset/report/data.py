@@ -76,6 +76,7 @@ class DatasetSummary:
     summary_rows: list[dict[str, Any]]
     warnings: list[str] = field(default_factory=list)
     history_searched: list[str] = field(default_factory=list)
+    run_summary: dict[str, Any] | None = None  # the generating run's run_summary.json, where present
 
     def done(self) -> list[ObjectStats]:
         return [o for o in self.objects if o.done]
@@ -179,6 +180,8 @@ def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
                 if mark.shape == success.shape:
                     transferred = int((mark & success).sum())
                 break
+    if transferred is None:
+        transferred = transfer_carried_over(run.get("transfer"))
     for key in ("transfer_successes", "bootstrap_successes"):
         v = run.get(key)
         if transferred is None and v is not None:
@@ -187,6 +190,40 @@ def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
             except (TypeError, ValueError):
                 pass
     return q[np.isfinite(q)], transferred, run
+
+
+def transfer_carried_over(info: Any) -> int | None:
+    """Successful transferred grasps from a transfer summary (the pipeline's ``{"transferred",
+    "carried_over", "rate", "threshold", "success"}``, as a dict or JSON text)."""
+    if isinstance(info, (str, bytes)):
+        try:
+            info = json.loads(info)
+        except ValueError:
+            return None
+    if isinstance(info, dict) and info.get("carried_over") is not None:
+        try:
+            return int(info["carried_over"])
+        except (TypeError, ValueError):
+            return None
+    return None
+
+
+def recorded_transfer_threshold(s: "DatasetSummary") -> int | None:
+    """The transfer threshold the generating run used (catalog extra), when one is recorded."""
+    from collections import Counter
+
+    seen: Counter = Counter()
+    for o in s.objects:
+        try:
+            extra = o.record.extra
+        except ValueError:
+            continue
+        t = extra.get("transfer_threshold")
+        if t is None and isinstance(extra.get("transfer"), dict):
+            t = extra["transfer"].get("threshold")
+        if isinstance(t, (int, float)) and t >= 1:
+            seen[int(t)] += 1
+    return seen.most_common(1)[0][0] if seen else None
 
 
 def _py(v: Any) -> Any:
@@ -208,6 +245,13 @@ def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> Datas
         mesh_paths = {r.name: cat.absolute(r.mesh_file) for r in records}
     meta_factors, meta_before = _meta_rescale(meta)
     out = DatasetSummary(root=root, objects=[], meta=meta, summary_rows=rows, history_searched=list(SEARCHED))
+    run_summary = root / "run_summary.json"
+    if run_summary.is_file():
+        try:
+            data = json.loads(run_summary.read_text(encoding="utf-8"))
+            out.run_summary = data if isinstance(data, dict) else None
+        except (OSError, ValueError) as exc:
+            out.warnings.append(f"run_summary.json: unreadable ({exc})")
     logs = LogIndex(root) if read_files else None
     for rec in records:
         o = ObjectStats(record=rec, grasp_path=grasp_paths[rec.name])
@@ -224,10 +268,16 @@ def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> Datas
             o.size_before = o.size_after / o.rescale_factor
         if o.rescale_factor is None and o.size_before is not None and o.size_after is not None:
             o.rescale_factor = o.size_after / o.size_before
+        try:
+            o.transfer_successes = transfer_carried_over(rec.extra.get("transfer"))
+        except ValueError:
+            pass
         if o.done and read_files and o.grasp_path is not None:
             run: dict[str, Any] = {}
             try:
-                o.quality, o.transfer_successes, run = _read_labels(o.grasp_path)
+                o.quality, transferred, run = _read_labels(o.grasp_path)
+                if o.transfer_successes is None:
+                    o.transfer_successes = transferred
             except Exception as exc:  # noqa: BLE001 - any unreadable file becomes a warning
                 o.error = f"{type(exc).__name__}: {exc}"
                 out.warnings.append(f"{rec.name}: cannot read {o.grasp_path.name} ({o.error})")

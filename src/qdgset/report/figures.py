@@ -236,19 +236,31 @@ def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
         ax.set_ylabel("share of successful grasps (fraction per bin)")
         not_recorded(ax, "no measured qualities (quality is NaN\nwhere domain randomisation did not run)")
         return fig
+    # k DR re-trials give qualities on the levels 0, 1/k, ..., 1: bars on those levels read better
+    levels = np.unique(np.round(np.concatenate([o.quality for o in objs]), 6))
+    discrete = levels.size <= 12
     for ax, (title, members) in zip(axes, panels):
         ax.set_title(f"grasp quality: {title}", fontsize=10)
         ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
-        ax.set_ylabel("share of successful grasps (fraction per bin)")
-        for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented")):
-            sel = [o.quality for o in objs if o.source in members and o.augmented == aug]
-            if not sel:
-                continue
-            q = np.concatenate(sel)
-            ax.hist(q, bins=edges, weights=np.full(q.size, 1.0 / q.size), histtype="step", linewidth=1.8,
-                    color=color, label=f"{label} ({q.size} grasps, mean {q.mean():.2f})")
-        ax.set_xlim(0, 1)
-        ax.legend(fontsize=7, loc="upper left")
+        ax.set_ylabel("share of successful grasps (fraction per bin)" if not discrete else
+                      "share of successful grasps (fraction per level)")
+        groups = [(aug, color, label, np.concatenate(sel))
+                  for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented"))
+                  if (sel := [o.quality for o in objs if o.source in members and o.augmented == aug])]
+        width = 0.8 * (float(np.diff(levels).min()) if levels.size > 1 else 0.2) / max(1, len(groups))
+        for k, (aug, color, label, q) in enumerate(groups):
+            text = f"{label} ({q.size} grasps, mean {q.mean():.2f})"
+            if discrete:
+                share = np.array([(np.abs(q - lv) < 1e-6).mean() for lv in levels])
+                off = (k - (len(groups) - 1) / 2) * width
+                ax.bar(levels + off, share, width=width, color=color, alpha=0.75, label=text)
+            else:
+                ax.hist(q, bins=edges, weights=np.full(q.size, 1.0 / q.size), histtype="step", linewidth=1.8,
+                        color=color, label=text)
+        ax.set_xlim(-0.1 if discrete else 0, 1.1 if discrete else 1)
+        if discrete and levels.size <= 6:
+            ax.set_xticks(levels, [f"{lv:.2f}" for lv in levels])
+        ax.legend(fontsize=7, loc="best")
     return fig
 
 
