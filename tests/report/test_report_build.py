@@ -125,6 +125,12 @@ def test_shared_run_log_and_columns(tmp_path):
     assert h is not None and list(h.robust) == [0, 1, 2, 3, 4] and h.successes is None
     assert len(find_history(idx, "b", None)) == 1 and find_history(idx, "c", None) is None
     assert from_records([{"foo": 1}], "x") is None
+    # the search loop's GenerationReport.as_dict() records, as a run/history JSON attribute would hold them
+    gen = [{"generation": g, "evaluated": 500, "evaluations_total": 600 * (g + 1), "evaluations_valid_first": 500 * (g + 1),
+            "filled": 40 * g, "successful": 10 * g, "robust": 3 * g, "qd_score": 12.0 * g, "elapsed_s": 1.0} for g in range(4)]
+    h = from_records(gen, "x")
+    assert list(h.evaluations) == [600, 1200, 1800, 2400] and list(h.robust) == [0, 3, 6, 9]
+    assert list(h.successes) == [0, 10, 20, 30]
 
 
 def test_report_degrades_when_nothing_optional_is_recorded(tmp_path):
