@@ -32,7 +32,9 @@ class Protocol:
 
     name: str = "qdg-shake"
     version: int = 1
-    timestep: float = 0.002
+    # 1 ms: labels agree with a 0.5 ms run (98.7% on robust, tennis ball); at 2 ms grasps creep out of
+    # the fingers about twice as fast and 6-19% of robust labels flip (qdgset bench trial).
+    timestep: float = 0.001
     close_time: float = 0.2
     settle_time: float = 0.04
     shake_time: float = 0.8
@@ -108,7 +110,10 @@ class Protocol:
 PROTOCOLS: dict[str, Protocol] = {
     "qdg-shake": Protocol(),
     # The same trial at half the timestep: the reference for checking that labels do not depend on dt.
-    "qdg-shake-fine": Protocol(name="qdg-shake-fine", timestep=0.001),
+    "qdg-shake-fine": Protocol(name="qdg-shake-fine", timestep=Protocol().timestep / 2),
+    # Twice the default timestep: about twice as fast, but labels move (robust agreement with the
+    # default measured at 0.81-0.94 on YCB objects): for quick exploration only.
+    "qdg-shake-fast": Protocol(name="qdg-shake-fast", timestep=2 * Protocol().timestep),
 }
 
 
