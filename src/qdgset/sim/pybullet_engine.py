@@ -42,8 +42,8 @@ How the scene maps onto PyBullet (one DIRECT physics client per evaluator, no gr
   that hull + margin is the original solid with edges rounded by 1 mm: distances, contacts and the
   closed width match the true geometry. Hulls too thin to erode keep their padding (counted in
   ``info["unshrunk_parts"]``).
-- stepping: ``substeps`` PyBullet steps per protocol timestep (default 2: 1 ms for ``qdg-shake``'s
-  2 ms, 0.5 ms for ``qdg-shake-fine``). Bullet's velocity-level PGS solver (50 iterations) needs
+- stepping: ``substeps`` PyBullet steps per protocol timestep (default: as many as make Bullet's
+  step at most 1 ms: 1 for ``qdg-shake``'s 1 ms, 2 for ``qdg-shake-fast``'s 2 ms). Bullet's velocity-level PGS solver (50 iterations) needs
   the finer step: at 2 ms a 70 N squeeze on a heavy object sinks millimetres into the pads, at 1 ms
   labels agree with 0.25 ms runs on 99.5 % of the box poses tried. Stage durations and the shake
   profiles are the protocol's, sampled at every substep. ``steps`` counts protocol timesteps, as
@@ -143,16 +143,18 @@ class PyBulletEvaluator:
         protocol: str | Protocol = "qdg-shake",
         *,
         robust_k: int = 3,
-        substeps: int = 2,
+        substeps: int | None = None,
         solver_iterations: int = 50,
     ) -> None:
         import pybullet
         from pybullet_utils import bullet_client
 
-        if substeps < 1:
-            raise ConfigError(f"substeps must be ≥ 1, got {substeps}")
         self.obj = obj
         self.protocol = get_protocol(protocol)
+        if substeps is None:
+            substeps = max(1, int(np.ceil(self.protocol.timestep / 0.001 - 1e-9)))
+        if substeps < 1:
+            raise ConfigError(f"substeps must be ≥ 1, got {substeps}")
         self.robust_k = int(robust_k)
         self.substeps = int(substeps)
         self.solver_iterations = int(solver_iterations)
