@@ -177,3 +177,24 @@ def test_lock_refuses_a_second_driver(tmp_path, boxes):
     with dataset_lock(out):
         with pytest.raises(ConfigError, match="another 'qdgset generate'"):
             _run(write_toml(tmp_path / "a.toml", boxes, k=0), out)
+
+
+def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monkeypatch):
+    import numpy as np
+
+    from qdgset.dataset.graspfile import GraspSet
+
+    for f in ("box_b.obj", "box_c.obj"):
+        (boxes / f).unlink()
+    # the core's success archive, as the transfer reads it, is empty
+    monkeypatch.setattr(GraspSet, "success_archive", lambda self: self.select(np.zeros(len(self), bool)))
+    out = tmp_path / "out"
+    s = _run(write_toml(tmp_path / "a.toml", boxes, k=1), out)
+    assert s["catalog"]["done"] == 2
+    from qdgset.dataset.catalog import open_catalog
+
+    with open_catalog(out) as cat:
+        aug = cat.get("box_a_aug000")
+        assert aug.grasps == 0 and aug.evaluations == 0 and aug.extra["transfer"]["transferred"] == 0
+        assert aug.extra["transfer"]["success"] is False
+    assert_consistent(out)

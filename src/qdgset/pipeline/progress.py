@@ -35,15 +35,13 @@ class RunProgress:
             self._console = Console(stderr=True)
             self._progress = Progress(
                 TextColumn("[bold]{task.description}"),
-                BarColumn(),
+                BarColumn(bar_width=10),
                 MofNCompleteColumn(),
-                TextColumn("objects"),
-                TextColumn("{task.fields[grasps]:,} grasps, {task.fields[robust]:,} robust"),
-                TextColumn("[red]{task.fields[failed]} failed"),
-                TextColumn("{task.fields[running]} running"),
+                TextColumn("· {task.fields[grasps]:,} grasps · {task.fields[robust]:,} robust · "
+                           "[red]{task.fields[failed]} failed[/] ·"),
                 TimeElapsedColumn(),
-                TextColumn("ETA"),
-                TimeRemainingColumn(),
+                TextColumn("· ETA"),
+                TimeRemainingColumn(compact=True),
                 console=self._console,
                 transient=False,
             )

@@ -180,7 +180,7 @@ def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats) -
                 todo.append(e)
     if not todo:
         return len(entries)
-    prog.update(done=0, total=len(todo), stage="prepare meshes")
+    prog.update(done=0, total=len(todo), stage="meshes")
     inflight: dict[Any, tuple[str, dict, int]] = {}
     queue = list(todo)
     done = 0
@@ -260,12 +260,13 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats) -> None:
         rows = [r for r in cat.summary() if r["status"] == "done"]
         g = (sum(r["grasps"] for r in rows), sum(r["robust"] for r in rows))
         prog.update(done=counts["done"] + counts["failed"], total=total, grasps=int(g[0]), robust=int(g[1]),
-                    failed=counts["failed"], running=len(inflight), stage="generate")
+                    failed=counts["failed"], running=len(inflight), stage="objects")
 
     def submit(name: str, spec: dict, attempt: int) -> None:
         fut = ex.submit(run_object, spec, key=f"qdgset-object-{name}-{attempt}-{secrets.token_hex(3)}")
         inflight[fut] = (name, spec, attempt)
 
+    _backfill(cat)
     show()
     while True:
         while len(inflight) < ex.capacity:
@@ -351,6 +352,18 @@ def _done(cat: Any, name: str, res: dict, stats: _Stats, prog: Any) -> None:
     cat.mark_failed(name, err, worker=res.get("worker"))
     stats.failed.append({"name": name, "stage": "search" if rec.core_object is None else "transfer", "error": err})
     prog.log(f"failed: {name}: {err}")
+
+
+def _backfill(cat: Any) -> None:
+    """Done augmentations whose transfer summary did not reach the catalog (a driver killed between
+    marking them done and recording it): read it back from the grasp file."""
+    for rec in cat.objects(status="done", kind="augmented"):
+        extra = rec.extra
+        if "transfer" not in extra:
+            tr = _transfer_from_file(cat, rec)
+            if tr is not None:
+                extra["transfer"] = tr
+                cat.update(rec.name, extra_json=json.dumps(extra, sort_keys=True, default=str))
 
 
 def _transfer_from_file(cat: Any, rec: Any) -> dict | None:
