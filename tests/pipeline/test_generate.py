@@ -143,11 +143,13 @@ def test_other_settings_on_an_existing_dataset_are_refused(tmp_path, boxes):
         _run(write_toml(tmp_path / "b.toml", boxes, k=0, budget=300), out)
 
 
-def test_augmentation_rows_and_transfer_provenance(tmp_path, boxes):
+def test_augmentation_rows_and_transfer_provenance(tmp_path, boxes, monkeypatch):
     for f in ("box_b.obj", "box_c.obj"):
         (boxes / f).unlink()
+    monkeypatch.chdir(tmp_path)
+    s = _run(write_toml(tmp_path / "a.toml", boxes, k=2), Path("out"))  # a relative --out, as users type it
     out = tmp_path / "out"
-    s = _run(write_toml(tmp_path / "a.toml", boxes, k=2), out)
+    assert_consistent(out)
     from qdgset.dataset.catalog import open_catalog
     from qdgset.dataset.graspfile import read_grasp_file
 

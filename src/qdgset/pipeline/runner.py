@@ -102,7 +102,8 @@ def generate(
     from qdgset.pipeline.executors import make_executor
     from qdgset.pipeline.progress import RunProgress
 
-    root = Path(out)
+    # absolute: workers run elsewhere, and catalog paths are made relative to the folder
+    root = Path(out).expanduser().resolve()
     if root.exists() and not root.is_dir():
         raise ConfigError(f"{root}: exists and is not a folder")
     t_start = time.time()
