@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from qdgset.cli.evaluate import demo_poses
     from qdgset.sim.trial import Evaluator
 
-    console = Console()
+    console = Console(width=220)
     figures = {}
     for name, obj in _objects([s.strip() for s in args.objects.split(",") if s.strip()]):
         rng = np.random.default_rng(args.seed)
