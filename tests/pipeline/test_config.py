@@ -149,3 +149,15 @@ def test_object_seeds_depend_on_name_not_order():
     assert object_seed(0, "mug") != object_seed(1, "mug")
     assert object_seed(0, "mug") != object_seed(0, "mug_aug000")
     assert 0 <= object_seed(123, "x") < 2**31
+
+
+def test_scheduler_without_the_cluster_extra_is_a_clear_error(monkeypatch):
+    import sys
+
+    from qdgset.pipeline.executors import make_executor
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    with pytest.raises(ConfigError, match=r"pip install 'qdgset\[cluster\]'"):
+        make_executor(scheduler="tcp://127.0.0.1:8786")
+    with pytest.raises(ConfigError, match="--workers must be >= 0"):
+        make_executor(workers=-1)

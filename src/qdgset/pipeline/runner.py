@@ -110,10 +110,19 @@ def generate(
     started = _now()
     stats = _Stats()
     with dataset_lock(root):
-        with Dataset.create(root) as ds:
+        ex = executor if executor is not None else make_executor(workers, scheduler)
+        ds = None
+        try:
+            ds = Dataset.create(root)
             cat = ds.catalog
             _check_settings(cat, cfg, root)
-            ex = executor if executor is not None else make_executor(workers, scheduler)
+        except BaseException:
+            if ds is not None:
+                ds.close()
+            if executor is None:
+                ex.close()
+            raise
+        with ds:
             # Temporary files of a dead run: local workers die with their driver, so with local
             # processes every one is stale; tasks of a dead driver may still finish on a cluster.
             stale_after = 600.0 if ex.name == "dask" else 0.0
