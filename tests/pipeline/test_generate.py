@@ -200,3 +200,30 @@ def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monke
         assert aug.grasps == 0 and aug.evaluations == 0 and aug.extra["transfer"]["transferred"] == 0
         assert aug.extra["transfer"]["success"] is False
     assert_consistent(out)
+
+
+def test_a_dead_local_worker_is_replaced_and_its_task_resubmitted(tmp_path, boxes):
+    from qdgset.pipeline.executors import LocalExecutor
+    from qdgset.pipeline.tasks import run_object
+
+    from ._crash import crash_once
+
+    (boxes / "box_c.obj").unlink()
+    markers = tmp_path / "markers"
+    markers.mkdir()
+
+    class CrashingPool(LocalExecutor):
+        def submit(self, fn, arg, key):
+            if fn is run_object:
+                return super().submit(crash_once, (arg, str(markers), "box_a"), key)
+            return super().submit(fn, arg, key)
+
+    ex = CrashingPool(1)
+    try:
+        s = _run(write_toml(tmp_path / "a.toml", boxes, k=1), tmp_path / "out", executor=ex)
+    finally:
+        ex.close()
+    assert (markers / "box_a.crashed").exists() and ex.restarts >= 1
+    assert s["catalog"] == {"pending": 0, "running": 0, "done": 4, "failed": 0}
+    assert s["this_run"]["resubmitted_lost_tasks"] >= 1
+    assert_consistent(tmp_path / "out")
