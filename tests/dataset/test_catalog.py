@@ -157,3 +157,14 @@ def test_two_processes_claiming(tmp_path):
     with open_catalog(tmp_path) as cat:
         assert cat.count_by_status() == {"pending": 0, "running": 0, "done": 36, "failed": 4}
         assert all(r.attempts == 1 for r in cat.objects())
+
+
+def test_relative_dataset_folder_gives_an_absolute_root(tmp_path, monkeypatch):
+    """A catalog opened through a relative folder keeps file paths relative to the dataset once."""
+    from qdgset.dataset.catalog import create_catalog
+
+    monkeypatch.chdir(tmp_path)
+    cat = create_catalog("ds")
+    assert cat.root.is_absolute() and cat.root == (tmp_path / "ds")
+    assert cat.relative(cat.root / "grasps" / "a.h5") == "grasps/a.h5"
+    assert cat.absolute("grasps/a.h5") == tmp_path / "ds" / "grasps" / "a.h5"

@@ -196,7 +196,7 @@ class Catalog:
         busy_timeout_s: float = DEFAULT_BUSY_TIMEOUT_S,
         journal_mode: str = "WAL",
     ) -> None:
-        self.path = Path(path)
+        self.path = Path(path).absolute()  # root stays right if the working directory changes
         if not create and not self.path.exists():
             raise DatasetError(f"{self.path}: no catalog here (not a qdgset dataset?)")
         if create:
