@@ -7,8 +7,9 @@ the mesh frame:
     v' = c + D (v - c),    i.e.  T = [[D, c - D c], [0, 0, 0, 1]]  (4x4, applied to points)
 
 The augmented mesh is expressed in the original mesh frame (the same origin and axes). ``T`` is not
-rigid, so grasp poses are not carried over by it: bootstrapping evaluates the original's grasps, as
-they are, on the augmentation in this shared frame.
+rigid, so a grasp pose cannot simply be multiplied by it: grasp transfer
+(:mod:`qdgset.pipeline.transfer`) moves each grasp's pad centre with ``T`` and keeps its
+orientation.
 
 The factors of augmentation ``k`` come from ``numpy.random.default_rng(SeedSequence([seed, k]))``
 (or ``[seed, key, k]`` with an object ``key``), so augmentation ``k`` is the same whether 3 or 10
