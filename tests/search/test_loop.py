@@ -136,3 +136,27 @@ def test_unknown_names(box_evaluator):
     with pytest.raises(ConfigError):
         build_search("contact-me-scs", box_evaluator, dr_policy="sometimes")
     assert get_method("default").name in METHODS
+
+
+def test_retrial_labels_match_evaluate(box_evaluator):
+    from qdgset.search.loop import retrial_labels
+
+    res = _run(box_evaluator, "contact-me-scs", budget=300, dr_policy="fit2")
+    lab = res.samples["labels"]
+    rows = np.flatnonzero(lab["fitness"] == 2)[:40]
+    assert len(rows) > 5
+    poses = res.samples["poses"][rows]
+    fast = retrial_labels(box_evaluator, poses, 0, 3)
+    ref = box_evaluator.evaluate(poses, seed=0, dr_trials=3).labels()
+    for key in ("robust", "quality", "dr_holds", "dr_trials"):
+        assert np.array_equal(np.asarray(fast[key], float), np.asarray(ref[key], float)), key
+
+    class Plain:  # an engine without a re-trial stage: the evaluate() fallback
+        robust_k = 3
+
+        def evaluate(self, poses, *, seed, dr_trials):
+            return box_evaluator.evaluate(poses, seed=seed, dr_trials=dr_trials)
+
+    slow = retrial_labels(Plain(), poses, 0, 3)
+    for key in fast:
+        assert np.array_equal(np.asarray(fast[key], float), np.asarray(slow[key], float)), key

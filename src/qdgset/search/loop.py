@@ -43,6 +43,33 @@ DR_POLICIES = ("success", "fit2", "lazy")
 LABELS = ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials")
 
 
+def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int) -> dict[str, np.ndarray]:
+    """``robust``, ``quality``, ``dr_holds``, ``dr_trials`` of poses known to have survived both
+    shakes, from ``k`` randomised re-trials each — the same values ``evaluate(poses, seed=seed,
+    dr_trials=k)`` gives them.
+
+    Uses the evaluator's re-trial stage directly when it has one (``retrials(poses, seed, k)``
+    public, else the MuJoCo engine's ``_domain_randomised``), which skips re-running the nominal
+    trial; otherwise falls back to ``evaluate``.
+    """
+    n = len(poses)
+    fn = getattr(evaluator, "retrials", None) or getattr(evaluator, "_domain_randomised", None)
+    if fn is not None and n:
+        holds = np.asarray(fn(poses, seed, k)[0], bool).reshape(n, k)
+        kk = min(evaluator.robust_k, k)
+        return {
+            "robust": holds[:, :kk].all(axis=1).astype(np.int8),
+            "quality": holds.mean(axis=1),
+            "dr_holds": holds.sum(axis=1).astype(np.int16),
+            "dr_trials": np.full(n, k, np.int16),
+        }
+    r = evaluator.evaluate(poses, seed=seed, dr_trials=k)
+    if not np.all(r.fitness == 2):  # pragma: no cover - determinism guard
+        raise RuntimeError("trial outcomes changed between two evaluations of the same poses")
+    lab = r.labels()
+    return {key: lab[key] for key in ("robust", "quality", "dr_holds", "dr_trials")}
+
+
 @dataclass
 class LoopSettings:
     """Settings of the loop shared by every method (see the module docstring)."""
@@ -280,15 +307,12 @@ class Search:
             labels["robust"] = np.zeros(len(poses), np.int8)
             idx = np.flatnonzero(need)
             if len(idx):
-                r2 = self.ev.evaluate(poses[idx], seed=self.seed, dr_trials=k)
-                if not np.array_equal(r2.fitness, res.fitness[idx]):  # pragma: no cover - determinism guard
-                    raise RuntimeError("trial outcomes changed between two evaluations of the same poses")
-                l2 = r2.labels()
+                l2 = retrial_labels(self.ev, poses[idx], self.seed, k)
                 for key in ("robust", "quality", "dr_holds", "dr_trials"):
                     labels[key] = labels[key].copy()
                     labels[key][idx] = l2[key]
-                trials[idx] += r2.dr_trials.astype(np.int64)
-                self.counters.dr_retrials += int(r2.dr_trials.sum())
+                trials[idx] += l2["dr_trials"].astype(np.int64)
+                self.counters.dr_retrials += int(l2["dr_trials"].sum())
         self.counters.evaluations_total += int(trials.sum())
         self.counters.evaluations_valid_first += int(np.asarray(labels["valid"], bool).sum())
         return labels, trials

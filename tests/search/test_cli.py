@@ -1,0 +1,87 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from qdgset.cli import main
+
+
+@pytest.fixture(scope="module")
+def box_mesh(tmp_path_factory):
+    d = tmp_path_factory.mktemp("mesh")
+    path = d / "box.stl"
+    trimesh.creation.box(extents=[0.04, 0.06, 0.10]).export(path)
+    return path
+
+
+def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
+    from qdgset.dataset.graspfile import read_grasp_file
+
+    out = tmp_path / "g.h5"
+    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "300", "--batch", "100", "--seed", "2", "--quiet", "--out", str(out)])
+    assert rc == 0
+    g = read_grasp_file(out)
+    run = g.run
+    assert run["method"] == "contact-me-scs"
+    assert run["protocol"].startswith("qdg-shake@")
+    assert json.loads(run["protocol_json"])["name"] == "qdg-shake"
+    assert run["seed"] == 2
+    assert run["evaluations_total"] >= 300
+    assert 0 < run["evaluations_valid_first"] <= run["evaluations_total"]
+    assert run["space"] == "contact"
+    assert g.genomes is not None and g.genomes.shape[1] == 7
+    assert np.allclose(g.descriptors, g.transforms[:, :3, 3])
+    elite = g.extra_qualities["search/elite"].astype(bool)
+    # the success archive is exactly the elites; every other row is a negative
+    assert np.array_equal(elite, g.success)
+    assert g.mesh_path().name == "box.stl"
+    counters = json.loads(run["counters"])
+    assert counters["evaluations_total"] == run["evaluations_total"]
+    assert "wrote" in capsys.readouterr().out
+
+    # same seed, same file content
+    out2 = tmp_path / "g2.h5"
+    main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "300", "--batch", "100", "--seed", "2", "--quiet", "--out", str(out2)])
+    g2 = read_grasp_file(out2)
+    assert np.array_equal(g.transforms, g2.transforms)
+    assert np.array_equal(g.labels["robust"], g2.labels["robust"])
+
+    # bootstrap from the first file: its successes, evaluated once, then stop
+    out3 = tmp_path / "g3.h5"
+    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--bootstrap", str(out), "--stop-after-bootstrap", "--quiet", "--out", str(out3)])
+    assert rc == 0
+    g3 = read_grasp_file(out3)
+    assert g3.run["bootstrap_from"] == str(out)
+    assert json.loads(g3.run["counters"])["nominal_trials"] == int(g.success.sum())
+    assert int(g3.success.sum()) == int(g.success.sum())
+
+
+def test_search_cli_user_errors(box_mesh, tmp_path, capsys):
+    assert main(["search", str(box_mesh), "--method", "nope", "--out", str(tmp_path / "x.h5")]) == 2
+    assert "unknown search method" in capsys.readouterr().err
+    assert main(["search", str(tmp_path / "missing.stl"), "--out", str(tmp_path / "x.h5")]) == 2
+    assert main(["search", str(box_mesh), "--budget", "0", "--out", str(tmp_path / "x.h5")]) == 2
+    assert main(["search", str(box_mesh), "--out", str(tmp_path / "x.txt")]) == 2
+    assert main(["search", str(box_mesh), "--stop-after-bootstrap", "--out", str(tmp_path / "x.h5")]) == 2
+
+
+def test_bench_search_quick(box_mesh, tmp_path, capsys):
+    brick = tmp_path / "brick.stl"
+    brick.write_bytes(box_mesh.read_bytes())
+    out = tmp_path / "bench"
+    rc = main(["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "contact-me-scs robust voxels / best baseline" in text
+    lines = (out / "results.jsonl").read_text().splitlines()
+    assert len(lines) == 2 * 2 * 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["per_object"]) == {"box", "brick"}
+    assert (out / "robust_vs_evaluations.png").stat().st_size > 1000
+    # resume reuses every run
+    rc = main(["bench", "search", "--objects", "box", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--out", str(out), "--resume"])
+    assert rc == 0
+    assert "0 runs to do" in capsys.readouterr().out
