@@ -1,0 +1,426 @@
+"""``qdgset bench transfer``: grasp transfer onto augmented objects against searching from scratch.
+
+QDGset's bootstrapping (DESIGN §1.4): a core object's success archive is evaluated once on each
+augmentation ``D = diag(a1, a2, a3)`` (about the bounding-box centre) as the initial population,
+and the search stops right after. For each object (YCB mug, cracker box, tennis ball, Rubik's cube
+from ``../shared/objects/ycb`` when present, pybullet_data's mug; or a procedural shape / a mesh
+``PATH[@MASS_KG]``):
+
+1. a core search from scratch of ``--core-budget`` simulated trials;
+2. ``--augmentations`` K augmentations (factors in ``--range``, seeded by ``(seed, object, k)`` as
+   the generate pipeline does; the augmented object's convex parts are the core's mapped through
+   ``D``, its mass the core's times ``a1 a2 a3``, i.e. the density is kept);
+3. on each augmentation: (a) the core's success archive transferred and evaluated once, the search
+   stopped (every simulated trial counted: invalid poses, nominal trials and randomised
+   re-trials, as the search counts them); (b) a search from scratch of the same method on the same
+   augmented object, its budget the number of trials (a) used.
+
+Figures: evaluations (simulated trials) per robust grasp (robust voxels of the archive: the elite
+holds both shakes and k of k randomised re-trials) for (a) and (b), and their ratio (the paper: ≤
+0.8, "up to 20% fewer"); pooled per object as Σ trials / Σ robust over its augmentations (the
+paper's 5059/309 against 20.7), and averaged over objects with each object weighted equally. The
+core search's cost is not charged to the augmentations (it is paid once for the core's own grasps),
+as in the paper. Also: robust and successful voxels, carried-over grasps (successes among the
+transferred poses), the carried-over fraction, and the transfer success rate (fraction of
+augmentations with ≥ ``--threshold`` carried-over grasps; 500 in the paper, so small core budgets
+give archives too small to ever reach it: read the fraction then).
+
+How a grasp follows the deformation (three mappings, each measured as (a) against its own scratch
+run of the same trial count):
+
+- ``pad-centre`` (what the pipeline uses, :func:`qdgset.pipeline.transfer.transfer_poses`): the pad
+  centre moves to ``c + D (p - c)``, the orientation is kept;
+- ``genome``: the core's genomes re-decoded on the augmented object (``qdgset search --bootstrap-as
+  genomes``): the box genes pick the same relative point of the new bounding box, snapped to the new
+  surface, with the new normal; only for methods with a genome space;
+- ``unchanged``: the pose as it was on the core object (the reference code's choice).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+
+DEFAULT_OBJECTS = "ycb_mug,ycb_cracker_box,ycb_tennis_ball,ycb_rubiks_cube,pybullet_mug"
+MAPPINGS = ("pad-centre", "genome", "unchanged")
+#: The mapping the generate pipeline uses (qdgset.pipeline.transfer.transfer_poses).
+PIPELINE_MAPPING = "pad-centre"
+YCB_KEYS = {
+    "ycb_mug": "025_mug",
+    "ycb_tennis_ball": "056_tennis_ball",
+    "ycb_cracker_box": "003_cracker_box",
+    "ycb_bowl": "024_bowl",
+    "ycb_rubiks_cube": "077_rubiks_cube",
+}
+
+
+def register(sub) -> None:
+    from qdgset.search.methods import DEFAULT_METHOD
+
+    p = sub.add_parser(
+        "transfer",
+        help="grasp transfer onto augmented objects: evaluations per robust grasp, bootstrapped vs from scratch",
+        description="Bootstrap each augmentation with its core object's success archive (evaluated once, then stopped) and "
+        "compare with a search from scratch of the same number of simulated trials; also compare three ways a pose can follow the deformation.",
+    )
+    p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"comma-separated: {', '.join(YCB_KEYS)}, pybullet_mug, a procedural shape (e.g. box_small), or PATH[@MASS_KG] (default {DEFAULT_OBJECTS})")
+    p.add_argument("--core-budget", type=int, default=20_000, help="simulated trials of each core search (default 20000)")
+    p.add_argument("--augmentations", type=int, default=10, help="augmentations per object (default 10, as in the paper)")
+    p.add_argument("--range", nargs=2, type=float, default=(0.5, 1.5), metavar=("LO", "HI"), help="range of the scale factors (default 0.5 1.5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the searches, re-trials and augmentations (default 0)")
+    p.add_argument("--method", default=DEFAULT_METHOD, help=f"search method of the core, bootstrapped and scratch runs (default {DEFAULT_METHOD})")
+    p.add_argument("--mappings", default=",".join(MAPPINGS), help=f"comma-separated subset of {', '.join(MAPPINGS)} (default all)")
+    p.add_argument("--threshold", type=int, default=500, help="carried-over grasps for a transfer to count as successful (default 500)")
+    p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust grasp (default 3)")
+    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake)")
+    p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
+    p.add_argument("--json", default=None, metavar="OUT", help="also write every figure to this JSON file")
+    p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    p.set_defaults(func=run)
+
+
+# ---------------------------------------------------------------------------------------- objects
+def _shared() -> Path:
+    import os
+
+    return Path(os.environ.get("QDGSET_SHARED", Path(__file__).resolve().parents[3].parent / "shared"))
+
+
+def resolve_objects(names: list[str], log=print) -> list[tuple[str, object, float | None]]:
+    """(name, mesh path or trimesh, mass or None) for each available object; logs what it skips."""
+    from qdgset.objects.builtin import PROCEDURAL, procedural_mesh
+
+    ycb = _shared() / "objects" / "ycb"
+    masses = {}
+    if (ycb / "objects.json").exists():
+        masses = {k: v["mass_kg"] for k, v in json.loads((ycb / "objects.json").read_text())["objects"].items()}
+    out = []
+    for name in names:
+        if name in YCB_KEYS:
+            key = YCB_KEYS[name]
+            if key not in masses or not (ycb / f"{key}.stl").exists():
+                log(f"skipping {name}: YCB objects not found at {ycb} (set QDGSET_SHARED)")
+                continue
+            out.append((name, str(ycb / f"{key}.stl"), float(masses[key])))
+        elif name == "pybullet_mug":
+            try:
+                import pybullet_data
+            except ImportError:
+                log("skipping pybullet_mug: pybullet is not installed")
+                continue
+            out.append((name, str(Path(pybullet_data.getDataPath()) / "objects" / "mug.obj"), 0.1))
+        elif name in PROCEDURAL:
+            out.append((name, procedural_mesh(name), None))
+        else:
+            path, _, mass = name.partition("@")
+            if not Path(path).exists():
+                raise ConfigError(f"--objects: {name!r} is neither a known object nor an existing mesh path")
+            out.append((Path(path).stem, path, float(mass) if mass else None))
+    return out
+
+
+def augmented_object(core, aug):
+    """The PreparedObject of augmentation ``aug`` of ``core``: its mesh, the core's convex parts
+    mapped through ``D`` (an affine map keeps them convex), the core's density (mass × a1 a2 a3)."""
+    from qdgset.objects.decompose import mesh_digest
+    from qdgset.objects.prepare import PreparedObject, _mass_properties
+
+    d, c = np.asarray(aug.factors, float), np.asarray(aug.center, float)
+    parts = [c + (np.asarray(p, float) - c) * d for p in core.parts]
+    _, com, inertia_unit = _mass_properties(aug.mesh, parts)
+    mass = float(core.mass * np.prod(d))
+    return PreparedObject(
+        name=f"{core.name}_aug{aug.index:03d}", mesh=aug.mesh, parts=parts, mass=mass, com=com,
+        inertia=inertia_unit * mass, friction=core.friction, density=core.density,
+        decomposition=f"{core.decomposition} of the core, scaled", digest=mesh_digest(aug.mesh),
+    )
+
+
+# ---------------------------------------------------------------------------------------- runs
+def _epr(trials: float, robust: float) -> float:
+    return float(trials) / float(robust) if robust else math.inf
+
+
+def _run_record(result) -> dict:
+    c = result.counters
+    st = result.archive.stats()
+    rec = {
+        "trials": int(c.evaluations_total),
+        "valid_first": int(c.evaluations_valid_first),
+        "retrials": int(c.dr_retrials + c.final_dr_retrials),
+        "successful": int(st.successful),
+        "robust": int(st.robust),
+        "elapsed_s": float(result.elapsed_s),
+    }
+    rec["evals_per_robust"] = _epr(rec["trials"], rec["robust"])
+    return rec
+
+
+def run_object(name, mesh, mass, *, core_budget: int, augmentations: int, seed: int, method: str, mappings, threshold: int,
+               robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1, low: float = 0.5, high: float = 1.5, log=print) -> dict:
+    """Core search, then (a) bootstrapped-and-stopped and (b) scratch runs on each augmentation."""
+    from qdgset.objects.augment import augment_mesh
+    from qdgset.objects.prepare import prepare_object
+    from qdgset.pipeline.transfer import transfer_poses, transfer_summary
+    from qdgset.search.methods import build_search, get_method
+    from qdgset.sim.trial import Evaluator
+
+    spec = get_method(method)
+    t0 = time.perf_counter()
+    core_obj = prepare_object(mesh, mass=mass, name=name)
+    ev = Evaluator(core_obj, protocol, threads=threads, robust_k=robust_k)
+    core = build_search(spec, ev, budget=core_budget, seed=seed, robust_k=robust_k).run()
+    core_rec = _run_record(core)
+    rows = core.elite_rows()
+    core_poses = core.samples["poses"][rows]
+    core_genomes = core.samples["genomes"][rows] if core.space else None
+    if core_genomes is not None:
+        core_genomes = core_genomes[~np.isnan(core_genomes).any(axis=1)]
+    n_tr = len(core_poses)
+    log(f"{name}: core {spec.name}, {core_rec['trials']} trials → {core_rec['successful']} successful, {core_rec['robust']} robust voxels "
+        f"({core_rec['elapsed_s']:.0f} s)")
+
+    augs = []
+    for k in range(augmentations):
+        aug = augment_mesh(core_obj.mesh, k, seed=seed, low=low, high=high, key=name)
+        aobj = augmented_object(core_obj, aug)
+        aev = Evaluator(aobj, protocol, threads=threads, robust_k=robust_k)
+        rec = {"index": k, "factors": [float(x) for x in aug.factors], "transferred": n_tr, "mappings": {}}
+        scratch_cache: dict[int, dict] = {}
+        for m in mappings:
+            if m == "genome" and core_genomes is None:
+                rec["mappings"][m] = None  # the method has no genome space
+                continue
+            if m == "pad-centre":
+                kw = {"initial_poses": transfer_poses(core_poses, aug.factors, aug.center)}
+            elif m == "unchanged":
+                kw = {"initial_poses": core_poses.copy()}
+            else:
+                kw = {"initial_genomes": core_genomes}
+            n_init = len(next(iter(kw.values())))
+            boot = build_search(spec, aev, budget=max(1, n_init * (1 + robust_k)), seed=seed, robust_k=robust_k,
+                                stop_after_initial=True, **kw).run()
+            a = _run_record(boot)
+            g0 = boot.samples["generation"] == 0
+            ts = transfer_summary(np.asarray(boot.samples["labels"]["success"])[g0], n_init, threshold)
+            a.update(transferred=ts["transferred"], carried_over=ts["carried_over"], carried_over_fraction=ts["rate"],
+                     transfer_success=ts["success"])
+            budget = a["trials"]
+            if budget not in scratch_cache:
+                if budget >= 1:
+                    scratch_cache[budget] = _run_record(build_search(spec, aev, budget=budget, seed=seed, robust_k=robust_k).run())
+                else:
+                    scratch_cache[budget] = {"trials": 0, "valid_first": 0, "retrials": 0, "successful": 0, "robust": 0,
+                                             "elapsed_s": 0.0, "evals_per_robust": math.inf}
+            b = dict(scratch_cache[budget], budget=budget)
+            ratio = a["evals_per_robust"] / b["evals_per_robust"] if math.isfinite(a["evals_per_robust"]) and math.isfinite(b["evals_per_robust"]) else math.nan
+            rec["mappings"][m] = {"bootstrap": a, "scratch": b, "ratio": ratio}
+            log(f"  aug {k} D={np.round(aug.factors, 2).tolist()} {m:>10}: {a['carried_over']}/{n_init} carried over, "
+                f"{a['trials']} trials → {a['robust']} robust (scratch {b['trials']} trials → {b['robust']} robust), ratio {ratio:.2f}")
+        augs.append(rec)
+    return {"name": name, "mass": core_obj.mass, "parts": len(core_obj.parts), "method": spec.name, "core": core_rec,
+            "transferred": n_tr, "augmentations": augs, "summary": summarise(augs, mappings, threshold),
+            "elapsed_s": time.perf_counter() - t0}
+
+
+def summarise(augs: list[dict], mappings, threshold: int) -> dict:
+    """Per mapping, pooled over augmentations: Σ trials / Σ robust for (a) and (b), their ratio,
+    mean robust/successful voxels, carried-over grasps and fraction, transfer success rate."""
+    out = {}
+    for m in mappings:
+        recs = [r["mappings"].get(m) for r in augs]
+        recs = [r for r in recs if r is not None]
+        if not recs:
+            out[m] = None
+            continue
+        A = [r["bootstrap"] for r in recs]
+        B = [r["scratch"] for r in recs]
+        s = lambda xs, k: float(sum(x[k] for x in xs))  # noqa: E731
+        epr_a, epr_b = _epr(s(A, "trials"), s(A, "robust")), _epr(s(B, "trials"), s(B, "robust"))
+        ratios = [r["ratio"] for r in recs if math.isfinite(r["ratio"])]
+        tr = s(A, "transferred")
+        out[m] = {
+            "augmentations": len(recs),
+            "trials_a": s(A, "trials") / len(A),
+            "trials_b": s(B, "trials") / len(B),
+            "robust_a": s(A, "robust") / len(A),
+            "robust_b": s(B, "robust") / len(B),
+            "successful_a": s(A, "successful") / len(A),
+            "successful_b": s(B, "successful") / len(B),
+            "evals_per_robust_a": epr_a,
+            "evals_per_robust_b": epr_b,
+            "ratio": epr_a / epr_b if math.isfinite(epr_a) and math.isfinite(epr_b) else math.nan,
+            "ratio_median_per_augmentation": float(np.median(ratios)) if ratios else math.nan,
+            "bootstrap_better": float(np.mean([a["robust"] > b["robust"] for a, b in zip(A, B)])),
+            "carried_over": s(A, "carried_over") / len(A),
+            "carried_over_fraction": s(A, "carried_over") / tr if tr else 0.0,
+            "transfer_success_rate": float(np.mean([a["carried_over"] >= threshold for a in A])),
+        }
+    return out
+
+
+def average_over_objects(objects: list[dict], mappings) -> dict:
+    """Each object weighted equally: mean of the per-object pooled figures (ratio: of the per-object ratios)."""
+    out = {}
+    for m in mappings:
+        ss = [o["summary"].get(m) for o in objects]
+        ss = [s for s in ss if s is not None]
+        if not ss:
+            out[m] = None
+            continue
+        keys = [k for k in ss[0] if k != "augmentations"]
+        avg = {}
+        for k in keys:
+            vals = [s[k] for s in ss if s[k] is not None and math.isfinite(s[k])]
+            avg[k] = float(np.mean(vals)) if vals else math.nan
+        avg["objects"] = len(ss)
+        out[m] = avg
+    return out
+
+
+def run_bench(objects: list[str], *, core_budget: int, augmentations: int, seed: int, method: str, threshold: int,
+              mappings=MAPPINGS, robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1,
+              low: float = 0.5, high: float = 1.5, log=print) -> dict:
+    """Every figure of the bench as a JSON-able dict (``objects``, ``average``, ``settings``)."""
+    from qdgset.search.methods import get_method
+
+    spec = get_method(method)
+    if core_budget < 1:
+        raise ConfigError("--core-budget must be at least 1 simulated trial")
+    if augmentations < 1:
+        raise ConfigError("--augmentations must be at least 1")
+    if threshold < 0:
+        raise ConfigError("--threshold must be ≥ 0")
+    mappings = list(dict.fromkeys(mappings))
+    bad = [m for m in mappings if m not in MAPPINGS]
+    if bad or not mappings:
+        raise ConfigError(f"--mappings: unknown {', '.join(bad) or '(none given)'}; known: {', '.join(MAPPINGS)}")
+    if "genome" in mappings and spec.space is None:
+        log(f"method {spec.name} has no genome space: the genome mapping is not measured")
+    resolved = resolve_objects(objects, log=log)
+    if not resolved:
+        raise ConfigError("no object available to benchmark")
+    t0 = time.perf_counter()
+    objs = [
+        run_object(name, mesh, mass, core_budget=core_budget, augmentations=augmentations, seed=seed, method=spec.name,
+                   mappings=mappings, threshold=threshold, robust_k=robust_k, protocol=protocol, threads=threads,
+                   low=low, high=high, log=log)
+        for name, mesh, mass in resolved
+    ]
+    return {
+        "settings": {"objects": [o["name"] for o in objs], "core_budget": core_budget, "augmentations": augmentations,
+                     "range": [low, high], "seed": seed, "method": spec.name, "threshold": threshold, "robust_k": robust_k,
+                     "protocol": protocol, "mappings": mappings, "pipeline_mapping": PIPELINE_MAPPING},
+        "objects": objs,
+        "average": average_over_objects(objs, mappings),
+        "elapsed_s": time.perf_counter() - t0,
+    }
+
+
+# ---------------------------------------------------------------------------------------- output
+def _f(x, fmt="{:.1f}") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return fmt.format(x)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    return x
+
+
+def print_tables(fig: dict, console) -> None:
+    from rich.table import Table
+
+    st = fig["settings"]
+    pm = PIPELINE_MAPPING if PIPELINE_MAPPING in st["mappings"] else st["mappings"][0]
+    t = Table(title=f"qdgset bench transfer — (a) core success archive mapped ({pm}), evaluated once, stopped; (b) {st['method']} from scratch, "
+                    f"budget = trials of (a). Core budget {st['core_budget']}, {st['augmentations']} augmentations in {st['range']}, seed {st['seed']}")
+    cols = ("object", "core trials", "core succ/rob", "carried", "carried frac", f"ok ≥{st['threshold']}", "trials a", "trials b",
+            "robust a/b", "succ a/b", "evals/robust a", "evals/robust b", "ratio a/b", "fewer", "a>b")
+    for c in cols:
+        t.add_column(c, justify="left" if c == "object" else "right")
+
+    def row(label, core, s):
+        if s is None:
+            return
+        t.add_row(
+            label, core[0], core[1], _f(s["carried_over"]), _f(s["carried_over_fraction"], "{:.2f}"),
+            _f(s["transfer_success_rate"], "{:.0%}"), _f(s["trials_a"], "{:.0f}"), _f(s["trials_b"], "{:.0f}"),
+            f"{_f(s['robust_a'])}/{_f(s['robust_b'])}", f"{_f(s['successful_a'])}/{_f(s['successful_b'])}",
+            _f(s["evals_per_robust_a"]), _f(s["evals_per_robust_b"]), _f(s["ratio"], "{:.2f}"),
+            _f(1 - s["ratio"] if math.isfinite(s["ratio"]) else math.nan, "{:.0%}"), _f(s["bootstrap_better"], "{:.0%}"),
+        )
+
+    for o in fig["objects"]:
+        row(o["name"], (str(o["core"]["trials"]), f"{o['core']['successful']}/{o['core']['robust']}"), o["summary"].get(pm))
+    avg = fig["average"].get(pm)
+    if avg is not None and len(fig["objects"]) > 1:
+        t.add_section()
+        row(f"average ({avg['objects']})", ("", ""), avg)
+    console.print(t)
+    console.print("carried = successes among the transferred poses (mean per augmentation; the core's successful voxels are transferred); "
+                  "evals/robust = Σ simulated trials / Σ robust voxels over the augmentations (re-trials and invalid poses counted); "
+                  "fewer = 1 − ratio (paper: up to 20%); a>b = augmentations where (a) has more robust voxels; average = objects weighted equally.",
+                  highlight=False)
+
+    t2 = Table(title="How a pose follows the deformation (each (a) against a scratch run of its own trial count; * = the pipeline's, pipeline.transfer.transfer_poses)")
+    for c in ("object", "mapping", "carried frac", "carried over", "trials a", "robust a", "evals/robust a", "evals/robust b", "ratio a/b", "median ratio/aug"):
+        t2.add_column(c, justify="left" if c in ("object", "mapping") else "right")
+    groups = [(o["name"], o["summary"]) for o in fig["objects"]]
+    if len(fig["objects"]) > 1:
+        groups.append(("average", fig["average"]))
+    for gi, (label, summ) in enumerate(groups):
+        if gi:
+            t2.add_section()
+        for m in st["mappings"]:
+            s = summ.get(m)
+            name = m + (" *" if m == PIPELINE_MAPPING else "")
+            if s is None:
+                t2.add_row(label, name, "n/a (no genome space)", "", "", "", "", "", "", "")
+                continue
+            t2.add_row(label, name, _f(s["carried_over_fraction"], "{:.3f}"), _f(s["carried_over"]), _f(s["trials_a"], "{:.0f}"),
+                       _f(s["robust_a"]), _f(s["evals_per_robust_a"]), _f(s["evals_per_robust_b"]), _f(s["ratio"], "{:.2f}"),
+                       _f(s["ratio_median_per_augmentation"], "{:.2f}"))
+    console.print(t2)
+    best = best_mapping(fig)
+    if best:
+        console.print(f"best mapping (lowest evaluations per robust grasp, averaged over objects): [bold]{best}[/]; "
+                      f"the pipeline uses {PIPELINE_MAPPING}")
+
+
+def best_mapping(fig: dict) -> str | None:
+    cands = [(s["evals_per_robust_a"], m) for m, s in fig["average"].items() if s is not None and math.isfinite(s["evals_per_robust_a"])]
+    return min(cands)[1] if cands else None
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    console = Console(width=200)
+    log = (lambda *a: None) if args.quiet else (lambda msg: console.print(msg, highlight=False))
+    fig = run_bench(
+        [s.strip() for s in args.objects.split(",") if s.strip()], core_budget=args.core_budget, augmentations=args.augmentations,
+        seed=args.seed, method=args.method, threshold=args.threshold, mappings=[s.strip() for s in args.mappings.split(",") if s.strip()],
+        robust_k=args.robust_k, protocol=args.protocol, threads=args.threads, low=args.range[0], high=args.range[1], log=log,
+    )
+    fig["best_mapping"] = best_mapping(fig)
+    print_tables(fig, console)
+    console.print(f"total {fig['elapsed_s']:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(fig), indent=2))
+    return 0
