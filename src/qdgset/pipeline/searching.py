@@ -8,6 +8,8 @@ means in a later version.
 
 from __future__ import annotations
 
+import json
+
 from typing import Any
 
 import numpy as np
@@ -48,6 +50,10 @@ def search_result_grasps(result: Any, *, keep: str = "archive+negatives") -> dic
         "method": result.method,
         "protocol": result.protocol_id,
         "protocol_json": result.protocol_json,
+        # Per-generation counts (no wall times: a resumed run must write the same file).
+        "history": json.dumps(
+            [{k: v for k, v in g.as_dict().items() if k != "elapsed_s"} for g in result.history], default=float
+        ),
     }
 
 

@@ -155,6 +155,7 @@ def _run(spec: dict, t0: float) -> dict:
         "protocol_settings": rows["protocol_json"],
         "search_counters": json.dumps(rows["counters"], sort_keys=True),
         "archive_stats": json.dumps(rows["stats"], sort_keys=True, default=float),
+        "history": rows["history"],  # per-generation counts: the report's sample-efficiency curves
         "decomposition": obj.decomposition,
     }
     if core is not None:
