@@ -76,7 +76,7 @@ from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.trial import TrialResults, check_poses, pose_keys
+from qdgset.sim.trial import TrialResults, check_poses, combine_results, pose_keys
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
 BULLET_MARGIN = 0.001
@@ -502,35 +502,13 @@ class PyBulletEvaluator:
         for i in np.flatnonzero(valid):
             touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i])
             add(tim)
-        quality = np.full(n, np.nan)
-        dr_holds = np.zeros(n, np.int16)
-        dr_count = np.zeros(n, np.int16)
-        robust_dr = np.ones(n, bool)
         sidx = np.flatnonzero(success)
+        holds = dr_steps = None
         if ndr > 0 and len(sidx):
             t0 = time.perf_counter()
             holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
             timings["dr"] = time.perf_counter() - t0
-            dr_holds[sidx] = holds.sum(axis=1)
-            dr_count[sidx] = ndr
-            quality[sidx] = holds.mean(axis=1)
-            robust_dr[sidx] = holds[:, : min(self.robust_k, ndr)].all(axis=1)
-            steps[sidx] += dr_steps
-        robust = (fitness == 2) & robust_dr
-        trials = np.ones(n, np.int64) + dr_count
-        return TrialResults(
-            valid=valid,
-            touched=touched,
-            success=success,
-            fitness=fitness,
-            robust=robust,
-            quality=quality,
-            dr_holds=dr_holds,
-            dr_trials=dr_count,
-            steps=steps,
-            trials=trials,
-            timings=timings,
-        )
+        return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
 
     def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr).

@@ -85,6 +85,52 @@ class TrialResults:
         return TrialResults(**out, timings=timings)
 
 
+def combine_results(
+    valid: np.ndarray,
+    touched: np.ndarray,
+    success: np.ndarray,
+    fitness: np.ndarray,
+    steps: np.ndarray,
+    holds: np.ndarray | None,
+    dr_steps: np.ndarray | None,
+    robust_k: int,
+    timings: dict,
+) -> TrialResults:
+    """Labels of a batch from its nominal trials and the re-trials of its successes (any engine).
+
+    ``holds`` is (n_success, ndr): whether each re-trial of each success (in index order) survived
+    both shakes, or None when no re-trials ran; ``dr_steps`` the steps they cost per success.
+    ``robust`` = both shakes survived and the first ``robust_k`` re-trials held.
+    """
+    n = len(valid)
+    quality = np.full(n, np.nan)
+    dr_holds = np.zeros(n, np.int16)
+    dr_count = np.zeros(n, np.int16)
+    robust_dr = np.ones(n, bool)
+    steps = steps.copy()
+    if holds is not None:
+        sidx = np.flatnonzero(success)
+        ndr = holds.shape[1]
+        dr_holds[sidx] = holds.sum(axis=1)
+        dr_count[sidx] = ndr
+        quality[sidx] = holds.mean(axis=1)
+        robust_dr[sidx] = holds[:, : min(robust_k, ndr)].all(axis=1)
+        steps[sidx] += dr_steps
+    return TrialResults(
+        valid=valid,
+        touched=touched,
+        success=success,
+        fitness=fitness,
+        robust=(fitness == 2) & robust_dr,
+        quality=quality,
+        dr_holds=dr_holds,
+        dr_trials=dr_count,
+        steps=steps,
+        trials=np.ones(n, np.int64) + dr_count,
+        timings=timings,
+    )
+
+
 def pose_keys(poses: np.ndarray) -> np.ndarray:
     """A 63-bit integer per pose from its float64 bytes: the grasp's identity for noise streams."""
     poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -370,35 +416,13 @@ class Evaluator:
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
         for k, v in tim.items():
             timings[k] = timings.get(k, 0.0) + v
-        quality = np.full(n, np.nan)
-        dr_holds = np.zeros(n, np.int16)
-        dr_count = np.zeros(n, np.int16)
-        robust_dr = np.ones(n, bool)
         sidx = np.flatnonzero(success)
+        holds = dr_steps = None
         if ndr > 0 and len(sidx):
             t0 = time.perf_counter()
             holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
             timings["dr"] = time.perf_counter() - t0
-            dr_holds[sidx] = holds.sum(axis=1)
-            dr_count[sidx] = ndr
-            quality[sidx] = holds.mean(axis=1)
-            robust_dr[sidx] = holds[:, : min(self.robust_k, ndr)].all(axis=1)
-            steps[sidx] += dr_steps
-        robust = (fitness == 2) & robust_dr
-        trials = np.ones(n, np.int64) + dr_count
-        return TrialResults(
-            valid=valid,
-            touched=touched,
-            success=success,
-            fitness=fitness,
-            robust=robust,
-            quality=quality,
-            dr_holds=dr_holds,
-            dr_trials=dr_count,
-            steps=steps,
-            trials=trials,
-            timings=timings,
-        )
+        return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
 
     def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
         """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose."""
