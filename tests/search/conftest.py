@@ -17,7 +17,8 @@ def box_obj():
 def box_evaluator(box_obj):
     from qdgset.sim.trial import Evaluator
 
-    return Evaluator(box_obj, threads=1)
+    # The 2 ms protocol: twice as fast, and nothing these tests check depends on the timestep.
+    return Evaluator(box_obj, "qdg-shake-fast", threads=1)
 
 
 @pytest.fixture

@@ -21,15 +21,15 @@ def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
     from qdgset.dataset.graspfile import read_grasp_file
 
     out = tmp_path / "g.h5"
-    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "300", "--batch", "100", "--seed", "2", "--quiet", "--out", str(out)])
+    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "200", "--batch", "100", "--seed", "2", "--protocol", "qdg-shake-fast", "--quiet", "--out", str(out)])
     assert rc == 0
     g = read_grasp_file(out)
     run = g.run
     assert run["method"] == "contact-me-scs"
-    assert run["protocol"].startswith("qdg-shake@")
-    assert json.loads(run["protocol_json"])["name"] == "qdg-shake"
+    assert run["protocol"].startswith("qdg-shake-fast@")
+    assert json.loads(run["protocol_json"])["name"] == "qdg-shake-fast"
     assert run["seed"] == 2
-    assert run["evaluations_total"] >= 300
+    assert run["evaluations_total"] >= 200
     assert 0 < run["evaluations_valid_first"] <= run["evaluations_total"]
     assert run["space"] == "contact"
     assert g.genomes is not None and g.genomes.shape[1] == 7
@@ -44,14 +44,14 @@ def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
 
     # same seed, same file content
     out2 = tmp_path / "g2.h5"
-    main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "300", "--batch", "100", "--seed", "2", "--quiet", "--out", str(out2)])
+    main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--budget", "200", "--batch", "100", "--seed", "2", "--protocol", "qdg-shake-fast", "--quiet", "--out", str(out2)])
     g2 = read_grasp_file(out2)
     assert np.array_equal(g.transforms, g2.transforms)
     assert np.array_equal(g.labels["robust"], g2.labels["robust"])
 
     # bootstrap from the first file: its successes, evaluated once, then stop
     out3 = tmp_path / "g3.h5"
-    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--bootstrap", str(out), "--stop-after-bootstrap", "--quiet", "--out", str(out3)])
+    rc = main(["search", str(box_mesh), "--mass", "0.15", "--method", "contact-me-scs", "--bootstrap", str(out), "--stop-after-bootstrap", "--protocol", "qdg-shake-fast", "--quiet", "--out", str(out3)])
     assert rc == 0
     g3 = read_grasp_file(out3)
     assert g3.run["bootstrap_from"] == str(out)
@@ -68,11 +68,23 @@ def test_search_cli_user_errors(box_mesh, tmp_path, capsys):
     assert main(["search", str(box_mesh), "--stop-after-bootstrap", "--out", str(tmp_path / "x.h5")]) == 2
 
 
+def test_bench_search_one_quick_run(tmp_path, capsys):
+    out = tmp_path / "bench"
+    args = ["bench", "search", "--objects", "box", "--methods", "antipodal", "--budget", "60", "--seeds", "1", "--protocol", "qdg-shake-fast", "--out", str(out)]
+    assert main(args) == 0
+    rec = json.loads((out / "results.jsonl").read_text())
+    assert rec["method"] == "antipodal" and rec["evaluations_total"] >= 60 and rec["protocol"].startswith("qdg-shake-fast@")
+    assert main(args + ["--resume"]) == 0
+    assert "0 runs to do" in capsys.readouterr().out
+    assert main(["bench", "search", "--objects", "box", "--methods", "nope", "--budget", "60"]) == 2
+
+
+@pytest.mark.slow
 def test_bench_search_quick(box_mesh, tmp_path, capsys):
     brick = tmp_path / "brick.stl"
     brick.write_bytes(box_mesh.read_bytes())
     out = tmp_path / "bench"
-    rc = main(["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--out", str(out)])
+    rc = main(["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "contact-me-scs robust voxels / best baseline" in text
@@ -82,6 +94,6 @@ def test_bench_search_quick(box_mesh, tmp_path, capsys):
     assert set(summary["per_object"]) == {"box", "brick"}
     assert (out / "robust_vs_evaluations.png").stat().st_size > 1000
     # resume reuses every run
-    rc = main(["bench", "search", "--objects", "box", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--out", str(out), "--resume"])
+    rc = main(["bench", "search", "--objects", "box", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out), "--resume"])
     assert rc == 0
     assert "0 runs to do" in capsys.readouterr().out

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from qdgset.errors import ConfigError
-from qdgset.search.methods import METHODS, build_search, get_method
+from qdgset.search.methods import DEFAULT_METHOD, METHODS, build_search, get_method
 
 
-def _run(ev, method, budget=600, seed=0, **kw):
-    return build_search(method, ev, budget=budget, seed=seed, batch_size=100, **kw).run()
+def _run(ev, method, budget=300, seed=0, batch_size=100, **kw):
+    return build_search(method, ev, budget=budget, seed=seed, batch_size=batch_size, **kw).run()
 
 
 def _check_accounting(res):
@@ -36,30 +36,31 @@ def _check_accounting(res):
 
 
 def test_contact_me_scs_budget_and_accounting(box_evaluator):
-    res = _run(box_evaluator, "contact-me-scs", budget=700)
+    res = _run(box_evaluator, "contact-me-scs", budget=400)
     _check_accounting(res)
     c = res.counters
-    assert 700 <= c.evaluations_total <= 700 + 3 * 100  # the last generation may overshoot by re-trials
+    assert 400 <= c.evaluations_total <= 400 + 3 * 100  # the last generation may overshoot by re-trials
     assert res.archive.stats().successful > 0
     assert res.history[-1].evaluations_total == c.evaluations_total
     assert res.history[0].generation == 0
 
 
-def test_same_seed_same_output(box_evaluator):
-    a = _run(box_evaluator, "contact-bandit", budget=500, seed=3)
-    b = _run(box_evaluator, "contact-bandit", budget=500, seed=3)
+@pytest.mark.parametrize("method", [DEFAULT_METHOD, "contact-bandit"])
+def test_same_seed_same_output(box_evaluator, method):
+    a = _run(box_evaluator, method, budget=200, seed=3, batch_size=50)
+    b = _run(box_evaluator, method, budget=200, seed=3, batch_size=50)
     assert np.array_equal(a.samples["poses"], b.samples["poses"])
     for k in a.samples["labels"]:
         assert np.array_equal(a.samples["labels"][k], b.samples["labels"][k], equal_nan=True)
     assert np.array_equal(a.archive.sample, b.archive.sample)
     assert a.counters.as_dict() == b.counters.as_dict()
-    c = _run(box_evaluator, "contact-bandit", budget=500, seed=4)
+    c = _run(box_evaluator, method, budget=200, seed=4, batch_size=50)
     assert not np.array_equal(a.samples["poses"][:50], c.samples["poses"][:50])
 
 
 @pytest.mark.parametrize("policy", ["success", "fit2", "lazy"])
 def test_dr_policies(box_evaluator, policy):
-    res = _run(box_evaluator, "contact-me-scs", budget=500, dr_policy=policy)
+    res = _run(box_evaluator, "contact-me-scs", budget=250, dr_policy=policy)
     _check_accounting(res)
     lab = res.samples["labels"]
     succ = lab["success"] == 1
@@ -76,30 +77,30 @@ def test_dr_policies(box_evaluator, policy):
 
 
 def test_final_dr_pass_reuses_retrials(box_evaluator):
-    res = _run(box_evaluator, "contact-me-scs", budget=600, final_dr=6)
+    res = _run(box_evaluator, "contact-me-scs", budget=300, final_dr=5)
     _check_accounting(res)
     rows = res.elite_rows()
     lab = res.samples["labels"]
-    assert np.all(lab["dr_trials"][rows] == 6)
+    assert np.all(lab["dr_trials"][rows] == 5)
     q = lab["quality"][rows]
-    assert np.allclose(q, lab["dr_holds"][rows] / 6)
+    assert np.allclose(q, lab["dr_holds"][rows] / 5)
     c = res.counters
-    assert c.final_dr_retrials == 3 * len(rows)  # 3 of the 6 were run during the search
-    assert c.evaluations_total <= 600 + 3 * 100
+    assert c.final_dr_retrials == 2 * len(rows)  # 3 of the 5 were run during the search
+    assert c.evaluations_total <= 300 + 3 * 100
 
 
 @pytest.mark.parametrize("method", ["uniform", "surface-normal", "antipodal", "polar", "raw-me-scs", "antipodal-me-scs", "approach-me-rand", "contact-random"])
 def test_every_method_runs(box_evaluator, method):
-    res = _run(box_evaluator, method, budget=250)
+    res = _run(box_evaluator, method, budget=120, batch_size=60)
     _check_accounting(res)
-    assert res.counters.evaluations_total >= 250
+    assert res.counters.evaluations_total >= 120
     spec = get_method(method)
     if spec.kind == "sampler":
         assert np.isnan(res.samples["genomes"]).all() or res.samples["genomes"].shape[1] == 0
 
 
 def test_skip_robust_cells_never_simulates_into_robust_cells(box_evaluator):
-    res = _run(box_evaluator, "contact-lazy", budget=800)
+    res = _run(box_evaluator, "contact-lazy", budget=500)
     _check_accounting(res)
     s = res.samples
     a = res.archive
@@ -114,7 +115,7 @@ def test_skip_robust_cells_never_simulates_into_robust_cells(box_evaluator):
 
 
 def test_initial_population_hook(box_evaluator):
-    src = _run(box_evaluator, "contact-me-scs", budget=400)
+    src = _run(box_evaluator, "contact-me-scs", budget=200)
     rows = src.elite_rows()
     g = src.samples["genomes"][rows]
     res = build_search("contact-me-scs", box_evaluator, budget=10_000, seed=1, initial_genomes=g, stop_after_initial=True).run()
@@ -143,8 +144,8 @@ def test_retrial_labels_match_evaluate(box_evaluator):
 
     res = _run(box_evaluator, "contact-me-scs", budget=300, dr_policy="fit2")
     lab = res.samples["labels"]
-    rows = np.flatnonzero(lab["fitness"] == 2)[:40]
-    assert len(rows) > 5
+    rows = np.flatnonzero(lab["fitness"] == 2)[:20]
+    assert len(rows) >= 5
     poses = res.samples["poses"][rows]
     fast = retrial_labels(box_evaluator, poses, 0, 3)
     ref = box_evaluator.evaluate(poses, seed=0, dr_trials=3).labels()

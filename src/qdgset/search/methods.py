@@ -9,7 +9,16 @@ Names (``qdgset search --method NAME``):
 - ``SPACE-random``: uniform random genomes of the space, no selection.
 - ``uniform``, ``surface-normal``, ``antipodal``, ``polar``: the samplers of "A Billion Ways to
   Grasp", with the same evaluator, re-trial policy and archive accounting as ``contact-me-scs``.
-- :data:`DEFAULT_METHOD` (see its spec for what it adds to ``contact-me-scs``; the bench measures it).
+- ``contact-lazy``: ``contact-me-scs`` that spends no simulation where it cannot change the archive:
+  re-trials only for grasps that survived both shakes and whose voxel is not robust yet
+  (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
+  robust elite (``skip_robust_cells``; such an elite has the top rank, nothing can replace it).
+- ``contact-curious`` (:data:`DEFAULT_METHOD`): ``contact-lazy`` with curiosity-weighted parent
+  selection (Cully & Demiris 2018): a parent's weight grows with the offspring that made a voxel
+  newly successful or newly robust and shrinks with those that did not (or were screened out).
+- ``contact-bandit``: ``contact-lazy`` with a UCB1 bandit sharing each generation among four
+  emitters (curiosity σ = 0.02 / 0.05 / 0.15, scs σ = 0.05); measured no better than
+  ``contact-curious`` on the YCB mug, kept for experiments.
 """
 
 from __future__ import annotations
@@ -75,7 +84,7 @@ def _registry() -> dict[str, MethodSpec]:
 
 METHODS: dict[str, MethodSpec] = _registry()
 #: The method ``qdgset search`` uses when none is named (chosen on ``qdgset bench search``).
-DEFAULT_METHOD = "contact-bandit"
+DEFAULT_METHOD = "contact-curious"
 #: The paper's reference QD method.
 REFERENCE_METHOD = "contact-me-scs"
 
