@@ -21,6 +21,8 @@ def test_transfer_bench_figures_are_consistent(tmp_path, capsys):
     fig = json.loads(out.read_text())
     assert fig["settings"]["pipeline_mapping"] == PIPELINE_MAPPING
     assert fig["best_mapping"] in (*MAPPINGS, None)
+    assert set(fig["pooled"]) == set(MAPPINGS)
+    assert all(0.0 <= p["carried_over_fraction"] <= 1.0 for p in fig["pooled"].values())
     (obj,) = fig["objects"]
     k = fig["settings"]["robust_k"]
     core = obj["core"]

@@ -34,6 +34,13 @@ run of the same trial count):
   genomes``): the box genes pick the same relative point of the new bounding box, snapped to the new
   surface, with the new normal; only for methods with a genome space;
 - ``unchanged``: the pose as it was on the core object (the reference code's choice).
+
+The best mapping is the one with the fewest evaluations per robust grasp pooled over every object
+and augmentation. (b)'s budget is exactly (a)'s trial count; the search loop may overshoot a budget
+by the re-trials of its last generation, so (b)'s actual trials are reported and used.
+
+Quick run (about a minute on one core): ``qdgset bench transfer --objects box_small --core-budget
+1000 --augmentations 2``. Every run on one thread, one after another (no parallel jobs).
 """
 
 from __future__ import annotations
@@ -267,7 +274,9 @@ def summarise(augs: list[dict], mappings, threshold: int) -> dict:
 
 
 def average_over_objects(objects: list[dict], mappings) -> dict:
-    """Each object weighted equally: mean of the per-object pooled figures (ratio: of the per-object ratios)."""
+    """Each object weighted equally: the mean of the per-object pooled figures. A figure that is not
+    finite for an object (no robust grasp: infinite evaluations per robust grasp, no ratio) is left
+    out of its mean; ``partial`` lists those figures with how many objects they average."""
     out = {}
     for m in mappings:
         ss = [o["summary"].get(m) for o in objects]
@@ -275,12 +284,14 @@ def average_over_objects(objects: list[dict], mappings) -> dict:
         if not ss:
             out[m] = None
             continue
-        keys = [k for k in ss[0] if k != "augmentations"]
-        avg = {}
-        for k in keys:
+        avg, partial = {}, {}
+        for k in (k for k in ss[0] if k != "augmentations"):
             vals = [s[k] for s in ss if s[k] is not None and math.isfinite(s[k])]
             avg[k] = float(np.mean(vals)) if vals else math.nan
+            if len(vals) < len(ss):
+                partial[k] = len(vals)
         avg["objects"] = len(ss)
+        avg["partial"] = partial
         out[m] = avg
     return out
 
@@ -331,6 +342,14 @@ def _f(x, fmt="{:.1f}") -> str:
     return fmt.format(x)
 
 
+def _fa(s: dict, key: str, fmt="{:.1f}") -> str:
+    """A figure of a summary; on an average, marked with the number of objects it averages when
+    some objects had no finite value."""
+    txt = _f(s[key], fmt)
+    n = (s.get("partial") or {}).get(key)
+    return txt if n is None else f"{txt} ({n}/{s['objects']})"
+
+
 def _jsonable(x):
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
@@ -362,7 +381,7 @@ def print_tables(fig: dict, console) -> None:
             label, core[0], core[1], _f(s["carried_over"]), _f(s["carried_over_fraction"], "{:.2f}"),
             _f(s["transfer_success_rate"], "{:.0%}"), _f(s["trials_a"], "{:.0f}"), _f(s["trials_b"], "{:.0f}"),
             f"{_f(s['robust_a'])}/{_f(s['robust_b'])}", f"{_f(s['successful_a'])}/{_f(s['successful_b'])}",
-            _f(s["evals_per_robust_a"]), _f(s["evals_per_robust_b"]), _f(s["ratio"], "{:.2f}"),
+            _fa(s, "evals_per_robust_a"), _fa(s, "evals_per_robust_b"), _fa(s, "ratio", "{:.2f}"),
             _f(1 - s["ratio"] if math.isfinite(s["ratio"]) else math.nan, "{:.0%}"), _f(s["bootstrap_better"], "{:.0%}"),
         )
 
@@ -375,7 +394,8 @@ def print_tables(fig: dict, console) -> None:
     console.print(t)
     console.print("carried = successes among the transferred poses (mean per augmentation; the core's successful voxels are transferred); "
                   "evals/robust = Σ simulated trials / Σ robust voxels over the augmentations (re-trials and invalid poses counted); "
-                  "fewer = 1 − ratio (paper: up to 20%); a>b = augmentations where (a) has more robust voxels; average = objects weighted equally.",
+                  "fewer = 1 − ratio (paper: up to 20%); a>b = augmentations where (a) has more robust voxels; average = objects weighted equally "
+                  "((n/N): only n of N objects had a finite value, e.g. no robust grasp at all).",
                   highlight=False)
 
     t2 = Table(title="How a pose follows the deformation (each (a) against a scratch run of its own trial count; * = the pipeline's, pipeline.transfer.transfer_poses)")
@@ -394,18 +414,37 @@ def print_tables(fig: dict, console) -> None:
                 t2.add_row(label, name, "n/a (no genome space)", "", "", "", "", "", "", "")
                 continue
             t2.add_row(label, name, _f(s["carried_over_fraction"], "{:.3f}"), _f(s["carried_over"]), _f(s["trials_a"], "{:.0f}"),
-                       _f(s["robust_a"]), _f(s["evals_per_robust_a"]), _f(s["evals_per_robust_b"]), _f(s["ratio"], "{:.2f}"),
-                       _f(s["ratio_median_per_augmentation"], "{:.2f}"))
+                       _f(s["robust_a"]), _fa(s, "evals_per_robust_a"), _fa(s, "evals_per_robust_b"), _fa(s, "ratio", "{:.2f}"),
+                       _fa(s, "ratio_median_per_augmentation", "{:.2f}"))
     console.print(t2)
+    pooled = pooled_over_objects(fig)
+    if pooled:
+        console.print("pooled over every object and augmentation (evaluations per robust grasp of (a), carried-over fraction): "
+                      + "; ".join(f"{m} {_f(p['evals_per_robust_a'])}, {p['carried_over_fraction']:.3f}" for m, p in pooled.items()), highlight=False)
     best = best_mapping(fig)
     if best:
-        console.print(f"best mapping (lowest evaluations per robust grasp, averaged over objects): [bold]{best}[/]; "
-                      f"the pipeline uses {PIPELINE_MAPPING}")
+        console.print(f"best mapping (fewest evaluations per robust grasp, pooled): [bold]{best}[/]; the pipeline uses {PIPELINE_MAPPING}")
+
+
+def pooled_over_objects(fig: dict) -> dict:
+    """Per mapping, over every object and augmentation: Σ trials / Σ robust voxels of (a), and the
+    carried-over fraction Σ carried / Σ transferred (objects with more trials weigh more)."""
+    out = {}
+    for m in fig["settings"]["mappings"]:
+        A = [r["mappings"][m]["bootstrap"] for o in fig["objects"] for r in o["augmentations"] if r["mappings"].get(m)]
+        if not A:
+            continue
+        trials, robust = sum(a["trials"] for a in A), sum(a["robust"] for a in A)
+        tr = sum(a["transferred"] for a in A)
+        out[m] = {"evals_per_robust_a": _epr(trials, robust), "carried_over_fraction": sum(a["carried_over"] for a in A) / tr if tr else 0.0}
+    return out
 
 
 def best_mapping(fig: dict) -> str | None:
-    cands = [(s["evals_per_robust_a"], m) for m, s in fig["average"].items() if s is not None and math.isfinite(s["evals_per_robust_a"])]
-    return min(cands)[1] if cands else None
+    """The mapping with the fewest evaluations per robust grasp pooled over every object and augmentation."""
+    pooled = pooled_over_objects(fig)
+    cands = [(p["evals_per_robust_a"], -p["carried_over_fraction"], m) for m, p in pooled.items() if math.isfinite(p["evals_per_robust_a"])]
+    return min(cands)[2] if cands else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -418,6 +457,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, method=args.method, threshold=args.threshold, mappings=[s.strip() for s in args.mappings.split(",") if s.strip()],
         robust_k=args.robust_k, protocol=args.protocol, threads=args.threads, low=args.range[0], high=args.range[1], log=log,
     )
+    fig["pooled"] = pooled_over_objects(fig)
     fig["best_mapping"] = best_mapping(fig)
     print_tables(fig, console)
     console.print(f"total {fig['elapsed_s']:.0f} s")
