@@ -4,7 +4,7 @@ Schema (every key optional; unknown keys are refused with the list of known ones
 
     seed = 0                      # master seed; per-object seeds derive from (seed, object name)
     protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol)
-    method = "contact-me-scs"     # search method for core objects (see qdgset.pipeline.searching)
+    method = "contact-curious"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
     batch_size = 500              # offspring per generation
@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from qdgset.errors import ConfigError
+from qdgset.search.methods import DEFAULT_METHOD
 
 #: Defaults of the built-in job (``qdgset generate --out DIR`` with no config): the four objects of
 #: :data:`qdgset.objects.builtin.DEFAULT_SET` and two augmentations each, sized to finish in a few
@@ -74,7 +75,7 @@ class GenerateConfig:
     sources: tuple[SourceSpec, ...] = (SourceSpec("builtin", options={"names": "default"}),)
     seed: int = 0
     protocol: str = "qdg-shake"
-    method: str = "contact-me-scs"
+    method: str = DEFAULT_METHOD
     budget: int = DEFAULT_BUDGET
     dr_trials: int = 3
     batch_size: int = 500
