@@ -161,3 +161,13 @@ def test_retrial_labels_match_evaluate(box_evaluator):
     slow = retrial_labels(Plain(), poses, 0, 3)
     for key in fast:
         assert np.array_equal(np.asarray(fast[key], float), np.asarray(slow[key], float)), key
+
+
+def test_evaluation_slices_do_not_change_results(box_evaluator):
+    a = build_search("contact-curious", box_evaluator, budget=200, seed=5, batch_size=100).run()
+    s = build_search("contact-curious", box_evaluator, budget=200, seed=5, batch_size=100)
+    s.settings.eval_chunk = 7
+    b = s.run()
+    assert np.array_equal(a.samples["poses"], b.samples["poses"])
+    for k in a.samples["labels"]:
+        assert np.array_equal(a.samples["labels"][k], b.samples["labels"][k], equal_nan=True)

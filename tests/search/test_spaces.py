@@ -120,3 +120,12 @@ def test_uniform_rotations_are_uniform(rng):
     z = R[:, :, 2]
     assert np.abs(z.mean(0)).max() < 0.03
     assert np.abs((z**2).mean(0) - 1 / 3).max() < 0.02
+
+
+def test_search_layer_does_not_import_dataset():
+    import subprocess
+    import sys
+
+    code = "import sys, qdgset.search, qdgset.search.methods; print(sorted(m for m in sys.modules if m.startswith('qdgset.dataset') or m.startswith('qdgset.pipeline')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"

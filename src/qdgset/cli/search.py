@@ -112,7 +112,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         stop_after_initial=args.stop_after_bootstrap, **overrides,
     )
     t0 = time.perf_counter()
-    result = _run_with_progress(search, args.budget, quiet=args.quiet, label=f"{spec.name} on {obj.name}")
+    result = _run_with_progress(search, args.budget, quiet=args.quiet, label=spec.name)
     elapsed = time.perf_counter() - t0
 
     rows = result.output_rows(args.keep)
@@ -173,11 +173,9 @@ def _run_with_progress(search, budget: int, *, quiet: bool, label: str):
 
     columns = [
         TextColumn("[bold]{task.description}"),
-        BarColumn(),
+        BarColumn(bar_width=16),
         MofNCompleteColumn(),
-        TextColumn("trials"),
-        TextColumn("{task.fields[succ]} successful  {task.fields[robust]} robust voxels"),
-        TextColumn("{task.fields[rate]} trials/s"),
+        TextColumn("trials · {task.fields[succ]} successful · [green]{task.fields[robust]} robust[/] · {task.fields[rate]} trials/s"),
         TimeElapsedColumn(),
     ]
     with Progress(*columns, transient=False) as bar:

@@ -7,7 +7,10 @@ of valid poses. Proposals dropped *before* simulation by geometry alone cost not
 counted apart: genomes without a pose (no antipodal partner), wrists outside the archive cube (they
 have no cell), and — with ``skip_robust_cells`` — wrists in a cell whose elite is already robust
 (a robust elite has the maximal rank, fitness 2 and k/k re-trials held, so no newcomer can replace
-it). No collision query is made outside the simulator, so none needs counting.
+it). No collision query is made outside the simulator: a penetrating pose is an invalid pose, which
+DESIGN §4 counts as a trial, so screening poses with ``Evaluator.collides`` first would change no
+count (the evaluator already runs that query before any stepping and simulates nothing for them);
+it would only hide invalid poses from the budget, which we do not do.
 
 Domain-randomised re-trials (``robust_k`` per grasp, "holds in k of k"), ``dr_policy``:
 
@@ -82,6 +85,7 @@ class LoopSettings:
     final_dr: int = 0
     skip_robust_cells: bool = False
     stall_generations: int = 200
+    eval_chunk: int = 100
 
     def __post_init__(self) -> None:
         if self.dr_policy not in DR_POLICIES:
@@ -288,6 +292,16 @@ class Search:
 
     # ------------------------------------------------------------------ evaluation
     def _evaluate(self, poses: np.ndarray, cells: np.ndarray) -> tuple[dict, np.ndarray]:
+        """Simulate ``poses`` in slices of ``eval_chunk`` (outcomes do not depend on the slicing; it
+        bounds memory: the engine builds one model copy per randomised re-trial of a slice)."""
+        step = max(1, int(self.settings.eval_chunk))
+        if len(poses) <= step:
+            return self._evaluate_slice(poses, cells)
+        parts = [self._evaluate_slice(poses[a : a + step], cells[a : a + step]) for a in range(0, len(poses), step)]
+        labels = {k: np.concatenate([np.asarray(p[0][k]) for p in parts]) for k in parts[0][0]}
+        return labels, np.concatenate([p[1] for p in parts])
+
+    def _evaluate_slice(self, poses: np.ndarray, cells: np.ndarray) -> tuple[dict, np.ndarray]:
         s = self.settings
         k = s.robust_k
         if s.dr_policy == "success" or k == 0:
@@ -441,9 +455,10 @@ class Search:
         if k <= 0 or len(cells) == 0:
             return
         rows = self.archive.sample[cells]
-        res = self.ev.evaluate(self.archive.pose[cells], seed=self.seed, dr_trials=k)
-        lab = res.labels()
-        new = np.maximum(res.dr_trials.astype(np.int64) - samples["labels"]["dr_trials"][rows], 0)
+        step = max(1, int(self.settings.eval_chunk))
+        parts = [self.ev.evaluate(self.archive.pose[cells[a : a + step]], seed=self.seed, dr_trials=k).labels() for a in range(0, len(cells), step)]
+        lab = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        new = np.maximum(lab["dr_trials"].astype(np.int64) - samples["labels"]["dr_trials"][rows], 0)
         self.counters.final_dr_retrials += int(new.sum())
         self.counters.evaluations_total += int(new.sum())
         for key in ("robust", "quality", "dr_holds", "dr_trials"):
