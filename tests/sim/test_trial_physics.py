@@ -104,3 +104,10 @@ def test_bad_pose_arrays_are_refused(cube_eval):
     with pytest.raises(ConfigError):
         cube_eval.evaluate(nan)
     assert len(cube_eval.evaluate(np.zeros((0, 4, 4)))) == 0
+
+
+def test_bench_trial_refuses_zero_poses(capsys):
+    from qdgset.cli import main
+
+    assert main(["bench", "trial", "--objects", "box", "--poses", "0"]) == 2
+    assert "--poses" in capsys.readouterr().err

@@ -77,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
     from qdgset.cli.evaluate import demo_poses
     from qdgset.sim.trial import Evaluator
 
+    from qdgset.errors import ConfigError
+
+    if args.poses < 1 or args.pybullet < 0:
+        raise ConfigError("--poses must be at least 1 and --pybullet at least 0")
     console = Console(width=220)
     figures = {}
     for name, obj in _objects([s.strip() for s in args.objects.split(",") if s.strip()]):
