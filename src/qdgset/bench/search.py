@@ -60,6 +60,7 @@ def register(sub) -> None:
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel processes (default 1)")
     p.add_argument("--out", default=None, help="folder for results.jsonl, summary.json and the PNG")
     p.add_argument("--resume", action="store_true", help="reuse runs already in OUT/results.jsonl with the same settings")
+    p.add_argument("--report-only", action="store_true", help="run nothing: summarise the matching runs already in OUT/results.jsonl")
     p.set_defaults(func=run)
 
 
@@ -205,6 +206,8 @@ def summarise(records: list[dict], default_method: str, reference: str = "contac
             rpt_gain.append(g)
     if rpt_gain:
         out["ratios"]["default_over_reference_per_trial_mean"] = float(np.mean(rpt_gain))
+        g = np.asarray(rpt_gain, float)
+        out["ratios"]["default_over_reference_per_trial_geomean"] = float(np.exp(np.log(g[np.isfinite(g) & (g > 0)]).mean())) if np.any(np.isfinite(g) & (g > 0)) else float("nan")
     return out
 
 
@@ -268,7 +271,7 @@ def _print_summary(summary: dict, default_method: str) -> None:
         print(f"\n{default_method} robust voxels per trial / contact-me-scs's:")
         for obj, v in rat["default_over_reference_per_trial"].items():
             print(f"  {obj:22s} {v:.2f}")
-        print(f"  {'mean over objects':22s} {rat['default_over_reference_per_trial_mean']:.2f}")
+        print(f"  {'mean over objects':22s} {rat['default_over_reference_per_trial_mean']:.2f}  (geometric mean {rat['default_over_reference_per_trial_geomean']:.2f})")
 
 
 def _job(args_tuple):
@@ -290,17 +293,21 @@ def run(args: argparse.Namespace) -> int:
         return 1
     out = Path(args.out) if args.out else None
     done: list[dict] = []
+    if args.report_only and out is None:
+        raise ConfigError("--report-only needs --out DIR holding results.jsonl")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         log = out / "results.jsonl"
-        if args.resume and log.exists():
+        if (args.resume or args.report_only) and log.exists():
             done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         elif log.exists():
             log.unlink()
     from qdgset.sim.protocol import get_protocol
 
     proto_json = get_protocol(args.protocol).to_json()
-    done = [r for r in done if r.get("protocol_json") == proto_json and r["budget"] == args.budget and r["robust_k"] == args.robust_k]
+    done = [r for r in done if r["budget"] == args.budget and r["robust_k"] == args.robust_k
+            and (args.report_only or r.get("protocol_json") == proto_json)]
+    done = list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [
         (name, path, mass, m, s, args.budget, args.robust_k, args.threads, args.protocol)
@@ -311,6 +318,8 @@ def run(args: argparse.Namespace) -> int:
     ]
     wanted = {(name, m, s) for name, _, _ in objects for m in methods for s in seeds}
     records = [r for r in done if (r["object"], r["method"], r["seed"]) in wanted]
+    if args.report_only:
+        jobs = []
     print(f"bench search ({get_protocol(args.protocol).id}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds at {args.budget} trials; {len(jobs)} runs to do")
 
     def record(r: dict) -> None:
@@ -331,7 +340,7 @@ def run(args: argparse.Namespace) -> int:
             for r in pool.map(_job, jobs):
                 record(r)
     summary = summarise(records, DEFAULT_METHOD)
-    summary["settings"] = {"protocol": get_protocol(args.protocol).id, "budget": args.budget, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
+    summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else get_protocol(args.protocol).id, "budget": args.budget, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
     _print_summary(summary, DEFAULT_METHOD)
     if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))

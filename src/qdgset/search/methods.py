@@ -13,7 +13,8 @@ Names (``qdgset search --method NAME``):
   re-trials only for grasps that survived both shakes and whose voxel is not robust yet
   (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
   robust elite (``skip_robust_cells``; such an elite has the top rank, nothing can replace it).
-- ``contact-curious`` (:data:`DEFAULT_METHOD`): ``contact-lazy`` with curiosity-weighted parent
+- ``SPACE-curious``, ``contact-curious`` being :data:`DEFAULT_METHOD`: ``contact-lazy`` (in that
+  space) with curiosity-weighted parent
   selection (Cully & Demiris 2018): a parent's weight grows with the offspring that made a voxel
   newly successful or newly robust and shrinks with those that did not (or were screened out).
 - ``contact-bandit``: ``contact-lazy`` with a UCB1 bandit sharing each generation among four
@@ -69,10 +70,11 @@ def _registry() -> dict[str, MethodSpec]:
         "contact-lazy", "qd", space="contact", dr_policy="lazy", skip_robust_cells=True,
         description="contact-me-scs with re-trials only where they can change the archive and no simulation of wrists in already-robust cells",
     )
-    reg["contact-curious"] = MethodSpec(
-        "contact-curious", "qd", space="contact", emitters=(("curiosity", 0.05),), dr_policy="lazy", skip_robust_cells=True,
-        description="contact-lazy with curiosity-weighted parents",
-    )
+    for sp in SPACES:
+        reg[f"{sp}-curious"] = MethodSpec(
+            f"{sp}-curious", "qd", space=sp, emitters=(("curiosity", 0.05),), dr_policy="lazy", skip_robust_cells=True,
+            description=f"{sp}-me-scs with lazy re-trials, no simulation in robust voxels, curiosity-weighted parents",
+        )
     reg["contact-bandit"] = MethodSpec(
         "contact-bandit", "qd", space="contact",
         emitters=(("curiosity", 0.02), ("curiosity", 0.05), ("curiosity", 0.15), ("scs", 0.05)),
