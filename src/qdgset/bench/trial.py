@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from qdgset.cli.evaluate import demo_poses
+    from qdgset.grippers.sampling import demo_poses
     from qdgset.sim.trial import Evaluator
 
     from qdgset.errors import ConfigError

@@ -12,6 +12,7 @@ import numpy as np
 
 from qdgset import code_version
 from qdgset.errors import ConfigError
+from qdgset.grippers.sampling import demo_poses  # noqa: F401  (re-exported: older imports of it from here)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -116,22 +117,6 @@ def _summary(res, elapsed: float) -> str:
         f"({int(res.trials.sum())} simulated trials in {elapsed:.1f} s)",
     ]
     return " ".join(parts)
-
-
-def demo_poses(mesh, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Poses around a mesh: pad centre up to 3.5 cm inside a surface point along a tilted inward normal."""
-    import trimesh
-    from scipy.spatial.transform import Rotation
-
-    from qdgset.grippers import panda
-
-    pts, fid = trimesh.sample.sample_surface(mesh, n, seed=int(rng.integers(2**31)))
-    normals = mesh.face_normals[fid]
-    tilt = Rotation.from_rotvec(rng.normal(0.0, 0.35, (n, 3))).as_matrix()
-    approach = np.einsum("nij,nj->ni", tilt, -normals)
-    closing = np.cross(approach, rng.normal(size=(n, 3)))
-    depth = rng.uniform(0.0, 0.035, n)
-    return np.stack([panda.grasp_pose(p + a * d, a, c) for p, a, c, d in zip(pts, approach, closing, depth)])
 
 
 def run_demo(args: argparse.Namespace) -> int:

@@ -27,7 +27,7 @@ import numpy as np
 import trimesh
 
 from qdgset.errors import ConfigError
-from qdgset.objects.sources import ObjectEntry
+from qdgset.objects.entry import ObjectEntry
 
 #: A quick demo set: three convex shapes that fit the Panda's 8 cm opening and the (concave) mug.
 DEFAULT_SET = ("cube_5cm", "cylinder_can", "sphere_6cm", "mug")
