@@ -1,1 +1,65 @@
-"""qdgset.dataset"""
+"""Datasets: the per-object grasp file, the folder and its SQLite catalog, subset, merge, export and
+ACRONYM import. File layout: docs/file-format.md; catalog schema: docs/catalog.md.
+
+This layer imports objects, grippers and sim (only to re-label ACRONYM grasps), never search,
+report or pipeline (docs/api.md, "Layers").
+
+Quick use::
+
+    from qdgset.dataset import read_grasp_file, load_dataset_arrays, open_catalog
+
+    g = read_grasp_file("qdgset-out/grasps/mug.h5")   # GraspSet: transforms, labels, obj, run
+    g.success_archive().transforms                     # (n,4,4) T_object_gripper with success = 1
+    data = load_dataset_arrays("qdgset-out")           # flat arrays over all done objects
+    with open_catalog("qdgset-out") as cat:
+        cat.objects(status="done", kind="augmented")   # ObjectRecord rows
+
+Modules:
+
+- :mod:`~qdgset.dataset.graspfile` :class:`GraspSet`, reading and (atomically) writing grasp files;
+- :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed,
+  queries, and loaders of a whole dataset for training;
+- :mod:`~qdgset.dataset.folder` :class:`Dataset`, a folder of catalog, ``grasps/`` and ``meshes/``;
+- :mod:`~qdgset.dataset.ops` subset and merge into new dataset folders;
+- :mod:`~qdgset.dataset.export` export to ACRONYM HDF5, JSON or Zarr;
+- :mod:`~qdgset.dataset.acronym` read ACRONYM files and import them, optionally re-labelled;
+- :mod:`~qdgset.dataset.errors` :class:`DatasetError`.
+
+Names are imported from their modules on first use (h5py and sqlite load only when needed).
+"""
+
+from __future__ import annotations
+
+from qdgset.util import lazy_exports
+
+_EXPORTS = {
+    "GraspSet": "graspfile",
+    "ObjectInfo": "graspfile",
+    "read_grasp_file": "graspfile",
+    "write_grasp_file": "graspfile",
+    "read_run_attrs": "graspfile",
+    "empty_grasp_set": "graspfile",
+    "labels_from": "graspfile",
+    "file_sha256": "graspfile",
+    "LABEL_KEYS": "graspfile",
+    "OPTIONAL_LABEL_KEYS": "graspfile",
+    "REQUIRED_RUN_KEYS": "graspfile",
+    "LINEAGE_KEYS": "graspfile",
+    "Catalog": "catalog",
+    "ObjectRecord": "catalog",
+    "open_catalog": "catalog",
+    "create_catalog": "catalog",
+    "load_dataset_grasps": "catalog",
+    "load_dataset_arrays": "catalog",
+    "STATUSES": "catalog",
+    "Dataset": "folder",
+    "subset_dataset": "ops",
+    "merge_datasets": "ops",
+    "export_dataset": "export",
+    "read_acronym_file": "acronym",
+    "import_acronym": "acronym",
+    "sim_relabeler": "acronym",
+    "DatasetError": "errors",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,24 +1,46 @@
 """qdgset.pipeline: whole-dataset jobs (``qdgset generate``) and the executors they run on.
 
+The layer above dataset and report (docs/api.md, "Layers"): it may use every layer below it;
+only bench and cli import it.
+
+Quick use::
+
+    from qdgset.pipeline import generate, load_config, default_config
+
+    summary = generate(default_config(), "qdgset-out", workers=2)   # resumable: run it again after a kill
+    summary = generate(load_config("job.toml"), "/scratch/big", scheduler="tcp://head:8786")
+
+Modules:
+
 - :mod:`~qdgset.pipeline.config`: the TOML/YAML job description and the built-in default job;
 - :mod:`~qdgset.pipeline.objects`: enumerate sources, prepare meshes and augmentations;
+- :mod:`~qdgset.pipeline.seeds`: per-object seeds from the master seed and the object's name;
+- :mod:`~qdgset.pipeline.searching`: the search layer as the pipeline uses it (one object, its rows);
 - :mod:`~qdgset.pipeline.tasks`: the worker tasks (search a core object, bootstrap an augmentation);
 - :mod:`~qdgset.pipeline.transfer`: how a core grasp is carried onto an augmented object;
 - :mod:`~qdgset.pipeline.executors`: in-process, local processes, Dask distributed;
+- :mod:`~qdgset.pipeline.progress`: the one-line progress display;
 - :mod:`~qdgset.pipeline.runner`: the driver (catalog, resume, exactly-once, run summary).
 
 See ``README.md`` in this folder for the cluster (Dask, SLURM) recipe. Imports here stay light
-(no numpy) so that spawned workers start with their thread settings in place.
+(no numpy: the names below are imported on first use) so that spawned workers start with their
+thread settings in place.
 """
 
 from __future__ import annotations
 
+from qdgset.util import lazy_exports
 
-def generate(*args, **kwargs):
-    """See :func:`qdgset.pipeline.runner.generate`."""
-    from qdgset.pipeline.runner import generate as _generate
-
-    return _generate(*args, **kwargs)
-
-
-__all__ = ["generate"]
+_EXPORTS = {
+    "generate": "runner",
+    "GenerateConfig": "config",
+    "SourceSpec": "config",
+    "default_config": "config",
+    "load_config": "config",
+    "parse_config": "config",
+    "object_seed": "seeds",
+    "transfer_poses": "transfer",
+    "transfer_summary": "transfer",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,35 +1,38 @@
 """qdgset.report: figures and an offline HTML page about a dataset, an interactive 3-D viewer, and
 offscreen PNGs of grasps on their objects.
 
+Quick use::
+
+    from qdgset.report import build_report, load_object, render_grasps
+
+    build_report("qdgset-out")                         # the figures and index.html of a dataset
+    g = load_object("qdgset-out", "mug")               # its mesh and grasps
+    render_grasps(g, None, "mug.png")                  # the best grasp drawn on the object
+
 - :func:`build_report` (``qdgset report``): PNG figures and a self-contained ``index.html``.
 - :func:`start_viewer` (``qdgset view``): a viser server showing an object and its grasps.
 - :func:`render_grasps` (``qdgset show-grasp``): matplotlib 3-D rendering, no OpenGL needed.
+- :func:`load_object`: an object's mesh and grasps, as the viewer and ``show-grasp`` read them.
 
-This is the top layer: it may import every other layer, none imports it.
+Modules: :mod:`~qdgset.report.build` (the page), :mod:`~qdgset.report.figures` (the figures),
+:mod:`~qdgset.report.data` (what is read from a dataset), :mod:`~qdgset.report.history`
+(per-generation search history), :mod:`~qdgset.report.glyph` (gripper line glyphs),
+:mod:`~qdgset.report.viewer` and :mod:`~qdgset.report.render`.
+
+Layer: above dataset (docs/api.md, "Layers"); it reads datasets and does not import search or
+pipeline. Names are imported on first use: ``qdgset report`` need not import viser,
+nor ``qdgset view`` matplotlib's 3-D toolkit.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from qdgset.util import lazy_exports
 
+_EXPORTS = {
+    "build_report": "build",
+    "start_viewer": "viewer",
+    "render_grasps": "render",
+    "load_object": "data",
+}
 __all__ = ["build_report", "start_viewer", "render_grasps", "load_object"]
-
-
-def __getattr__(name: str) -> Any:  # lazy: `qdgset report` need not import viser, nor `view` matplotlib's 3-D
-    if name == "build_report":
-        from qdgset.report.build import build_report
-
-        return build_report
-    if name == "start_viewer":
-        from qdgset.report.viewer import start_viewer
-
-        return start_viewer
-    if name == "render_grasps":
-        from qdgset.report.render import render_grasps
-
-        return render_grasps
-    if name == "load_object":
-        from qdgset.report.data import load_object
-
-        return load_object
-    raise AttributeError(name)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
