@@ -41,32 +41,70 @@ POLL_S = 0.05
 
 @contextmanager
 def dataset_lock(root: Path) -> Iterator[None]:
-    """An exclusive lock on the dataset folder for this driver (ConfigError when another holds it)."""
+    """An exclusive lock on the dataset folder for this driver (ConfigError when another holds it).
+
+    The lock file is removed when the run ends (a finished dataset leaves nothing behind); after a
+    kill it stays, unlocked, and the next run takes it over. A driver that opened the file just
+    before another one removed it notices (the path no longer names the file it locked) and
+    retries on the new file.
+    """
     root.mkdir(parents=True, exist_ok=True)
     path = root / LOCK_NAME
-    fh = open(path, "a+")
-    try:
+    for _attempt in range(20):
+        fh = open(path, "a+")
         try:
             import fcntl
-
-            try:
-                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                fh.seek(0)
-                other = fh.read().strip()
-                raise ConfigError(
-                    f"{root}: another 'qdgset generate' is working on this dataset ({other or 'pid unknown'}); "
-                    "wait for it or use another --out"
-                ) from None
         except ImportError:  # pragma: no cover - not POSIX: no lock
-            pass
+            break
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            other = fh.read().strip()
+            fh.close()
+            raise ConfigError(
+                f"{root}: another 'qdgset generate' is working on this dataset ({other or 'pid unknown'}); "
+                "wait for it or use another --out"
+            ) from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fh.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        fh.close()  # removed by the driver that just finished: lock the new file instead
+    try:
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()} since {_now()}\n")
         fh.flush()
         yield
     finally:
+        try:
+            os.unlink(path)  # still holding the lock: nobody else can be using this file
+        except OSError:
+            pass
         fh.close()
+
+
+class _Held:
+    """``with _Held(cm):`` exits a context manager that was entered already."""
+
+    def __init__(self, cm: Any) -> None:
+        self.cm = cm
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: Any) -> Any:
+        return self.cm.__exit__(*exc)
+
+
+def _remove_empty(root: Path) -> None:
+    try:
+        root.rmdir()
+    except OSError:
+        pass
 
 
 def _now() -> str:
@@ -106,11 +144,28 @@ def generate(
     root = Path(out).expanduser().resolve()
     if root.exists() and not root.is_dir():
         raise ConfigError(f"{root}: exists and is not a folder")
+    from qdgset.paths import check_output_dir
+    from qdgset.pipeline.objects import enumerate_objects
+
     t_start = time.time()
     started = _now()
     stats = _Stats()
-    with dataset_lock(root):
-        ex = executor if executor is not None else make_executor(workers, scheduler)
+    # Everything that can be refused is refused before the dataset folder is touched: a source
+    # root that does not exist (or holds no object), an unwritable --out, a wrong --scheduler.
+    source_entries = enumerate_objects(cfg)
+    fresh = not root.exists()
+    check_output_dir(root, create=False)
+    ex = executor if executor is not None else make_executor(workers, scheduler)
+    try:
+        lock = dataset_lock(root)
+        lock.__enter__()
+    except BaseException:
+        if executor is None:
+            ex.close()
+        if fresh:
+            _remove_empty(root)
+        raise
+    with _Held(lock):
         ds = None
         try:
             ds = Dataset.create(root)
@@ -137,7 +192,7 @@ def generate(
                 if retried:
                     prog.log(f"retrying {retried} failed object(s)")
                 try:
-                    entries = _register(cfg, ds, ex, prog, stats)
+                    entries = _register(cfg, ds, ex, prog, stats, source_entries)
                     _work(ds, ex, prog, stats)
                 finally:
                     # tasks still in flight after an interruption: back to pending (a kill skips this;
@@ -175,11 +230,10 @@ def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
         )
 
 
-def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats) -> int:
-    from qdgset.pipeline.objects import catalog_rows, entry_task, enumerate_objects, prepare_entry
+def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats, entries: list) -> int:
+    from qdgset.pipeline.objects import catalog_rows, entry_task, prepare_entry
 
     cat = ds.catalog
-    entries = enumerate_objects(cfg)
     todo = []
     for e in entries:
         if e.name not in cat:

@@ -210,7 +210,8 @@ def prepare_for_task(spec: dict) -> Any:
 
     root = Path(spec["root"])
     mesh = load_dataset_mesh(root / spec["mesh_file"])
-    kw = {"friction": float(spec.get("friction") or 1.0)}
+    friction = spec.get("friction")
+    kw = {"friction": 1.0 if friction is None else float(friction)}  # 0 (frictionless) is a setting, not "unset"
     if spec.get("mass") is None and spec.get("density") is not None:
         kw["density"] = float(spec["density"])
     core = spec.get("core")

@@ -1,0 +1,101 @@
+"""Settings that must reach the simulation unchanged, and inputs refused before anything is written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+from qdgset.errors import ConfigError
+from qdgset.pipeline.config import load_config
+from qdgset.pipeline.runner import LOCK_NAME, generate
+
+from .conftest import write_toml
+
+
+def _box_dataset(tmp_path: Path) -> Path:
+    root = tmp_path / "ds"
+    (root / "meshes").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.04, 0.05, 0.06)).export(root / "meshes" / "box.obj")
+    return root
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.35])
+def test_configured_friction_reaches_the_object_even_zero(tmp_path, friction):
+    from qdgset.pipeline.tasks import object_task, prepare_for_task
+
+    root = _box_dataset(tmp_path)
+    rec = SimpleNamespace(
+        name="box", mesh_file="meshes/box.obj", mesh_sha256="", mass=0.1, source="folder", method="contact-me-scs",
+        budget=10, seed=0, protocol="qdg-shake", core_object=None, augmentation_index=None, augmentation=None,
+        extra={"friction": friction, "dr_trials": 3},
+    )
+    spec = object_task(rec, root)
+    assert spec["friction"] == friction
+    obj = prepare_for_task(spec)
+    assert obj.friction == friction  # 0 used to become 1.0 (`friction or 1.0`)
+
+
+def test_missing_friction_defaults_to_one(tmp_path):
+    from qdgset.pipeline.tasks import prepare_for_task
+
+    root = _box_dataset(tmp_path)
+    obj = prepare_for_task({"root": str(root), "mesh_file": "meshes/box.obj", "name": "box", "mass": 0.1})
+    assert obj.friction == 1.0
+
+
+def test_a_missing_source_root_leaves_no_dataset_folder(tmp_path):
+    cfg = write_toml(tmp_path / "job.toml", tmp_path / "no_such_objects")
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="no_such_objects"):
+        generate(load_config(cfg), out, workers=0, progress=False, quiet=True)
+    assert not out.exists()
+
+
+def test_an_empty_source_leaves_no_dataset_folder(tmp_path):
+    (tmp_path / "empty").mkdir()
+    cfg = write_toml(tmp_path / "job.toml", tmp_path / "empty")
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="no objects"):
+        generate(load_config(cfg), out, workers=0, progress=False, quiet=True)
+    assert not out.exists()
+
+
+def test_an_unwritable_out_is_refused_before_any_work(tmp_path, boxes):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    cfg = write_toml(tmp_path / "job.toml", boxes)
+    with pytest.raises(ConfigError, match="a_file"):
+        generate(load_config(cfg), blocker / "out", workers=0, progress=False, quiet=True)
+
+
+def test_the_lock_file_is_removed_after_a_run(tmp_path, boxes):
+    for f in ("box_b.obj", "box_c.obj"):
+        (boxes / f).unlink()
+    out = tmp_path / "out"
+    generate(load_config(write_toml(tmp_path / "job.toml", boxes, k=0)), out, workers=0, progress=False, quiet=True)
+    assert not (out / LOCK_NAME).exists()
+    assert (out / "catalog.sqlite").is_file()
+
+
+def test_lock_is_released_and_taken_again(tmp_path):
+    from qdgset.pipeline.runner import dataset_lock
+
+    out = tmp_path / "out"
+    with dataset_lock(out):
+        assert (out / LOCK_NAME).is_file()
+    assert not (out / LOCK_NAME).exists()
+    with dataset_lock(out):  # a later driver gets it
+        with pytest.raises(ConfigError, match="another 'qdgset generate'"):
+            with dataset_lock(out):
+                pass
+    assert not (out / LOCK_NAME).exists()
+
+
+def test_friction_zero_is_a_valid_config_setting(tmp_path, boxes):
+    cfg = load_config(write_toml(tmp_path / "job.toml", boxes, friction=0.0))
+    assert cfg.friction == 0.0 and cfg.result_settings()["friction"] == 0.0
+    assert np.isfinite(cfg.friction)
