@@ -25,8 +25,10 @@ class ObjectEntry:
     mass: float | None = None  # kg, where the source gives one
     category: str | None = None
     units: str = "m"  # passed to load_object_mesh: "m", "mm", "cm", "in" or "auto"
-    scale: float = 1.0  # extra factor on the file coordinates (ShapeNetSem's unit)
+    scale: float = 1.0  # extra factor on the file coordinates (ShapeNetSem's unit, a rescale factor)
     extra: dict = field(default_factory=dict)
+    #: 3x3 rotation applied to the loaded mesh (ShapeNetSem: its ``up``/``front`` axes to +z/-y), or None
+    rotation: list | None = None
 
     @property
     def uid(self) -> str:
@@ -37,7 +39,15 @@ class ObjectEntry:
         """Load, check and repair the mesh in metres (keyword arguments go to load_object_mesh)."""
         kwargs.setdefault("units", self.units)
         kwargs.setdefault("scale", self.scale)
-        return load_object_mesh(self.path, **kwargs)
+        mesh, report = load_object_mesh(self.path, **kwargs)
+        if self.rotation is not None:
+            import numpy as np
+
+            T = np.eye(4)
+            T[:3, :3] = np.asarray(self.rotation, dtype=float)
+            mesh = mesh.copy()
+            mesh.apply_transform(T)
+        return mesh, report
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -49,6 +49,7 @@ SUPPORTED_FORMATS = {
     ".off": "OFF",
     ".glb": "GLB",
     ".gltf": "glTF",
+    ".wrl": "VRML",
     ".urdf": "URDF",
 }
 #: Length units a file may be in, as the factor to metres. ``"auto"`` is also accepted (see load_object_mesh).
@@ -308,6 +309,10 @@ def read_mesh_file(
             f"{p}: {n_faces:,} faces, above the limit of {max_faces:,}; refused before loading "
             f"(simplify it first, or raise max_faces)"
         )
+    if ext == ".wrl":  # trimesh has no VRML reader
+        from qdgset.objects.vrml import load_vrml
+
+        return load_vrml(p)
     kwargs = {"skip_materials": True} if ext == ".obj" else {}
     source: str | io.BytesIO = str(p)
     if ext == ".stl" and n_faces is not None and size > 84 + 50 * n_faces:

@@ -9,13 +9,14 @@ Users download the sets themselves; the layouts recognised are:
 ``ycb``         ``<root>/<id_name>/google_16k/textured.obj`` (also ``nontextured.ply|stl``; then
                 ``google_64k``, ``google_512k``, ``tsdf``, ``poisson``), or flat ``<root>/<id>.stl``
 ``kit``         ``<root>/[<Name>/]<Name>_25k_tex.obj`` (resolutions 25k, 5k, 800, Orig; ``_tex``
-                optional); millimetre files are converted by ``units="auto"``
+                optional), or VRML ``<Name>.wrl``; millimetre files are converted by ``units="auto"``
 ``3dnet``       ``<root>/<category>/<model>.ply``, or ``<root>/Cat10_ModelDatabase/<category>/...``
 ``egad``        ``<root>/egad_train_set/**.obj`` and ``<root>/egad_eval_set/**.obj`` (millimetres)
 ``shapenetcore`` ``<root>/<synset>/<model_id>/models/model_normalized.obj`` (v2) or ``.../model.obj``
                 (v1); ``taxonomy.json`` names the categories. Sizes are normalised: rescale them
 ``shapenetsem`` ``<root>/models-OBJ/models/<id>.obj`` with ``<root>/metadata.csv``: ``unit`` (model units
-                to metres) becomes the entry's ``scale``, ``weight`` (kg) its mass
+                to metres) becomes the entry's ``scale``, ``weight`` (kg) its mass, and the
+                ``up``/``front`` axes are turned to +z/-y (ShapeNetSem's default alignment)
 ``graspnet``    ``<root>/models/<NNN>/nontextured.ply`` (GraspNet-1Billion; else ``textured.obj``)
 ``folder``      any supported mesh or URDF below ``<root>`` (meshes a URDF there names are skipped)
 ``builtin``     procedural shapes and pybullet_data objects (:mod:`qdgset.objects.builtin`)
@@ -152,11 +153,13 @@ def iter_kit(root: Path, *, resolution: str = "25k", units: str = "auto") -> Ite
     best: dict[str, tuple[tuple[int, int], Path, str]] = {}
     for f in _rglob(root, _MESH_EXTS):
         m = _KIT_RE.match(f.stem)
-        if not m:
+        if m:
+            res, name = m["res"].lower(), m["name"]
+        elif f.suffix.lower() == ".wrl":  # KIT's VRML models: <Name>.wrl, the original resolution
+            res, name = "orig", f.stem
+        else:
             continue
-        res = m["res"].lower()
-        rank = (order.index(res), 0 if f.suffix.lower() == ".obj" else 1)
-        name = m["name"]
+        rank = (order.index(res), {".obj": 0, ".wrl": 2}.get(f.suffix.lower(), 1))
         if name not in best or rank < best[name][0]:
             best[name] = (rank, f, res)
     for name in sorted(best):
@@ -241,13 +244,14 @@ def iter_shapenetcore(root: Path, *, synsets: Iterable[str] | None = None, units
 
 
 def iter_shapenetsem(
-    root: Path, *, categories: Iterable[str] | None = None, require_metadata: bool = False
+    root: Path, *, categories: Iterable[str] | None = None, require_metadata: bool = False, align: bool = True
 ) -> Iterator[ObjectEntry]:
     """ShapeNetSem: ``models-OBJ/models/<id>.obj`` with ``metadata.csv`` (``fullId`` = ``wss.<id>``).
 
     ``unit`` (the factor from model units to metres) becomes ``scale``; ``weight`` (kg) the mass;
     the first of ``category`` the category. Models without a unit are read with ``units="auto"``;
-    ``require_metadata`` skips models absent from the metadata.
+    ``require_metadata`` skips models absent from the metadata. With ``align`` (default) each model
+    is turned so that its ``up`` axis is +z and its ``front`` axis -y (:func:`alignment_rotation`).
     """
     models = next((d for d in (root / "models-OBJ" / "models", root / "models", root) if d.is_dir() and any(d.glob("*.obj"))), None)
     if models is None:
@@ -273,6 +277,11 @@ def iter_shapenetsem(
         extra = {"id": f.stem}
         if row:
             extra.update({k: row[k] for k in ("up", "front", "aligned.dims", "name") if row.get(k)})
+        rotation = None
+        if align and row:
+            rotation = alignment_rotation(row.get("up"), row.get("front"))
+            if rotation is not None:
+                extra["aligned"] = True
         yield ObjectEntry(
             f.stem,
             f,
@@ -282,7 +291,49 @@ def iter_shapenetsem(
             units="m" if unit else "auto",
             scale=unit or 1.0,
             extra=extra,
+            rotation=rotation,
         )
+
+
+#: ShapeNetSem's canonical axes: models whose metadata gives no ``up``/``front`` use these.
+SHAPENETSEM_UP = (0.0, 0.0, 1.0)
+SHAPENETSEM_FRONT = (0.0, -1.0, 0.0)
+
+
+def _axis(text) -> "list[float] | None":
+    if not text:
+        return None
+    parts = [t for t in re.split(r"[\s,\\]+", str(text).strip()) if t]
+    try:
+        v = [float(t) for t in parts]
+    except ValueError:
+        return None
+    return v if len(v) == 3 and any(v) else None
+
+
+def alignment_rotation(up, front) -> "list[list[float]] | None":
+    """The rotation taking a model's ``up`` axis to +z and its ``front`` axis to -y (ShapeNetSem's
+    metadata writes them as ``0\\,0\\,1``); None when both are absent or already canonical, or
+    when they are parallel."""
+    import numpy as np
+
+    u, fr = _axis(up), _axis(front)
+    if u is None and fr is None:
+        return None
+    u = np.asarray(u if u is not None else SHAPENETSEM_UP, dtype=float)
+    fr = np.asarray(fr if fr is not None else SHAPENETSEM_FRONT, dtype=float)
+    u /= np.linalg.norm(u)
+    fr = fr - u * float(fr @ u)
+    if np.linalg.norm(fr) < 1e-6:
+        return None
+    fr /= np.linalg.norm(fr)
+    src = np.stack([np.cross(fr, u), fr, u])  # rows: the model's right, front, up
+    cu, cf = np.asarray(SHAPENETSEM_UP), np.asarray(SHAPENETSEM_FRONT)
+    dst = np.stack([np.cross(cf, cu), cf, cu])
+    R = dst.T @ src  # R @ up = +z, R @ front = -y
+    if np.allclose(R, np.eye(3)):
+        return None
+    return R.tolist()
 
 
 def _positive(text) -> float | None:
