@@ -2,8 +2,9 @@
 
 Layers, lowest first (docs/api.md, "Layers"): objects → grippers → sim → search → dataset → report →
 pipeline, then bench and cli on top. A module may import its own package and any lower layer,
-never a higher one. ``qdgset`` itself (the version) and every ``errors`` module are at the bottom:
-anyone may import them, and they import only each other.
+never a higher one. ``qdgset`` itself (the version), the modules directly under ``qdgset/``
+(shared helpers such as ``qdgset.errors`` and ``qdgset.util``) and every ``errors`` module are at
+the bottom: anyone may import them, and they import only each other.
 
 The graph is read from the source files (``ast``), so it holds every import, including the ones
 inside functions that keep start-up light: a lazy import is still a dependency. It extends the
@@ -98,6 +99,8 @@ def layer(module: str) -> int:
     if module == "qdgset" or parts[-1] in BOTTOM_NAMES:
         return 0
     top = parts[1]
+    if len(parts) == 2 and top != "__main__" and not (PKG / top).is_dir():
+        return 0  # a helper module directly under qdgset/
     if top not in LAYERS:
         raise AssertionError(f"{module}: not in any layer; add its package to LAYERS in {__file__}")
     return LAYERS[top]

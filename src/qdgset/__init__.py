@@ -1,8 +1,8 @@
 """qdgset: Quality-Diversity generation of physically labelled 6-DoF parallel-jaw grasp datasets.
 
-Conventions (fixed, see DESIGN §2): metres, kilograms, seconds, radians. A grasp pose is the 4x4
-transform ``T_object_gripper`` of the gripper frame (ACRONYM's Franka convention: origin at the hand
-base, +z approach, fingers closing along ±x) expressed in the object mesh frame.
+Conventions (fixed, see docs/conventions.md): metres, kilograms, seconds, radians. A grasp pose
+is the 4x4 transform ``T_object_gripper`` of the gripper frame (ACRONYM's Franka convention:
+origin at the hand base, +z approach, fingers closing along ±x) expressed in the object mesh frame.
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""The gripper frame convention (DESIGN §2, ACRONYM's Franka frame) and the documented offsets."""
+"""The gripper frame (docs/conventions.md, ACRONYM's Franka frame) and the documented offsets."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`qdgset show-grasp` and the gripper glyph geometry (DESIGN §2 gripper frame)."""
+"""`qdgset show-grasp` and the gripper glyph geometry (the gripper frame of docs/conventions.md)."""
 
 from __future__ import annotations
 

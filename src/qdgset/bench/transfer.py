@@ -1,8 +1,8 @@
 """``qdgset bench transfer``: grasp transfer onto augmented objects against searching from scratch.
 
-QDGset's bootstrapping (DESIGN §1.4): a core object's success archive is evaluated once on each
-augmentation ``D = diag(a1, a2, a3)`` (about the bounding-box centre) as the initial population,
-and the search stops right after. For each object (YCB mug, cracker box, tennis ball, Rubik's cube
+QDGset's bootstrapping (docs/method.md, "Grasp transfer"): a core object's success archive is
+evaluated once on each augmentation ``D = diag(a1, a2, a3)`` (about the bounding-box centre) as the
+initial population, and the search stops right after. For each object (YCB mug, cracker box, tennis ball, Rubik's cube
 from ``../shared/objects/ycb`` when present, pybullet_data's mug; or a procedural shape / a mesh
 ``PATH[@MASS_KG]``):
 

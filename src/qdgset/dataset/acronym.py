@@ -2,8 +2,8 @@
 
 ACRONYM files (``grasps/transforms``, ``grasps/qualities/flex/object_in_gripper``, ``object/file``
 relative to a mesh root folder, ``object/scale``, ``object/mass``) use the same gripper frame as
-qdgset (DESIGN §2), so transforms carry over unchanged. ACRONYM meshes are stored unscaled and
-scaled by ``object/scale`` on load; on import the scale is baked into the copied mesh (written as
+qdgset (docs/conventions.md), so transforms carry over unchanged. ACRONYM meshes are stored
+unscaled and scaled by ``object/scale`` on load; on import the scale is baked into the copied mesh (written as
 ``.obj``) so that the dataset's mesh file is the grasp frame, and ``object/scale`` becomes 1.
 
 Labels: the originals are always kept as ``grasps/qualities/acronym/object_in_gripper``. Without

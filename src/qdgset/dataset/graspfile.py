@@ -1,8 +1,9 @@
-"""The per-object grasp file (DESIGN §5): ACRONYM's HDF5 layout plus qdgset's labels and provenance.
+"""The per-object grasp file: ACRONYM's HDF5 layout plus qdgset's labels and provenance
+(docs/file-format.md).
 
 Layout (fixed; extend, never rename)::
 
-    grasps/transforms                          float64 (N,4,4)  T_object_gripper (DESIGN §2 frames)
+    grasps/transforms                          float64 (N,4,4)  T_object_gripper (docs/conventions.md)
     grasps/qualities/flex/object_in_gripper    int8 (N,)        = robust (ACRONYM readers' success label)
     grasps/qualities/qdgset/valid              int8 (N,)        no hand/object penetration at the pose
     grasps/qualities/qdgset/touched            int8 (N,)        object touches the fingers after closing
@@ -270,7 +271,7 @@ class GraspSet:
         )
 
     def success_archive(self) -> GraspSet:
-        """The rows with ``success`` = 1 (the QD search's output, DESIGN §5)."""
+        """The rows with ``success`` = 1 (the QD search's output, docs/method.md)."""
         return self.select(self.success)
 
     def robust_only(self) -> GraspSet:

@@ -1,4 +1,4 @@
-"""The Franka Emika Panda hand, free-floating, in the ACRONYM gripper frame (DESIGN §2).
+"""The Franka Emika Panda hand, free-floating, in the ACRONYM gripper frame (docs/conventions.md).
 
 Gripper frame ``G``: origin at the hand base (flange side), ``+z`` the approach direction, the two
 fingers closing along ``±x``. The shipped meshes (``pybullet_data/franka_panda/meshes``, the

@@ -13,7 +13,8 @@ Quick use::
 
 Modules:
 
-- :mod:`~qdgset.objects.load` read meshes (OBJ, STL, PLY, OFF, GLB/glTF, URDF) into metres, check them;
+- :mod:`~qdgset.objects.load` read meshes (OBJ, STL, PLY, OFF, GLB/glTF, VRML, URDF) in metres;
+- :mod:`~qdgset.objects.vrml` a reader for VRML ``.wrl`` meshes (KIT's format), which trimesh lacks;
 - :mod:`~qdgset.objects.repair` make a scan watertight and consistently oriented where possible;
 - :mod:`~qdgset.objects.simplify` decimate below a file size (the paper's 300 kB);
 - :mod:`~qdgset.objects.decompose` convex parts for the simulator (a hull, or CoACD, cached by content);
