@@ -147,8 +147,14 @@ def test_report_degrades_when_nothing_optional_is_recorded(tmp_path):
     for key in MAIN_FIGURES:
         _png_ok(html.parent / f"{key}.png")
     s = collect(root)
-    for fig in (F.sample_efficiency(s), F.transfer_success(s), F.quality_core_vs_augmented(s), F.object_sizes(s)):
+    for fig in (F.sample_efficiency(s), F.transfer_success(s), F.quality_core_vs_augmented(s)):
         assert any(ax.get_gid() == "not-recorded" for ax in fig.axes)
+    # nothing rescaled: one panel of the stored sizes, not an empty "before" box (issue 9, item 6)
+    sizes = F.object_sizes(s)
+    assert len(sizes.axes) == 1 and sizes.axes[0].get_gid() != "not-recorded"
+    assert "no object of this dataset was rescaled" in sizes.axes[0].get_title()
+    sizes.canvas.draw()
+    assert len([t for t in sizes.axes[0].get_xticklabels() if t.get_text()]) >= 3  # not one lone log tick
     text = html.read_text()
     assert "not recorded" in text.lower()
     assert len(list(html.parent.glob("archive_*.png"))) == 1  # drawn with grey "not measured" dots
@@ -178,3 +184,20 @@ def test_cli_report(synth_dataset, tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "no such dataset folder" in capsys.readouterr().err
     assert main(["report", str(synth_dataset), "--out", str(tmp_path / "r2"), "--transfer-threshold", "0"]) == 2
+
+
+def test_median_of_bootstrapped_single_generation_curves_is_drawn():
+    """Bootstrapped objects stop after one generation: one point each. Their median used to be all
+    NaN (interpolation with NaN outside each curve), so the legend named a line that was not drawn."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "All-NaN slice encountered"
+        grid, med = F.median_curve([np.array([300.0]), np.array([450.0]), np.array([380.0])],
+                                   [np.array([20.0]), np.array([40.0]), np.array([30.0])])
+    assert len(grid) and np.isfinite(med).all()
+    assert med[-1] == 30.0 and grid[0] == 300.0
+    grid, med = F.median_curve([np.array([100.0, 200.0, 300.0]), np.array([100.0, 200.0])],
+                               [np.array([1.0, 2.0, 3.0]), np.array([5.0, 7.0])])
+    assert med[0] == 3.0 and med[-1] == 5.0  # a finished search keeps its count
+    assert F.median_curve([], [])[0].size == 0

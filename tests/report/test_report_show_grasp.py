@@ -77,3 +77,54 @@ def test_cli_show_grasp(synth_dataset, tmp_path, capsys, monkeypatch):
     assert main(["show-grasp", str(synth_dataset), "ycb_todo"]) == 2
     assert "no grasps yet" in capsys.readouterr().err
     assert main(["show-grasp", str(synth_dataset)]) == 2
+
+
+def _overlaps(boxes) -> bool:
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            if boxes[i].overlaps(boxes[j]):
+                return True
+    return False
+
+
+def test_tick_labels_do_not_overlap(synth_dataset):
+    from qdgset.report.render import grasp_figure
+
+    g = load_object(synth_dataset, "ycb_box")
+    for idx in (None, default_indices(g, 3)):
+        fig = grasp_figure(g, idx)
+        renderer = fig.canvas.get_renderer()
+        fig.draw(renderer)
+        for ax in [a for a in fig.axes if a.name == "3d"]:
+            for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+                boxes = [t.get_window_extent(renderer) for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+                assert 2 <= len(boxes) <= 4
+                assert not _overlaps(boxes), [t.get_text() for t in axis.get_ticklabels()]
+
+
+def test_best_k_are_distinct_grasps(synth_dataset):
+    from qdgset.grippers.panda import TCP_Z
+    from qdgset.report.render import DISTINCT_ANGLE_RAD, DISTINCT_PAD_M
+
+    g = load_object(synth_dataset, "ycb_box")
+    # make the best grasp appear three times (same pose, best labels): --best 3 must not pick the copies
+    i0 = default_indices(g, 1)[0]
+    gs = g.grasps
+    T = gs.transforms.copy()
+    lab = {k: v.copy() for k, v in gs.labels.items()}
+    dup = [j for j in range(len(gs)) if j != i0][:2]
+    for j in dup:
+        T[j] = T[i0]
+        for k in lab:
+            lab[k][j] = lab[k][i0]
+    gs.transforms[:] = T
+    for k in lab:
+        gs.labels[k][:] = lab[k]
+    best = default_indices(g, 3)
+    assert len(set(best)) == 3
+    pads = T[best, :3, 3] + TCP_Z * T[best, :3, 2]
+    for a in range(3):
+        for b in range(a + 1, 3):
+            far = np.linalg.norm(pads[a] - pads[b]) >= DISTINCT_PAD_M
+            turned = np.arccos(np.clip(T[best[a], :3, 2] @ T[best[b], :3, 2], -1, 1)) >= DISTINCT_ANGLE_RAD
+            assert far or turned

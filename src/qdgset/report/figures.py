@@ -112,43 +112,62 @@ def core_vs_augmented(s: DatasetSummary) -> Figure:
     return fig
 
 
+def _log_size_axis(ax: Axes, lo: float, hi: float) -> None:
+    """A log axis of sizes in metres with readable labels even over a narrow range (a log axis
+    spanning less than a decade would otherwise show a single tick label)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    ax.set_xscale("log")
+    ax.set_xlim(lo, hi)
+    decades = np.log10(hi / lo)
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0,) if decades > 2.5 else (1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.3g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if len([t for t in ax.get_xticks() if lo <= t <= hi]) < 3:
+        ticks = np.geomspace(lo, hi, 5)[1:-1]
+        ax.set_xticks(ticks, [f"{t:.3g}" for t in ticks])
+
+
 def object_sizes(s: DatasetSummary) -> Figure:
-    """Size histograms (bounding-box diagonal), before and after rescaling, per source."""
-    fig = new_figure(11, 4)
-    ax_b, ax_a = fig.subplots(1, 2, sharex=True)
-    unit = "bounding-box diagonal (m)"
-    for ax, t in ((ax_b, "object sizes before rescaling"), (ax_a, "object sizes after rescaling (as stored)")):
-        ax.set_title(t)
+    """Size histograms (bounding-box diagonal): before and after rescaling per source where the
+    catalog records rescale factors; one panel of the stored sizes where nothing was rescaled."""
+    objs = [o for o in s.objects if o.size_after is not None]
+    rescaled = [o for o in objs if o.size_before is not None]
+    unit = "bounding-box diagonal (m, log scale)"
+    if rescaled:
+        fig = new_figure(11, 4)
+        ax_b, ax_a = fig.subplots(1, 2, sharex=True)
+        panels = ((ax_b, f"object sizes before rescaling ({len(rescaled)} rescaled)"),
+                  (ax_a, "object sizes after rescaling (as stored)"))
+    else:
+        fig = new_figure(7, 4)
+        ax_a = fig.subplots()
+        ax_b = None
+        panels = ((ax_a, "object sizes (as stored; no object of this dataset was rescaled)"),)
+    for ax, t in panels:
+        ax.set_title(t, fontsize=10)
         ax.set_xlabel(unit)
         ax.set_ylabel("objects (count)")
-    objs = [o for o in s.objects if o.size_after is not None]
     if not objs:
-        not_recorded(ax_b, "no object sizes in the catalog")
-        not_recorded(ax_a, "no object sizes in the catalog")
+        for ax, _t in panels:
+            not_recorded(ax, "no object sizes in the catalog")
         return fig
-    rescaled = [o for o in objs if o.size_before is not None]
     before_all = np.array([o.size_before if o.size_before is not None else o.size_after for o in objs])
     after_all = np.array([o.size_after for o in objs])
-    lo = float(min(before_all.min(), after_all.min())) * 0.9
-    hi = float(max(before_all.max(), after_all.max())) * 1.1
+    lo = float(min(before_all.min(), after_all.min())) * 0.85
+    hi = float(max(before_all.max(), after_all.max())) * 1.15
     edges = np.geomspace(lo, hi, 26)
     groups = sorted({_group_label(o.source, o.augmented) for o in objs})
     colors = _palette(len(groups))
     sel = [[i for i, o in enumerate(objs) if _group_label(o.source, o.augmented) == g] for g in groups]
     labels = [f"{g} (n={len(ix)})" for g, ix in zip(groups, sel)]
     ax_a.hist([after_all[ix] for ix in sel], bins=edges, stacked=True, color=colors, label=labels)
-    if rescaled:
+    if ax_b is not None:
         ax_b.hist([before_all[ix] for ix in sel], bins=edges, stacked=True, color=colors, label=labels)
-    for ax in (ax_a, ax_b):
+    for ax, _t in panels:
         _int_axis(ax)
-    ax_a.set_xscale("log")
-    ax_a.legend(fontsize=7, loc="upper right")
-    if rescaled:
-        ax_b.legend(fontsize=7, loc="upper right")
-        ax_b.set_title(f"object sizes before rescaling ({len(rescaled)} rescaled)")
-    else:
-        not_recorded(ax_b, "no per-object rescale factors in the catalog\n(extra rescale_factor / size_before,\n"
-                           "meta 'rescale', or a scale column != 1)")
+        _log_size_axis(ax, lo, hi)
+        ax.legend(fontsize=7, loc="upper right")
     return fig
 
 
@@ -303,6 +322,32 @@ def transfer_success(s: DatasetSummary, threshold: int = 500) -> Figure:
     return fig
 
 
+def median_curve(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], n: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """The pointwise median of step-wise curves ``(xs[i], ys[i])``, each held at its last value
+    after it ends (a finished search keeps what it found), over the range where any curve has
+    points. A curve with a single point (a bootstrapped object stopped after its first
+    generation) contributes that point from its x on; where no curve has started, no value."""
+    xs = [np.asarray(x, float).reshape(-1) for x in xs]
+    ys = [np.asarray(y, float).reshape(-1) for y in ys]
+    pairs = [(x, y) for x, y in zip(xs, ys) if x.size and x.size == y.size and np.isfinite(x).all()]
+    if not pairs:
+        return np.zeros(0), np.zeros(0)
+    lo = min(float(x.min()) for x, _ in pairs)
+    hi = max(float(x.max()) for x, _ in pairs)
+    grid = np.unique(np.concatenate([np.linspace(lo, hi, n)] + [x for x, _ in pairs])) if hi > lo else np.array([lo])
+    curves = np.full((len(pairs), grid.size), np.nan)
+    for i, (x, y) in enumerate(pairs):
+        order = np.argsort(x, kind="stable")
+        x, y = x[order], y[order]
+        started = grid >= x[0]
+        idx = np.searchsorted(x, grid[started], side="right") - 1
+        curves[i, started] = y[np.clip(idx, 0, len(x) - 1)]
+    ok = np.isfinite(curves).any(axis=0)
+    with np.errstate(all="ignore"):
+        med = np.array([np.median(c[np.isfinite(c)]) for c in curves[:, ok].T]) if ok.any() else np.zeros(0)
+    return grid[ok], med
+
+
 def sample_efficiency(s: DatasetSummary) -> Figure:
     fig = new_figure(11, 4.2)
     ax_h, ax_r = fig.subplots(1, 2)
@@ -326,13 +371,10 @@ def sample_efficiency(s: DatasetSummary) -> Figure:
                 continue
             for o in group:
                 ax_h.plot(o.history.evaluations, getattr(o.history, what), color=color, alpha=0.25, linewidth=0.8)
-            grid = np.linspace(min(o.history.evaluations.min() for o in group),
-                               max(o.history.evaluations.max() for o in group), 100)
-            curves = np.array([np.interp(grid, o.history.evaluations, getattr(o.history, what),
-                                         left=np.nan, right=np.nan) for o in group])
-            with np.errstate(all="ignore"):
-                med = np.nanmedian(curves, axis=0) if len(group) > 1 else curves[0]
-            ax_h.plot(grid, med, color=color, linewidth=2.2, label=f"{label}: median of {len(group)}")
+            grid, med = median_curve([o.history.evaluations for o in group], [getattr(o.history, what) for o in group])
+            if len(grid):
+                ax_h.plot(grid, med, color=color, linewidth=2.2, label=f"{label}: median of {len(group)}",
+                          marker="o" if len(grid) < 3 else None)
         ax_h.legend(fontsize=8, loc="upper left")
     else:
         not_recorded(ax_h, "no per-generation history in the grasp files or run logs\n"

@@ -26,15 +26,43 @@ OBJECT_RGB = np.array([0.72, 0.76, 0.84])
 LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
+#: Two grasps drawn together differ by at least this pad-centre distance (m) or approach angle
+#: (rad), so that ``--best K`` shows K distinguishable hands, not K copies on top of each other.
+DISTINCT_PAD_M = 0.015
+DISTINCT_ANGLE_RAD = math.radians(30.0)
+
+
 def default_indices(g: ObjectGrasps, k: int = 1) -> list[int]:
-    """The ``k`` best grasps: robust first, then by quality, then success (ties by row)."""
+    """The ``k`` best grasps: robust first, then by quality, then success (ties by row); for
+    ``k`` > 1 each next one is the best that differs from those chosen (pad centre at least
+    :data:`DISTINCT_PAD_M` away or approach at least :data:`DISTINCT_ANGLE_RAD` apart), falling back
+    to the next best where no such grasp is left."""
+    from qdgset.grippers.panda import TCP_Z
+
     labels = g.grasps.labels
     n = len(g.grasps)
     if n == 0:
         raise ConfigError(f"object {g.name!r} has no grasps to show")
     q = np.nan_to_num(labels["quality"].astype(float), nan=-1.0)
     key = np.lexsort((np.arange(n), -q, -labels["robust"].astype(int), -labels["success"].astype(int)))
-    return [int(i) for i in key[:k]]
+    if k <= 1:
+        return [int(i) for i in key[:k]]
+    T = g.grasps.transforms
+    approach = T[:, :3, 2]
+    pad = T[:, :3, 3] + TCP_Z * approach
+    chosen: list[int] = []
+    for i in key:
+        if len(chosen) >= k:
+            break
+        if all(np.linalg.norm(pad[i] - pad[j]) >= DISTINCT_PAD_M
+               or math.acos(float(np.clip(approach[i] @ approach[j], -1, 1))) >= DISTINCT_ANGLE_RAD for j in chosen):
+            chosen.append(int(i))
+    for i in key:  # not enough distinct grasps: the next best
+        if len(chosen) >= k:
+            break
+        if int(i) not in chosen:
+            chosen.append(int(i))
+    return chosen
 
 
 def check_indices(g: ObjectGrasps, indices: Sequence[int]) -> list[int]:
@@ -83,6 +111,19 @@ def _upright_roll(ax, elev: float, azim: float, segment: tuple[np.ndarray, np.nd
     return best_roll
 
 
+def _few_ticks(ax, centre: np.ndarray, half: float) -> None:
+    """Three ticks per axis, labelled in centimetres: the default ticks in metres (``0.025``,
+    ``0.050``, ...) overlap each other on 3-D axes a few centimetres wide."""
+    for k, axis in enumerate((ax.xaxis, ax.yaxis, ax.zaxis)):
+        lo, hi = centre[k] - half, centre[k] + half
+        ticks = np.linspace(lo + 0.2 * (hi - lo), hi - 0.2 * (hi - lo), 3)
+        axis.set_ticks(ticks, [f"{100 * t:.1f}" for t in ticks])
+    ax.set_xlabel("x (cm)", fontsize=8, labelpad=2)
+    ax.set_ylabel("y (cm)", fontsize=8, labelpad=2)
+    ax.set_zlabel("z (cm)", fontsize=8, labelpad=2)
+    ax.tick_params(labelsize=7, pad=0)
+
+
 def _grasp_caption(g: ObjectGrasps, i: int) -> str:
     lab = g.grasps.labels
     q = float(lab["quality"][i])
@@ -94,6 +135,16 @@ def _grasp_caption(g: ObjectGrasps, i: int) -> str:
 def render_grasps(g: ObjectGrasps, indices: Sequence[int] | None, out: str | os.PathLike, *,
                   max_faces: int = 6000, dpi: int = 120) -> Path:
     """Draw grasps ``indices`` (default: the best one) of an object into the PNG ``out``."""
+    out = Path(out)
+    if out.parent and not out.parent.exists():
+        raise ConfigError(f"{out.parent}: no such folder for the PNG")
+    fig = grasp_figure(g, indices, max_faces=max_faces)
+    fig.savefig(out, dpi=dpi, format="png")
+    return out
+
+
+def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: int = 6000):
+    """The figure :func:`render_grasps` saves."""
     idx = check_indices(g, indices) if indices else default_indices(g)
     if len(idx) > 50:
         raise ConfigError(f"{len(idx)} grasps asked for; show-grasp draws at most 50 (use `qdgset view` for more)")
@@ -138,10 +189,7 @@ def render_grasps(g: ObjectGrasps, indices: Sequence[int] | None, out: str | os.
         ax.set_zlim(centre[2] - half, centre[2] + half)
         ax.set_box_aspect((1, 1, 1))
         ax.view_init(elev=elev, azim=azim, roll=_upright_roll(ax, elev, azim, up) if up else 0.0)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_zlabel("z (m)")
-        ax.tick_params(labelsize=7)
+        _few_ticks(ax, centre, half)
         ax.set_title(title, fontsize=10)
     head = f"{g.name}: grasp {idx[0]}" if len(idx) == 1 else f"{g.name}: {len(idx)} grasps"
     fig.suptitle(head + " (object mesh frame; hand colour = quality)", fontsize=11)
@@ -153,8 +201,4 @@ def render_grasps(g: ObjectGrasps, indices: Sequence[int] | None, out: str | os.
 
     cb = fig.colorbar(ScalarMappable(norm=Normalize(0, 1), cmap=colormap()), ax=fig.axes, shrink=0.6, pad=0.02)
     cb.set_label("grasp quality (DR success fraction, 0-1; grey: not measured)")
-    out = Path(out)
-    if out.parent and not out.parent.exists():
-        raise ConfigError(f"{out.parent}: no such folder for the PNG")
-    fig.savefig(out, dpi=dpi, format="png")
-    return out
+    return fig
