@@ -78,10 +78,16 @@ def test_toml_and_yaml_agree(tmp_path):
 
 def test_defaults():
     c = parse_config({})
-    assert c.transfer_threshold == 500 and c.augmentation_range == (0.5, 1.5) and c.continue_budget == 0
+    assert c.threshold == 500 and c.augmentation_range == (0.5, 1.5) and c.continue_budget == 0  # budget 5000
     assert c.sources[0].kind == "builtin"
     d = default_config()
     assert d.is_default and d.report and d.augmentations >= 1
+    # the transfer threshold follows the budget unless set: 500 at 5000 trials, in proportion
+    assert d.threshold == round(500 * d.budget / 5000) and d.result_settings()["transfer_threshold"] == d.threshold
+    assert parse_config({"budget": 1000}).threshold == 100
+    assert parse_config({"budget": 1000, "transfer": {"threshold": "auto"}}).threshold == 100
+    assert parse_config({"budget": 1000, "transfer": {"threshold": 42}}).threshold == 42
+    assert parse_config({"budget": 1}).threshold == 1
     assert d.with_seed(5).seed == 5 and d.with_seed(None).seed == d.seed
 
 

@@ -21,7 +21,7 @@ def register(sub) -> None:
     p.add_argument("config", nargs="?", metavar="CONFIG", help="job file (.toml, .yaml); default: the built-in job")
     p.add_argument("--out", required=True, metavar="DATASET", help="dataset folder (created; resumed when it exists)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default 1; 0 = run in this process)")
+                   help="local worker processes (default: one per CPU; 0 = run in this process)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="run the tasks on this Dask distributed scheduler (needs the 'cluster' extra)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="master seed (overrides the config's)")
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         workers=args.workers,
         scheduler=args.scheduler,
-        progress=sys.stderr.isatty() and not args.quiet,
+        progress=not args.quiet,  # a bar on a terminal, a line every 10 s in a log
         quiet=args.quiet,
         retry_failed=args.retry_failed,
         report=report,

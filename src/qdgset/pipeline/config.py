@@ -7,6 +7,9 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     method = "contact-curious"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
+    quality_trials = 0            # >0: every success-archive elite re-tried that many times at the end,
+                                  # quality = fraction held (e.g. 10); 0: quality = fraction of the
+                                  # dr_trials re-trials (NaN where the search ran none)
     batch_size = 500              # offspring per generation
     limit = 0                     # most core objects over all sources (0 = no limit)
     masses = "masses.json"        # {name: kg} table or a JSON file (relative to the config file)
@@ -20,8 +23,13 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     range = [0.5, 1.5]            # each scale factor ai ~ U[lo, hi]
 
     [transfer]
-    threshold = 500               # a transfer succeeds when at least this many grasps carry over
+    threshold = "auto"            # a transfer succeeds when at least this many grasps carry over;
+                                  # "auto": 500 (the paper's) scaled by budget / 5000, at least 1
     continue_budget = 0           # extra search trials after bootstrapping (0 = stop, as the paper)
+
+    [limits]
+    object_timeout_s = 0          # >0: an object still running after this many seconds is stopped
+                                  # (its worker killed where needed) and recorded as failed
 
     [[sources]]                   # one table per source, in order
     kind = "ycb"                  # ycb, kit, 3dnet, egad, shapenetcore, shapenetsem, graspnet, folder, builtin
@@ -29,10 +37,17 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     options = { variant = "google_16k" }
     masses = "objects.json"       # optional, this source only
     limit = 10                    # optional, this source only
+    rescale = { reference = "sizes.json", measure = "diagonal" }
+                                  # optional: scale each object so that the source's size distribution
+                                  # matches the reference's (quantile mapping, one isotropic factor per
+                                  # object, stored in the catalog); reference = a JSON file of sizes
+                                  # in metres ({name: m} or [m, ...]), a list of sizes, or
+                                  # "source:N" (the sizes of source N of this config, e.g. YCB)
 
 The same keys in YAML. Settings that change results (seed, protocol, method, budget, dr_trials,
-batch_size, keep, density, friction, augmentation, transfer) are stored in the dataset's catalog;
-a later run on the same dataset must use the same ones (sources and limits may grow).
+quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling) are stored
+in the dataset's catalog; a later run on the same dataset must use the same ones (sources and
+limits may grow).
 """
 
 from __future__ import annotations
@@ -47,12 +62,30 @@ from typing import Any
 from qdgset.errors import ConfigError
 from qdgset.search.methods import DEFAULT_METHOD
 
-#: Defaults of the built-in job (``qdgset generate --out DIR`` with no config): the four objects of
-#: :data:`qdgset.objects.builtin.DEFAULT_SET` and two augmentations each, sized to finish in a few
-#: minutes on a 2-vCPU laptop (see ``qdgset bench generate``).
 DEFAULT_BUDGET = 5000
-DEFAULT_JOB_BUDGET = 2000
-DEFAULT_JOB_AUGMENTATIONS = 2
+
+#: The built-in default job (``qdgset generate --out DIR`` with no config): the four objects of
+#: :data:`qdgset.objects.builtin.DEFAULT_SET`, K augmentations each. This is the one place to retune
+#: it when the trial physics gets slower or faster: the README's figures come from
+#: ``/usr/bin/time -v qdgset generate --out DIR`` (targets: at most 5 min wall and 4 min of CPU on
+#: an idle 2-vCPU machine, at least 300 robust grasps).
+DEFAULT_JOB = {
+    "budget": 2000,  # simulated trials per core object, re-trials included
+    "augmentations": 2,  # K per core object
+}
+DEFAULT_JOB_BUDGET = DEFAULT_JOB["budget"]
+DEFAULT_JOB_AUGMENTATIONS = DEFAULT_JOB["augmentations"]
+
+#: The paper's transfer criterion (500 grasps carried over) and the budget it is scaled from:
+#: ``threshold = "auto"`` gives ``round(500 * budget / 5000)``, so that the criterion asks the same
+#: share of a smaller search.
+PAPER_TRANSFER_THRESHOLD = 500
+TRANSFER_REFERENCE_BUDGET = DEFAULT_BUDGET
+
+
+def auto_transfer_threshold(budget: int) -> int:
+    """The transfer threshold for a core budget: 500 at 5000 trials, in proportion, at least 1."""
+    return max(1, int(round(PAPER_TRANSFER_THRESHOLD * int(budget) / TRANSFER_REFERENCE_BUDGET)))
 
 KEEP_CHOICES = ("archive", "archive+negatives", "all")
 
@@ -66,6 +99,7 @@ class SourceSpec:
     options: dict = field(default_factory=dict)
     masses: Any = None
     limit: int | None = None
+    rescale: dict | None = None  # {"reference": path | [sizes] | "source:N", "measure": ...}
 
 
 @dataclass(frozen=True)
@@ -78,6 +112,7 @@ class GenerateConfig:
     method: str = DEFAULT_METHOD
     budget: int = DEFAULT_BUDGET
     dr_trials: int = 3
+    quality_trials: int = 0
     batch_size: int = 500
     limit: int = 0
     masses: Any = None
@@ -86,8 +121,9 @@ class GenerateConfig:
     keep: str = "archive+negatives"
     augmentations: int = DEFAULT_JOB_AUGMENTATIONS
     augmentation_range: tuple[float, float] = (0.5, 1.5)
-    transfer_threshold: int = 500
+    transfer_threshold: int | None = None  # None: auto_transfer_threshold(budget)
     continue_budget: int = 0
+    object_timeout_s: float = 0.0
     report: bool = False
     path: str | None = None  # the config file, where there is one
     is_default: bool = False
@@ -95,9 +131,14 @@ class GenerateConfig:
     def with_seed(self, seed: int | None) -> "GenerateConfig":
         return self if seed is None else replace(self, seed=_int(seed, "seed", lo=0))
 
+    @property
+    def threshold(self) -> int:
+        """The transfer threshold in grasps (the configured one, else scaled from the budget)."""
+        return auto_transfer_threshold(self.budget) if self.transfer_threshold is None else int(self.transfer_threshold)
+
     def result_settings(self) -> dict:
         """The settings that change results: stored in the catalog, compared on resume."""
-        return {
+        out = {
             "seed": self.seed,
             "protocol": self.protocol,
             "method": self.method,
@@ -109,9 +150,16 @@ class GenerateConfig:
             "friction": self.friction,
             "augmentations": self.augmentations,
             "augmentation_range": list(self.augmentation_range),
-            "transfer_threshold": self.transfer_threshold,
+            "transfer_threshold": self.threshold,
             "continue_budget": self.continue_budget,
         }
+        # only where used, so that datasets made before these settings existed resume unchanged
+        if self.quality_trials:
+            out["quality_trials"] = self.quality_trials
+        rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
+        if rescaled:
+            out["rescale"] = rescaled
+        return out
 
     def settings_hash(self) -> str:
         text = json.dumps(self.result_settings(), sort_keys=True)
@@ -126,19 +174,22 @@ class GenerateConfig:
 
 def default_config() -> GenerateConfig:
     """The built-in default job: DEFAULT_SET (3 convex shapes + the pybullet mug), K = 2."""
-    return GenerateConfig(budget=DEFAULT_JOB_BUDGET, augmentations=DEFAULT_JOB_AUGMENTATIONS, report=True, is_default=True)
+    return GenerateConfig(budget=DEFAULT_JOB["budget"], augmentations=DEFAULT_JOB["augmentations"], report=True,
+                          is_default=True)
 
 
 # --------------------------------------------------------------------------------------------
 # parsing
 
 _TOP_KEYS = {
-    "seed", "protocol", "method", "budget", "dr_trials", "batch_size", "limit", "masses", "density",
-    "friction", "keep", "report", "augmentation", "transfer", "sources",
+    "seed", "protocol", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
+    "friction", "keep", "report", "augmentation", "transfer", "limits", "sources",
 }
 _AUG_KEYS = {"count", "range"}
 _TRANSFER_KEYS = {"threshold", "continue_budget"}
-_SOURCE_KEYS = {"kind", "root", "options", "masses", "limit"}
+_SOURCE_KEYS = {"kind", "root", "options", "masses", "limit", "rescale"}
+_LIMIT_KEYS = {"object_timeout_s"}
+_RESCALE_KEYS = {"reference", "measure"}
 
 
 def load_config(path: str | os.PathLike) -> GenerateConfig:
@@ -194,6 +245,8 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
         kw["budget"] = _int(data["budget"], f"{name}: budget", lo=1)
     if "dr_trials" in data:
         kw["dr_trials"] = _int(data["dr_trials"], f"{name}: dr_trials", lo=0)
+    if "quality_trials" in data:
+        kw["quality_trials"] = _int(data["quality_trials"], f"{name}: quality_trials", lo=0)
     if "batch_size" in data:
         kw["batch_size"] = _int(data["batch_size"], f"{name}: batch_size", lo=1)
     if "limit" in data:
@@ -231,10 +284,17 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
         if not isinstance(tr, dict):
             raise ConfigError(f"{name}: transfer must be a table (threshold, continue_budget), got {tr!r}")
         _unknown(tr, _TRANSFER_KEYS, f"{name}: transfer")
-        if "threshold" in tr:
+        if "threshold" in tr and tr["threshold"] != "auto":
             kw["transfer_threshold"] = _int(tr["threshold"], f"{name}: transfer.threshold", lo=0)
         if "continue_budget" in tr:
             kw["continue_budget"] = _int(tr["continue_budget"], f"{name}: transfer.continue_budget", lo=0)
+    if "limits" in data:
+        lim = data["limits"]
+        if not isinstance(lim, dict):
+            raise ConfigError(f"{name}: limits must be a table (object_timeout_s), got {lim!r}")
+        _unknown(lim, _LIMIT_KEYS, f"{name}: limits")
+        if "object_timeout_s" in lim:
+            kw["object_timeout_s"] = _float(lim["object_timeout_s"], f"{name}: limits.object_timeout_s", positive=False)
     if "sources" in data:
         kw["sources"] = _sources(data["sources"], base, name)
     cfg = replace(d, **kw, path=name)
@@ -295,8 +355,49 @@ def _sources(value: Any, base: Path, name: str) -> tuple[SourceSpec, ...]:
         if limit is not None:
             limit = _int(limit, f"{where}: limit", lo=0)
         masses = _masses(s["masses"], base, f"{where}: masses") if "masses" in s else None
-        out.append(SourceSpec(kind=kind, root=root, options=dict(opts), masses=masses, limit=limit))
+        rescale = _rescale(s["rescale"], base, f"{where}: rescale", i) if s.get("rescale") is not None else None
+        out.append(SourceSpec(kind=kind, root=root, options=dict(opts), masses=masses, limit=limit, rescale=rescale))
+    for i, spec in enumerate(out):
+        ref = (spec.rescale or {}).get("reference")
+        if isinstance(ref, str) and ref.startswith("source:"):
+            j = int(ref.split(":", 1)[1])
+            if j >= len(out) or out[j].rescale:
+                raise ConfigError(f"{name}: sources[{i}]: rescale.reference {ref!r} must name another source that is "
+                                  "not rescaled itself")
     return tuple(out)
+
+
+def _rescale(value: Any, base: Path, where: str, index: int) -> dict:
+    """``{reference, measure}``: reference a JSON file of sizes (made absolute), a list of sizes in
+    metres, or ``source:N``."""
+    from qdgset.objects.rescale import MEASURES
+
+    if isinstance(value, (str, list)):
+        value = {"reference": value}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where} must be a table {{reference = ..., measure = ...}}, got {value!r}")
+    _unknown(value, _RESCALE_KEYS, where)
+    measure = value.get("measure", "diagonal")
+    if measure not in MEASURES:
+        raise ConfigError(f"{where}: measure must be one of {', '.join(MEASURES)}, got {measure!r}")
+    ref = value.get("reference")
+    if isinstance(ref, list):
+        if not ref:
+            raise ConfigError(f"{where}: reference is an empty list of sizes")
+        ref = [_float(v, f"{where}: reference", positive=True) for v in ref]
+    elif isinstance(ref, str) and ref.startswith("source:"):
+        tail = ref.split(":", 1)[1]
+        if not tail.isdigit() or int(tail) == index:
+            raise ConfigError(f"{where}: reference {ref!r} must be source:N with N another source's index")
+    elif isinstance(ref, str) and ref:
+        p = Path(os.path.expanduser(ref))
+        p = p if p.is_absolute() else base / p
+        if not p.is_file():
+            raise ConfigError(f"{where}: no such reference size file {p}")
+        ref = str(p)
+    else:
+        raise ConfigError(f"{where}: reference is missing (a JSON file of sizes, a list of sizes in m, or source:N)")
+    return {"reference": ref, "measure": measure}
 
 
 def _masses(value: Any, base: Path, where: str) -> Any:

@@ -7,7 +7,7 @@ resubmits it (up to a few attempts), which is safe because a task's output name 
 deterministic and publishing is first-writer-wins (:mod:`qdgset.pipeline.tasks`).
 
 - :class:`InlineExecutor` (``--workers 0``): runs each task in the driver (debugging, tests).
-- :class:`LocalExecutor` (``--workers N``, default 1): a ``ProcessPoolExecutor`` with the *spawn*
+- :class:`LocalExecutor` (``--workers N``, default one per CPU): a ``ProcessPoolExecutor`` with the *spawn*
   start method (no fork of a process holding SQLite connections or MuJoCo state); a worker that
   dies (segfault, OOM kill) breaks the pool: it is rebuilt and the tasks in flight resubmitted.
   On Linux workers die with the driver (``PR_SET_PDEATHSIG``).
@@ -69,6 +69,12 @@ class Executor:
 
     def recover(self, futures: list | None = None) -> None:
         """Called with the futures of lost tasks, before they are resubmitted."""
+
+    def kill(self, futures: list) -> bool:
+        """Stop the tasks of ``futures`` that are stuck (past their time limit). Their futures then
+        end as lost tasks; so may others sharing their workers (they are resubmitted). False when
+        this executor cannot stop a running task."""
+        return False
 
     def describe(self) -> dict:
         return {"executor": self.name}
@@ -145,6 +151,19 @@ class LocalExecutor(Executor):
         if self._generation in gens:
             self._restart()
 
+    def kill(self, futures: list) -> bool:
+        """Kill the pool's worker processes (a process pool cannot stop one task): the stuck task and
+        the others in flight end as lost; the driver resubmits the others."""
+        pool = self._pool
+        if pool is None:
+            return False
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            try:
+                proc.kill()
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        return True
+
     def _restart(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
@@ -219,6 +238,15 @@ class DaskExecutor(Executor):
     def is_lost(self, exc: BaseException) -> bool:
         return isinstance(exc, self._lost)
 
+    def kill(self, futures: list) -> bool:
+        """Cancel the tasks (Dask cannot interrupt a running task's thread: the task's own time
+        check stops it at its next search generation)."""
+        try:
+            self.client.cancel(futures)
+        except Exception:  # noqa: BLE001
+            return False
+        return True
+
     def describe(self) -> dict:
         try:
             workers = len(self.client.scheduler_info().get("workers", {}))
@@ -233,11 +261,20 @@ class DaskExecutor(Executor):
             pass
 
 
+def default_workers() -> int:
+    """Local worker processes when ``--workers`` is not given: one per CPU this process may use."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, n)
+
+
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
-    """``scheduler`` → Dask; else ``workers`` local processes (0: in-process; None: 1)."""
+    """``scheduler`` → Dask; else ``workers`` local processes (0: in-process; None: one per CPU)."""
     if scheduler:
         return DaskExecutor(scheduler)
-    w = 1 if workers is None else int(workers)
+    w = default_workers() if workers is None else int(workers)
     if w < 0:
         raise ConfigError(f"--workers must be >= 0, got {w}")
     return InlineExecutor() if w == 0 else LocalExecutor(w)

@@ -49,11 +49,12 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
 
     global_masses = _mass_table(None, cfg.masses) if cfg.masses is not None else {}
     entries = []
-    for spec in cfg.sources:
+    for index, spec in enumerate(cfg.sources):
         got = []
         for e in iter_source(spec.kind, spec.root, masses=spec.masses, **spec.options):
             if e.mass is None and e.name in global_masses:
                 e = replace(e, mass=global_masses[e.name])
+            e = replace(e, extra={**e.extra, "source_index": index})
             got.append(e)
             if spec.limit and len(got) >= spec.limit:
                 break
@@ -76,6 +77,71 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
             break
     if not out:
         raise ConfigError("the sources hold no objects (check the roots and options)")
+    return out
+
+
+def _reference_sizes(ref: Any, measure: str, entries: list, where: str) -> list[float]:
+    import json
+
+    from qdgset.objects.rescale import entry_sizes
+
+    if isinstance(ref, list):
+        return [float(x) for x in ref]
+    if isinstance(ref, str) and ref.startswith("source:"):
+        j = int(ref.split(":", 1)[1])
+        members = [e for e in entries if e.extra.get("source_index") == j]
+        if not members:
+            raise ConfigError(f"{where}: reference {ref}: that source holds no objects")
+        return list(entry_sizes(members, measure).values())
+    try:
+        data = json.loads(Path(ref).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{where}: cannot read the reference sizes {ref} ({exc})") from exc
+    if isinstance(data, dict):
+        data = data.get("sizes", data)
+        data = list(data.values()) if isinstance(data, dict) else data
+    if not isinstance(data, list) or not data:
+        raise ConfigError(f"{where}: {ref} must hold a list of sizes in metres or {{name: size}}")
+    try:
+        return [float(x) for x in data]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {ref}: sizes must be numbers of metres ({exc})") from exc
+
+
+def apply_rescaling(cfg: GenerateConfig, entries: list, registered: set[str] | frozenset = frozenset(),
+                    log: Any = None) -> list:
+    """Entries of sources with a ``rescale`` option get one isotropic factor each (quantile mapping of
+    the source's sizes onto the reference's, :func:`qdgset.objects.rescale.rescale_to_reference`),
+    folded into the entry's ``scale``; ``extra`` records ``rescale_factor``, ``size_before``,
+    ``rescale_measure`` and ``rescale_reference`` (copied into the catalog). Sources whose objects are
+    all ``registered`` already are left alone (their factors are in the catalog)."""
+    from qdgset.objects.rescale import entry_sizes, rescale_to_reference
+
+    out = list(entries)
+    for index, spec in enumerate(cfg.sources):
+        if not spec.rescale:
+            continue
+        rows = [i for i, e in enumerate(out) if e.extra.get("source_index") == index]
+        if not rows or all(out[i].name in registered for i in rows):
+            continue
+        where = f"sources[{index}] ({spec.kind}): rescale"
+        measure = spec.rescale.get("measure", "diagonal")
+        if log is not None:
+            log(f"rescaling {len(rows)} objects of sources[{index}] ({spec.kind}): measuring their sizes")
+        sizes = entry_sizes([out[i] for i in rows], measure)
+        ref = _reference_sizes(spec.rescale["reference"], measure, out, where)
+        res = rescale_to_reference(sizes, ref, measure=measure, source_name=spec.kind,
+                                   reference_name=str(spec.rescale["reference"])[:80] if not isinstance(
+                                       spec.rescale["reference"], list) else "list")
+        for i in rows:
+            e = out[i]
+            f = res.factor(e.name)
+            # size_before is a bounding-box diagonal, like the catalog's size (isotropic: after / factor)
+            key = "size_before" if measure == "diagonal" else f"size_before_{measure}"
+            out[i] = replace(e, scale=float(e.scale) * f, extra={
+                **e.extra, "rescale_factor": f, key: float(sizes[e.name]), "rescale_measure": measure,
+                "rescale_reference": res.reference_name,
+            })
     return out
 
 
@@ -167,6 +233,7 @@ def _prepare(entry: Any, task: dict) -> list[dict]:
             "source_uid": entry.uid,
             "load": {k: rep.get(k) for k in ("format", "units", "units_converted", "faces_in", "faces", "watertight", "warnings") if k in rep},
             "simplify": simp.to_dict() if simp.simplified else None,
+            **{k: v for k, v in entry.extra.items() if k.startswith(("rescale_", "size_before"))},
         },
     }
     rows = [core]
@@ -210,7 +277,8 @@ def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
             keep=cfg.keep,
             density=cfg.density,
             friction=cfg.friction,
-            transfer_threshold=cfg.transfer_threshold,
+            transfer_threshold=cfg.threshold,
+            quality_trials=cfg.quality_trials,
             settings_hash=cfg.settings_hash(),
         )
         r.update(

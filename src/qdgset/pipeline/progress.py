@@ -1,71 +1,81 @@
-"""The run's progress display (rich): objects done of total, grasps, robust grasps, failures, ETA."""
+"""The run's progress display: objects done of total, simulated trials, robust grasps, failures, ETA.
+
+A rich bar on a terminal, a plain line on stderr at least every 10 s elsewhere
+(:class:`qdgset.progress.Progress`). Workers report the trials and robust grasps of the object they
+are searching through a small file beside its future grasp file (:func:`write_task_progress`), so
+the driver's line moves during a long search too, on local workers and on a cluster alike.
+"""
 
 from __future__ import annotations
 
-import sys
+import json
+import os
+from pathlib import Path
 from typing import Any
+
+from qdgset.progress import Progress
+
+#: Suffix of the per-task progress files (a temporary-file suffix: a dead run's are cleaned up).
+PROGRESS_SUFFIX = ".progress.tmp"
+
+
+def task_progress_path(grasps_dir: Path, name: str) -> Path:
+    return Path(grasps_dir) / f".{name}{PROGRESS_SUFFIX}"
+
+
+def write_task_progress(path: Path, **values: Any) -> None:
+    """Atomically replace the progress file of a running task (never raises)."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(values), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def read_task_progress(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
 
 
 class RunProgress:
-    """A context manager; ``update(done=, total=, grasps=, robust=, failed=, running=)``.
+    """A context manager; ``update(done=, total=, trials=, robust=, failed=, running=, stage=)``.
 
-    ``enabled=False`` (``--quiet``) shows nothing; messages still go to stderr through :meth:`log`.
+    ``enabled=False`` shows no progress; messages still go to stderr through :meth:`log` unless
+    ``quiet``. ``tty`` forces the bar or the plain lines (default: the bar on a terminal).
     """
 
-    def __init__(self, enabled: bool = True, *, description: str = "generate", quiet: bool = False) -> None:
-        self.enabled = enabled and not quiet
-        self.quiet = quiet
-        self.description = description
-        self._progress = None
-        self._task = None
-        self._console = None
+    def __init__(self, enabled: bool = True, *, description: str = "qdgset generate", quiet: bool = False,
+                 tty: bool | None = None, interval: float | None = None, stream: Any = None) -> None:
+        kw: dict[str, Any] = {}
+        if interval is not None:
+            kw["interval"] = interval
+        self._p = Progress(description, unit="objects", enabled=enabled, quiet=quiet, tty=tty, stream=stream, **kw)
 
     def __enter__(self) -> "RunProgress":
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-
-            self._console = Console(stderr=True)
-            self._progress = Progress(
-                TextColumn("[bold]{task.description}"),
-                BarColumn(bar_width=10),
-                MofNCompleteColumn(),
-                TextColumn("· {task.fields[grasps]:,} grasps · {task.fields[robust]:,} robust · "
-                           "[red]{task.fields[failed]} failed[/] ·"),
-                TimeElapsedColumn(),
-                TextColumn("· ETA"),
-                TimeRemainingColumn(compact=True),
-                console=self._console,
-                transient=False,
-            )
-            self._progress.__enter__()
-            self._task = self._progress.add_task(self.description, total=None, grasps=0, robust=0, failed=0, running=0)
+        self._p.__enter__()
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
-            self._progress = None
+        self._p.__exit__(*exc)
 
-    def update(self, *, done: int, total: int, grasps: int = 0, robust: int = 0, failed: int = 0, running: int = 0, stage: str | None = None) -> None:
-        if self._progress is None:
-            return
-        kw = {}
-        if stage:
-            kw["description"] = stage
-        self._progress.update(self._task, completed=done, total=total, grasps=grasps, robust=robust, failed=failed, running=running, **kw)
+    def update(self, *, done: int, total: int, grasps: int | None = None, robust: int = 0, failed: int = 0,
+               running: int = 0, stage: str | None = None, trials: int | None = None, eta_s: float | None = None) -> None:
+        fields: dict[str, Any] = {}
+        if trials is not None:
+            fields["trials"] = int(trials)
+        fields["robust"] = int(robust)
+        fields["failed"] = int(failed)
+        fields["running"] = int(running)
+        self._p.update(completed=done, total=total, stage=stage, eta_s=eta_s, **fields)
 
     def log(self, message: str) -> None:
-        if self.quiet:
-            return
-        if self._progress is not None:
-            self._progress.console.print(message, highlight=False, markup=False)
-        else:
-            print(message, file=sys.stderr, flush=True)
+        self._p.log(message)
+
+    def line(self) -> str:
+        return self._p.line()

@@ -37,6 +37,10 @@ SUMMARY_NAME = "run_summary.json"
 LOCK_NAME = ".qdgset-generate.lock"
 META_SETTINGS = "generate_settings"
 POLL_S = 0.05
+#: Seconds between two refreshes of the progress counters while objects are running.
+SHOW_EVERY_S = 2.0
+#: A task still running this long past 1.5 x its time limit is stopped by the driver.
+HARD_TIMEOUT_GRACE_S = 30.0
 
 
 @contextmanager
@@ -193,7 +197,7 @@ def generate(
                     prog.log(f"retrying {retried} failed object(s)")
                 try:
                     entries = _register(cfg, ds, ex, prog, stats, source_entries)
-                    _work(ds, ex, prog, stats)
+                    _work(ds, ex, prog, stats, timeout_s=cfg.object_timeout_s)
                 finally:
                     # tasks still in flight after an interruption: back to pending (a kill skips this;
                     # the next run reclaims them instead)
@@ -233,7 +237,10 @@ def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
 def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats, entries: list) -> int:
     from qdgset.pipeline.objects import catalog_rows, entry_task, prepare_entry
 
+    from qdgset.pipeline.objects import apply_rescaling
+
     cat = ds.catalog
+    entries = apply_rescaling(cfg, entries, {e.name for e in entries if e.name in cat}, prog.log)
     todo = []
     for e in entries:
         if e.name not in cat:
@@ -310,28 +317,57 @@ def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error
     cat.mark_failed(name, f"cannot prepare the mesh: {error}")
 
 
-def _work(ds: Any, ex: Any, prog: Any, stats: _Stats) -> None:
-    from qdgset.pipeline.tasks import _matches, grasp_rel, object_task, run_object, worker_id
+def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0) -> None:
+    from qdgset.pipeline.tasks import _matches, grasp_rel, object_task, run_object, timeout_message, worker_id
     from qdgset.sim.protocol import get_protocol
 
     cat = ds.catalog
     me = f"driver:{worker_id()}"
     inflight: dict[Any, tuple[str, dict, int]] = {}
 
+    from qdgset.pipeline.progress import read_task_progress, task_progress_path
+
+    grasps_dir = ds.root / "grasps"
+
     def show() -> None:
         counts = cat.count_by_status()
         total = sum(counts.values())
         rows = [r for r in cat.summary() if r["status"] == "done"]
-        g = (sum(r["grasps"] for r in rows), sum(r["robust"] for r in rows))
-        prog.update(done=counts["done"] + counts["failed"], total=total, grasps=int(g[0]), robust=int(g[1]),
+        trials = sum(int(r["evaluations"] or 0) for r in rows)
+        robust = sum(int(r["robust"] or 0) for r in rows)
+        for name, _spec, _attempt in inflight.values():  # what the running searches reported so far
+            live = read_task_progress(task_progress_path(grasps_dir, name))
+            trials += int(live.get("trials", 0))
+            robust += int(live.get("robust", 0))
+        prog.update(done=counts["done"] + counts["failed"], total=total, trials=trials, robust=robust,
                     failed=counts["failed"], running=len(inflight), stage="objects")
+
+    started: dict[Any, float] = {}
+    timed_out: set[str] = set()
 
     def submit(name: str, spec: dict, attempt: int) -> None:
         fut = ex.submit(run_object, spec, key=f"qdgset-object-{name}-{attempt}-{secrets.token_hex(3)}")
         inflight[fut] = (name, spec, attempt)
 
+    def kill_stuck() -> None:
+        """A task past its time limit plus a grace period did not stop itself (stuck in one long
+        native call): stop its worker, record it failed; the others are resubmitted as lost."""
+        now = time.monotonic()
+        for fut in inflight:
+            if fut not in started and (fut.running() or ex.name != "local"):
+                started[fut] = now
+        hard = timeout_s * 1.5 + HARD_TIMEOUT_GRACE_S
+        stuck = [f for f, t in started.items() if f in inflight and not f.done() and now - t > hard
+                 and inflight[f][0] not in timed_out]
+        if stuck and ex.kill(stuck):
+            for f in stuck:
+                timed_out.add(inflight[f][0])
+                prog.log(f"{inflight[f][0]}: still running {now - started[f]:.0f} s after its start "
+                         f"(limits.object_timeout_s = {timeout_s:g}); its worker was stopped")
+
     _backfill(cat)
     show()
+    last_show = time.monotonic()
     while True:
         while len(inflight) < ex.capacity:
             rec = cat.claim(me, wait_for_core=True)
@@ -340,6 +376,7 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats) -> None:
             core = cat.get(rec.core_object) if rec.core_object is not None else None
             try:
                 spec = object_task(rec, ds.root, core)
+                spec["timeout_s"] = float(timeout_s or 0.0)
             except Exception as exc:  # noqa: BLE001 - a row the task cannot be built from
                 cat.mark_failed(rec.name, f"{type(exc).__name__}: {exc}", worker=me)
                 stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
@@ -356,20 +393,29 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats) -> None:
                 show()
                 continue
             break
+        if timeout_s > 0:
+            kill_stuck()
         finished = [f for f in inflight if f.done()]
         if not finished:
             time.sleep(POLL_S)
+            if time.monotonic() - last_show >= SHOW_EVERY_S:
+                show()
+                last_show = time.monotonic()
             continue
         lost = []
         for fut in finished:
             name, spec, attempt = inflight.pop(fut)
+            started.pop(fut, None)
             try:
                 res = fut.result()
             except BaseException as exc:  # noqa: BLE001
-                if ex.is_lost(exc):
+                if name in timed_out:
+                    res = {"ok": False, "name": name, "worker": None, "error": timeout_message(timeout_s) + " (worker killed)"}
+                elif ex.is_lost(exc):
                     lost.append((fut, name, spec, attempt, exc))
                     continue
-                res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
+                else:
+                    res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
             _done(cat, name, res, stats, prog)
         if lost:
             ex.recover([f for f, *_ in lost])
@@ -516,7 +562,9 @@ def _summary(cfg: GenerateConfig, ds: Any, stats: _Stats, executor: dict, starte
         },
         "transfer": {
             "augmented": len(transfers),
-            "threshold": cfg.transfer_threshold,
+            "threshold": cfg.threshold,
+            "threshold_rule": "configured" if cfg.transfer_threshold is not None else
+                              f"auto: 500 x budget / 5000 (budget {cfg.budget})",
             "successful": sum(1 for t in transfers if t.get("success")),
             "mean_rate": round(sum(t.get("rate", 0.0) for t in transfers) / len(transfers), 4) if transfers else None,
         },

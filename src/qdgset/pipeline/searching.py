@@ -68,17 +68,24 @@ def run_object_search(
     initial_poses: np.ndarray | None = None,
     stop_after_initial: bool = False,
     continue_budget: int = 0,
+    final_dr: int = 0,
+    progress: Any = None,
 ) -> Any:
     """Run one search (a bootstrapped one with ``initial_poses``) and return the SearchResult.
 
     With ``initial_poses`` and ``stop_after_initial``, the search evaluates exactly those poses as
     its initial population and stops (QDGset's bootstrapping). With ``initial_poses`` and
-    ``continue_budget`` > 0 it goes on searching for that many more simulated trials.
+    ``continue_budget`` > 0 it goes on searching for that many more simulated trials. ``final_dr`` > 0
+    re-labels every elite of the final success archive with that many re-trials (its quality is then
+    the fraction of ``final_dr`` re-trials held). ``progress`` is called with each generation's
+    report (:class:`qdgset.search.loop.GenerationReport`).
     """
     from qdgset.search.methods import build_search
 
     if initial_poses is None:
-        return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k).run()
+        extra = {"final_dr": int(final_dr)} if final_dr else {}
+        return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k,
+                            **extra).run(progress)
     search = build_search(
         method,
         evaluator,
@@ -88,8 +95,11 @@ def run_object_search(
         robust_k=robust_k,
         initial_poses=initial_poses,
         stop_after_initial=continue_budget <= 0,
+        **({"final_dr": int(final_dr)} if final_dr else {}),
     )
     if continue_budget > 0:
-        search.step()  # generation 0: the transferred poses, whatever they cost
+        rep = search.step()  # generation 0: the transferred poses, whatever they cost
+        if progress is not None and rep is not None:
+            progress(rep)
         search.settings.budget = search.spent + int(continue_budget)
-    return search.run()
+    return search.run(progress)

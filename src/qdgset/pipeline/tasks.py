@@ -19,9 +19,12 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import signal
 import socket
+import threading
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +61,7 @@ def object_task(rec: Any, root: Path, core: Any | None = None) -> dict:
         "density": extra.get("density"),
         "friction": float(extra.get("friction", 1.0) if extra.get("friction") is not None else 1.0),
         "transfer_threshold": int(extra.get("transfer_threshold", 500)),
+        "quality_trials": int(extra.get("quality_trials") or 0),
         "settings_hash": extra.get("settings_hash", ""),
         "core": None,
     }
@@ -81,21 +85,62 @@ def object_task(rec: Any, root: Path, core: Any | None = None) -> dict:
     return spec
 
 
+class ObjectTimeout(Exception):
+    """Raised inside a task that ran past ``spec["timeout_s"]`` (``[limits] object_timeout_s``)."""
+
+
+def timeout_message(timeout_s: float) -> str:
+    return f"timed out: still running after {timeout_s:g} s (limits.object_timeout_s), stopped"
+
+
+@contextmanager
+def _alarm(timeout_s: float):
+    """SIGALRM raises ObjectTimeout after ``timeout_s`` (main thread of a POSIX process only; the
+    search's per-generation check covers the other cases, the driver's kill the stuck ones)."""
+    usable = timeout_s > 0 and hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    if not usable:
+        yield
+        return
+
+    def fire(_sig, _frame):
+        raise ObjectTimeout()
+
+    old = signal.signal(signal.SIGALRM, fire)
+    signal.setitimer(signal.ITIMER_REAL, float(timeout_s))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
+
+
 def run_object(spec: dict) -> dict:
     """Search (core) or bootstrap (augmented) one object and publish its grasp file (see module doc)."""
+    from qdgset.pipeline.progress import task_progress_path
+
     t0 = time.perf_counter()
     name = spec["name"]
+    timeout = float(spec.get("timeout_s") or 0.0)
+    ppath = task_progress_path(Path(spec["root"]) / GRASPS_DIR, name)
     try:
-        out = _run(spec, t0)
+        with _alarm(timeout):
+            out = _run(spec, t0, ppath)
+    except ObjectTimeout:
+        out = {"ok": False, "name": name, "error": timeout_message(timeout), "timed_out": True}
     except Exception as exc:  # one object's failure is a result, never an exception
         from qdgset.pipeline.objects import _error_text
 
         out = {"ok": False, "name": name, "error": _error_text(exc), "traceback": traceback.format_exc(limit=8)}
+    finally:
+        try:
+            ppath.unlink()
+        except OSError:
+            pass
     out.update(name=name, worker=worker_id(), task_s=time.perf_counter() - t0)
     return out
 
 
-def _run(spec: dict, t0: float) -> dict:
+def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, write_grasp_file
     from qdgset.pipeline.searching import run_object_search, search_result_grasps
     from qdgset.pipeline.transfer import transfer_poses, transfer_summary
@@ -109,14 +154,29 @@ def _run(spec: dict, t0: float) -> dict:
     if _reusable(final, spec, protocol.id):
         return {"ok": True, "grasp_file": grasp_rel(name), "reused": True, "published": False}
 
+    timeout = float(spec.get("timeout_s") or 0.0)
+    deadline = t0 + timeout if timeout > 0 else None
+
+    def on_generation(rep: Any) -> None:
+        if deadline is not None and time.perf_counter() > deadline:
+            raise ObjectTimeout()
+        if progress_path is not None:
+            from qdgset.pipeline.progress import write_task_progress
+
+            write_task_progress(progress_path, trials=int(rep.evaluations_total), robust=int(rep.robust),
+                                successful=int(rep.successful))
+
     obj = prepare_for_task(spec)
     k = int(spec["dr_trials"])
+    qk = int(spec.get("quality_trials") or 0)
     ev = Evaluator(obj, protocol=protocol, threads=1, robust_k=k)
     core = spec.get("core")
     transfer = None
+    final.parent.mkdir(parents=True, exist_ok=True)
     if core is None:
         result = run_object_search(
-            ev, spec["method"], budget=int(spec["budget"]), seed=int(spec["seed"]), batch_size=int(spec["batch_size"]), robust_k=k
+            ev, spec["method"], budget=int(spec["budget"]), seed=int(spec["seed"]), batch_size=int(spec["batch_size"]),
+            robust_k=k, final_dr=qk, progress=on_generation,
         )
     else:
         from qdgset.dataset.graspfile import read_grasp_file
@@ -130,12 +190,14 @@ def _run(spec: dict, t0: float) -> dict:
         result = run_object_search(
             ev,
             spec["method"],
-            budget=max(1, len(poses) * (1 + k)),
+            budget=max(1, len(poses) * (1 + max(k, qk))),
             seed=int(spec["seed"]),
             batch_size=int(spec["batch_size"]),
             robust_k=k,
             initial_poses=poses if len(poses) else np.zeros((0, 4, 4)),
             continue_budget=int(spec.get("continue_budget", 0)),
+            final_dr=qk,
+            progress=on_generation,
         )
         gen0 = result.samples["generation"] == 0
         transfer = transfer_summary(result.samples["labels"]["success"][gen0], len(poses), spec["transfer_threshold"])
@@ -150,6 +212,7 @@ def _run(spec: dict, t0: float) -> dict:
         "source": spec.get("source") or "",
         "budget": int(spec["budget"] or 0),
         "dr_trials": k,
+        "quality_trials": qk if qk else k,
         "keep": spec["keep"],
         "settings_hash": spec.get("settings_hash", ""),
         "protocol_settings": rows["protocol_json"],

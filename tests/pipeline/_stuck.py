@@ -1,0 +1,17 @@
+"""A task wrapper that blocks forever, deaf to signals, on a given object (for the timeout test)."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+
+def stuck_in_native(arg):
+    spec, victim = arg
+    if spec["name"] == victim:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})  # as inside one long C call
+        while True:
+            time.sleep(0.05)
+    from qdgset.pipeline.tasks import run_object
+
+    return run_object(spec)
