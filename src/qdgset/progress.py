@@ -18,8 +18,19 @@ import time
 from collections.abc import Callable
 from typing import Any, TextIO
 
-#: Seconds between two plain progress lines when stderr is not a terminal.
+#: Seconds between two plain progress lines when stderr is not a terminal
+#: (``QDGSET_PROGRESS_INTERVAL`` overrides it, e.g. for a quieter log).
 DEFAULT_INTERVAL_S = 10.0
+
+
+def _default_interval() -> float:
+    import os
+
+    try:
+        v = float(os.environ.get("QDGSET_PROGRESS_INTERVAL", DEFAULT_INTERVAL_S))
+    except ValueError:
+        return DEFAULT_INTERVAL_S
+    return v if v > 0 else DEFAULT_INTERVAL_S
 
 
 def format_duration(s: float | None) -> str:
@@ -51,7 +62,9 @@ class Progress:
     often as you like); ``fields`` are shown in the order first given (``trials=``, ``robust=``).
     ``log(message)`` prints a message line. ``enabled=False`` shows nothing but messages;
     ``quiet=True`` shows nothing at all. ``tty`` forces the bar (True) or plain lines (False);
-    by default the bar is used when ``stream`` is a terminal.
+    by default the bar is used when ``stream`` is a terminal. ``poll()``, where given, returns
+    live values for :meth:`update` (e.g. a search's trial counter) and is called before each line
+    or bar refresh, from the display thread.
     """
 
     def __init__(
@@ -63,10 +76,11 @@ class Progress:
         unit: str = "",
         enabled: bool = True,
         quiet: bool = False,
-        interval: float = DEFAULT_INTERVAL_S,
+        interval: float | None = None,
         stream: TextIO | None = None,
         tty: bool | None = None,
         clock: Callable[[], float] = time.monotonic,
+        poll: Callable[[], dict] | None = None,
     ) -> None:
         self.command = command
         self.stage = stage
@@ -77,10 +91,11 @@ class Progress:
         self.eta_s: float | None = None
         self.quiet = quiet
         self.enabled = enabled and not quiet
-        self.interval = float(interval)
+        self.interval = float(interval) if interval is not None else _default_interval()
         self.stream = stream if stream is not None else sys.stderr
         self.tty = (getattr(self.stream, "isatty", lambda: False)() if tty is None else bool(tty)) and self.enabled
         self._clock = clock
+        self._poll = poll
         self._t0 = clock()
         self._stage_t0 = self._t0
         self._stage_done0: float = 0
@@ -113,9 +128,8 @@ class Progress:
             )
             self._bar.__enter__()
             self._task = self._bar.add_task(self._description(), total=self.total, text="", eta="?")
-        else:
-            self._thread = threading.Thread(target=self._ticker, name=f"{self.command}-progress", daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._ticker, name=f"{self.command}-progress", daemon=True)
+        self._thread.start()
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -123,6 +137,7 @@ class Progress:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+        self._polled()
         if self._bar is not None:
             self._refresh_bar()
             self._bar.__exit__(*exc)
@@ -210,10 +225,24 @@ class Progress:
         except (OSError, ValueError):  # a closed stream must not break the command
             pass
 
+    def _polled(self) -> None:
+        """Fold in the live counters of ``poll()`` (read from the ticker thread; never raises)."""
+        if self._poll is None:
+            return
+        try:
+            values = dict(self._poll() or {})
+        except Exception:  # noqa: BLE001 - a display must not break the command
+            return
+        self.update(**values)
+
     def _ticker(self) -> None:
-        step = min(1.0, self.interval / 4)
+        step = 0.5 if self.tty else min(1.0, self.interval / 4)
         while not self._stop.wait(step):
-            if self._clock() - self._last_line >= self.interval:
+            if self.tty:
+                self._polled()
+                self._refresh_bar()
+            elif self._clock() - self._last_line >= self.interval:
+                self._polled()
                 self._write_line()
 
     def _refresh_bar(self) -> None:

@@ -99,3 +99,24 @@ def test_friction_zero_is_a_valid_config_setting(tmp_path, boxes):
     cfg = load_config(write_toml(tmp_path / "job.toml", boxes, friction=0.0))
     assert cfg.friction == 0.0 and cfg.result_settings()["friction"] == 0.0
     assert np.isfinite(cfg.friction)
+
+
+def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
+    import os
+    import subprocess
+
+    from .conftest import env, qdgset_exe
+
+    for f in ("box_c.obj",):
+        (boxes / f).unlink()
+    cfg = write_toml(tmp_path / "job.toml", boxes, k=1)
+    e = dict(env(), QDGSET_PROGRESS_INTERVAL="0.5")
+    r = subprocess.run(qdgset_exe() + ["generate", str(cfg), "--out", str(tmp_path / "out"), "--workers", "0"],
+                       capture_output=True, text=True, timeout=600, env=e)
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("qdgset generate: objects")]
+    assert lines, r.stderr
+    last = lines[-1]
+    assert "4/4 objects" in last and "trials" in last and "robust" in last and "ETA" in last
+    assert "\x1b[" not in r.stderr and "Traceback" not in r.stderr
+    assert os.path.exists(tmp_path / "out" / "run_summary.json")

@@ -1,6 +1,6 @@
 """``qdgset search MESH --out GRASPS.h5``: QD grasp search on one object, written as a grasp file.
 
-The file (DESIGN §5) holds, by default (``--keep archive+negatives``), the success archive (one
+The file (layout: :mod:`qdgset.dataset.graspfile`) holds, by default (``--keep archive+negatives``), the success archive (one
 elite per 1 cm wrist voxel, every one labelled with its re-trials) plus every simulated
 non-success (invalid, missed or one-finger poses) as labelled negatives, ACRONYM-style. Successes
 that lost their voxel to a better grasp are left out (``--keep all`` keeps every simulated
@@ -82,9 +82,8 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
 
-    out = Path(args.out)
-    if out.suffix not in (".h5", ".hdf5"):
-        raise ConfigError(f"--out {out}: expected a .h5 file name")
+    from qdgset.paths import check_output_file
+
     if args.budget < 1:
         raise ConfigError("--budget must be at least 1 simulated trial")
     if args.threads < 1:
@@ -98,6 +97,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     spec = get_method(args.method)
     if not Path(args.mesh).exists():
         raise ConfigError(f"{args.mesh}: no such mesh file")
+    out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))  # before minutes of search
     init_g = init_p = None
     boot_desc = None
     if args.bootstrap:
@@ -167,24 +167,23 @@ def run_search_cmd(args: argparse.Namespace) -> int:
 
 
 def _run_with_progress(search, budget: int, *, quiet: bool, label: str):
-    if quiet:
-        return search.run()
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    """Run the search with a progress bar on a terminal, or a line on stderr every 10 s in a log:
+    trials spent (read live from the search's counters, which move every evaluated slice of
+    poses), successful and robust voxels (at each generation), ETA from the budget."""
+    from qdgset.progress import Progress
 
-    columns = [
-        TextColumn("[bold]{task.description}"),
-        BarColumn(bar_width=16),
-        MofNCompleteColumn(),
-        TextColumn("trials · {task.fields[succ]} successful · [green]{task.fields[robust]} robust[/] · {task.fields[rate]} trials/s"),
-        TimeElapsedColumn(),
-    ]
-    with Progress(*columns, transient=False) as bar:
-        task = bar.add_task(label, total=budget, succ=0, robust=0, rate="-")
+    state: dict = {"successful": 0, "robust": 0}
 
+    def poll() -> dict:
+        spent = int(search.counters.evaluations_total)
+        return {"completed": min(spent, budget), "successful": state["successful"], "robust": state["robust"]}
+
+    with Progress(f"qdgset search {label}", total=budget, unit="trials", quiet=quiet, poll=poll) as prog:
         def update(rep) -> None:
-            rate = rep.evaluations_total / rep.elapsed_s if rep.elapsed_s > 0 else 0.0
-            bar.update(task, completed=min(rep.evaluations_total, budget), succ=rep.successful, robust=rep.robust, rate=f"{rate:.0f}")
+            state.update(successful=int(rep.successful), robust=int(rep.robust))
+            prog.update(completed=min(rep.evaluations_total, budget), successful=state["successful"],
+                        robust=state["robust"])
 
         result = search.run(update)
-        bar.update(task, completed=min(result.counters.evaluations_total, budget))
+        prog.update(completed=min(result.counters.evaluations_total, budget))
     return result
