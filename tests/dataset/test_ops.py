@@ -32,7 +32,9 @@ def test_subset_filters(tmp_path, ds):
         assert json.loads(cat.get_meta("subset_of"))["filters"]["max_size"] == 0.1
     assert subset_dataset(ds, tmp_path / "b", kind="augmented").objects == 1
     assert subset_dataset(ds, tmp_path / "c", kind="core", min_size=0.1).objects == 1
-    assert subset_dataset(ds, tmp_path / "d", sources=["nope"]).objects == 0
+    with pytest.raises(DatasetError, match="--source nope: no object .* comes from that source .*procedural"):
+        subset_dataset(ds, tmp_path / "d", sources=["nope"])  # was a silent empty subset (issue 9)
+    assert not (tmp_path / "d").exists()
     rep = subset_dataset(ds, tmp_path / "e", min_quality=0.5)
     for name, g in load_dataset_grasps(tmp_path / "e", verify=True).items():
         assert (g.quality >= 0.5).all() and len(g) > 0

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
             if out.exists() and not args.keep:
                 raise SystemExit(f"{out} exists")
             t0 = time.perf_counter()
-            s = generate(cfg, out, workers=args.workers, progress=False, quiet=True)
+            s = generate(cfg, out, workers=args.workers, progress=True, quiet=False, report=False)
             wall = time.perf_counter() - t0
             _print(label, s, wall, args.workers)
     finally:

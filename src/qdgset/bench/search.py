@@ -300,7 +300,9 @@ def run(args: argparse.Namespace) -> int:
     if args.report_only and out is None:
         raise ConfigError("--report-only needs --out DIR holding results.jsonl")
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+        from qdgset.paths import check_output_dir
+
+        check_output_dir(out)
         log = out / "results.jsonl"
         if (args.resume or args.report_only) and log.exists():
             done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
@@ -326,23 +328,32 @@ def run(args: argparse.Namespace) -> int:
         jobs = []
     print(f"bench search ({get_protocol(args.protocol).id}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds at {args.budget} trials; {len(jobs)} runs to do")
 
+    from qdgset.progress import Progress
+
+    new_runs: list[dict] = []
+    prog = Progress("qdgset bench search", total=len(jobs), unit="runs")
+
     def record(r: dict) -> None:
         records.append(r)
+        new_runs.append(r)
+        prog.update(completed=len(new_runs), trials=sum(int(x["evaluations_total"]) for x in new_runs),
+                    robust=sum(int(x["robust"]) for x in new_runs))
         print(f"  {r['object']:16s} {r['method']:20s} seed {r['seed']}: {r['robust']:5d} robust, {r['successful']:5d} successful voxels, "
               f"{r['evaluations_total']} trials, {r['wall_s']:.0f} s", flush=True)
         if out is not None:
             with open(out / "results.jsonl", "a") as fh:
                 fh.write(json.dumps(r) + "\n")
 
-    if args.jobs == 1:
-        for j in jobs:
-            record(run_one(*j))
-    else:
-        from concurrent.futures import ProcessPoolExecutor
+    with prog:
+        if args.jobs == 1:
+            for j in jobs:
+                record(run_one(*j))
+        else:
+            from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            for r in pool.map(_job, jobs):
-                record(r)
+            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+                for r in pool.map(_job, jobs):
+                    record(r)
     summary = summarise(records, DEFAULT_METHOD)
     summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else get_protocol(args.protocol).id, "budget": args.budget, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
     _print_summary(summary, DEFAULT_METHOD)

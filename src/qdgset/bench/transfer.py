@@ -450,13 +450,24 @@ def best_mapping(fig: dict) -> str | None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from qdgset.progress import Progress
+
     console = Console(width=200)
-    log = (lambda *a: None) if args.quiet else (lambda msg: console.print(msg, highlight=False))
-    fig = run_bench(
-        [s.strip() for s in args.objects.split(",") if s.strip()], core_budget=args.core_budget, augmentations=args.augmentations,
-        seed=args.seed, method=args.method, threshold=args.threshold, mappings=[s.strip() for s in args.mappings.split(",") if s.strip()],
-        robust_k=args.robust_k, protocol=args.protocol, threads=args.threads, low=args.range[0], high=args.range[1], log=log,
-    )
+    prog = Progress("qdgset bench transfer", unit="steps", quiet=args.quiet)
+    steps = {"n": 0}
+
+    def log(msg: str) -> None:
+        steps["n"] += 1
+        prog.update(completed=steps["n"])
+        if args.quiet:
+            return
+        if prog.tty:
+            prog.log(msg)  # above the bar
+        else:
+            console.print(msg, highlight=False)
+
+    with prog:
+        fig = _run_bench_args(args, log)
     fig["pooled"] = pooled_over_objects(fig)
     fig["best_mapping"] = best_mapping(fig)
     print_tables(fig, console)
@@ -464,3 +475,11 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(_jsonable(fig), indent=2))
     return 0
+
+
+def _run_bench_args(args: argparse.Namespace, log) -> dict:
+    return run_bench(
+        [s.strip() for s in args.objects.split(",") if s.strip()], core_budget=args.core_budget, augmentations=args.augmentations,
+        seed=args.seed, method=args.method, threshold=args.threshold, mappings=[s.strip() for s in args.mappings.split(",") if s.strip()],
+        robust_k=args.robust_k, protocol=args.protocol, threads=args.threads, low=args.range[0], high=args.range[1], log=log,
+    )

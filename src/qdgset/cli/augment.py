@@ -45,14 +45,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n must be at least 1, got {args.n}")
     if args.start < 0:
         raise ConfigError(f"--start must be >= 0, got {args.start}")
+    from qdgset.paths import check_output_dir
+
     lo, hi = args.range
+    out = check_output_dir(args.out, create=False)
     mesh, report = load_object_mesh(args.mesh, units=args.units)
     augs = augment_object(mesh, args.n, seed=args.seed, low=lo, high=hi, key=args.key, start=args.start)
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{out}: cannot create the output folder ({exc})") from exc
+    check_output_dir(out)
     stem = Path(args.mesh).stem
     records = []
     for a in augs:

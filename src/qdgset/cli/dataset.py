@@ -81,8 +81,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-going", action="store_true", help="record failing files as failed and go on")
     p.set_defaults(func=cmd_import_acronym)
 
-    p = subparsers.add_parser("info", help="summarise a dataset", description="Objects by status and source, grasp counts.")
-    p.add_argument("dataset", metavar="DATASET", type=Path)
+    p = subparsers.add_parser("info", help="summarise a dataset or one grasp file",
+                              description="Objects by status and source, grasp counts; or the counts of one grasp file (.h5).")
+    p.add_argument("dataset", metavar="DATASET", type=Path, help="dataset folder, or a grasp file (.h5)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_info)
 
@@ -95,6 +96,9 @@ def _print_report(rep: Any) -> None:
 def cmd_subset(args: argparse.Namespace) -> int:
     from qdgset.dataset.ops import subset_dataset
 
+    from qdgset.paths import check_output_dir
+
+    check_output_dir(args.out, create=False)
     statuses = None if args.status.strip() == "any" else [s.strip() for s in args.status.split(",") if s.strip()]
     kind = "core" if args.core_only else "augmented" if args.augmented_only else None
     rep = subset_dataset(
@@ -102,11 +106,17 @@ def cmd_subset(args: argparse.Namespace) -> int:
         min_quality=args.min_quality, kind=kind, statuses=statuses, verify=not args.no_verify,
     )
     _print_report(rep)
+    if rep.objects == 0:
+        print(f"qdgset subset: warning: no object of {args.dataset} passed the filters; {args.out} holds none",
+              file=sys.stderr)
     return 0
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
     from qdgset.dataset.ops import merge_datasets
+    from qdgset.paths import check_output_dir
+
+    check_output_dir(args.out, create=False)
 
     rep = merge_datasets(args.datasets, args.out, on_duplicate=args.on_duplicate,
                          allow_mixed_protocols=args.allow_mixed_protocols)
@@ -116,6 +126,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from qdgset.dataset.export import export_dataset
+    from qdgset.paths import check_output_dir
+
+    check_output_dir(args.out, create=False)
 
     index = export_dataset(args.dataset, args.out, args.fmt, success_only=args.success_only)
     n = sum(o["grasps"] for o in index["objects"])
@@ -125,13 +138,32 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_import_acronym(args: argparse.Namespace) -> int:
     from qdgset.dataset.acronym import import_acronym, sim_relabeler
+    from qdgset.paths import check_output_dir
 
+    from qdgset.progress import Progress
+
+    check_output_dir(args.out, create=False)
+    prog = Progress("qdgset import-acronym", total=len(args.files), unit="files")
+    done = {"files": 0, "trials": 0, "file_trials": 0}
     relabel = None
     if args.relabel:
-        relabel = sim_relabeler(args.protocol, threads=args.threads, seed=args.seed, dr=args.dr)
-    rep = import_acronym(args.files, args.out, mesh_root=args.mesh_root, relabel=relabel,
-                         protocol=args.protocol if args.relabel else None, source=args.source,
-                         keep_going=args.keep_going, progress=lambda s: print(s, file=sys.stderr))
+        def on_chunk(poses_done: int, poses: int, trials: int) -> None:
+            done["file_trials"] = trials
+            prog.update(poses=f"{poses_done}/{poses}", trials=done["trials"] + trials)
+
+        relabel = sim_relabeler(args.protocol, threads=args.threads, seed=args.seed, dr=args.dr, on_chunk=on_chunk)
+
+    def each(line: str) -> None:
+        done["files"] += 1
+        done["trials"] += done["file_trials"]
+        done["file_trials"] = 0
+        prog.log(line)
+        prog.update(completed=done["files"], trials=done["trials"] if args.relabel else None)
+
+    with prog:
+        rep = import_acronym(args.files, args.out, mesh_root=args.mesh_root, relabel=relabel,
+                             protocol=args.protocol if args.relabel else None, source=args.source,
+                             keep_going=args.keep_going, progress=each)
     _print_report(rep)
     return 1 if any(why == "failed" for _, why in rep.skipped) else 0
 
@@ -158,7 +190,43 @@ def dataset_info(dataset: Path) -> dict[str, Any]:
         }
 
 
+def grasp_file_info(path: Path) -> dict[str, Any]:
+    """The numbers ``qdgset info FILE.h5`` prints for one grasp file."""
+    import numpy as np
+
+    from qdgset.dataset.graspfile import read_grasp_file
+
+    g = read_grasp_file(path)
+    q = np.asarray(g.labels["quality"], dtype=float)
+    trials = g.labels.get("dr_trials")
+    levels = sorted({int(t) for t in np.asarray(trials)[np.isfinite(q)]}) if trials is not None else []
+    return {
+        "file": str(path),
+        "object": g.obj.name,
+        "mesh": str(g.obj.file),
+        **g.counts(),
+        "quality_measured": int(np.isfinite(q).sum()),
+        "quality_retrials": levels,
+        "protocol": g.run.get("protocol"),
+        "method": g.run.get("method"),
+        "evaluations_total": g.run.get("evaluations_total"),
+    }
+
+
 def cmd_info(args: argparse.Namespace) -> int:
+    if args.dataset.is_file() and args.dataset.suffix.lower() in (".h5", ".hdf5"):
+        gi = grasp_file_info(args.dataset)
+        if args.json:
+            print(json.dumps(gi, indent=1, default=str))
+            return 0
+        retr = ", ".join(map(str, gi["quality_retrials"])) or "none"
+        print(
+            f"{gi['file']}: grasp file of {gi['object'] or '?'} ({gi['mesh']}): {gi['grasps']} grasps, "
+            f"{gi['valid']} valid, {gi['successes']} successes, {gi['robust']} robust; quality measured for "
+            f"{gi['quality_measured']} (re-trials per grasp: {retr}); protocol {gi['protocol']}, method {gi['method']}, "
+            f"{gi['evaluations_total']} simulated trials"
+        )
+        return 0
     info = dataset_info(args.dataset)
     if args.json:
         print(json.dumps(info, indent=1, default=str))

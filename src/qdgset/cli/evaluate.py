@@ -1,4 +1,5 @@
-"""``qdgset evaluate``: judge given grasp poses on one mesh and write a grasp file (DESIGN §5);
+"""``qdgset evaluate``: judge given grasp poses on one mesh and write a grasp file
+(layout: :mod:`qdgset.dataset.graspfile`);
 ``qdgset demo``: evaluate a few hundred poses around a built-in object and print the outcomes."""
 
 from __future__ import annotations
@@ -71,10 +72,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
     from qdgset.objects.prepare import prepare_object
 
+    from qdgset.paths import check_output_file
+
     poses = load_poses(args.poses)
-    out = Path(args.out)
-    if out.suffix not in (".h5", ".hdf5"):
-        raise ConfigError(f"--out {out}: expected a .h5 file name")
+    if not Path(args.mesh).exists():
+        raise ConfigError(f"{args.mesh}: no such mesh file")
+    out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)

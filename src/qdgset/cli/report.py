@@ -71,6 +71,10 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     if args.max_archives < 0:
         raise ConfigError(f"--max-archives must be >= 0, got {args.max_archives}")
+    if args.out is not None:
+        from qdgset.paths import check_output_dir
+
+        check_output_dir(args.out, create=False)
     t0 = time.perf_counter()
     log = None if args.quiet else (lambda m: print(f"qdgset report: {m}", file=sys.stderr))
     path = build_report(args.dataset, args.out, transfer_threshold=args.transfer_threshold,
@@ -107,10 +111,13 @@ def cmd_show_grasp(args: argparse.Namespace) -> int:
         idx = check_indices(g, args.index)
     else:
         idx = default_indices(g)
+    from qdgset.paths import check_output_file
+
     out = args.out
     if out is None:
         tag = f"grasp{idx[0]}" if len(idx) == 1 else f"{len(idx)}grasps"
         out = Path.cwd() / f"{g.name}_{tag}.png"
+    out = check_output_file(out, suffixes=(".png",))
     path = render_grasps(g, idx, out)
     print(path)
     return 0

@@ -246,10 +246,15 @@ def sim_relabeler(
     threads: int | None = None,
     seed: int = 0,
     dr: int | None = None,
+    on_chunk: Callable[[int, int, int], None] | None = None,
+    chunk: int = 100,
 ) -> Relabel:
     """A ``relabel`` callable backed by qdgset's MuJoCo evaluator (imported lazily, on first use).
 
     ``dr`` overrides the protocol's number of domain-randomised re-trials per success (0: none).
+    Poses are evaluated in slices of ``chunk`` (outcomes do not depend on the slicing: re-trial
+    noise is drawn per seed, pose and re-trial); ``on_chunk(poses_done, poses, trials_done)`` is
+    called after each, for a progress display.
     """
 
     def relabel(mesh_path: Path, transforms: np.ndarray, mass: float | None) -> dict[str, Any]:
@@ -264,15 +269,25 @@ def sim_relabeler(
         proto = get_protocol(protocol)
         obj = prepare_object(mesh_path, mass=mass)
         ev = Evaluator(obj, protocol=proto, threads=int(threads or 1))
-        res = ev.evaluate(transforms, seed=seed, dr_trials=dr)
+        n = len(transforms)
+        step = max(1, int(chunk))
+        parts = []
+        trials_done = 0
+        for a in range(0, max(n, 1), step):
+            res = ev.evaluate(transforms[a:a + step], seed=seed, dr_trials=dr)
+            parts.append(res)
+            t = getattr(res, "trials", None)
+            trials_done += int(np.sum(t)) if t is not None else len(transforms[a:a + step])
+            if on_chunk is not None:
+                on_chunk(min(a + step, n), n, trials_done)
         out: dict[str, Any] = {}
-        for k in LABEL_KEYS + OPTIONAL_LABEL_KEYS:
-            v = getattr(res, k, None)
-            if v is not None:
-                out[k] = np.asarray(v)
+        for k in LABEL_KEYS + OPTIONAL_LABEL_KEYS + ("trials",):
+            vals = [getattr(r, k, None) for r in parts]
+            if all(v is not None for v in vals):
+                out[k] = np.concatenate([np.asarray(v).reshape(len(np.asarray(v)), *np.shape(v)[1:]) for v in vals])
+        trials = out.pop("trials", None)
         out.update(protocol=proto.id, protocol_json=proto.to_json(), seed=int(seed),
                    dr_trials_per_success=int(proto.dr_trials if dr is None else dr))
-        trials = getattr(res, "trials", None)
         if trials is not None:
             out["evaluations_total"] = int(np.sum(trials))
         out["evaluations_valid_first"] = int(np.sum(np.asarray(out["valid"]) > 0))

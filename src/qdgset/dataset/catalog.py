@@ -699,6 +699,8 @@ def create_catalog(dataset_dir: str | os.PathLike, **kwargs: Any) -> Catalog:
 def open_catalog(dataset_dir: str | os.PathLike, **kwargs: Any) -> Catalog:
     """Open an existing dataset's catalog; DatasetError when the folder is not a dataset."""
     d = Path(dataset_dir)
+    if d.is_file():
+        raise DatasetError(f"{d}: is a file, not a dataset folder (a dataset is the folder holding {CATALOG_NAME})")
     if not d.is_dir():
         raise DatasetError(f"{d}: no such dataset folder")
     return Catalog(catalog_path(d), create=False, **kwargs)

@@ -49,7 +49,9 @@ class Dataset:
     """A dataset folder and its open catalog (a context manager; one per process)."""
 
     def __init__(self, root: str | os.PathLike, catalog: Catalog) -> None:
-        self.root = Path(root)
+        # absolute: grasp files are written under root and then recorded relative to the catalog's
+        # folder; a relative root would be joined onto that folder a second time
+        self.root = Path(root).absolute()
         self.catalog = catalog
 
     @classmethod

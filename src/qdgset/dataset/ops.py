@@ -181,6 +181,14 @@ def subset_dataset(
         raise DatasetError("the subset must go to a new folder, not the source dataset")
     check_new_folder(out)
     with open_catalog(src_root) as src:
+        if sources:
+            known = sorted({str(x) for x in src.distinct("source") if x})
+            bad = [x for x in sources if x not in known]
+            if bad:
+                raise DatasetError(
+                    f"--source {bad[0]}: no object of {src_root} comes from that source "
+                    f"(sources there: {', '.join(known) or 'none'})"
+                )
         records = src.objects(status=statuses, source=sources, kind=kind, names=names)
         with staged_dataset(out) as dst:
             rep = Report(out=Path(out))
