@@ -166,7 +166,7 @@ def test_augmentation_rows_and_transfer_provenance(tmp_path, boxes, monkeypatch)
             tr = r.extra["transfer"]
             assert tr["transferred"] == core.successes  # the core's success archive, each evaluated once
             # successes among the transferred poses; the file keeps one per voxel (the success archive)
-            assert tr["carried_over"] >= r.successes > 0 and tr["threshold"] == 500
+            assert tr["carried_over"] >= r.successes > 0 and tr["threshold"] == 20  # auto: 500 x 200 / 5000
             # stopped after bootstrapping: one nominal trial per transferred pose plus DR re-trials
             assert r.evaluations_valid_first <= tr["transferred"]
     assert s["transfer"]["augmented"] == 2

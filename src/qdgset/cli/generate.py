@@ -78,4 +78,19 @@ def run(args: argparse.Namespace) -> int:
         f"({run_['objects_per_hour']:.0f} objects/h, {run_['robust_per_core_hour']:.0f} robust grasps/core-hour); "
         f"summary: {args.out}/{SUMMARY_NAME}"
     )
+    print(label_note(summary["settings"]))
+    tr = summary["transfer"]
+    if tr["augmented"]:
+        print(f"transfer: {tr['successful']}/{tr['augmented']} augmented objects kept at least {tr['threshold']} "
+              f"successful grasps ({tr.get('threshold_rule', 'configured')})")
     return 0
+
+
+def label_note(settings: dict) -> str:
+    """What the counts mean, in the words of this run's settings (the same text as the README)."""
+    k = int(settings.get("dr_trials", 3))
+    q = int(settings.get("quality_trials") or 0)
+    quality = (f"quality = fraction of {q} randomised re-trials held, for every success-archive elite" if q else
+               f"quality = fraction of the {k} randomised re-trials held, where the search ran them "
+               f"(NaN elsewhere; set quality_trials = 10 for the protocol's N)")
+    return (f"labels: robust = survived both shakes and held in all {k} randomised re-trials (k of k); {quality}")

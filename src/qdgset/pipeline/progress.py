@@ -55,7 +55,7 @@ class RunProgress:
         kw: dict[str, Any] = {}
         if interval is not None:
             kw["interval"] = interval
-        self._p = Progress(description, unit="objects", enabled=enabled, quiet=quiet, tty=tty, stream=stream, **kw)
+        self._p = Progress(description, enabled=enabled, quiet=quiet, tty=tty, stream=stream, **kw)
 
     def __enter__(self) -> "RunProgress":
         self._p.__enter__()
@@ -66,10 +66,7 @@ class RunProgress:
 
     def update(self, *, done: int, total: int, grasps: int | None = None, robust: int = 0, failed: int = 0,
                running: int = 0, stage: str | None = None, trials: int | None = None, eta_s: float | None = None) -> None:
-        fields: dict[str, Any] = {}
-        if trials is not None:
-            fields["trials"] = int(trials)
-        fields["robust"] = int(robust)
+        fields: dict[str, Any] = {"trials": int(trials or 0), "robust": int(robust)}
         fields["failed"] = int(failed)
         fields["running"] = int(running)
         self._p.update(completed=done, total=total, stage=stage, eta_s=eta_s, **fields)

@@ -327,6 +327,29 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
 
     from qdgset.pipeline.progress import read_task_progress, task_progress_path
 
+    t_work = time.monotonic()
+    trials_at_start = sum(int(r.evaluations or 0) for r in cat.objects(status="done"))
+
+    def _eta(cat: Any, trials: int) -> float | None:
+        """Seconds left from the trial rate of this run: pending core objects cost their budget,
+        augmented ones what the finished augmentations cost on average (a third of the budget
+        before any is done)."""
+        spent = trials - trials_at_start
+        if spent <= 0:
+            return None
+        rows = cat.objects()
+        augs = [int(r.evaluations or 0) for r in rows if r.core_object is not None and r.status == "done"]
+        cores = [r for r in rows if r.core_object is None]
+        budget = max((int(r.budget or 0) for r in cores), default=0)
+        per_aug = (sum(augs) / len(augs)) if augs else budget / 3.0
+        left = 0.0
+        for r in rows:
+            if r.status in ("pending", "running"):
+                left += int(r.budget or 0) if r.core_object is None else per_aug
+        live = trials - sum(int(r.evaluations or 0) for r in rows if r.status == "done")
+        left = max(0.0, left - live)
+        return (time.monotonic() - t_work) * left / spent
+
     grasps_dir = ds.root / "grasps"
 
     def show() -> None:
@@ -340,7 +363,8 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
             trials += int(live.get("trials", 0))
             robust += int(live.get("robust", 0))
         prog.update(done=counts["done"] + counts["failed"], total=total, trials=trials, robust=robust,
-                    failed=counts["failed"], running=len(inflight), stage="objects")
+                    failed=counts["failed"], running=len(inflight), stage="objects", eta_s=_eta(cat, trials))
+
 
     started: dict[Any, float] = {}
     timed_out: set[str] = set()
