@@ -117,6 +117,9 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("qdgset generate: objects")]
     assert lines, r.stderr
     last = lines[-1]
-    assert "4/4 objects" in last and "trials" in last and "robust" in last and "ETA" in last
+    assert "objects 4/4" in last and "trials" in last and "robust" in last and "ETA" in last
+    # the printed summary says what the counts mean, with this run's numbers of re-trials
+    assert "labels: robust = survived both shakes and held in all 3 randomised re-trials" in r.stdout
+    assert "transfer: " in r.stdout and "(auto: 500 x budget / 5000 (budget 200))" in r.stdout
     assert "\x1b[" not in r.stderr and "Traceback" not in r.stderr
     assert os.path.exists(tmp_path / "out" / "run_summary.json")
