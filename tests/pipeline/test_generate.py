@@ -39,6 +39,7 @@ def _status(out: Path) -> dict:
         return {}
 
 
+@pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_resume_after_sigkill_gives_the_same_dataset(tmp_path, boxes):
     cfg = write_toml(tmp_path / "job.toml", boxes, k=1)
     ref = tmp_path / "ref"
@@ -119,6 +120,7 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path, boxes, monkeypatch)
     assert_consistent(out)
 
 
+@pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_same_seed_same_dataset_other_seed_differs(tmp_path, boxes):
     for f in ("box_b.obj", "box_c.obj"):
         (boxes / f).unlink()
@@ -202,6 +204,7 @@ def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monke
     assert_consistent(out)
 
 
+@pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_a_dead_local_worker_is_replaced_and_its_task_resubmitted(tmp_path, boxes):
     from qdgset.pipeline.executors import LocalExecutor
     from qdgset.pipeline.tasks import run_object

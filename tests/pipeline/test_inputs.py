@@ -101,6 +101,7 @@ def test_friction_zero_is_a_valid_config_setting(tmp_path, boxes):
     assert np.isfinite(cfg.friction)
 
 
+@pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
     import os
     import subprocess

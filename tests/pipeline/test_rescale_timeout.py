@@ -118,6 +118,7 @@ def test_a_stuck_object_times_out_is_recorded_and_the_run_goes_on(tmp_path, boxe
     assert s["catalog"]["failed"] == 1
 
 
+@pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_a_worker_stuck_in_native_code_is_killed(tmp_path, boxes, monkeypatch):
     """A task that cannot be interrupted (signals blocked, as in one long C call) is stopped by the
     driver after its time limit and a grace period; its worker is replaced."""
