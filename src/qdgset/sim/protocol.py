@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field, replace
 
+import numpy as np
+
 from qdgset.errors import ConfigError
 
 
@@ -68,6 +70,38 @@ class Protocol:
     dr_orientation_sigma: float = 0.0873  # 5° std of the rotation angle, axis uniform
     dr_friction_range: tuple[float, float] = (0.5, 1.2)  # multiplies the object's friction
     dr_mass_range: tuple[float, float] = (0.7, 1.3)  # multiplies the object's mass
+    # ---- settings added with qdg-shake@2; their defaults reproduce qdg-shake@1 exactly ----
+    # Contact margin of the geoms the solver sees (m). @1 used contact_dist here, which made the
+    # contacts push 1 mm before the surfaces touched (MuJoCo ≥ 3 adds both geoms' margins and makes
+    # every contact inside them active); 0 = forces only where surfaces really touch. Touch checks
+    # always use contact_dist, on a separate copy of the model.
+    solver_margin: float = 0.001
+    # Gravity acting on the object during the shakes (m/s², 0 = none), along ``gravity_dir`` given in
+    # ``gravity_frame``: "object" (the mesh frame, i.e. the object resting in its file's pose) or
+    # "gripper" (the hand's frame at the start of the trial). Never during closing: the object rests
+    # on its support while the fingers close, as on a table.
+    gravity: float = 0.0
+    gravity_frame: str = "object"
+    gravity_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    # A static hold under gravity before shake 1 (s): the lift.
+    hold_time: float = 0.0
+    # Hold criterion on the object's motion: at every check the object's centre of mass must stay
+    # within this distance (m) of where it sat in the hand after closing (0 = contact only, as @1).
+    hold_max_shift: float = 0.0
+    # Checks after the lift (per stage, like shake_checks).
+    hold_checks: int = 1
+    # Closing, event-driven (0 = @1's fixed close_time + settle_time). The fingers' free travel is
+    # skipped: they start ``approach_gap`` (m) before their first contact with the object (found by
+    # conservative advancement on exact distances), already at their terminal closing speed
+    # (reached within ~1 ms from rest: armature / damping). Then closing runs in chunks of
+    # ``close_check`` (s) and ends, followed by settle_time, once both fingers touch the object and
+    # have stopped (finger speed under 1 mm/s), or after close_time at the latest.
+    approach_gap: float = 0.0
+    close_check: float = 0.0
+    # MuJoCo solver and convex-collision settings (its defaults in @1).
+    solver_iterations: int = 100
+    solver_tolerance: float = 1e-8
+    ccd_iterations: int = 35
     extra: dict = field(default_factory=dict)
 
     @property
@@ -88,8 +122,33 @@ class Protocol:
         return self.steps(self.shake_time)
 
     @property
+    def hold_steps(self) -> int:
+        return self.steps(self.hold_time) if self.hold_time > 0 else 0
+
+    @property
     def full_steps(self) -> int:
-        return self.close_steps + 2 * self.shake_steps
+        """Timesteps of a trial that holds through both shakes."""
+        return self.close_steps + self.hold_steps + 2 * self.shake_steps
+
+    def gravity_vector(self, R_object_gripper: np.ndarray) -> np.ndarray:
+        """Gravity (m/s²) in the gripper frame at the start of a trial, one row per rotation (n,3,3)."""
+        R = np.asarray(R_object_gripper, dtype=float).reshape(-1, 3, 3)
+        g = np.asarray(self.gravity_dir, dtype=float)
+        g = self.gravity * g / np.linalg.norm(g)
+        if self.gravity_frame == "gripper":
+            return np.repeat(g[None], len(R), axis=0)
+        # object frame: g_G = R_G_obj g_obj = R_obj_G^T g_obj
+        return np.einsum("nji,j->ni", R, g)
+
+    def validate(self) -> "Protocol":
+        """Raise ConfigError on settings no trial can run with; return self."""
+        if self.timestep <= 0 or self.close_time <= 0 or self.shake_time <= 0:
+            raise ConfigError(f"protocol {self.id}: timestep, close_time and shake_time must be positive")
+        if self.gravity_frame not in ("object", "gripper"):
+            raise ConfigError(f"protocol {self.id}: gravity_frame must be 'object' or 'gripper', got {self.gravity_frame!r}")
+        if min(self.gravity, self.hold_max_shift, self.solver_margin, self.hold_time, self.approach_gap, self.close_check) < 0:
+            raise ConfigError(f"protocol {self.id}: gravity, hold_time, hold_max_shift, solver_margin, approach_gap and close_check must be ≥ 0")
+        return self
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)
@@ -97,7 +156,7 @@ class Protocol:
     @classmethod
     def from_json(cls, text: str) -> "Protocol":
         d = json.loads(text)
-        for key in ("dr_friction_range", "dr_mass_range"):
+        for key in ("dr_friction_range", "dr_mass_range", "gravity_dir"):
             if key in d:
                 d[key] = tuple(d[key])
         return cls(**d)
@@ -107,24 +166,60 @@ class Protocol:
         return replace(self, **changes)
 
 
-PROTOCOLS: dict[str, Protocol] = {
-    "qdg-shake": Protocol(),
-    # The same trial at half the timestep: the reference for checking that labels do not depend on dt.
-    "qdg-shake-fine": Protocol(name="qdg-shake-fine", timestep=Protocol().timestep / 2),
+#: qdg-shake@1: the QDG-6DoF reference trial, unchanged (for reproducing the paper's figures).
+QDG_SHAKE_1 = Protocol()
+
+#: qdg-shake@2 (see docs/protocols.md for every choice and its measured effect).
+QDG_SHAKE_2 = Protocol(
+    version=2,
+    timestep=0.002,
+    solver_margin=0.0,
+    solref_timeconst=0.004,
+    torsional_friction=0.002,
+    close_speed=0.1,
+    close_time=0.8,
+    approach_gap=0.001,
+    close_check=0.02,
+    gravity=9.81,
+    gravity_frame="object",
+    hold_time=0.1,
+    shake_time=0.3,
+    shake_distance=0.03,
+    shake_angle=0.39269908169872414,
+)
+
+#: Every protocol by ``name@version``; a bare name means its latest version.
+PROTOCOLS: dict[str, Protocol] = {}
+for _p in (
+    QDG_SHAKE_1,
+    QDG_SHAKE_2,
+    # The same trials at half the timestep: the reference for checking that labels do not depend on dt.
+    QDG_SHAKE_1.with_(name="qdg-shake-fine", timestep=QDG_SHAKE_1.timestep / 2),
     # Twice the default timestep: about twice as fast, but labels move (robust agreement with the
     # default measured at 0.81-0.94 on YCB objects): for quick exploration only.
-    "qdg-shake-fast": Protocol(name="qdg-shake-fast", timestep=2 * Protocol().timestep),
-}
+    QDG_SHAKE_1.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_1.timestep),
+):
+    PROTOCOLS[_p.id] = _p
+LATEST: dict[str, Protocol] = {}
+for _p in PROTOCOLS.values():
+    if _p.name not in LATEST or LATEST[_p.name].version < _p.version:
+        LATEST[_p.name] = _p
+
+#: The protocol every command uses unless told otherwise.
+DEFAULT_PROTOCOL = "qdg-shake"
 
 
 def get_protocol(name: str | Protocol) -> Protocol:
     """Look a protocol up by name (``qdg-shake``) or ``name@version``; a Protocol passes through."""
     if isinstance(name, Protocol):
         return name
-    base, _, version = name.partition("@")
-    if base not in PROTOCOLS:
+    base, _, version = str(name).strip().partition("@")
+    if base not in LATEST:
         raise ConfigError(f"unknown protocol {name!r}; known: {', '.join(sorted(PROTOCOLS))}")
-    p = PROTOCOLS[base]
-    if version and int(version) != p.version:
-        raise ConfigError(f"protocol {base} is at version {p.version}, not {version}")
-    return p
+    if not version:
+        return LATEST[base]
+    key = f"{base}@{version}"
+    if key not in PROTOCOLS:
+        have = ", ".join(sorted(k for k in PROTOCOLS if k.startswith(base + "@")))
+        raise ConfigError(f"protocol {base} has no version {version!r}; known: {have}")
+    return PROTOCOLS[key]

@@ -150,7 +150,7 @@ class PyBulletEvaluator:
         from pybullet_utils import bullet_client
 
         self.obj = obj
-        self.protocol = get_protocol(protocol)
+        self.protocol = get_protocol(protocol).validate()
         if substeps is None:
             substeps = max(1, int(np.ceil(self.protocol.timestep / 0.001 - 1e-9)))
         if substeps < 1:
@@ -422,8 +422,69 @@ class PyBulletEvaluator:
         return left, right
 
     # ------------------------------------------------------------------ trial
-    def _trial(self, pose: np.ndarray, friction_factor: float = 1.0, mass_factor: float = 1.0) -> tuple[bool, bool, int, int, dict]:
-        """One full trial from a fresh world: touched, success, fitness, protocol steps, timings."""
+    def _com_in_hand(self, b: _Built) -> np.ndarray:
+        """The object's centre of mass (its base frame origin) in the hand link's frame (m)."""
+        c = self._c
+        hand = c.getLinkState(b.hand, _HAND, computeForwardKinematics=1)
+        pos, _ = c.getBasePositionAndOrientation(b.obj)
+        # getLinkState: [4] worldLinkFramePosition, [5] worldLinkFrameOrientation (xyzw).
+        R = np.array(c.getMatrixFromQuaternion(hand[5])).reshape(3, 3)
+        return R.T @ (np.asarray(pos) - np.asarray(hand[4]))
+
+    def _approach(self, b: _Built) -> None:
+        """Skip the fingers' free travel (as ``Evaluator._approach``): conservative advancement on
+        exact distances to ``approach_gap`` before first contact, then terminal closing speed."""
+        c, p = self._c, self.protocol
+        q = panda.MAX_FINGER
+        for _ in range(12):
+            for link in (_LEFT, _RIGHT):
+                c.resetJointState(b.hand, link, q, 0.0)
+            pts = []
+            for link in (_LEFT, _RIGHT):
+                pts += c.getClosestPoints(b.obj, b.hand, 2 * panda.MAX_FINGER, linkIndexB=link)
+            if not pts:
+                break
+            dist = min(pt[8] for pt in pts)
+            if dist <= 2.0 * p.approach_gap:
+                break
+            q = max(0.0, q - (dist - p.approach_gap))
+            if q == 0.0:
+                break
+        v = 0.5 * p.close_speed
+        for link in (_LEFT, _RIGHT):
+            c.resetJointState(b.hand, link, q, -v)
+
+    def _close(self, b: _Built) -> int:
+        """The closing stage; returns the protocol steps it took."""
+        c, p = self._c, self.protocol
+        sub = self.substeps
+        if p.close_check <= 0:
+            for _ in range(p.close_steps * sub):
+                c.stepSimulation()
+            return p.close_steps
+        self._approach(b)
+        chunk, nmax, done = p.steps(p.close_check), p.steps(p.close_time), 0
+        while done < nmax:
+            k = min(chunk, nmax - done)
+            for _ in range(k * sub):
+                c.stepSimulation()
+            done += k
+            speed = max(abs(c.getJointState(b.hand, link)[1]) for link in (_LEFT, _RIGHT))
+            if all(self._finger_contacts(b)) and speed < 1e-3:
+                break
+        settle = p.steps(p.settle_time)
+        for _ in range(settle * sub):
+            c.stepSimulation()
+        return done + settle
+
+    def _trial(self, pose: np.ndarray, friction_factor: float = 1.0, mass_factor: float = 1.0,
+               weight: np.ndarray | None = None) -> tuple[bool, bool, int, int, dict]:
+        """One full trial from a fresh world: touched, success, fitness, protocol steps, timings.
+
+        ``weight``: the object's weight (N, world frame) during the shakes, None = no gravity; it
+        is applied at the centre of mass at every substep (PyBullet clears external forces after
+        each step), so only the object feels gravity, as in MuJoCo.
+        """
         c, pb, p = self._c, self._pb, self.protocol
         tim = {"build": 0.0, "close": 0.0, "shake_z": 0.0, "shake_rx": 0.0, "contacts": 0.0}
         t0 = time.perf_counter()
@@ -436,37 +497,48 @@ class PyBulletEvaluator:
         c.setJointMotorControlArray(
             b.hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[-v, -v], forces=[p.grasp_force] * 2
         )
-        for _ in range(p.close_steps * self.substeps):
-            c.stepSimulation()
-        steps = p.close_steps
+        steps = self._close(b)
         t2 = time.perf_counter()
         left, right = self._finger_contacts(b)
+        com0 = self._com_in_hand(b) if p.hold_max_shift > 0 else None
         tim["close"] += t2 - t1
         tim["contacts"] += time.perf_counter() - t2
         touched, success = left or right, left and right
         fitness = 0
         if not success:
             return touched, success, fitness, steps, tim
-        # The protocol's contact checks per shake (the last at its end); out at the first one failed.
-        checks = max(1, int(getattr(p, "shake_checks", 1)))
-        bounds = np.linspace(0, p.shake_steps, checks + 1).round().astype(int)
         sub = self.substeps
+        force = None if weight is None else [float(x) for x in weight]
+
+        def step(joint: int, ref: float) -> None:
+            c.setJointMotorControl2(
+                b.hand, joint, pb.POSITION_CONTROL, targetPosition=float(ref), targetVelocity=0.0,
+                force=_SERVO_FORCE, positionGain=1.0, velocityGain=1.0,
+            )
+            if force is not None:
+                pos, _ = c.getBasePositionAndOrientation(b.obj)
+                c.applyExternalForce(b.obj, -1, force, pos, pb.WORLD_FRAME)
+            c.stepSimulation()
+
+        # The protocol's checks (the last at each stage's end); out at the first one failed.
+        checks = max(1, int(p.shake_checks))
+        shake_bounds = np.linspace(0, p.shake_steps, checks + 1).round().astype(int)
         for stage, joint, amp in (("shake_z", _Z, p.shake_distance), ("shake_rx", _HAND, p.shake_angle)):
             refs = amp * self._profile
+            segments = [(refs[a * sub : b_ * sub], int(b_ - a)) for a, b_ in zip(shake_bounds[:-1], shake_bounds[1:]) if b_ > a]
+            if stage == "shake_z" and p.hold_steps:
+                hb = np.linspace(0, p.hold_steps, max(1, p.hold_checks) + 1).round().astype(int)
+                segments = [(np.zeros((b_ - a) * sub), int(b_ - a)) for a, b_ in zip(hb[:-1], hb[1:]) if b_ > a] + segments
             held = True
-            for a, b_ in zip(bounds[:-1], bounds[1:]):
-                if b_ <= a:
-                    continue
+            for seg, nsteps in segments:
                 t1 = time.perf_counter()
-                for ref in refs[a * sub : b_ * sub]:
-                    c.setJointMotorControl2(
-                        b.hand, joint, pb.POSITION_CONTROL, targetPosition=float(ref), targetVelocity=0.0,
-                        force=_SERVO_FORCE, positionGain=1.0, velocityGain=1.0,
-                    )
-                    c.stepSimulation()
-                steps += int(b_ - a)
+                for ref in seg:
+                    step(joint, ref)
+                steps += nsteps
                 t2 = time.perf_counter()
                 held = all(self._finger_contacts(b))
+                if held and com0 is not None:
+                    held = float(np.linalg.norm(self._com_in_hand(b) - com0)) <= p.hold_max_shift
                 tim[stage] += t2 - t1
                 tim["contacts"] += time.perf_counter() - t2
                 if not held:
@@ -475,6 +547,13 @@ class PyBulletEvaluator:
                 break
             fitness += 1
         return touched, success, fitness, steps, tim
+
+    def _weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
+        p = self.protocol
+        if p.gravity <= 0:
+            return None
+        g = p.gravity_vector(poses[:, :3, :3])
+        return g * (self.obj.mass * np.asarray(mass_factor, dtype=float).reshape(-1, 1))
 
     # ------------------------------------------------------------------ public
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
@@ -499,8 +578,9 @@ class PyBulletEvaluator:
             for k, v in tim.items():
                 timings[k] = timings.get(k, 0.0) + v
 
+        w = self._weights(poses)
         for i in np.flatnonzero(valid):
-            touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i])
+            touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i], weight=None if w is None else w[i])
             add(tim)
         sidx = np.flatnonzero(success)
         holds = dr_steps = None
@@ -543,7 +623,8 @@ class PyBulletEvaluator:
         steps = np.zeros(n * ndr, np.int64)
         for k in np.flatnonzero(~pen):
             i, j = divmod(int(k), ndr)
-            _, _, fit, stp, _ = self._trial(flat[k], fr[i, j], ma[i, j])
+            w = self._weights(poses[i : i + 1], ma[i, j])
+            _, _, fit, stp, _ = self._trial(flat[k], fr[i, j], ma[i, j], None if w is None else w[0])
             holds[k] = fit == 2
             steps[k] = stp
         return holds.reshape(n, ndr), steps.reshape(n, ndr).sum(axis=1)

@@ -12,6 +12,7 @@ free-joint ``qpos``: the model is compiled once and every trial, query and re-tr
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -43,6 +44,8 @@ class Scene:
     query_model: mujoco.MjModel  # the same scene plus the finger-sweep geoms, for collision queries only
     query_object_geoms: np.ndarray
     query_sweep_geoms: np.ndarray
+    check_model: mujoco.MjModel  # the same scene with the hand's margins at contact_dist, for touch checks only
+    hand_body: int
 
 
 def _fmt(a: np.ndarray) -> str:
@@ -109,6 +112,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
 <mujoco model="qdgset-{obj.name}">
   <compiler angle="radian" inertiafromgeom="false" boundmass="1e-6" boundinertia="1e-9"/>
   <option timestep="{p.timestep}" gravity="0 0 0" integrator="Euler" cone="{p.cone}" impratio="{p.impratio}"
+          iterations="{p.solver_iterations}" tolerance="{p.solver_tolerance:.9g}" ccd_iterations="{p.ccd_iterations}"
           noslip_iterations="{p.noslip_iterations}">
     <flag warmstart="enable"/>
   </option>
@@ -116,7 +120,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
   <default>
     <geom solref="{p.solref_timeconst} {p.solref_dampratio}" solimp="{p.solimp_dmin} {p.solimp_dmax} 0.001 0.5 2"/>
     <default class="hand">
-      <geom contype="1" conaffinity="2" condim="4" margin="{p.contact_dist}" gap="{p.contact_dist}" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
+      <geom contype="1" conaffinity="2" condim="4" margin="{p.solver_margin}" gap="{p.solver_margin}" friction="1 {p.torsional_friction} {p.rolling_friction}" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="object">
       <geom contype="2" conaffinity="1" condim="4" priority="1"
@@ -187,6 +191,18 @@ def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
         return np.flatnonzero(model.geom_bodyid == b)
 
+    hand_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand")
+    # Touch checks see contacts up to contact_dist; the simulated model's margins (solver_margin)
+    # decide where forces act. A copy that differs only in the hand's margins keeps the two apart.
+    check = copy.copy(model)
+    hand_all = np.flatnonzero(np.isin(model.geom_bodyid, [
+        hand_body,
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger_left"),
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger_right"),
+    ]))
+    check.geom_margin[:] = 0.0
+    check.geom_margin[hand_all] = protocol.contact_dist
+    check.geom_gap[:] = 0.0
     return Scene(
         model=model,
         object_body=body,
@@ -207,4 +223,6 @@ def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
         query_sweep_geoms=np.array(
             [mujoco.mj_name2id(query, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("sweep_left", "sweep_right")]
         ),
+        check_model=check,
+        hand_body=hand_body,
     )

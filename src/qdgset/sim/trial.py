@@ -40,6 +40,7 @@ from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.scene import Scene, build_scene
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CONTROL_SPEC_FORCE = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 
 
 @dataclass
@@ -157,16 +158,27 @@ def check_poses(poses: np.ndarray) -> np.ndarray:
     return poses
 
 
+def mat2quat(R: np.ndarray) -> np.ndarray:
+    """Quaternions (wxyz) of rotation matrices (n,3,3), exactly as MuJoCo computes them.
+
+    ``mju_mat2Quat`` per matrix rather than scipy's vectorised conversion: the two differ in the
+    last bit for about two thirds of the matrices, and a trial is chaotic enough for such a bit to
+    flip a label; keeping MuJoCo's keeps every protocol's labels bit-identical to earlier releases.
+    """
+    R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 9)
+    quat = np.empty((len(R), 4))
+    for i in range(len(R)):
+        mujoco.mju_mat2Quat(quat[i], R[i])
+    return quat
+
+
 def object_qpos(poses: np.ndarray) -> np.ndarray:
     """Free-joint qpos (pos, quat wxyz) of the object in the gripper frame for each T_object_gripper."""
     R = poses[:, :3, :3]
     t = poses[:, :3, 3]
     Rt = np.transpose(R, (0, 2, 1))  # R_G_obj
     pos = -np.einsum("nij,nj->ni", Rt, t)
-    quat = np.empty((len(poses), 4))
-    for i in range(len(poses)):
-        mujoco.mju_mat2Quat(quat[i], np.ascontiguousarray(Rt[i]).ravel())
-    return np.concatenate([pos, quat], axis=1)
+    return np.concatenate([pos, mat2quat(Rt)], axis=1)
 
 
 class Evaluator:
@@ -188,13 +200,26 @@ class Evaluator:
         if threads < 1:
             raise ConfigError(f"threads must be ≥ 1, got {threads}")
         self.obj = obj
-        self.protocol = get_protocol(protocol)
+        self.protocol = get_protocol(protocol).validate()
         self.scene: Scene = build_scene(obj, self.protocol)
         self.threads = int(threads)
         self.chunk = int(chunk)
         self.robust_k = int(robust_k)
         m = self.scene.model
         self._query_data = mujoco.MjData(self.scene.query_model)
+        self._check_data = mujoco.MjData(self.scene.check_model)
+        self._setconst_data = mujoco.MjData(m)
+        # Fingers: qpos/qvel addresses, and a model that sees finger–object distances up to the
+        # full opening (for the approach of event-driven closing).
+        jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("finger_left", "finger_right")]
+        self._finger_qpos = tuple(int(m.jnt_qposadr[j]) for j in jids)
+        self._finger_qvel = tuple(int(m.jnt_dofadr[j]) for j in jids)
+        self._finger_geom = np.zeros(m.ngeom, dtype=bool)
+        self._finger_geom[np.concatenate([self.scene.left_geoms, self.scene.right_geoms])] = True
+        self._advance_model = copy.copy(self.scene.check_model)
+        self._advance_model.geom_margin[:] = 0.0
+        self._advance_model.geom_margin[self._finger_geom] = 2 * panda.MAX_FINGER
+        self._advance_data = mujoco.MjData(self._advance_model)
         self._q_is_sweep = np.zeros(self.scene.query_model.ngeom, dtype=bool)
         self._q_is_sweep[self.scene.query_sweep_geoms] = True
         self._data = mujoco.MjData(m)
@@ -225,7 +250,10 @@ class Evaluator:
         return state
 
     def _stage_controls(self) -> dict[str, np.ndarray]:
-        """Open-loop controls of each stage, (nstep, nu): references and feed-forward velocities."""
+        """Open-loop controls of each stage, (nstep, nu): references and feed-forward velocities.
+
+        ``shake_z`` starts with the protocol's static hold (the lift) when ``hold_time`` > 0.
+        """
         p, s = self.protocol, self.scene
         nu = self.scene.model.nu
         close = np.zeros((p.close_steps, nu))
@@ -245,8 +273,22 @@ class Evaluator:
             c[:, s.act_width] = -p.grasp_force
             c[:, act] = amp * profile
             c[:, ff] = amp * dprofile
+            if name == "shake_z" and p.hold_steps:
+                hold = np.zeros((p.hold_steps, nu))
+                hold[:, s.act_width] = -p.grasp_force
+                c = np.concatenate([hold, c])
             stages[name] = c
         return stages
+
+    def _check_bounds(self, stage: str) -> np.ndarray:
+        """Step indices that end each check of a shake stage (the first 0)."""
+        p = self.protocol
+        n = max(1, p.shake_checks)
+        shake = np.linspace(0, p.shake_steps, n + 1).round().astype(int)
+        if stage == "shake_z" and p.hold_steps:
+            hold = np.linspace(0, p.hold_steps, max(1, p.hold_checks) + 1).round().astype(int)
+            return np.concatenate([hold, p.hold_steps + shake[1:]])
+        return shake
 
     # ------------------------------------------------------------------ queries
     def _states_for(self, qpos_obj: np.ndarray) -> np.ndarray:
@@ -302,16 +344,23 @@ class Evaluator:
         poses = check_poses(poses)
         return self._penetrates(object_qpos(poses), poses)
 
-    def _contacts(self, states: np.ndarray, models: list[mujoco.MjModel] | None = None) -> np.ndarray:
-        """(n,2) bools: left and right finger touch the object, for each full-physics state."""
-        m, d = self.scene.model, self._data
+    def _contacts(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Touch of each finger and the object's centre of mass in the hand frame, per state.
+
+        Returns (n,2) bools (left, right finger within ``contact_dist`` of the object) and (n,3)
+        positions (m, hand body frame). Distances come from the check model (the hand's margins at
+        ``contact_dist``; geometry, not mass or friction, so one model serves every re-trial).
+        """
+        m, d = self.scene.check_model, self._check_data
         out = np.zeros((len(states), 2), dtype=bool)
+        com = np.zeros((len(states), 3))
         dist_max = self.protocol.contact_dist
+        hb, ob = self.scene.hand_body, self.scene.object_body
         for i, st in enumerate(states):
-            mm = models[i] if models is not None else m
-            mujoco.mj_setState(mm, d, st, _STATE_SPEC)
-            mujoco.mj_kinematics(mm, d)
-            mujoco.mj_collision(mm, d)
+            mujoco.mj_setState(m, d, st, _STATE_SPEC)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            com[i] = d.xmat[hb].reshape(3, 3).T @ (d.xipos[ob] - d.xpos[hb])
             n = d.ncon
             if not n:
                 continue
@@ -324,29 +373,49 @@ class Evaluator:
             side = self._side[other[touching]]
             out[i, 0] = bool(np.any(side == 1))
             out[i, 1] = bool(np.any(side == 2))
-        return out
+        return out, com
 
     # ------------------------------------------------------------------ rollout
-    def _rollout(self, states: np.ndarray, control: np.ndarray, models=None) -> np.ndarray:
-        """Final state of each trajectory after applying ``control`` (nstep, nu) from ``states``."""
+    def _rollout(self, states: np.ndarray, control: np.ndarray, models=None, force: np.ndarray | None = None) -> np.ndarray:
+        """Final state of each trajectory after applying ``control`` (nstep, nu) from ``states``.
+
+        ``force``: (n,3) a constant force (N, world frame) on the object's centre of mass for each
+        trajectory (its weight), passed to the rollout as ``xfrc_applied``; None = no force.
+        """
         n = len(states)
         final = np.empty((n, self._nstate))
         nv = self.scene.model.nv
+        m0 = self.scene.model
         for a in range(0, n, self.chunk):
             b = min(n, a + self.chunk)
-            model = self.scene.model if models is None else list(models[a:b])
+            model = m0 if models is None else list(models[a:b])
             warm = np.zeros((b - a, nv))
+            kw = {}
+            ctrl = control[None]
+            if force is not None:
+                nstep = len(control)
+                xfrc = np.zeros((b - a, m0.nbody, 6))
+                xfrc[:, self.scene.object_body, :3] = force[a:b]
+                ctrl = np.concatenate([
+                    np.broadcast_to(control[None], (b - a, nstep, m0.nu)),
+                    np.broadcast_to(xfrc.reshape(b - a, 1, -1), (b - a, nstep, 6 * m0.nbody)),
+                ], axis=2)
+                kw["control_spec"] = _CONTROL_SPEC_FORCE
             if self._runner is not None:
-                st, _ = self._runner.rollout(
-                    model, self._datas, states[a:b], control[None], initial_warmstart=warm
-                )
+                st, _ = self._runner.rollout(model, self._datas, states[a:b], ctrl, initial_warmstart=warm, **kw)
             else:
-                st, _ = mj_rollout.rollout(model, self._datas[0], states[a:b], control[None], initial_warmstart=warm)
+                st, _ = mj_rollout.rollout(model, self._datas[0], states[a:b], ctrl, initial_warmstart=warm, **kw)
             final[a:b] = st[:, -1]
         return final
 
-    def _run_stages(self, states: np.ndarray, models=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """Close, shake 1, shake 2 with early exits. Returns touched, success, fitness, steps, timings."""
+    def _run_stages(self, states: np.ndarray, models=None, weights: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Close, shake 1, shake 2 with early exits. Returns touched, success, fitness, steps, timings.
+
+        ``weights``: (n,3) the object's weight (N, world frame) during the shakes, None = no gravity.
+        Held at a check = both fingers touch the object and, with ``hold_max_shift`` > 0, its
+        centre of mass stayed within that distance of where it sat in the hand after closing.
+        """
         p = self.protocol
         n = len(states)
         touched = np.zeros(n, bool)
@@ -361,10 +430,13 @@ class Evaluator:
             return None if models is None else [models[i] for i in idx]
 
         t0 = time.perf_counter()
-        st = self._rollout(states, self._controls["close"], models)
-        steps += p.close_steps
+        if p.close_check > 0:
+            st = self._close_event_driven(states, models, steps, timings)
+        else:
+            st = self._rollout(states, self._controls["close"], models)
+            steps += p.close_steps
         t1 = time.perf_counter()
-        c = self._contacts(st, models)
+        c, com0 = self._contacts(st)
         timings["close"] += t1 - t0
         timings["contacts"] += time.perf_counter() - t1
         touched[:] = c.any(axis=1)
@@ -372,21 +444,97 @@ class Evaluator:
         alive = np.flatnonzero(success)
         for stage in ("shake_z", "shake_rx"):
             control = self._controls[stage]
-            bounds = np.linspace(0, len(control), max(1, p.shake_checks) + 1).round().astype(int)
+            bounds = self._check_bounds(stage)
             for a, b in zip(bounds[:-1], bounds[1:]):
                 if len(alive) == 0 or b <= a:
                     continue
                 t0 = time.perf_counter()
-                st_alive = self._rollout(st[alive], control[a:b], sub(alive))
+                st_alive = self._rollout(st[alive], control[a:b], sub(alive), None if weights is None else weights[alive])
                 steps[alive] += b - a
                 t1 = time.perf_counter()
-                held = self._contacts(st_alive, sub(alive)).all(axis=1)
+                c, com = self._contacts(st_alive)
+                held = c.all(axis=1)
+                if p.hold_max_shift > 0:
+                    held &= np.linalg.norm(com - com0[alive], axis=1) <= p.hold_max_shift
                 timings[stage] += t1 - t0
                 timings["contacts"] += time.perf_counter() - t1
                 st[alive] = st_alive
                 alive = alive[held]
             fitness[alive] += 1
         return touched, success, fitness, steps, timings
+
+    def _approach(self, states: np.ndarray) -> np.ndarray:
+        """The states with the open fingers advanced to ``approach_gap`` before their first contact.
+
+        Conservative advancement: each finger moves along its own axis, so moving both by the
+        smallest finger–object distance cannot make them touch; repeat until that distance is under
+        twice the gap. The fingers then get their terminal closing speed (``close_speed / 2`` each).
+        """
+        p = self.protocol
+        m, d = self._advance_model, self._advance_data
+        out = states.copy()
+        jl, jr = self._finger_qpos
+        vl, vr = self._finger_qvel
+        nq = m.nq
+        gap = p.approach_gap
+        for i, st in enumerate(out):
+            q = panda.MAX_FINGER
+            mujoco.mj_setState(m, d, st, _STATE_SPEC)
+            for _ in range(12):
+                d.qpos[jl] = d.qpos[jr] = q
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_collision(m, d)
+                k = d.ncon
+                if not k:
+                    break
+                g = d.contact.geom[:k]
+                fing = self._finger_geom[g[:, 0]] | self._finger_geom[g[:, 1]]
+                if not fing.any():
+                    break
+                dist = float(d.contact.dist[:k][fing].min())
+                if dist <= 2.0 * gap:
+                    break
+                q = max(0.0, q - (dist - gap))
+                if q == 0.0:
+                    break
+            st[1 + jl] = st[1 + jr] = q
+            st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * p.close_speed
+        return out
+
+    def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict) -> np.ndarray:
+        """Close until both fingers touch and rest (checked every ``close_check``), then settle."""
+        p = self.protocol
+        t0 = time.perf_counter()
+        st = self._approach(states)
+        timings["approach"] = timings.get("approach", 0.0) + time.perf_counter() - t0
+        chunk = p.steps(p.close_check)
+        nmax = p.steps(p.close_time)
+        control = self._controls["close"]
+        nq = self.scene.model.nq
+        vl, vr = self._finger_qvel
+        alive = np.arange(len(st))
+        done = 0
+        while len(alive) and done < nmax:
+            k = min(chunk, nmax - done)
+            sub = None if models is None else [models[i] for i in alive]
+            st[alive] = self._rollout(st[alive], control[:k], sub)
+            steps[alive] += k
+            done += k
+            c, _ = self._contacts(st[alive])
+            speed = np.maximum(np.abs(st[alive, 1 + nq + vl]), np.abs(st[alive, 1 + nq + vr]))
+            alive = alive[~(c.all(axis=1) & (speed < 1e-3))]
+        settle = p.steps(p.settle_time)
+        st = self._rollout(st, control[:settle], models)
+        steps += settle
+        return st
+
+    def weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
+        """The object's weight (N) in the trial's world frame for each ``T_object_gripper``; None without gravity."""
+        p = self.protocol
+        if p.gravity <= 0:
+            return None
+        g = p.gravity_vector(poses[:, :3, :3])
+        return g * (self.obj.mass * np.asarray(mass_factor, dtype=float).reshape(-1, 1))
 
     # ------------------------------------------------------------------ public
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
@@ -412,7 +560,7 @@ class Evaluator:
         fitness = np.zeros(n, np.int8)
         steps = np.zeros(n, np.int64)
         vidx = np.flatnonzero(valid & reachable)  # valid but unreachable: closes on air, no simulation
-        tch, suc, fit, stp, tim = self._run_stages(self._states_for(q[vidx]))
+        tch, suc, fit, stp, tim = self._run_stages(self._states_for(q[vidx]), weights=self.weights(poses[vidx]))
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
         for k, v in tim.items():
             timings[k] = timings.get(k, 0.0) + v
@@ -425,44 +573,48 @@ class Evaluator:
         return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
 
     def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
-        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose."""
-        p, s = self.protocol, self.scene
+        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose.
+
+        The object is moved about its centre of mass by each re-trial's rotation and translation
+        (object frame unchanged, so the weight's direction stays that of the nominal pose: gravity
+        is fixed in the world, the hand's orientation in it is the pose's); friction and mass are
+        scaled in a model copy of each re-trial.
+        """
         n = len(poses)
         keys = pose_keys(poses)
-        pert = dr_perturbations(keys, seed, ndr, p)
+        pert = dr_perturbations(keys, seed, ndr, self.protocol)
         base = object_qpos(poses)
-        qpos = np.empty((n, ndr, 7))
-        com = self.obj.com
-        for i in range(n):
-            R = np.empty(9)
-            mujoco.mju_quat2Mat(R, base[i, 3:])
-            R = R.reshape(3, 3)
-            com_w = base[i, :3] + R @ com
-            for j in range(ndr):
-                dR = pert.rotations[i, j]
-                R2 = dR @ R
-                pos2 = com_w + pert.positions[i, j] - R2 @ com
-                quat = np.empty(4)
-                mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R2).ravel())
-                qpos[i, j, :3] = pos2
-                qpos[i, j, 3:] = quat
-        flat = qpos.reshape(n * ndr, 7)
+        R = np.transpose(poses[:, :3, :3], (0, 2, 1))  # R_G_obj
+        com_w = base[:, :3] + R @ self.obj.com
+        R2 = np.einsum("nkij,njl->nkil", pert.rotations, R)
+        pos2 = com_w[:, None, :] + pert.positions - R2 @ self.obj.com
+        flat = np.concatenate([pos2.reshape(-1, 3), mat2quat(R2.reshape(-1, 3, 3))], axis=1)
         pen, reach = self._query(flat)
         holds = np.zeros(n * ndr, bool)
         steps = np.zeros(n * ndr, np.int64)
         ok = np.flatnonzero(~pen & reach)
         if len(ok):
-            models = [self._randomised_model(pert.friction[i // ndr, i % ndr], pert.mass[i // ndr, i % ndr]) for i in ok]
-            _, _, fit, stp, _ = self._run_stages(self._states_for(flat[ok]), models)
+            fr = pert.friction.reshape(-1)[ok]
+            ma = pert.mass.reshape(-1)[ok]
+            models = [self._randomised_model(f, m) for f, m in zip(fr, ma)]
+            w = self.weights(np.repeat(poses, ndr, axis=0)[ok], ma)
+            _, _, fit, stp, _ = self._run_stages(self._states_for(flat[ok]), models, w)
             holds[ok] = fit == 2
             steps[ok] = stp
         return holds.reshape(n, ndr), steps.reshape(n, ndr).sum(axis=1)
 
     def _randomised_model(self, friction_factor: float, mass_factor: float) -> mujoco.MjModel:
-        """A copy of the compiled model with the object's friction and mass scaled (nothing leaks back)."""
+        """A copy of the compiled model with the object's friction and mass scaled (nothing leaks back).
+
+        Mass and inertia scale together (same shape, same density factor), and ``mj_setConst``
+        recomputes what the compiler derived from them (subtree masses, the inverse weights that
+        scale constraint softness), so the copy is the model MuJoCo would compile for that mass.
+        """
         s = self.scene
         m = copy.copy(s.model)
         m.geom_friction[s.object_geoms, 0] = s.object_friction * friction_factor
         m.body_mass[s.object_body] = s.object_mass * mass_factor
         m.body_inertia[s.object_body] = s.model.body_inertia[s.object_body] * mass_factor
+        mujoco.mj_setConst(m, self._setconst_data)
         return m
+
