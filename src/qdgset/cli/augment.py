@@ -6,9 +6,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
 from pathlib import Path
 
+from qdgset.atomic import write_text_atomic
 from qdgset.errors import ConfigError
 
 
@@ -68,9 +68,6 @@ def run(args: argparse.Namespace) -> int:
         "convention": "v' = center + diag(factors) (v - center); matrix is that 4x4 affine map, row-major",
         "augmentations": records,
     }
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".augmentations.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(doc, fh, indent=2)
-    os.replace(tmp, out / "augmentations.json")
+    write_text_atomic(out / "augmentations.json", json.dumps(doc, indent=2))
     print(f"wrote {len(augs)} augmentations of {args.mesh} to {out} (matrices in {out / 'augmentations.json'})")
     return 0

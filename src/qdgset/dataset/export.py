@@ -22,17 +22,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import secrets
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import atomic_path, copy_atomic, write_text_atomic
 from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
-from qdgset.dataset.folder import MESHES_DIR, atomic_copy
-from qdgset.dataset.graspfile import TEMP_SUFFIX, GraspSet, read_grasp_file
+from qdgset.dataset.folder import MESHES_DIR
+from qdgset.dataset.graspfile import GraspSet, read_grasp_file
 
 FORMATS = ("acronym", "json", "zarr")
 
@@ -53,28 +53,14 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str) -> Path:
     """One ACRONYM-layout HDF5 file (only ACRONYM's keys), written atomically."""
     import h5py
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
     s = h5py.string_dtype("utf-8")
-    try:
+    with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.create_dataset("grasps/transforms", data=g.transforms)
             f.create_dataset("grasps/qualities/flex/object_in_gripper", data=g.labels["robust"].astype(np.int8))
@@ -90,10 +76,6 @@ def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str) -> 
                 f.create_dataset("gripper/configuration", data=cfg, dtype=s)
             else:
                 f.create_dataset("gripper/configuration", data=np.asarray(cfg, dtype=np.float64))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -161,7 +143,7 @@ def export_dataset(
                 g = g.success_archive()
             src_mesh = g.mesh_path()
             mesh_file = f"{MESHES_DIR}/{rec.name}{src_mesh.suffix}"
-            atomic_copy(src_mesh, out / mesh_file)
+            copy_atomic(src_mesh, out / mesh_file)
             entry = {"name": rec.name, "mesh": mesh_file, "grasps": len(g), "robust": int(g.robust.sum()),
                      "successes": int(g.success.sum()), "source": rec.source, "core_object": rec.core_object,
                      "protocol": rec.protocol}
@@ -170,21 +152,20 @@ def export_dataset(
                 write_acronym_file(out / entry["file"], g, mesh_file)
             elif fmt == "json":
                 entry["file"] = f"{rec.name}.json"
-                _atomic_text(out / entry["file"], json.dumps(_jsonable(_grasp_json(g, mesh_file))))
+                write_text_atomic(out / entry["file"], json.dumps(_jsonable(_grasp_json(g, mesh_file))))
             else:
                 entry["file"] = "grasps.zarr"
                 flat.append((rec.name, g, mesh_file))
             index["objects"].append(entry)
     if fmt == "zarr":
         _write_zarr(zarr, target, flat)
-    _atomic_text(out / "index.json", json.dumps(_jsonable(index), indent=1))
+    write_text_atomic(out / "index.json", json.dumps(_jsonable(index), indent=1))
     return index
 
 
 def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) -> None:
     from qdgset.dataset.graspfile import LABEL_DTYPES, LABEL_KEYS
 
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.{secrets.token_hex(3)}{TEMP_SUFFIX}")
     sets = [g for _, g, _ in flat]
     label_keys = [k for k in (sets[0].labels if sets else LABEL_KEYS) if all(k in g.labels for g in sets)]
     arrays: dict[str, np.ndarray] = {
@@ -201,7 +182,7 @@ def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) 
          "density": g.obj.density, "friction": g.obj.friction, "grasps": len(g), "run": dict(g.run)}
         for name, g, mesh in flat
     ]
-    try:
+    with atomic_path(target, fsync=False) as tmp:  # a folder: renamed whole, files not fsynced
         root = zarr.open_group(str(tmp), mode="w")
         for key, a in arrays.items():
             if a.shape[0] == 0:
@@ -213,9 +194,3 @@ def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) 
             "format": "qdgset-zarr", "version": 1, "objects": objects,
             "frames": "T_object_gripper (ACRONYM Franka gripper frame); object_index indexes 'objects'",
         }))
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)

@@ -15,13 +15,12 @@ Typical use by a generator::
 from __future__ import annotations
 
 import os
-import secrets
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import atomic_path, copy_atomic
 from qdgset.dataset.catalog import (
     CATALOG_NAME,
     Catalog,
@@ -34,7 +33,6 @@ from qdgset.dataset.catalog import (
 )
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import (
-    TEMP_SUFFIX,
     GraspSet,
     file_sha256,
     read_grasp_file,
@@ -111,18 +109,13 @@ class Dataset:
                     raise DatasetError(f"object {name!r} is already in {self.root} with a different mesh")
                 return rec
             if not (dst.exists() and file_sha256(dst) == sha):
-                atomic_copy(src, dst)
+                copy_atomic(src, dst)
         else:
             dst = meshes / f"{name}.obj"
             if name in self.catalog:
                 return self.catalog.get(name)
-            tmp = dst.with_name(f".{dst.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
-            try:
+            with atomic_path(dst) as tmp:
                 mesh.export(str(tmp), file_type="obj")
-                os.replace(tmp, dst)
-            finally:
-                if tmp.exists():
-                    tmp.unlink()
             sha = file_sha256(dst)
         if size is None:
             size = mesh_size(dst, columns.get("scale") or 1.0)
@@ -149,26 +142,6 @@ class Dataset:
     def arrays(self, **filters: Any) -> dict[str, Any]:
         """See :func:`qdgset.dataset.catalog.load_dataset_arrays`."""
         return load_dataset_arrays(self.root, **filters)
-
-
-def atomic_copy(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
-    """Copy a file so that ``dst`` is either absent/old or complete (temp file, fsync, rename)."""
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
-    try:
-        with open(src, "rb") as fi, open(tmp, "wb") as fo:
-            shutil.copyfileobj(fi, fo, 1 << 20)
-            fo.flush()
-            os.fsync(fo.fileno())
-        os.replace(tmp, dst)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
-        raise
-    return dst
 
 
 def mesh_size(path: str | os.PathLike, scale: float = 1.0) -> float:

@@ -29,7 +29,8 @@ ACRONYM loaders read ``grasps/transforms``, ``grasps/qualities/flex/object_in_gr
 ``object/file`` and ``object/scale`` and find the mesh as ``os.path.join(mesh_root_dir, object/file)``:
 for a qdgset file, pass the grasp file's folder as ``mesh_root_dir``.
 
-Files are written atomically (temporary file in the same folder, fsync, ``os.replace``): a killed
+Files are written atomically (:mod:`qdgset.atomic`: temporary file in the same folder, fsync,
+``os.replace``): a killed
 writer never leaves a half-written file under the final name.
 """
 
@@ -37,7 +38,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import TEMP_SUFFIX, atomic_path
 from qdgset.dataset.errors import DatasetError
 
 #: Version of this layout, stored as the root attribute ``qdgset_format``.
@@ -83,7 +84,6 @@ _QUAL = "grasps/qualities"
 _FLEX = "grasps/qualities/flex/object_in_gripper"
 _OURS = "grasps/qualities/qdgset"
 _OBJECT_FLOATS = ("scale", "mass", "density", "friction")
-TEMP_SUFFIX = ".tmp"
 
 
 @dataclass
@@ -518,46 +518,13 @@ def write_grasp_file(
     if check:
         g.check(name=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
-    try:
+    with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver="earliest") as f:
             _write_h5(f, g, compression)
-        _fsync_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except FileNotFoundError:
-            pass
-        raise
-    _fsync_dir(path.parent)
     grasps.path = path
     if mesh_path is not None:
         grasps.obj.file = g.obj.file
     return path
-
-
-def _fsync_file(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_dir(folder: Path) -> None:
-    if os.name != "posix":
-        return
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def remove_stale_temp_files(folder: str | os.PathLike, *, older_than_s: float = 3600.0) -> list[Path]:

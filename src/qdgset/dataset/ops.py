@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import copy_atomic
 from qdgset.dataset.catalog import CATALOG_NAME, Catalog, ObjectRecord, now_iso, open_catalog
 from qdgset.dataset.errors import DatasetError
-from qdgset.dataset.folder import GRASPS_DIR, MESHES_DIR, Dataset, atomic_copy, mesh_size
+from qdgset.dataset.folder import GRASPS_DIR, MESHES_DIR, Dataset, mesh_size
 from qdgset.dataset.graspfile import (
     GraspSet,
     file_sha256,
@@ -117,7 +118,7 @@ class _Writer:
         suffix = Path(rec.mesh_file).suffix
         mesh_rel = self._place(rec.mesh_file, f"{MESHES_DIR}/{rec.name}{suffix}")
         dst_mesh = root / mesh_rel
-        atomic_copy(src_mesh, dst_mesh)
+        copy_atomic(src_mesh, dst_mesh)
         values: dict[str, Any] = dict(mesh_file=mesh_rel)
         if rec.status == "done" and rec.grasp_file:
             src_grasp = src.absolute(rec.grasp_file)
@@ -130,7 +131,7 @@ class _Writer:
                 write_grasp_file(dst_grasp, g, mesh_path=dst_mesh)
                 sha = file_sha256(dst_grasp)
             else:
-                atomic_copy(src_grasp, dst_grasp)
+                copy_atomic(src_grasp, dst_grasp)
                 sha = rec.grasp_sha256
             c = g.counts()
             values.update(grasp_file=grasp_rel, grasp_sha256=sha, grasps=c["grasps"], successes=c["successes"],

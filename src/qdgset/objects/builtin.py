@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import fnmatch
 import os
-import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from qdgset.atomic import write_bytes_atomic
 from qdgset.errors import ConfigError
 from qdgset.objects.entry import ObjectEntry
 
@@ -120,14 +120,7 @@ def write_procedural(name: str, cache_dir: str | os.PathLike | None = None) -> P
     data = f"# qdgset built-in object {name} (format {_FORMAT_VERSION}), metres\n{text}".encode()
     if path.is_file() and path.read_bytes() == data:
         return path
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_bytes_atomic(path, data)
     return path
 
 

@@ -13,12 +13,13 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from qdgset.atomic import write_bytes_atomic
 
 #: A watertight mesh filling at least this fraction of its convex hull is treated as convex.
 CONVEX_FILL = 0.97
@@ -96,16 +97,7 @@ def convex_parts(
     cache.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     np.savez(buf, counts=np.array([len(p) for p in parts]), vertices=np.concatenate(parts))
-    fd, tmp = tempfile.mkstemp(dir=cache, prefix=f".{key}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, entry)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_bytes_atomic(entry, buf.getvalue())
     return parts, "coacd"
 
 

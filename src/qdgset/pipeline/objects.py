@@ -16,7 +16,6 @@ transaction). A mesh that cannot be used gives an error string instead, recorded
 from __future__ import annotations
 
 import os
-import secrets
 import traceback
 from dataclasses import replace
 from pathlib import Path
@@ -24,13 +23,13 @@ from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import write_bytes_atomic
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import GenerateConfig
 from qdgset.pipeline.seeds import object_seed
 
 MESHES_DIR = "meshes"
 GRASPS_DIR = "grasps"
-TEMP_SUFFIX = ".tmp"
 
 
 def augmentation_name(core: str, index: int) -> str:
@@ -170,16 +169,7 @@ def write_mesh_obj(mesh: Any, path: Path, *, header: str = "") -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.is_file() and path.stat().st_size == len(raw) and path.read_bytes() == raw:
         return sha
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(raw)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    write_bytes_atomic(path, raw)
     return sha
 
 

@@ -9,10 +9,10 @@ the driver's line moves during a long search too, on local workers and on a clus
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from qdgset.atomic import write_text_atomic
 from qdgset.progress import Progress
 
 #: Suffix of the per-task progress files (a temporary-file suffix: a dead run's are cleaned up).
@@ -24,16 +24,11 @@ def task_progress_path(grasps_dir: Path, name: str) -> Path:
 
 
 def write_task_progress(path: Path, **values: Any) -> None:
-    """Atomically replace the progress file of a running task (never raises)."""
-    tmp = path.with_name(f"{path.name}.{os.getpid()}")
+    """Atomically replace the progress file of a running task (never raises; not fsynced: a display)."""
     try:
-        tmp.write_text(json.dumps(values), encoding="utf-8")
-        os.replace(tmp, path)
+        write_text_atomic(path, json.dumps(values), fsync=False)
     except OSError:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+        pass
 
 
 def read_task_progress(path: Path) -> dict:

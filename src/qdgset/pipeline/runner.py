@@ -30,6 +30,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterator
 
+from qdgset.atomic import write_text_atomic
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import GenerateConfig
 
@@ -597,9 +598,7 @@ def _summary(cfg: GenerateConfig, ds: Any, stats: _Stats, executor: dict, starte
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
 
 
 def _maybe_report(root: Path, quiet: bool) -> dict:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import signal
 import socket
 import threading
@@ -30,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from qdgset.pipeline.objects import GRASPS_DIR, TEMP_SUFFIX, load_dataset_mesh
+from qdgset.atomic import fsync_dir, temp_path
+from qdgset.pipeline.objects import GRASPS_DIR, load_dataset_mesh
 
 
 def worker_id() -> str:
@@ -246,7 +246,7 @@ def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
         genomes=rows["genomes"],
     )
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.with_name(f".{final.name}.{os.getpid()}.{secrets.token_hex(4)}.part{TEMP_SUFFIX}")
+    tmp = temp_path(final, tag=".part")
     try:
         write_grasp_file(tmp, gs, mesh_path=mesh_path)
         published = publish(tmp, final, spec, protocol.id)
@@ -345,7 +345,7 @@ def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
     for _ in range(3):
         try:
             os.link(tmp, final)
-            _fsync_dir(final.parent)
+            fsync_dir(final.parent)
             return True
         except FileExistsError:
             if _matches(final, spec, protocol_id):
@@ -358,21 +358,6 @@ def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
             if final.exists() and _matches(final, spec, protocol_id):
                 return False
             os.replace(tmp, final)
-            _fsync_dir(final.parent)
+            fsync_dir(final.parent)
             return True
     raise RuntimeError(f"{final}: could not publish the grasp file")
-
-
-def _fsync_dir(folder: Path) -> None:
-    if os.name != "posix":
-        return
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
