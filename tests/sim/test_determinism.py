@@ -1,4 +1,4 @@
-"""Outcomes are bit-identical across batch sizes, thread counts and order (DESIGN §2, §3)."""
+"""Outcomes are bit-identical across batch sizes, thread counts and order (docs/conventions.md, docs/protocols.md)."""
 
 from __future__ import annotations
 
@@ -85,3 +85,31 @@ def test_seed_changes_only_randomised_labels(setup):
     other = Evaluator(obj).evaluate(poses, seed=12, dr_trials=2)
     for f in ["valid", "touched", "success", "fitness"]:
         np.testing.assert_array_equal(getattr(other, f), getattr(ref, f))
+
+
+@pytest.fixture(scope="module")
+def concave():
+    """A U-shaped block (concave, so CoACD decomposes it into several convex parts), default protocol."""
+    parts = [
+        trimesh.creation.box(bounds=[[-0.04, -0.02, 0.0], [0.04, 0.02, 0.015]]),
+        trimesh.creation.box(bounds=[[-0.04, -0.02, 0.0], [-0.025, 0.02, 0.06]]),
+        trimesh.creation.box(bounds=[[0.025, -0.02, 0.0], [0.04, 0.02, 0.06]]),
+    ]
+    mesh = trimesh.boolean.union(parts)
+    obj = prepare_object(mesh, mass=0.12, decomposition="coacd")
+    assert len(obj.parts) >= 3
+    poses = surface_poses(mesh, 160, seed=4)
+    return obj, poses
+
+
+@pytest.mark.slow
+def test_multi_part_object_is_order_batch_and_thread_independent(concave):
+    obj, poses = concave
+    ev = Evaluator(obj)
+    ref = ev.evaluate(poses, seed=2, dr_trials=2)
+    assert ref.success.sum() >= 5 and ref.robust.sum() >= 1
+    assert_same(TrialResults.concatenate([ev.evaluate(poses[i : i + 7], seed=2, dr_trials=2) for i in range(0, len(poses), 7)]), ref)
+    rev = ev.evaluate(poses[::-1], seed=2, dr_trials=2)
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(rev, f)[::-1], getattr(ref, f), err_msg=f)
+    assert_same(Evaluator(obj, threads=2, chunk=16).evaluate(poses, seed=2, dr_trials=2), ref)

@@ -1,4 +1,4 @@
-"""The qdg-shake trial on PyBullet: physical cases, clean state between trials, agreement with MuJoCo."""
+"""The default trial protocol on PyBullet: physical cases, clean state between trials, agreement with MuJoCo."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject, prepare_object
 from qdgset.sim.pybullet_engine import PyBulletEvaluator, agreement, erode_hull
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 from qdgset.sim.trial import Evaluator, TrialResults
 
 pytest.importorskip("pybullet")
@@ -78,7 +79,9 @@ def test_box_gripped_at_its_centre_holds(cube_pb):
     assert r.dr_trials[0] == 2 and r.trials[0] == 3
     assert r.quality[0] == 1.0
     p = cube_pb.protocol
-    assert r.steps[0] == 3 * (p.close_steps + 2 * p.shake_steps)  # protocol timesteps, not substeps
+    # Protocol timesteps, not substeps: @2 closes until the fingers rest, so a held trial costs at
+    # most the full closing time plus the hold and both shakes.
+    assert 3 * (p.settle_time / p.timestep + p.hold_steps + 2 * p.shake_steps) < r.steps[0] <= 3 * p.full_steps
 
 
 def test_same_pose_turned_across_the_wide_side_does_not_grip():
@@ -93,7 +96,7 @@ def test_closing_on_air_fails(cube_pb):
     r = cube_pb.evaluate(centre_grasp(offset=(0.0, 0.0, 0.3))[None], seed=0)
     assert r.valid[0] and not r.touched[0] and not r.success[0]
     assert r.fitness[0] == 0 and np.isnan(r.quality[0])
-    assert r.steps[0] == cube_pb.protocol.close_steps and r.trials[0] == 1
+    assert r.steps[0] <= cube_pb.protocol.close_steps and r.trials[0] == 1
 
 
 def test_pose_through_the_object_is_invalid(cube_pb):
@@ -212,7 +215,7 @@ def test_interface_checks(cube_pb):
         PyBulletEvaluator(cube_pb.obj, substeps=0)
     assert len(cube_pb.evaluate(np.zeros((0, 4, 4)))) == 0
     s = cube_pb.settings
-    assert s["engine"] == "pybullet" and s["protocol"] == "qdg-shake@1" and s["substeps"] >= 1
+    assert s["engine"] == "pybullet" and s["protocol"] == DEFAULT_PROTOCOL and s["substeps"] >= 1
 
 
 def test_dynamics_reach_every_link():

@@ -1,4 +1,4 @@
-"""Physical behaviour of the qdg-shake trial on real cases (DESIGN §3)."""
+"""Physical behaviour of the qdg-shake trials on real cases (docs/protocols.md), for every version."""
 
 from __future__ import annotations
 
@@ -20,9 +20,17 @@ def box(extents, mass=0.1, friction=1.0):
     return prepare_object(trimesh.creation.box(extents=extents), mass=mass, friction=friction, name="box")
 
 
+PROTOCOLS = ["qdg-shake@1", "qdg-shake@2"]
+
+
+@pytest.fixture(scope="module", params=PROTOCOLS)
+def protocol(request):
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def cube_eval():
-    return Evaluator(box([0.05, 0.05, 0.05]))
+def cube_eval(protocol):
+    return Evaluator(box([0.05, 0.05, 0.05]), protocol)
 
 
 def test_graspable_box_face_holds(cube_eval):
@@ -34,8 +42,8 @@ def test_graspable_box_face_holds(cube_eval):
     assert r.trials[0] == 1 + 5
 
 
-def test_same_pose_turned_across_wide_side_does_not_grip():
-    ev = Evaluator(box([0.05, 0.10, 0.05]))
+def test_same_pose_turned_across_wide_side_does_not_grip(protocol):
+    ev = Evaluator(box([0.05, 0.10, 0.05]), protocol)
     across_5cm = panda.grasp_pose([0, 0, 0], DOWN, X)
     across_10cm = panda.grasp_pose([0, 0, 0], DOWN, Y)  # rotated 90° about the approach axis
     r = ev.evaluate(np.stack([across_5cm, across_10cm]), seed=0, dr_trials=0)
@@ -44,8 +52,8 @@ def test_same_pose_turned_across_wide_side_does_not_grip():
     assert not r.valid[1]  # the open fingers (8 cm) cannot straddle 10 cm: they cut into the box
 
 
-def test_too_wide_face_fails():
-    ev = Evaluator(box([0.09, 0.04, 0.04]))
+def test_too_wide_face_fails(protocol):
+    ev = Evaluator(box([0.09, 0.04, 0.04]), protocol)
     r = ev.evaluate(panda.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0, dr_trials=0)
     assert not r.success[0]
 
@@ -76,8 +84,8 @@ def test_pose_through_object_is_invalid_and_not_simulated(cube_eval):
     assert cube_eval.collides(T[None])[0]
 
 
-def test_low_friction_drops():
-    slippery = Evaluator(box([0.05, 0.05, 0.05], mass=0.3, friction=0.02))
+def test_low_friction_drops(protocol):
+    slippery = Evaluator(box([0.05, 0.05, 0.05], mass=0.3, friction=0.02), protocol)
     r = slippery.evaluate(panda.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0, dr_trials=0)
     assert r.success[0]  # it is touched by both fingers ...
     assert r.fitness[0] < 2 and not r.robust[0]  # ... but slips out while shaken

@@ -59,9 +59,12 @@ class PenetrationScreen:
     hand_radius: float
     obj_center: np.ndarray
     obj_radius: float
+    reach: float = 1e-3  # the protocol's contact distance: nearer than this counts as touching
 
     @classmethod
-    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.002, cells: int = 48) -> "PenetrationScreen":
+    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.002, cells: int = 48,
+              reach: float = 1e-3) -> "PenetrationScreen":
+        """Screen for an object's convex parts; ``reach`` (m) is the protocol's contact distance."""
         allv = np.concatenate(parts)
         lo, hi = allv.min(0), allv.max(0)
         cell = float((hi - lo).max() / cells)
@@ -106,6 +109,7 @@ class PenetrationScreen:
             hand_radius=float(np.linalg.norm(hand_all - hc, axis=1).max()),
             obj_center=oc,
             obj_radius=float(np.linalg.norm(allv - oc, axis=1).max()),
+            reach=float(reach),
         )
 
     def screen(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,7 +117,9 @@ class PenetrationScreen:
         R = poses[:, :3, :3]
         t = poses[:, :3, 3]
         hc = np.einsum("nij,j->ni", R, self.hand_center) + t
-        free = np.linalg.norm(hc - self.obj_center, axis=1) > self.hand_radius + self.obj_radius + 1e-3
+        # Beyond this the object cannot come within the contact distance of the hand or of the
+        # volume its fingers sweep, so the pose is valid and closes on air.
+        free = np.linalg.norm(hc - self.obj_center, axis=1) > self.hand_radius + self.obj_radius + self.reach
         pen = np.zeros(len(poses), dtype=bool)
         todo = np.flatnonzero(~free)
         if len(todo) == 0 or len(self.probes) == 0:

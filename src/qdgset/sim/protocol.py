@@ -18,18 +18,24 @@ from qdgset.errors import ConfigError
 class Protocol:
     """Settings of the grasp trial (SI units; times in seconds, angles in radians).
 
-    Timeline of one trial (DESIGN §3), no gravity, hand kinematically driven:
+    Timeline of one trial (docs/protocols.md has each setting's reason and measured effect); the
+    hand is kinematically driven, the object a free rigid body:
 
     1. collision query with the hand open (``penetration_tol``): penetration → invalid, no stepping;
-    2. ``close_time + settle_time``: a constant closing force ``grasp_force`` per finger, with joint
-       damping that bounds the free closing speed to ``close_speed`` (opening-width rate); a blocked
-       finger squeezes with the full force; touch/success are read from the contacts afterwards;
-    3. shake 1, ``shake_time``: the hand moves ``+shake_distance`` along its approach axis and back,
-       then ``-shake_distance`` and back (cosine profile, zero velocity at the ends);
+       an object outside the volume the fingers sweep → closes on air, no stepping either;
+    2. closing: a constant force ``grasp_force`` per finger, joint damping bounding the free closing
+       speed to ``close_speed`` (opening-width rate). @1: for ``close_time + settle_time``. @2
+       (``close_check`` > 0): from just before first contact until both fingers touch and rest,
+       then ``settle_time``; no gravity while closing (the object rests on its support);
+       touch/success are read from the contacts afterwards;
+    3. shake 1: the lift (``hold_time``, gravity on when ``gravity`` > 0), then the hand moves
+       ``+shake_distance`` along its approach axis and back, then ``-shake_distance`` and back in
+       ``shake_time`` (cosine profile, zero velocity at the ends);
     4. shake 2, ``shake_time``: the same with a rotation of ``±shake_angle`` about the hand's x axis
        through the point ``(0, 0, rotation_pivot_z)`` of the gripper frame;
-    the object is held through a shake when both fingers touch it at each of ``shake_checks``
-    evenly spaced checks (the last at the end); a trial stops at the first check it fails.
+    the object is held through a stage when both fingers touch it at each of ``shake_checks``
+    evenly spaced checks (the last at the end) and, with ``hold_max_shift`` > 0, its centre of mass
+    stayed that close to where it sat after closing; a trial stops at the first check it fails.
     """
 
     name: str = "qdg-shake"
@@ -64,7 +70,7 @@ class Protocol:
     noslip_iterations: int = 0
     cone: str = "elliptic"
     impratio: float = 10.0  # elliptic cones + impratio stop the slow frictional creep of soft contacts
-    # Domain randomisation (DESIGN §3 item 5).
+    # Domain randomisation: re-trials of each success with perturbed pose, friction and mass.
     dr_trials: int = 10
     dr_position_sigma: float = 0.005
     dr_orientation_sigma: float = 0.0873  # 5° std of the rotation angle, axis uniform
@@ -102,6 +108,14 @@ class Protocol:
     solver_iterations: int = 100
     solver_tolerance: float = 1e-8
     ccd_iterations: int = 35
+    # MuJoCo's multi-point convex collision (flag multiccd): flat-on-flat contacts get several
+    # points across the patch instead of one, so a pad resists a twist through friction spread over
+    # its area, as a real pad (and Bullet's contact manifold) does.
+    multiccd: bool = False
+    # PyBullet engine: friction anchors (Bullet's sticky contact points). @1 needed them against the
+    # static-friction creep of its long shakes; with @2's short shakes they make Bullet hold wedge
+    # grasps at the limit of the friction cone that MuJoCo (and a rigid-body analysis) drops.
+    bullet_friction_anchor: bool = True
     extra: dict = field(default_factory=dict)
 
     @property
@@ -172,20 +186,23 @@ QDG_SHAKE_1 = Protocol()
 #: qdg-shake@2 (see docs/protocols.md for every choice and its measured effect).
 QDG_SHAKE_2 = Protocol(
     version=2,
-    timestep=0.002,
     solver_margin=0.0,
     solref_timeconst=0.004,
+    noslip_iterations=5,
+    multiccd=True,
+    bullet_friction_anchor=False,
     torsional_friction=0.002,
     close_speed=0.1,
     close_time=0.8,
+    settle_time=0.02,
     approach_gap=0.001,
     close_check=0.02,
     gravity=9.81,
     gravity_frame="object",
-    hold_time=0.1,
-    shake_time=0.3,
-    shake_distance=0.03,
-    shake_angle=0.39269908169872414,
+    hold_time=0.05,
+    shake_time=0.25,
+    shake_distance=0.0208,
+    shake_angle=0.2727,
 )
 
 #: Every protocol by ``name@version``; a bare name means its latest version.
@@ -198,6 +215,10 @@ for _p in (
     # Twice the default timestep: about twice as fast, but labels move (robust agreement with the
     # default measured at 0.81-0.94 on YCB objects): for quick exploration only.
     QDG_SHAKE_1.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_1.timestep),
+    QDG_SHAKE_2.with_(name="qdg-shake-fine", timestep=QDG_SHAKE_2.timestep / 2),
+    # @2 at 2 ms: its held grasps slip out more often than at 1 ms (robust kappa against 1 ms
+    # measured at 0.2-0.8 on the YCB tennis ball and mug): quick exploration only.
+    QDG_SHAKE_2.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_2.timestep),
 ):
     PROTOCOLS[_p.id] = _p
 LATEST: dict[str, Protocol] = {}
@@ -205,8 +226,9 @@ for _p in PROTOCOLS.values():
     if _p.name not in LATEST or LATEST[_p.name].version < _p.version:
         LATEST[_p.name] = _p
 
-#: The protocol every command uses unless told otherwise.
-DEFAULT_PROTOCOL = "qdg-shake"
+#: The protocol every command uses unless told otherwise (``name@version``, so that a later
+#: version never silently changes what a stored configuration means).
+DEFAULT_PROTOCOL = QDG_SHAKE_2.id
 
 
 def get_protocol(name: str | Protocol) -> Protocol:

@@ -6,7 +6,7 @@ Usage::
     res = ev.evaluate(poses, seed=0)           # poses: (N,4,4) T_object_gripper -> TrialResults
     agreement(mujoco_evaluator.evaluate(poses), res)
 
-Same protocol, same labels, same public interface as :class:`qdgset.sim.trial.Evaluator` (DESIGN §3):
+Same protocol, same labels, same public interface as :class:`qdgset.sim.trial.Evaluator` (docs/protocols.md):
 collision query of the open hand, close under a constant 70 N per finger, shake along the approach
 axis, shake about the hand's ``x`` axis, early exits after each stage, domain-randomised re-trials of
 every success drawn from :func:`qdgset.sim.randomise.dr_perturbations` (the same noise as MuJoCo's).
@@ -145,6 +145,7 @@ class PyBulletEvaluator:
         robust_k: int = 3,
         substeps: int | None = None,
         solver_iterations: int = 50,
+        friction_anchor: bool | None = None,
     ) -> None:
         import pybullet
         from pybullet_utils import bullet_client
@@ -158,6 +159,8 @@ class PyBulletEvaluator:
         self.robust_k = int(robust_k)
         self.substeps = int(substeps)
         self.solver_iterations = int(solver_iterations)
+        # None: the protocol's choice (bullet_friction_anchor).
+        self.friction_anchor = int(self.protocol.bullet_friction_anchor if friction_anchor is None else friction_anchor)
         self.margin = BULLET_MARGIN
         self._pb = pybullet
         self._c = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
@@ -179,7 +182,7 @@ class PyBulletEvaluator:
             "substeps": self.substeps,
             "solver_iterations": self.solver_iterations,
             "margin": self.margin,
-            "friction_anchor": True,
+            "friction_anchor": bool(self.friction_anchor),
         }
 
     def __enter__(self) -> "PyBulletEvaluator":
@@ -294,7 +297,7 @@ class PyBulletEvaluator:
                 spinningFriction=0.0,
                 rollingFriction=0.0,
                 restitution=0.0,
-                frictionAnchor=1,
+                frictionAnchor=self.friction_anchor,
             )
         for link in (_LEFT, _RIGHT):
             c.changeDynamics(hand, link, jointLowerLimit=0.0, jointUpperLimit=panda.MAX_FINGER, jointLimitForce=1e4)
@@ -343,7 +346,7 @@ class PyBulletEvaluator:
                 spinningFriction=p.torsional_friction,
                 rollingFriction=p.rolling_friction,
                 restitution=0.0,
-                frictionAnchor=1,
+                frictionAnchor=self.friction_anchor,
             )
         return body, nl
 

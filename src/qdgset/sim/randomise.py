@@ -1,4 +1,4 @@
-"""Domain-randomisation noise for re-trials, drawn per (seed, grasp, re-trial) (DESIGN §3 item 5).
+"""Domain-randomisation noise for re-trials, drawn per (seed, grasp, re-trial) (docs/protocols.md).
 
 Each re-trial's noise comes from its own generator seeded by ``(seed, grasp key, re-trial index)``,
 so a grasp's quality never depends on which other grasps share its batch, or on their order.

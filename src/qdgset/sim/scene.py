@@ -114,7 +114,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
   <option timestep="{p.timestep}" gravity="0 0 0" integrator="Euler" cone="{p.cone}" impratio="{p.impratio}"
           iterations="{p.solver_iterations}" tolerance="{p.solver_tolerance:.9g}" ccd_iterations="{p.ccd_iterations}"
           noslip_iterations="{p.noslip_iterations}">
-    <flag warmstart="enable"/>
+    <flag warmstart="enable"{' multiccd="enable"' if p.multiccd else ''}/>
   </option>
   <size memory="8M"/>
   <default>

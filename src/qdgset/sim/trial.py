@@ -1,4 +1,4 @@
-"""Batched, deterministic grasp trials ("qdg-shake", DESIGN §3) on one prepared object.
+"""Batched, deterministic grasp trials (the qdg-shake protocols, docs/protocols.md) on one prepared object.
 
 Usage::
 
@@ -45,7 +45,7 @@ _CONTROL_SPEC_FORCE = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mj
 
 @dataclass
 class TrialResults:
-    """Outcome arrays, one row per pose (labels of DESIGN §5) and cost counters."""
+    """Outcome arrays, one row per pose (the label columns of docs/file-format.md) and cost counters."""
 
     valid: np.ndarray
     touched: np.ndarray
@@ -234,7 +234,9 @@ class Evaluator:
         self._side[self.scene.left_geoms] = 1
         self._side[self.scene.right_geoms] = 2
         self._side[self.scene.hand_geoms] = 3
-        self.screen = PenetrationScreen.build(obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol))
+        self.screen = PenetrationScreen.build(
+            obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist
+        )
 
     # ------------------------------------------------------------------ setup
     def _initial_template(self) -> np.ndarray:
