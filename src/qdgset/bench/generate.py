@@ -34,12 +34,9 @@ def register(sub) -> None:
 
 
 def _ycb_dir(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    env = os.environ.get("QDGSET_SHARED")
-    if env:
-        return Path(env) / "objects" / "ycb"
-    return Path(__file__).resolve().parents[3].parent / "shared" / "objects" / "ycb"
+    from qdgset.bench.objects import ycb_dir
+
+    return Path(arg) if arg else ycb_dir()
 
 
 def run(args: argparse.Namespace) -> int:

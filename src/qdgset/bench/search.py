@@ -1,8 +1,8 @@
 """``qdgset bench search``: sample efficiency of every search method on a few objects.
 
-For each object (YCB mug, tennis ball and cracker box from ``../shared/objects/ycb`` when present,
-pybullet_data's mug, the built-in box, or any mesh path given as ``PATH[@MASS_KG]``), method and
-seed, one search of ``--budget`` simulated trials (re-trials and invalid poses included) on the
+For each object (YCB mug, tennis ball and cracker box from the YCB folder when present, see
+:mod:`qdgset.bench.objects`; pybullet_data's mug, the built-in box, or any mesh path given as
+``PATH[@MASS_KG]``), method and seed, one search of ``--budget`` simulated trials (re-trials and invalid poses included) on the
 same evaluator, archive and re-trial accounting; reported per method and object, mean ± std over
 seeds:
 
@@ -22,23 +22,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_tennis_ball,ycb_cracker_box,pybullet_mug"
 BASELINES = ("uniform", "surface-normal", "antipodal", "polar")
-YCB_KEYS = {
-    "ycb_mug": "025_mug",
-    "ycb_tennis_ball": "056_tennis_ball",
-    "ycb_cracker_box": "003_cracker_box",
-    "ycb_bowl": "024_bowl",
-    "ycb_rubiks_cube": "077_rubiks_cube",
-}
+#: The box this bench builds itself (``--objects box``) and its mass (kg).
+BOX_EXTENTS, BOX_MASS = (0.04, 0.06, 0.10), 0.15
 
 
 def _default_methods() -> str:
@@ -64,36 +59,12 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _shared() -> Path:
-    return Path(os.environ.get("QDGSET_SHARED", Path(__file__).resolve().parents[3].parent / "shared"))
-
-
 def resolve_objects(names: list[str]) -> list[tuple[str, str | None, float]]:
-    """(name, mesh path or None for built-ins, mass) for each available object; prints skips."""
-    ycb = _shared() / "objects" / "ycb"
-    masses = {}
-    if (ycb / "objects.json").exists():
-        masses = {k: v["mass_kg"] for k, v in json.loads((ycb / "objects.json").read_text())["objects"].items()}
-    out = []
-    for name in names:
-        if name in YCB_KEYS:
-            key = YCB_KEYS[name]
-            if key not in masses or not (ycb / f"{key}.stl").exists():
-                print(f"skipping {name}: YCB objects not found at {ycb} (set QDGSET_SHARED)")
-                continue
-            out.append((name, str(ycb / f"{key}.stl"), float(masses[key])))
-        elif name == "pybullet_mug":
-            import pybullet_data
+    """(name, mesh path or None for the box, mass; NaN where unknown) of each available object;
+    prints what it skips (:func:`qdgset.bench.objects.resolve_objects`)."""
+    from qdgset.bench.objects import resolve_objects as resolve
 
-            out.append((name, str(Path(pybullet_data.getDataPath()) / "objects" / "mug.obj"), 0.1))
-        elif name == "box":
-            out.append((name, None, 0.15))
-        else:
-            path, _, mass = name.partition("@")
-            if not Path(path).exists():
-                raise ConfigError(f"--objects: {name!r} is neither a known object nor an existing mesh path")
-            out.append((Path(path).stem, path, float(mass) if mass else float("nan")))
-    return out
+    return resolve(names, builtin=lambda n: (None, BOX_MASS) if n == "box" else None, unknown_mass=float("nan"))
 
 
 def _prepare(path: str | None, mass: float, name: str):
@@ -102,7 +73,7 @@ def _prepare(path: str | None, mass: float, name: str):
     if path is None:
         import trimesh
 
-        return prepare_object(trimesh.creation.box(extents=[0.04, 0.06, 0.10]), mass=mass, name=name)
+        return prepare_object(trimesh.creation.box(extents=list(BOX_EXTENTS)), mass=mass, name=name)
     return prepare_object(path, mass=None if np.isnan(mass) else mass, name=name)
 
 

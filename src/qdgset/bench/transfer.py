@@ -3,7 +3,7 @@
 QDGset's bootstrapping (docs/method.md, "Grasp transfer"): a core object's success archive is
 evaluated once on each augmentation ``D = diag(a1, a2, a3)`` (about the bounding-box centre) as the
 initial population, and the search stops right after. For each object (YCB mug, cracker box, tennis ball, Rubik's cube
-from ``../shared/objects/ycb`` when present, pybullet_data's mug; or a procedural shape / a mesh
+from the YCB folder when present, :mod:`qdgset.bench.objects`; pybullet_data's mug; or a procedural shape / a mesh
 ``PATH[@MASS_KG]``):
 
 1. a core search from scratch of ``--core-budget`` simulated trials;
@@ -53,19 +53,13 @@ from pathlib import Path
 
 import numpy as np
 
+from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_cracker_box,ycb_tennis_ball,ycb_rubiks_cube,pybullet_mug"
 MAPPINGS = ("pad-centre", "genome", "unchanged")
 #: The mapping the generate pipeline uses (qdgset.pipeline.transfer.transfer_poses).
 PIPELINE_MAPPING = "pad-centre"
-YCB_KEYS = {
-    "ycb_mug": "025_mug",
-    "ycb_tennis_ball": "056_tennis_ball",
-    "ycb_cracker_box": "003_cracker_box",
-    "ycb_bowl": "024_bowl",
-    "ycb_rubiks_cube": "077_rubiks_cube",
-}
 
 
 def register(sub) -> None:
@@ -94,43 +88,13 @@ def register(sub) -> None:
 
 
 # ---------------------------------------------------------------------------------------- objects
-def _shared() -> Path:
-    import os
-
-    return Path(os.environ.get("QDGSET_SHARED", Path(__file__).resolve().parents[3].parent / "shared"))
-
-
 def resolve_objects(names: list[str], log=print) -> list[tuple[str, object, float | None]]:
-    """(name, mesh path or trimesh, mass or None) for each available object; logs what it skips."""
+    """(name, mesh path or trimesh, mass or None) for each available object; logs what it skips
+    (:func:`qdgset.bench.objects.resolve_objects`; a procedural shape's mass comes from its density)."""
+    from qdgset.bench.objects import resolve_objects as resolve
     from qdgset.objects.builtin import PROCEDURAL, procedural_mesh
 
-    ycb = _shared() / "objects" / "ycb"
-    masses = {}
-    if (ycb / "objects.json").exists():
-        masses = {k: v["mass_kg"] for k, v in json.loads((ycb / "objects.json").read_text())["objects"].items()}
-    out = []
-    for name in names:
-        if name in YCB_KEYS:
-            key = YCB_KEYS[name]
-            if key not in masses or not (ycb / f"{key}.stl").exists():
-                log(f"skipping {name}: YCB objects not found at {ycb} (set QDGSET_SHARED)")
-                continue
-            out.append((name, str(ycb / f"{key}.stl"), float(masses[key])))
-        elif name == "pybullet_mug":
-            try:
-                import pybullet_data
-            except ImportError:
-                log("skipping pybullet_mug: pybullet is not installed")
-                continue
-            out.append((name, str(Path(pybullet_data.getDataPath()) / "objects" / "mug.obj"), 0.1))
-        elif name in PROCEDURAL:
-            out.append((name, procedural_mesh(name), None))
-        else:
-            path, _, mass = name.partition("@")
-            if not Path(path).exists():
-                raise ConfigError(f"--objects: {name!r} is neither a known object nor an existing mesh path")
-            out.append((Path(path).stem, path, float(mass) if mass else None))
-    return out
+    return resolve(names, builtin=lambda n: (procedural_mesh(n), None) if n in PROCEDURAL else None, log=log)
 
 
 def augmented_object(core, aug):
