@@ -100,17 +100,12 @@ def resolve_objects(names: list[str], log=print) -> list[tuple[str, object, floa
 def augmented_object(core, aug):
     """The PreparedObject of augmentation ``aug`` of ``core``: its mesh, the core's convex parts
     mapped through ``D`` (an affine map keeps them convex), the core's density (mass × a1 a2 a3)."""
-    from qdgset.objects.decompose import mesh_digest
-    from qdgset.objects.prepare import PreparedObject, _mass_properties
+    from qdgset.objects.prepare import prepare_augmented
 
-    d, c = np.asarray(aug.factors, float), np.asarray(aug.center, float)
-    parts = [c + (np.asarray(p, float) - c) * d for p in core.parts]
-    _, com, inertia_unit = _mass_properties(aug.mesh, parts)
-    mass = float(core.mass * np.prod(d))
-    return PreparedObject(
-        name=f"{core.name}_aug{aug.index:03d}", mesh=aug.mesh, parts=parts, mass=mass, com=com,
-        inertia=inertia_unit * mass, friction=core.friction, density=core.density,
-        decomposition=f"{core.decomposition} of the core, scaled", digest=mesh_digest(aug.mesh),
+    return prepare_augmented(
+        aug.mesh, core.parts, aug.factors, aug.center, mass=float(core.mass * np.prod(np.asarray(aug.factors, float))),
+        density=core.density, friction=core.friction, name=f"{core.name}_aug{aug.index:03d}",
+        core_decomposition=core.decomposition,
     )
 
 

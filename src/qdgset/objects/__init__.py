@@ -35,6 +35,7 @@ from qdgset.util import lazy_exports
 
 _EXPORTS = {
     "prepare_object": "prepare",
+    "prepare_augmented": "prepare",
     "PreparedObject": "prepare",
     "DEFAULT_DENSITY": "prepare",
     "DEFAULT_FRICTION": "prepare",

@@ -110,6 +110,52 @@ def prepare_object(
     )
 
 
+def prepare_augmented(
+    mesh: trimesh.Trimesh,
+    core_parts: list[np.ndarray],
+    factors,
+    center,
+    *,
+    mass: float | None = None,
+    density: float | None = None,
+    friction: float = DEFAULT_FRICTION,
+    name: str = "object",
+    core_decomposition: str = "hull",
+    mesh_path: str | None = None,
+) -> PreparedObject:
+    """The PreparedObject of an augmentation (docs/method.md, "Object augmentation"): ``mesh`` is the
+    augmented mesh, its convex parts are the core's ``core_parts`` mapped through
+    ``v' = center + D (v - center)``, ``D = diag(factors)`` (an affine map keeps parts convex, so no
+    second convex decomposition is needed).
+
+    ``mass`` (kg) wins: the density is then ``mass / volume`` unless ``density`` is given too (a
+    caller that keeps the core's density and scales its mass by ``a1 a2 a3``). Without ``mass``,
+    the mass is ``density`` (default :data:`DEFAULT_DENSITY`) times the volume.
+    """
+    d, c = np.asarray(factors, dtype=float), np.asarray(center, dtype=float)
+    parts = [c + (np.asarray(p, dtype=float) - c) * d for p in core_parts]
+    volume, com, inertia_unit = _mass_properties(mesh, parts)
+    if mass is not None:
+        mass = float(mass)
+        density = mass / volume if density is None else float(density)
+    else:
+        density = DEFAULT_DENSITY if density is None else float(density)
+        mass = density * volume
+    return PreparedObject(
+        name=name,
+        mesh=mesh,
+        parts=parts,
+        mass=mass,
+        com=com,
+        inertia=inertia_unit * mass,
+        friction=friction,
+        density=density,
+        decomposition=f"{core_decomposition} of the core, scaled",
+        mesh_path=mesh_path,
+        digest=mesh_digest(mesh),
+    )
+
+
 def _mass_properties(mesh: trimesh.Trimesh, parts: list[np.ndarray]) -> tuple[float, np.ndarray, np.ndarray]:
     """Volume (m³), centre of mass (m) and inertia per unit mass (m², about the COM).
 

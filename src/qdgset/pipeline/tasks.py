@@ -282,34 +282,16 @@ def prepare_for_task(spec: dict) -> Any:
         obj = prepare_object(mesh, mass=spec.get("mass"), name=spec["name"], **kw)
         obj.mesh_path = str(root / spec["mesh_file"])
         return obj
-    from qdgset.objects.decompose import convex_parts, mesh_digest
-    from qdgset.objects.prepare import DEFAULT_DENSITY, PreparedObject, _mass_properties
+    from qdgset.objects.decompose import convex_parts
+    from qdgset.objects.prepare import prepare_augmented
 
     core_mesh = load_dataset_mesh(root / core["mesh_file"])
     parts, method = convex_parts(core_mesh, method="auto")
     aug = spec["augmentation"]
-    d = np.asarray(aug["factors"], dtype=float)
-    c = np.asarray(aug["center"] if aug.get("center") is not None else 0.5 * np.sum(core_mesh.bounds, axis=0), dtype=float)
-    parts = [c + (np.asarray(p, dtype=float) - c) * d for p in parts]
-    volume, com, inertia_unit = _mass_properties(mesh, parts)
-    if spec.get("mass") is not None:
-        mass = float(spec["mass"])
-        density = mass / volume
-    else:
-        density = float(kw.get("density", DEFAULT_DENSITY))
-        mass = density * volume
-    return PreparedObject(
-        name=spec["name"],
-        mesh=mesh,
-        parts=parts,
-        mass=mass,
-        com=com,
-        inertia=inertia_unit * mass,
-        friction=kw["friction"],
-        density=density,
-        decomposition=f"{method} of the core, scaled",
-        mesh_path=str(root / spec["mesh_file"]),
-        digest=mesh_digest(mesh),
+    center = aug["center"] if aug.get("center") is not None else 0.5 * np.sum(core_mesh.bounds, axis=0)
+    return prepare_augmented(
+        mesh, parts, aug["factors"], center, mass=spec.get("mass"), density=kw.get("density"),
+        friction=kw["friction"], name=spec["name"], core_decomposition=method, mesh_path=str(root / spec["mesh_file"]),
     )
 
 
