@@ -21,29 +21,18 @@ DOCS = ROOT / "docs"
 SCANNED = [ROOT / "src" / "qdgset", ROOT / "tests"]
 SUFFIXES = {".py", ".md", ".toml", ".cfg", ".txt", ".yaml", ".yml"}
 
-# Files still allowed to cite the design document, relative to the repository root. Only files of
-# the sim and search layers (and their tests) may appear here: those are being rewritten under
-# issue 12 by their owners, who replace the references and empty this list. The report entries
-# wait for the engineer who owns those files this round (issue 12); they go with that work.
+# Files still allowed to cite the design document, relative to the repository root: the search
+# layer only, which the search issue rewrites (its references go with that rewrite).
 ALLOWED_DESIGN_REFERENCES = {
-    "src/qdgset/sim/protocol.py",
-    "src/qdgset/sim/pybullet_engine.py",
-    "src/qdgset/sim/randomise.py",
-    "src/qdgset/sim/trial.py",
     "src/qdgset/search/__init__.py",
     "src/qdgset/search/archive.py",
     "src/qdgset/search/geometry.py",
     "src/qdgset/search/loop.py",
     "src/qdgset/search/spaces.py",
-    "tests/sim/test_determinism.py",
-    "tests/sim/test_trial_physics.py",
-    # owned by other engineers this round, not sim/search: to be fixed by them
-    "src/qdgset/report/data.py",
-    "src/qdgset/report/glyph.py",
 }
-# Pages that other work is writing right now (docs/ and sim/ link to them already). Remove a page
-# from here when it lands; test_pending_pages_are_still_pending fails as soon as it exists.
-PENDING_PAGES = {"protocols.md"}
+# Pages that other work is writing (links to them are allowed). Remove a page from here when it
+# lands; test_pending_pages_are_still_pending fails as soon as it exists.
+PENDING_PAGES: set[str] = set()
 
 _DESIGN = re.compile(r"\bDESIGN\b(?:\.md)?")
 _DOC_PATH = re.compile(r"\bdocs/([A-Za-z0-9_./-]+\.(?:md|png|py))")

@@ -2,12 +2,17 @@
 
 For each object (a box, pybullet_data's mug, and the YCB mug and tennis ball when
 ``../shared/objects/ycb`` is present), on poses sampled around the surface (pad centre up to 3.5 cm
-inside a surface point, approach along a tilted inward normal — the kind of pose a search makes):
+inside a surface point, approach along a tilted inward normal — the kind of pose a search makes),
+for the protocol asked (default: the default protocol) and a baseline protocol (default
+``qdg-shake@1``), all on one thread:
 
 - collision queries per second (batched ``Evaluator.collides``);
-- valid full trials per second on one thread (the nominal trial, no re-trials), with time by stage;
-- the same trials at half the timestep (protocol ``qdg-shake-fine``): label agreement;
-- the same trials on the PyBullet engine (when installed): trials per second, agreement, ratio.
+- valid full trials per second (the nominal trial, no re-trials), with time by stage;
+- steps of a held trial (mean over held grasps) and simulated steps per held grasp (all steps
+  spent on the batch divided by the grasps held), for both protocols and their ratio;
+- the same trials at half the timestep, and on the PyBullet engine (when installed): agreement as
+  confusion counts and Cohen's kappa (:mod:`qdgset.sim.metrics`), never plain accuracy, which
+  mostly counts the easy negatives.
 """
 
 from __future__ import annotations
@@ -20,12 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
+
 
 def register(sub) -> None:
     p = sub.add_parser("trial", help="trial engine speed, stage timings, and agreement with half-timestep and PyBullet runs")
     p.add_argument("--poses", type=int, default=2000, help="poses sampled per object (default 2000)")
     p.add_argument("--pybullet", type=int, default=150, help="valid poses re-run on PyBullet per object (0 = skip)")
     p.add_argument("--objects", default="box,pybullet_mug,ycb_mug,ycb_tennis_ball", help="comma-separated subset")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
+    p.add_argument("--baseline", default="qdg-shake@1", help="protocol to compare speed and labels with ('' = none; default qdg-shake@1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.set_defaults(func=run)
@@ -60,33 +69,50 @@ def _objects(names: list[str]):
             print(f"skipping unknown object {name!r}")
 
 
-def _agree(a, b, idx_a=None) -> dict:
-    out = {}
-    for key in ("valid", "success", "robust"):
-        x = getattr(a, key)
-        y = getattr(b, key)
-        out[key] = float(np.mean(x == y)) if len(x) else float("nan")
-    out["fitness"] = float(np.mean(a.fitness == b.fitness)) if len(a) else float("nan")
-    return out
+def _agree(a, b) -> dict:
+    """Confusion and kappa of ``a``'s labels against the reference ``b`` (valid, success, robust)."""
+    from qdgset.sim.metrics import confusion
+
+    return {key: confusion(getattr(a, key), getattr(b, key)) for key in ("valid", "success", "robust")}
+
+
+def _held_costs(res) -> dict:
+    held = res.robust.astype(bool)
+    n = int(held.sum())
+    return {
+        "held": n,
+        "steps_per_held_trial": float(res.steps[held].mean()) if n else float("nan"),
+        "steps_per_held_grasp": float(res.steps.sum() / n) if n else float("nan"),
+    }
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     from rich.console import Console
     from rich.table import Table
 
-    from qdgset.grippers.sampling import demo_poses
-    from qdgset.sim.trial import Evaluator
-
     from qdgset.errors import ConfigError
+    from qdgset.grippers.sampling import demo_poses
+    from qdgset.sim.protocol import get_protocol
+    from qdgset.sim.trial import Evaluator
 
     if args.poses < 1 or args.pybullet < 0:
         raise ConfigError("--poses must be at least 1 and --pybullet at least 0")
+    protocol = get_protocol(args.protocol)
+    baseline = get_protocol(args.baseline) if args.baseline else None
+    fine = protocol.with_(name=f"{protocol.name}-halfdt", timestep=protocol.timestep / 2)
     console = Console(width=220)
     figures = {}
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
     for name, obj in _objects([s.strip() for s in args.objects.split(",") if s.strip()]):
+        log(f"{name}: {args.poses} poses ...")
         rng = np.random.default_rng(args.seed)
         poses = demo_poses(obj.mesh, args.poses, rng)
-        ev = Evaluator(obj, "qdg-shake", threads=1)
+        ev = Evaluator(obj, protocol, threads=1)
         ev.collides(poses[:20])  # warm-up
         t0 = time.perf_counter()
         invalid = ev.collides(poses)
@@ -95,12 +121,8 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         res = ev.evaluate(valid_poses, seed=args.seed, dr_trials=0)
         t_eval = time.perf_counter() - t0
-        sim_time = t_eval - res.timings.get("collision", 0.0)
-        fine = Evaluator(obj, "qdg-shake-fine", threads=1)
-        t0 = time.perf_counter()
-        res_fine = fine.evaluate(valid_poses, seed=args.seed, dr_trials=0)
-        t_fine = time.perf_counter() - t0
         f = {
+            "protocol": protocol.id,
             "parts": len(obj.parts),
             "poses": len(poses),
             "valid": int(res.valid.sum()),
@@ -110,20 +132,35 @@ def run(args: argparse.Namespace) -> int:
             "valid_trials_per_s": len(valid_poses) / t_eval if t_eval > 0 else float("nan"),
             "mean_steps_per_trial": float(res.steps.mean()) if len(res) else 0.0,
             "stage_s": {k: round(v, 3) for k, v in res.timings.items()},
-            "half_dt_trials_per_s": len(valid_poses) / t_fine if t_fine > 0 else float("nan"),
-            "agreement_half_dt": _agree(res, res_fine),
+            **_held_costs(res),
         }
+        if baseline is not None:
+            log(f"{name}: baseline {baseline.id} ...")
+            bev = Evaluator(obj, baseline, threads=1)
+            t0 = time.perf_counter()
+            bres = bev.evaluate(valid_poses, seed=args.seed, dr_trials=0)
+            t_base = time.perf_counter() - t0
+            f["baseline"] = {
+                "protocol": baseline.id,
+                "valid_trials_per_s": len(valid_poses) / t_base if t_base > 0 else float("nan"),
+                **_held_costs(bres),
+                "agreement": _agree(res, bres),
+            }
+        log(f"{name}: half timestep ...")
+        res_fine = Evaluator(obj, fine, threads=1).evaluate(valid_poses, seed=args.seed, dr_trials=0)
+        f["agreement_half_dt"] = _agree(res, res_fine)
         if args.pybullet > 0:
             try:
                 from qdgset.sim.pybullet_engine import PyBulletEvaluator
             except ImportError as exc:
                 console.print(f"[yellow]PyBullet engine unavailable: {exc}[/]")
             else:
+                log(f"{name}: PyBullet on {min(args.pybullet, len(valid_poses))} poses ...")
                 sub = valid_poses[: args.pybullet]
-                pb = PyBulletEvaluator(obj, "qdg-shake")
-                t0 = time.perf_counter()
-                res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=0)
-                t_pb = time.perf_counter() - t0
+                with PyBulletEvaluator(obj, protocol) as pb:
+                    t0 = time.perf_counter()
+                    res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=0)
+                    t_pb = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 res_mj = ev.evaluate(sub, seed=args.seed, dr_trials=0)
                 t_mj = time.perf_counter() - t0
@@ -132,24 +169,45 @@ def run(args: argparse.Namespace) -> int:
                     "pybullet_trials_per_s": len(sub) / t_pb,
                     "mujoco_trials_per_s_same_poses": len(sub) / t_mj,
                     "speed_ratio_mujoco_over_pybullet": t_pb / t_mj,
-                    "agreement": _agree(res_mj, res_pb),
+                    "agreement": _agree(res_pb, res_mj),
                 }
         figures[name] = f
 
-    table = Table(title="qdgset bench trial (one thread; this machine)")
-    for col in ("object", "parts", "coll q/s", "valid trials/s", "steps/trial", "success/valid", "agree ½dt (succ/robust)", "PyBullet trials/s", "MuJoCo÷PyBullet", "agree PB (valid/succ/robust)"):
+    def k(d: dict) -> str:
+        x = d["kappa"]
+        return "nan" if x != x else f"{x:.2f}"
+
+    def cm(d: dict) -> str:
+        return f"{d['tp']}/{d['fp']}/{d['fn']}/{d['tn']}"
+
+    table = Table(title=f"qdgset bench trial: {protocol.id} (one thread; this machine); kappa and confusion tp/fp/fn/tn against the reference")
+    for col in ("object", "parts", "coll q/s", "valid trials/s", "steps/held trial", "steps/held grasp",
+                "½dt: robust κ (conf.)", "PyBullet: success κ / robust κ (conf.)", "MuJoCo÷PyBullet"):
         table.add_column(col)
     for name, f in figures.items():
         pb = f.get("pybullet")
         a = f["agreement_half_dt"]
         table.add_row(
             name, str(f["parts"]), f"{f['collision_queries_per_s']:,.0f}", f"{f['valid_trials_per_s']:.1f}",
-            f"{f['mean_steps_per_trial']:.0f}", f"{f['success']}/{f['valid']}", f"{a['success']:.3f}/{a['robust']:.3f}",
-            f"{pb['pybullet_trials_per_s']:.1f}" if pb else "-",
+            f"{f['steps_per_held_trial']:.0f}", f"{f['steps_per_held_grasp']:.0f}",
+            f"{k(a['robust'])} ({cm(a['robust'])})",
+            f"{k(pb['agreement']['success'])} / {k(pb['agreement']['robust'])} ({cm(pb['agreement']['robust'])})" if pb else "-",
             f"{pb['speed_ratio_mujoco_over_pybullet']:.1f}x" if pb else "-",
-            "/".join(f"{pb['agreement'][k]:.2f}" for k in ("valid", "success", "robust")) if pb else "-",
         )
     console.print(table)
+    if baseline is not None:
+        t2 = Table(title=f"{protocol.id} against {baseline.id} on the same poses")
+        for col in ("object", f"{baseline.id} trials/s", f"{protocol.id} trials/s", f"steps/held trial {baseline.id}",
+                    f"steps/held trial {protocol.id}", "ratio", "steps/held grasp ratio", "robust κ between them"):
+            t2.add_column(col)
+        for name, f in figures.items():
+            b = f["baseline"]
+            t2.add_row(
+                name, f"{b['valid_trials_per_s']:.1f}", f"{f['valid_trials_per_s']:.1f}", f"{b['steps_per_held_trial']:.0f}",
+                f"{f['steps_per_held_trial']:.0f}", f"{b['steps_per_held_trial'] / f['steps_per_held_trial']:.2f}x",
+                f"{b['steps_per_held_grasp'] / f['steps_per_held_grasp']:.2f}x", k(b["agreement"]["robust"]),
+            )
+        console.print(t2)
     for name, f in figures.items():
         console.print(f"{name}: time by stage (s) {f['stage_s']}")
     if args.json:

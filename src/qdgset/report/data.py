@@ -2,7 +2,7 @@
 
 The report needs per-object numbers (catalog counts, sizes, rescale factors, lineage) and a few
 label arrays (quality of the successes, wrist positions for the archive maps). Reading the label
-arrays straight from the fixed HDF5 layout (DESIGN §5) is much faster than a full validated
+arrays straight from the fixed HDF5 layout (docs/file-format.md) is much faster than a full validated
 :func:`~qdgset.dataset.graspfile.read_grasp_file` per object, and a broken file only costs the report
 one object (listed as a warning) instead of the whole page.
 """

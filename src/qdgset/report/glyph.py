@@ -1,4 +1,4 @@
-"""Gripper markers in the gripper frame (DESIGN §2) and their placement at grasp poses.
+"""Gripper markers in the gripper frame (docs/conventions.md) and their placement at grasp poses.
 
 The glyph is ACRONYM's familiar line drawing of the Panda hand: a stem from the hand base (origin)
 to the palm, a palm bar along ``x`` at ``z = PALM_Z`` and one line per finger from the palm up to

@@ -100,8 +100,8 @@ class Protocol:
     # skipped: they start ``approach_gap`` (m) before their first contact with the object (found by
     # conservative advancement on exact distances), already at their terminal closing speed
     # (reached within ~1 ms from rest: armature / damping). Then closing runs in chunks of
-    # ``close_check`` (s) and ends, followed by settle_time, once both fingers touch the object and
-    # have stopped (finger speed under 1 mm/s), or after close_time at the latest.
+    # ``close_check`` (s) and ends, followed by settle_time, once the fingers have stopped (speed
+    # under 1 mm/s: resting on the object, or shut on nothing), or after close_time at the latest.
     approach_gap: float = 0.0
     close_check: float = 0.0
     # MuJoCo solver and convex-collision settings (its defaults in @1).

@@ -473,7 +473,7 @@ class PyBulletEvaluator:
                 c.stepSimulation()
             done += k
             speed = max(abs(c.getJointState(b.hand, link)[1]) for link in (_LEFT, _RIGHT))
-            if all(self._finger_contacts(b)) and speed < 1e-3:
+            if speed < 1e-3:  # at rest on the object, or shut on nothing
                 break
         settle = p.steps(p.settle_time)
         for _ in range(settle * sub):

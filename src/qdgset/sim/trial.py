@@ -504,7 +504,7 @@ class Evaluator:
         return out
 
     def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict) -> np.ndarray:
-        """Close until both fingers touch and rest (checked every ``close_check``), then settle."""
+        """Close until the fingers rest (on the object, or shut; checked every ``close_check``), then settle."""
         p = self.protocol
         t0 = time.perf_counter()
         st = self._approach(states)
@@ -522,9 +522,9 @@ class Evaluator:
             st[alive] = self._rollout(st[alive], control[:k], sub)
             steps[alive] += k
             done += k
-            c, _ = self._contacts(st[alive])
+            # The fingers at rest (on the object, or shut on nothing): nothing changes any more.
             speed = np.maximum(np.abs(st[alive, 1 + nq + vl]), np.abs(st[alive, 1 + nq + vr]))
-            alive = alive[~(c.all(axis=1) & (speed < 1e-3))]
+            alive = alive[speed >= 1e-3]
         settle = p.steps(p.settle_time)
         st = self._rollout(st, control[:settle], models)
         steps += settle
