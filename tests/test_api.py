@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-PACKAGES = ["qdgset.objects", "qdgset.grippers", "qdgset.dataset", "qdgset.pipeline", "qdgset.report"]
+PACKAGES = ["qdgset.objects", "qdgset.grippers", "qdgset.sim", "qdgset.dataset", "qdgset.pipeline", "qdgset.report"]
 
 
 @pytest.mark.parametrize("name", PACKAGES)

@@ -74,6 +74,7 @@ from scipy.spatial.transform import Rotation
 from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.trial import TrialResults, check_poses, combine_results, pose_keys
@@ -638,7 +639,8 @@ def agreement(mujoco_results: TrialResults, pybullet_results: TrialResults) -> d
 
     Returns ``n``, the fractions of equal ``valid``, ``touched``, ``success``, ``fitness`` and
     ``robust`` labels, and for valid/success/robust the confusion counts keyed ``"mj{a}_pb{b}"``
-    (``mj1_pb0``: MuJoCo says 1, PyBullet 0), plus Cohen's kappa of ``success`` (NaN when undefined).
+    (``mj1_pb0``: MuJoCo says 1, PyBullet 0), plus Cohen's kappa of ``success`` and ``robust``
+    (:func:`qdgset.sim.metrics.confusion`; NaN when undefined).
     """
     a, b = mujoco_results, pybullet_results
     if len(a) != len(b):
@@ -653,9 +655,6 @@ def agreement(mujoco_results: TrialResults, pybullet_results: TrialResults) -> d
             out[f"{name}_confusion"] = {
                 f"mj{i}_pb{j}": int(np.sum((x == i) & (y == j))) for i in (0, 1) for j in (0, 1)
             }
-    x = a.success.astype(bool)
-    y = b.success.astype(bool)
-    po = float(np.mean(x == y)) if n else float("nan")
-    pe = float(x.mean() * y.mean() + (1 - x.mean()) * (1 - y.mean())) if n else float("nan")
-    out["success_kappa"] = (po - pe) / (1 - pe) if n and pe < 1 else float("nan")
+    for name in ("success", "robust"):
+        out[f"{name}_kappa"] = confusion(getattr(b, name), getattr(a, name))["kappa"]
     return out
