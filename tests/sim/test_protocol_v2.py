@@ -181,3 +181,26 @@ def test_gravity_is_fixed_in_the_object_frame():
     np.testing.assert_allclose(side[:3, :3] @ g, [0, 0, -9.81], atol=1e-12)  # back in the object frame
     q = p.with_(gravity_frame="gripper", gravity_dir=(0.0, 0.0, 1.0))
     np.testing.assert_allclose(q.gravity_vector(side[None, :3, :3])[0], [0, 0, 9.81], atol=1e-12)
+
+
+def test_a_trial_that_goes_unstable_is_not_held(cube, monkeypatch):
+    """MuJoCo resets the data of a rollout that blows up (time back to 0, the hand shut at the
+    origin): such a state must count as a failure, never be judged as a grasp."""
+    T = panda.grasp_pose([0, 0, 0], DOWN, X)
+    ev = Evaluator(cube, QDG_SHAKE_2)
+    assert ev.evaluate(T[None], dr_trials=0).robust[0]
+    real = ev._rollout
+    calls = {"n": 0}
+
+    def blow_up_in_the_shakes(states, control, models=None, force=None):
+        out = real(states, control, models, force)
+        if force is not None:  # the weight is on: a shake stage
+            calls["n"] += 1
+            out = out.copy()
+            out[:, 0] = 0.0  # what mj_resetData leaves
+        return out
+
+    monkeypatch.setattr(ev, "_rollout", blow_up_in_the_shakes)
+    r = ev.evaluate(T[None], dr_trials=0)
+    assert calls["n"] >= 1 and r.success[0] and r.fitness[0] == 0 and not r.robust[0]
+    assert r.timings["unstable"] == 1

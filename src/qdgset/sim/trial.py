@@ -158,6 +158,13 @@ def check_poses(poses: np.ndarray) -> np.ndarray:
     return poses
 
 
+def _stable(before: np.ndarray, after: np.ndarray, nsteps: int, dt: float) -> np.ndarray:
+    """False where a rollout of ``nsteps`` went unstable: MuJoCo then resets the data (time too),
+    so the final state's time falls short of the start time plus ``nsteps · dt``. Such a trial
+    counts as failed at that stage (a reset state would otherwise be judged as if it were real)."""
+    return after[:, 0] >= before[:, 0] + (nsteps - 0.5) * dt
+
+
 def mat2quat(R: np.ndarray) -> np.ndarray:
     """Quaternions (wxyz) of rotation matrices (n,3,3), exactly as MuJoCo computes them.
 
@@ -432,15 +439,18 @@ class Evaluator:
             return None if models is None else [models[i] for i in idx]
 
         t0 = time.perf_counter()
+        stable = np.ones(n, bool)
         if p.close_check > 0:
-            st = self._close_event_driven(states, models, steps, timings)
+            st = self._close_event_driven(states, models, steps, timings, stable)
         else:
             st = self._rollout(states, self._controls["close"], models)
+            stable &= _stable(states, st, p.close_steps, p.timestep)
             steps += p.close_steps
         t1 = time.perf_counter()
         c, com0 = self._contacts(st)
         timings["close"] += t1 - t0
         timings["contacts"] += time.perf_counter() - t1
+        c &= stable[:, None]
         touched[:] = c.any(axis=1)
         success[:] = c.all(axis=1)
         alive = np.flatnonzero(success)
@@ -455,7 +465,9 @@ class Evaluator:
                 steps[alive] += b - a
                 t1 = time.perf_counter()
                 c, com = self._contacts(st_alive)
-                held = c.all(axis=1)
+                ok = _stable(st[alive], st_alive, b - a, p.timestep)
+                stable[alive] &= ok
+                held = c.all(axis=1) & ok
                 if p.hold_max_shift > 0:
                     held &= np.linalg.norm(com - com0[alive], axis=1) <= p.hold_max_shift
                 timings[stage] += t1 - t0
@@ -463,6 +475,7 @@ class Evaluator:
                 st[alive] = st_alive
                 alive = alive[held]
             fitness[alive] += 1
+        timings["unstable"] = timings.get("unstable", 0.0) + float((~stable).sum())
         return touched, success, fitness, steps, timings
 
     def _approach(self, states: np.ndarray) -> np.ndarray:
@@ -503,7 +516,8 @@ class Evaluator:
             st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * p.close_speed
         return out
 
-    def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict) -> np.ndarray:
+    def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict,
+                            stable: np.ndarray | None = None) -> np.ndarray:
         """Close until the fingers rest (on the object, or shut; checked every ``close_check``), then settle."""
         p = self.protocol
         t0 = time.perf_counter()
@@ -519,14 +533,20 @@ class Evaluator:
         while len(alive) and done < nmax:
             k = min(chunk, nmax - done)
             sub = None if models is None else [models[i] for i in alive]
-            st[alive] = self._rollout(st[alive], control[:k], sub)
+            before = st[alive]
+            st[alive] = self._rollout(before, control[:k], sub)
+            if stable is not None:
+                stable[alive] &= _stable(before, st[alive], k, p.timestep)
             steps[alive] += k
             done += k
             # The fingers at rest (on the object, or shut on nothing): nothing changes any more.
             speed = np.maximum(np.abs(st[alive, 1 + nq + vl]), np.abs(st[alive, 1 + nq + vr]))
             alive = alive[speed >= 1e-3]
         settle = p.steps(p.settle_time)
-        st = self._rollout(st, control[:settle], models)
+        before = st
+        st = self._rollout(before, control[:settle], models)
+        if stable is not None:
+            stable &= _stable(before, st, settle, p.timestep)
         steps += settle
         return st
 
