@@ -19,6 +19,7 @@ Modules:
 - :mod:`~qdgset.pipeline.tasks`: the worker tasks (search a core object, bootstrap an augmentation);
 - :mod:`~qdgset.pipeline.transfer`: how a core grasp is carried onto an augmented object;
 - :mod:`~qdgset.pipeline.executors`: in-process, local processes, Dask distributed;
+- :mod:`~qdgset.pipeline.taskloop`: the driver's one loop over an executor (submit, collect, resubmit lost tasks);
 - :mod:`~qdgset.pipeline.progress`: the one-line progress display;
 - :mod:`~qdgset.pipeline.runner`: the driver (catalog, resume, exactly-once, run summary).
 

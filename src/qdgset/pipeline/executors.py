@@ -1,7 +1,9 @@
 """Where tasks run: in-process, local worker processes (the default) or a Dask cluster.
 
-Every executor takes ``submit(fn, arg, key)`` and returns a future with ``done()``/``result()``;
-the driver polls them, so it is the only process that writes the catalog. A task lost with its
+Every executor takes ``submit(fn, arg, key)`` and returns a future with ``done()``/``result()``,
+and ``wait(futures, timeout)`` returns the finished ones; the driver's one loop over them
+(:mod:`qdgset.pipeline.taskloop`) runs in the driver, so it is the only process that writes the
+catalog. A task lost with its
 worker comes back as an exception that :meth:`Executor.is_lost` recognises; the driver then
 resubmits it (up to a few attempts), which is safe because a task's output name and content are
 deterministic and publishing is first-writer-wins (:mod:`qdgset.pipeline.tasks`).
@@ -25,6 +27,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import sys
+import time
 from typing import Any, Callable
 
 from qdgset.errors import ConfigError
@@ -49,6 +52,12 @@ def _init_local_worker(driver_pid: int | None = None) -> None:
             pass
 
 
+def _wait_cf(futures: list, timeout: float) -> list:
+    """``Executor.wait`` for ``concurrent.futures`` futures: block until the first is done."""
+    cf.wait(futures, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+    return [f for f in futures if f.done()]
+
+
 class Executor:
     """Base class (see the module docstring)."""
 
@@ -62,6 +71,15 @@ class Executor:
     def capacity(self) -> int:
         """How many tasks to keep in flight."""
         return 1
+
+    def wait(self, futures: list, timeout: float) -> list:
+        """The futures of ``futures`` that are done, in their order, after waiting at most
+        ``timeout`` seconds for the first one (an empty list when none finished). This default
+        polls: it sleeps ``timeout`` when none is done yet."""
+        finished = [f for f in futures if f.done()]
+        if not finished:
+            time.sleep(timeout)
+        return finished
 
     def is_lost(self, exc: BaseException) -> bool:
         """True when ``exc`` means the task's worker was lost (resubmit) rather than the task failed."""
@@ -102,6 +120,9 @@ class InlineExecutor(Executor):
             fut.set_exception(exc)
         return fut
 
+    def wait(self, futures: list, timeout: float) -> list:
+        return _wait_cf(futures, timeout)
+
     def describe(self) -> dict:
         return {"executor": self.name, "workers": 0}
 
@@ -141,6 +162,9 @@ class LocalExecutor(Executor):
     @property
     def capacity(self) -> int:
         return self.workers + 1
+
+    def wait(self, futures: list, timeout: float) -> list:
+        return _wait_cf(futures, timeout)
 
     def is_lost(self, exc: BaseException) -> bool:
         return isinstance(exc, cf.process.BrokenProcessPool)
@@ -223,8 +247,6 @@ class DaskExecutor(Executor):
 
     @property
     def capacity(self) -> int:
-        import time
-
         t, cap = self._capacity
         if time.monotonic() - t > 2.0:
             try:

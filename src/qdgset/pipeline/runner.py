@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import time
 from contextlib import contextmanager
 from datetime import datetime, timezone
@@ -33,11 +32,11 @@ from typing import Any, Iterator
 from qdgset.atomic import write_text_atomic
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import GenerateConfig
+from qdgset.pipeline.taskloop import Task, TaskLoop
 
 SUMMARY_NAME = "run_summary.json"
 LOCK_NAME = ".qdgset-generate.lock"
 META_SETTINGS = "generate_settings"
-POLL_S = 0.05
 #: Seconds between two refreshes of the progress counters while objects are running.
 SHOW_EVERY_S = 2.0
 #: A task still running this long past 1.5 x its time limit is stopped by the driver.
@@ -253,52 +252,45 @@ def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats, e
     if not todo:
         return len(entries)
     prog.update(done=0, total=len(todo), stage="meshes")
-    inflight: dict[Any, tuple[str, dict, int]] = {}
+    loop = TaskLoop(ex, prepare_entry, key=lambda name, attempt: f"qdgset-prepare-{name}")
     queue = list(todo)
     done = 0
-    while queue or inflight:
-        while queue and len(inflight) < ex.capacity:
+
+    def fill() -> None:
+        while queue and loop.has_room():
             e = queue.pop(0)
-            task = entry_task(e, cfg, ds.root)
-            fut = ex.submit(prepare_entry, task, key=f"qdgset-prepare-{e.name}-{secrets.token_hex(3)}")
-            inflight[fut] = (e.name, task, 1)
-        finished = [f for f in inflight if f.done()]
-        if not finished:
-            time.sleep(POLL_S)
-            continue
-        lost = []
-        for fut in finished:
-            name, task, attempt = inflight.pop(fut)
-            try:
-                res = fut.result()
-            except BaseException as exc:  # noqa: BLE001
-                if ex.is_lost(exc) and attempt < ex.max_attempts:
-                    lost.append((fut, name, task, attempt + 1))
-                    continue
-                res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}"}
-            done += 1
-            if res.get("ok"):
-                rows = catalog_rows(res["objects"], cfg)
-                core = rows[0]
-                if core["name"] in cat:  # a failed preparation, now fixed: fill its row in
-                    cols = {k: v for k, v in core.items() if k not in ("name", "extra")}
-                    cols["extra_json"] = json.dumps(core["extra"], sort_keys=True, default=str)
-                    cat.update(core["name"], **cols, error=None)
-                    cat.add_objects([r for r in rows[1:] if r["name"] not in cat])
-                else:
-                    cat.add_objects(rows)
+            loop.submit(e.name, entry_task(e, cfg, ds.root))
+
+    def failure(task: Task, exc: BaseException) -> dict:
+        return {"ok": False, "name": task.name, "error": f"{type(exc).__name__}: {exc}"}
+
+    def on_error(task: Task, exc: BaseException) -> dict | None:
+        return None if ex.is_lost(exc) else failure(task, exc)
+
+    def on_resubmit(task: Task, exc: BaseException) -> None:
+        stats.resubmitted += 1
+
+    def on_result(task: Task, res: dict) -> None:
+        nonlocal done
+        done += 1
+        name = task.name
+        if res.get("ok"):
+            rows = catalog_rows(res["objects"], cfg)
+            core = rows[0]
+            if core["name"] in cat:  # a failed preparation, now fixed: fill its row in
+                cols = {k: v for k, v in core.items() if k not in ("name", "extra")}
+                cols["extra_json"] = json.dumps(core["extra"], sort_keys=True, default=str)
+                cat.update(core["name"], **cols, error=None)
+                cat.add_objects([r for r in rows[1:] if r["name"] not in cat])
             else:
-                _record_unusable(cat, cfg, name, task, res.get("error", "unknown error"))
-                stats.failed.append({"name": name, "stage": "prepare", "error": res.get("error")})
-                prog.log(f"failed: {name}: {res.get('error')}")
-            prog.update(done=done, total=len(todo), failed=len(stats.failed), running=len(inflight))
-        if lost:
-            ex.recover([f for f, *_ in lost])
-            for _f, name, task, attempt in lost:
-                stats.resubmitted += 1
-                fut = ex.submit(prepare_entry, task, key=f"qdgset-prepare-{name}-{secrets.token_hex(3)}")
-                inflight[fut] = (name, task, attempt)
-            # tasks still in flight on a broken local pool come back as lost too; handled next round
+                cat.add_objects(rows)
+        else:
+            _record_unusable(cat, cfg, name, task.arg, res.get("error", "unknown error"))
+            stats.failed.append({"name": name, "stage": "prepare", "error": res.get("error")})
+            prog.log(f"failed: {name}: {res.get('error')}")
+        prog.update(done=done, total=len(todo), failed=len(stats.failed), running=len(loop.inflight))
+
+    loop.run(fill=fill, on_result=on_result, on_error=on_error, give_up=failure, on_resubmit=on_resubmit)
     return len(entries)
 
 
@@ -324,7 +316,7 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
 
     cat = ds.catalog
     me = f"driver:{worker_id()}"
-    inflight: dict[Any, tuple[str, dict, int]] = {}
+    loop = TaskLoop(ex, run_object, key=lambda name, attempt: f"qdgset-object-{name}-{attempt}")
 
     from qdgset.pipeline.progress import read_task_progress, task_progress_path
 
@@ -359,42 +351,36 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
         rows = [r for r in cat.summary() if r["status"] == "done"]
         trials = sum(int(r["evaluations"] or 0) for r in rows)
         robust = sum(int(r["robust"] or 0) for r in rows)
-        for name, _spec, _attempt in inflight.values():  # what the running searches reported so far
-            live = read_task_progress(task_progress_path(grasps_dir, name))
+        for task in loop.inflight.values():  # what the running searches reported so far
+            live = read_task_progress(task_progress_path(grasps_dir, task.name))
             trials += int(live.get("trials", 0))
             robust += int(live.get("robust", 0))
         prog.update(done=counts["done"] + counts["failed"], total=total, trials=trials, robust=robust,
-                    failed=counts["failed"], running=len(inflight), stage="objects", eta_s=_eta(cat, trials))
+                    failed=counts["failed"], running=len(loop.inflight), stage="objects", eta_s=_eta(cat, trials))
 
-
-    started: dict[Any, float] = {}
     timed_out: set[str] = set()
-
-    def submit(name: str, spec: dict, attempt: int) -> None:
-        fut = ex.submit(run_object, spec, key=f"qdgset-object-{name}-{attempt}-{secrets.token_hex(3)}")
-        inflight[fut] = (name, spec, attempt)
 
     def kill_stuck() -> None:
         """A task past its time limit plus a grace period did not stop itself (stuck in one long
         native call): stop its worker, record it failed; the others are resubmitted as lost."""
+        if timeout_s <= 0:
+            return
         now = time.monotonic()
-        for fut in inflight:
-            if fut not in started and (fut.running() or ex.name != "local"):
-                started[fut] = now
+        for fut, task in loop.inflight.items():
+            if task.started is None and (fut.running() or ex.name != "local"):
+                task.started = now
         hard = timeout_s * 1.5 + HARD_TIMEOUT_GRACE_S
-        stuck = [f for f, t in started.items() if f in inflight and not f.done() and now - t > hard
-                 and inflight[f][0] not in timed_out]
+        stuck = [f for f, t in loop.inflight.items() if t.started is not None and not f.done()
+                 and now - t.started > hard and t.name not in timed_out]
         if stuck and ex.kill(stuck):
             for f in stuck:
-                timed_out.add(inflight[f][0])
-                prog.log(f"{inflight[f][0]}: still running {now - started[f]:.0f} s after its start "
+                task = loop.inflight[f]
+                timed_out.add(task.name)
+                prog.log(f"{task.name}: still running {now - task.started:.0f} s after its start "
                          f"(limits.object_timeout_s = {timeout_s:g}); its worker was stopped")
 
-    _backfill(cat)
-    show()
-    last_show = time.monotonic()
-    while True:
-        while len(inflight) < ex.capacity:
+    def fill() -> None:
+        while loop.has_room():
             rec = cat.claim(me, wait_for_core=True)
             if rec is None:
                 break
@@ -412,47 +398,41 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
                 _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": me}, stats, prog)
                 show()
                 continue
-            submit(rec.name, spec, 1)
-        if not inflight:
-            if _fail_orphans(cat, stats, prog):
-                show()
-                continue
-            break
-        if timeout_s > 0:
-            kill_stuck()
-        finished = [f for f in inflight if f.done()]
-        if not finished:
-            time.sleep(POLL_S)
-            if time.monotonic() - last_show >= SHOW_EVERY_S:
-                show()
-                last_show = time.monotonic()
-            continue
-        lost = []
-        for fut in finished:
-            name, spec, attempt = inflight.pop(fut)
-            started.pop(fut, None)
-            try:
-                res = fut.result()
-            except BaseException as exc:  # noqa: BLE001
-                if name in timed_out:
-                    res = {"ok": False, "name": name, "worker": None, "error": timeout_message(timeout_s) + " (worker killed)"}
-                elif ex.is_lost(exc):
-                    lost.append((fut, name, spec, attempt, exc))
-                    continue
-                else:
-                    res = {"ok": False, "name": name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
-            _done(cat, name, res, stats, prog)
-        if lost:
-            ex.recover([f for f, *_ in lost])
-            for _f, name, spec, attempt, exc in lost:
-                if attempt < ex.max_attempts:
-                    stats.resubmitted += 1
-                    prog.log(f"{name}: its worker was lost ({type(exc).__name__}); resubmitting (attempt {attempt + 1})")
-                    submit(name, spec, attempt + 1)
-                else:
-                    _done(cat, name, {"ok": False, "name": name, "worker": None,
-                                      "error": f"worker lost {attempt} times while working on it ({type(exc).__name__}: {exc})"}, stats, prog)
-        show()
+            loop.submit(rec.name, spec)
+
+    def on_empty() -> bool:
+        if _fail_orphans(cat, stats, prog):
+            show()
+            return True
+        return False
+
+    def on_error(task: Task, exc: BaseException) -> dict | None:
+        if task.name in timed_out:
+            return {"ok": False, "name": task.name, "worker": None, "error": timeout_message(timeout_s) + " (worker killed)"}
+        if ex.is_lost(exc):
+            return None
+        return {"ok": False, "name": task.name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
+
+    def on_resubmit(task: Task, exc: BaseException) -> None:
+        stats.resubmitted += 1
+        prog.log(f"{task.name}: its worker was lost ({type(exc).__name__}); resubmitting (attempt {task.attempt + 1})")
+
+    def give_up(task: Task, exc: BaseException) -> dict:
+        return {"ok": False, "name": task.name, "worker": None,
+                "error": f"worker lost {task.attempt} times while working on it ({type(exc).__name__}: {exc})"}
+
+    def on_idle() -> None:
+        nonlocal last_show
+        if time.monotonic() - last_show >= SHOW_EVERY_S:
+            show()
+            last_show = time.monotonic()
+
+    _backfill(cat)
+    show()
+    last_show = time.monotonic()
+    loop.run(fill=fill, on_result=lambda task, res: _done(cat, task.name, res, stats, prog), on_error=on_error,
+             give_up=give_up, on_resubmit=on_resubmit, on_empty=on_empty, before_wait=kill_stuck, on_idle=on_idle,
+             after_round=show)
 
 
 def _done(cat: Any, name: str, res: dict, stats: _Stats, prog: Any) -> None:
