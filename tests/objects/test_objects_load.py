@@ -11,15 +11,14 @@ import trimesh
 
 from qdgset.errors import MeshError, QdgsetError
 from qdgset.objects import load as load_mod
+from qdgset.objects.formats import estimate_face_count
 from qdgset.objects.load import (
     MeshReport,
     check_mesh,
-    estimate_face_count,
     load_mesh,
     load_object_mesh,
-    load_urdf_mesh,
-    resolve_urdf_path,
 )
+from qdgset.objects.urdf import load_urdf_mesh, resolve_urdf_path
 from qdgset.objects.repair import repair_mesh
 
 # ------------------------------------------------------------------------------------------------

@@ -13,7 +13,11 @@ Quick use::
 
 Modules:
 
-- :mod:`~qdgset.objects.load` read meshes (OBJ, STL, PLY, OFF, GLB/glTF, VRML, URDF) in metres;
+- :mod:`~qdgset.objects.load` read meshes (OBJ, STL, PLY, OFF, GLB/glTF, VRML, URDF) in metres,
+  checked and repaired;
+- :mod:`~qdgset.objects.formats` the formats read, file checks and header sniffers before a parse,
+  the parse of one mesh file;
+- :mod:`~qdgset.objects.urdf` a URDF's links as one mesh, and the mesh files it names;
 - :mod:`~qdgset.objects.vrml` a reader for VRML ``.wrl`` meshes (KIT's format), which trimesh lacks;
 - :mod:`~qdgset.objects.repair` make a scan watertight and consistently oriented where possible;
 - :mod:`~qdgset.objects.simplify` decimate below a file size (the paper's 300 kB);
@@ -43,7 +47,9 @@ _EXPORTS = {
     "load_mesh": "load",
     "check_mesh": "load",
     "MeshReport": "load",
-    "SUPPORTED_FORMATS": "load",
+    "SUPPORTED_FORMATS": "formats",
+    "read_mesh_file": "formats",
+    "load_urdf_mesh": "urdf",
     "repair_mesh": "repair",
     "simplify_to_size": "simplify",
     "PAPER_MAX_BYTES": "simplify",

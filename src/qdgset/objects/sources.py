@@ -43,7 +43,8 @@ import trimesh
 
 from qdgset.errors import ConfigError
 from qdgset.objects.entry import ObjectEntry
-from qdgset.objects.load import SUPPORTED_FORMATS, MeshReport
+from qdgset.objects.formats import SUPPORTED_FORMATS
+from qdgset.objects.load import MeshReport
 
 
 def load_entry(entry: ObjectEntry, **kwargs) -> tuple[trimesh.Trimesh, MeshReport]:
@@ -386,7 +387,7 @@ def iter_folder(root: Path, *, recursive: bool = True, units: str = "m") -> Iter
 
 def _urdf_mesh_files(urdf: Path) -> set[Path]:
     from qdgset.errors import MeshError
-    from qdgset.objects.load import resolve_urdf_path
+    from qdgset.objects.urdf import resolve_urdf_path
 
     out: set[Path] = set()
     try:
