@@ -12,12 +12,11 @@ import pytest
 from qdgset.dataset.catalog import (
     SCHEMA_VERSION,
     create_catalog,
-    load_dataset_arrays,
-    load_dataset_grasps,
     open_catalog,
 )
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import Dataset
+from qdgset.dataset.loaders import load_dataset_arrays, load_dataset_grasps
 
 from ._helpers import make_dataset, make_grasps, write_box
 

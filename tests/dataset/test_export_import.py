@@ -11,7 +11,8 @@ import trimesh
 
 from qdgset.cli import main
 from qdgset.dataset.acronym import ACRONYM_PROTOCOL, import_acronym, read_acronym_file
-from qdgset.dataset.catalog import load_dataset_grasps, open_catalog
+from qdgset.dataset.catalog import open_catalog
+from qdgset.dataset.loaders import load_dataset_grasps
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.export import export_dataset
 

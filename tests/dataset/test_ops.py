@@ -5,7 +5,8 @@ import json
 import pytest
 
 from qdgset.cli import main
-from qdgset.dataset.catalog import load_dataset_grasps, open_catalog
+from qdgset.dataset.catalog import open_catalog
+from qdgset.dataset.loaders import load_dataset_grasps
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import Dataset
 from qdgset.dataset.graspfile import file_sha256, read_grasp_file

@@ -17,8 +17,9 @@ Quick use::
 Modules:
 
 - :mod:`~qdgset.dataset.graspfile` :class:`GraspSet`, reading and (atomically) writing grasp files;
-- :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed,
-  queries, and loaders of a whole dataset for training;
+- :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed, queries;
+- :mod:`~qdgset.dataset.schema` the catalog's tables, :class:`ObjectRecord` rows, object-name rules;
+- :mod:`~qdgset.dataset.loaders` a whole dataset for training, as GraspSets or flat arrays;
 - :mod:`~qdgset.dataset.folder` :class:`Dataset`, a folder of catalog, ``grasps/`` and ``meshes/``;
 - :mod:`~qdgset.dataset.ops` subset and merge into new dataset folders;
 - :mod:`~qdgset.dataset.export` export to ACRONYM HDF5, JSON or Zarr;
@@ -46,12 +47,12 @@ _EXPORTS = {
     "REQUIRED_RUN_KEYS": "graspfile",
     "LINEAGE_KEYS": "graspfile",
     "Catalog": "catalog",
-    "ObjectRecord": "catalog",
+    "ObjectRecord": "schema",
     "open_catalog": "catalog",
     "create_catalog": "catalog",
-    "load_dataset_grasps": "catalog",
-    "load_dataset_arrays": "catalog",
-    "STATUSES": "catalog",
+    "load_dataset_grasps": "loaders",
+    "load_dataset_arrays": "loaders",
+    "STATUSES": "schema",
     "Dataset": "folder",
     "subset_dataset": "ops",
     "merge_datasets": "ops",

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from qdgset.dataset.catalog import safe_name
+from qdgset.dataset.schema import safe_name
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import Dataset
 from qdgset.dataset.graspfile import (

@@ -11,6 +11,12 @@ local file system (or one with working POSIX locks); on NFS pass ``journal_mode=
 
 Paths stored in the catalog (``mesh_file``, ``grasp_file``) are relative to the dataset folder,
 so a dataset folder can be moved or copied as a whole.
+
+The tables, the row type and the name rules are in :mod:`qdgset.dataset.schema` (importable from
+here too); reading a whole dataset for training is :mod:`qdgset.dataset.loaders`.
+
+This module is one class, :class:`Catalog`, whose methods share its connection and transaction
+rules (claim, done, failed, requeue, queries); it is a little over 450 lines and stays whole.
 """
 
 from __future__ import annotations
@@ -21,168 +27,31 @@ import sqlite3
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, fields
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import GraspSet, file_sha256, read_grasp_file
-
-#: File name of the catalog inside a dataset folder.
-CATALOG_NAME = "catalog.sqlite"
-#: Version of the catalog schema (``meta.schema_version``).
-SCHEMA_VERSION = 1
-#: Object statuses.
-STATUSES = ("pending", "running", "done", "failed")
-DEFAULT_BUSY_TIMEOUT_S = 60.0
-
-_SCHEMA_V1 = """
-CREATE TABLE IF NOT EXISTS meta (
-    key   TEXT PRIMARY KEY,
-    value TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS objects (
-    id                      INTEGER PRIMARY KEY AUTOINCREMENT,
-    name                    TEXT NOT NULL UNIQUE,
-    source                  TEXT NOT NULL DEFAULT '',
-    source_path             TEXT,
-    mesh_file               TEXT NOT NULL,
-    mesh_sha256             TEXT NOT NULL,
-    scale                   REAL NOT NULL DEFAULT 1.0,
-    mass                    REAL,
-    size                    REAL,
-    core_object             TEXT,
-    augmentation_index      INTEGER,
-    augmentation_json       TEXT,
-    status                  TEXT NOT NULL DEFAULT 'pending'
-                            CHECK (status IN ('pending', 'running', 'done', 'failed')),
-    grasps                  INTEGER,
-    successes               INTEGER,
-    robust                  INTEGER,
-    budget                  INTEGER,
-    evaluations             INTEGER,
-    evaluations_valid_first INTEGER,
-    elapsed_s               REAL,
-    grasp_file              TEXT,
-    grasp_sha256            TEXT,
-    error                   TEXT,
-    method                  TEXT,
-    code_version            TEXT,
-    protocol                TEXT,
-    seed                    INTEGER,
-    bootstrap_from          TEXT,
-    worker                  TEXT,
-    attempts                INTEGER NOT NULL DEFAULT 0,
-    created_at              TEXT NOT NULL,
-    updated_at              TEXT NOT NULL,
-    started_at              TEXT,
-    finished_at             TEXT,
-    heartbeat_at            TEXT,
-    extra_json              TEXT
-);
-CREATE INDEX IF NOT EXISTS objects_status ON objects (status);
-CREATE INDEX IF NOT EXISTS objects_source ON objects (source);
-CREATE INDEX IF NOT EXISTS objects_core ON objects (core_object);
-"""
-#: Forward migrations: version -> SQL taking the schema from version-1 to version.
-_MIGRATIONS: dict[int, str] = {1: _SCHEMA_V1}
-
-
-def now_iso() -> str:
-    """Current UTC time, ISO 8601 with milliseconds (the catalog's timestamp format)."""
-    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-
-
-@dataclass
-class ObjectRecord:
-    """One row of the ``objects`` table."""
-
-    id: int
-    name: str
-    source: str
-    source_path: str | None
-    mesh_file: str
-    mesh_sha256: str
-    scale: float
-    mass: float | None
-    size: float | None
-    core_object: str | None
-    augmentation_index: int | None
-    augmentation_json: str | None
-    status: str
-    grasps: int | None
-    successes: int | None
-    robust: int | None
-    budget: int | None
-    evaluations: int | None
-    evaluations_valid_first: int | None
-    elapsed_s: float | None
-    grasp_file: str | None
-    grasp_sha256: str | None
-    error: str | None
-    method: str | None
-    code_version: str | None
-    protocol: str | None
-    seed: int | None
-    bootstrap_from: str | None
-    worker: str | None
-    attempts: int
-    created_at: str
-    updated_at: str
-    started_at: str | None
-    finished_at: str | None
-    heartbeat_at: str | None
-    extra_json: str | None
-
-    @property
-    def is_augmented(self) -> bool:
-        return self.core_object is not None
-
-    @property
-    def augmentation(self) -> np.ndarray | None:
-        """The 3x3 deformation matrix of an augmented object (None for a core object)."""
-        if self.augmentation_json is None:
-            return None
-        return np.asarray(json.loads(self.augmentation_json), dtype=float).reshape(3, 3)
-
-    @property
-    def extra(self) -> dict[str, Any]:
-        return json.loads(self.extra_json) if self.extra_json else {}
-
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-_COLUMNS = [f.name for f in fields(ObjectRecord)]
-#: Columns :meth:`Catalog.add_object` accepts (besides name, mesh_file, mesh_sha256).
-_ADD_COLUMNS = (
-    "source",
-    "source_path",
-    "scale",
-    "mass",
-    "size",
-    "core_object",
-    "augmentation_index",
-    "budget",
-    "method",
-    "protocol",
-    "seed",
-    "bootstrap_from",
+from qdgset.dataset.schema import (
+    ADD_COLUMNS,
+    CATALOG_NAME,
+    COLUMNS,
+    COPY_COLUMNS,
+    DEFAULT_BUSY_TIMEOUT_S,
+    MIGRATIONS,
+    SCHEMA_VERSION,
+    STATUSES,
+    ObjectRecord,
+    check_name,
+    float_or_none,
+    int_or_none,
+    matrix_json,
+    now_iso,
+    record_from_row,
+    sql_value,
+    where_clause,
 )
-#: Columns copied when an object row moves to another catalog (subset, merge).
-COPY_COLUMNS = tuple(c for c in _COLUMNS if c not in ("id",))
-
-
-def _matrix_json(m: Any) -> str | None:
-    if m is None:
-        return None
-    a = np.asarray(m, dtype=float)
-    if a.size != 9:
-        raise ValueError(f"augmentation must be a 3x3 matrix, got shape {a.shape}")
-    return json.dumps(a.reshape(3, 3).tolist())
 
 
 class Catalog:
@@ -257,7 +126,7 @@ class Catalog:
                     f"{self.path}: catalog schema version {version} is newer than this qdgset ({SCHEMA_VERSION}); upgrade qdgset"
                 )
             for v in range(version + 1, SCHEMA_VERSION + 1):
-                for stmt in _MIGRATIONS[v].split(";"):
+                for stmt in MIGRATIONS[v].split(";"):
                     if stmt.strip():
                         con.execute(stmt)
                 con.execute(
@@ -316,9 +185,9 @@ class Catalog:
                 name = check_name(spec.pop("name"))
                 mesh_file = self.relative(spec.pop("mesh_file"))
                 sha = str(spec.pop("mesh_sha256"))
-                aug = _matrix_json(spec.pop("augmentation", None))
+                aug = matrix_json(spec.pop("augmentation", None))
                 extra = spec.pop("extra", None)
-                unknown = set(spec) - set(_ADD_COLUMNS)
+                unknown = set(spec) - set(ADD_COLUMNS)
                 if unknown:
                     raise TypeError(f"add_object: unknown columns {sorted(unknown)}")
                 existing = con.execute("SELECT * FROM objects WHERE name=?", (name,)).fetchone()
@@ -354,7 +223,7 @@ class Catalog:
                 keys = list(cols)
                 con.execute(
                     f"INSERT INTO objects ({', '.join(keys)}) VALUES ({', '.join('?' * len(keys))})",
-                    [_sql_value(cols[k]) for k in keys],
+                    [sql_value(cols[k]) for k in keys],
                 )
                 names.append(name)
         return [self.get(n) for n in names]
@@ -370,7 +239,7 @@ class Catalog:
             with self.transaction() as con:
                 con.execute(
                     f"INSERT INTO objects ({', '.join(keys)}) VALUES ({', '.join('?' * len(keys))})",
-                    [_sql_value(d[k]) for k in keys],
+                    [sql_value(d[k]) for k in keys],
                 )
         except sqlite3.IntegrityError as exc:
             raise DatasetError(f"object {d.get('name')!r}: cannot insert into {self.path} ({exc})") from exc
@@ -492,13 +361,13 @@ class Catalog:
             grasps=c["grasps"],
             successes=c["successes"],
             robust=c["robust"],
-            evaluations=_int_or_none(run.get("evaluations_total")),
-            evaluations_valid_first=_int_or_none(run.get("evaluations_valid_first")),
-            elapsed_s=_float_or_none(run.get("elapsed_s")),
+            evaluations=int_or_none(run.get("evaluations_total")),
+            evaluations_valid_first=int_or_none(run.get("evaluations_valid_first")),
+            elapsed_s=float_or_none(run.get("elapsed_s")),
             method=run.get("method"),
             code_version=run.get("code_version"),
             protocol=run.get("protocol"),
-            seed=_int_or_none(run.get("seed")),
+            seed=int_or_none(run.get("seed")),
             bootstrap_from=run.get("bootstrap_from"),
             error=None,
             finished_at=ts,
@@ -538,7 +407,7 @@ class Catalog:
         if bad:
             raise TypeError(f"unknown catalog columns {sorted(bad)}")
         if "augmentation" in values:
-            values["augmentation_json"] = _matrix_json(values.pop("augmentation"))
+            values["augmentation_json"] = matrix_json(values.pop("augmentation"))
         values["updated_at"] = now_iso()
         self._update(name, values)
         return self.get(name)
@@ -550,7 +419,7 @@ class Catalog:
         with self.transaction() as con:
             cur = con.execute(
                 f"UPDATE objects SET {', '.join(f'{k}=?' for k in keys)} WHERE name=?",
-                [_sql_value(values[k]) for k in keys] + [name],
+                [sql_value(values[k]) for k in keys] + [name],
             )
             if cur.rowcount == 0:
                 raise DatasetError(f"object {name!r} is not in {self.path}")
@@ -560,7 +429,7 @@ class Catalog:
         row = self._con.execute("SELECT * FROM objects WHERE name=?", (name,)).fetchone()
         if row is None:
             raise DatasetError(f"object {name!r} is not in {self.path}")
-        return _record(row)
+        return record_from_row(row)
 
     def __contains__(self, name: object) -> bool:
         return self._con.execute("SELECT 1 FROM objects WHERE name=?", (name,)).fetchone() is not None
@@ -578,9 +447,9 @@ class Catalog:
         names: Sequence[str] | None = None,
     ) -> list[ObjectRecord]:
         """Objects matching every filter given; ``kind`` is ``core`` or ``augmented``."""
-        where, params = _filters(status=status, source=source, kind=kind, core_object=core_object, names=names)
+        where, params = where_clause(status=status, source=source, kind=kind, core_object=core_object, names=names)
         sql = "SELECT * FROM objects" + (f" WHERE {' AND '.join(where)}" if where else "") + " ORDER BY id"
-        return [_record(r) for r in self._con.execute(sql, params)]
+        return [record_from_row(r) for r in self._con.execute(sql, params)]
 
     def names(self, **filters: Any) -> list[str]:
         return [r.name for r in self.objects(**filters)]
@@ -603,89 +472,13 @@ class Catalog:
 
     def distinct(self, column: str) -> list[Any]:
         """Distinct non-null values of a column (e.g. ``protocol``, ``code_version``)."""
-        if column not in _COLUMNS:
+        if column not in COLUMNS:
             raise ValueError(f"unknown column {column!r}")
         return [r[0] for r in self._con.execute(f"SELECT DISTINCT {column} FROM objects WHERE {column} IS NOT NULL ORDER BY 1")]
 
 
-def _filters(
-    *,
-    status: str | Sequence[str] | None = None,
-    source: str | Sequence[str] | None = None,
-    kind: str | None = None,
-    core_object: str | None = None,
-    names: Sequence[str] | None = None,
-) -> tuple[list[str], list[Any]]:
-    where: list[str] = []
-    params: list[Any] = []
-    for col, val in (("status", status), ("source", source)):
-        if val is None:
-            continue
-        vals = [val] if isinstance(val, str) else list(val)
-        if col == "status":
-            bad = set(vals) - set(STATUSES)
-            if bad:
-                raise DatasetError(f"unknown status {sorted(bad)}; statuses: {', '.join(STATUSES)}")
-        where.append(f"{col} IN ({', '.join('?' * len(vals))})")
-        params.extend(vals)
-    if kind is not None:
-        if kind == "core":
-            where.append("core_object IS NULL")
-        elif kind == "augmented":
-            where.append("core_object IS NOT NULL")
-        else:
-            raise DatasetError(f"kind must be 'core' or 'augmented', not {kind!r}")
-    if core_object is not None:
-        where.append("core_object = ?")
-        params.append(core_object)
-    if names is not None:
-        names = list(names)
-        where.append(f"name IN ({', '.join('?' * len(names))})" if names else "0")
-        params.extend(names)
-    return where, params
-
-
-def _record(row: sqlite3.Row) -> ObjectRecord:
-    return ObjectRecord(**{k: row[k] for k in _COLUMNS})
-
-
-def _sql_value(v: Any) -> Any:
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, Path):
-        return v.as_posix()
-    return v
-
-
-def _int_or_none(v: Any) -> int | None:
-    return None if v is None else int(v)
-
-
-def _float_or_none(v: Any) -> float | None:
-    return None if v is None else float(v)
-
-
-_NAME_OK = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-+")
-
-
-def check_name(name: str) -> str:
-    """An object name must be usable as a file name on every system: ``[A-Za-z0-9._+-]``, 1–200 chars."""
-    name = str(name)
-    if not name or len(name) > 200 or name[0] == "." or not set(name) <= _NAME_OK:
-        raise DatasetError(
-            f"object name {name!r} is not usable as a file name (letters, digits, '._+-', not starting with '.')"
-        )
-    return name
-
-
-def safe_name(text: str) -> str:
-    """Turn any string into a valid object name (other characters become ``_``)."""
-    s = "".join(c if c in _NAME_OK else "_" for c in str(text)).lstrip(".")
-    return (s or "object")[:200]
-
-
 # --------------------------------------------------------------------------------------------
-# Opening catalogs and loading a dataset's grasps
+# Opening catalogs
 # --------------------------------------------------------------------------------------------
 def catalog_path(dataset_dir: str | os.PathLike) -> Path:
     return Path(dataset_dir) / CATALOG_NAME
@@ -704,57 +497,3 @@ def open_catalog(dataset_dir: str | os.PathLike, **kwargs: Any) -> Catalog:
     if not d.is_dir():
         raise DatasetError(f"{d}: no such dataset folder")
     return Catalog(catalog_path(d), create=False, **kwargs)
-
-
-def load_dataset_grasps(
-    dataset_dir: str | os.PathLike,
-    *,
-    names: Sequence[str] | None = None,
-    source: str | Sequence[str] | None = None,
-    kind: str | None = None,
-    success_only: bool = False,
-    verify: bool = False,
-) -> dict[str, GraspSet]:
-    """The grasps of every done object of a dataset, ``{name: GraspSet}`` in catalog order.
-
-    ``success_only`` keeps the success archive (rows with success = 1); ``verify`` checks each
-    grasp file's sha256 against the catalog.
-    """
-    out: dict[str, GraspSet] = {}
-    with open_catalog(dataset_dir) as cat:
-        for rec in cat.objects(status="done", source=source, kind=kind, names=names):
-            if rec.grasp_file is None:
-                raise DatasetError(f"object {rec.name!r} is done but has no grasp file in the catalog")
-            path = cat.absolute(rec.grasp_file)
-            if verify and file_sha256(path) != rec.grasp_sha256:
-                raise DatasetError(f"object {rec.name!r}: {path} does not match its catalog checksum")
-            g = read_grasp_file(path)
-            out[rec.name] = g.success_archive() if success_only else g
-    return out
-
-
-def load_dataset_arrays(dataset_dir: str | os.PathLike, **kwargs: Any) -> dict[str, Any]:
-    """A dataset's grasps as flat numpy arrays, ready for training (same filters as load_dataset_grasps).
-
-    Returns ``transforms`` (M,4,4), ``object_index`` (M,) into ``names``, every label present in
-    all objects (``valid``, ``success``, ``robust``, ``quality``, ...) as (M,), ``descriptors``
-    (M,3), and per object (K,): ``names``, ``mesh_files`` (absolute paths), ``scales``, ``masses``.
-    """
-    sets = load_dataset_grasps(dataset_dir, **kwargs)
-    names = list(sets)
-    gs = [sets[n] for n in names]
-    label_keys = [k for k in (gs[0].labels if gs else {}) if all(k in g.labels for g in gs)]
-    from qdgset.dataset.graspfile import LABEL_DTYPES
-
-    out: dict[str, Any] = {
-        "names": np.array(names, dtype=object),
-        "transforms": np.concatenate([g.transforms for g in gs]) if gs else np.zeros((0, 4, 4)),
-        "object_index": np.concatenate([np.full(len(g), i, np.int64) for i, g in enumerate(gs)]) if gs else np.zeros(0, np.int64),
-        "descriptors": np.concatenate([g.descriptors for g in gs]) if gs else np.zeros((0, 3)),
-        "mesh_files": np.array([str(g.mesh_path()) for g in gs], dtype=object),
-        "scales": np.array([g.obj.scale for g in gs], dtype=float),
-        "masses": np.array([g.obj.mass for g in gs], dtype=float),
-    }
-    for k in label_keys or ("valid", "touched", "success", "fitness", "robust", "quality"):
-        out[k] = np.concatenate([g.labels[k] for g in gs]) if gs else np.zeros(0, LABEL_DTYPES[k])
-    return out

@@ -27,8 +27,6 @@ from qdgset.dataset.catalog import (
     ObjectRecord,
     check_name,
     create_catalog,
-    load_dataset_arrays,
-    load_dataset_grasps,
     open_catalog,
 )
 from qdgset.dataset.errors import DatasetError
@@ -38,6 +36,7 @@ from qdgset.dataset.graspfile import (
     read_grasp_file,
     write_grasp_file,
 )
+from qdgset.dataset.loaders import load_dataset_arrays, load_dataset_grasps
 
 GRASPS_DIR = "grasps"
 MESHES_DIR = "meshes"
@@ -136,11 +135,11 @@ class Dataset:
         return read_grasp_file(self.catalog.absolute(rec.grasp_file))
 
     def load(self, **filters: Any) -> dict[str, GraspSet]:
-        """See :func:`qdgset.dataset.catalog.load_dataset_grasps`."""
+        """See :func:`qdgset.dataset.loaders.load_dataset_grasps`."""
         return load_dataset_grasps(self.root, **filters)
 
     def arrays(self, **filters: Any) -> dict[str, Any]:
-        """See :func:`qdgset.dataset.catalog.load_dataset_arrays`."""
+        """See :func:`qdgset.dataset.loaders.load_dataset_arrays`."""
         return load_dataset_arrays(self.root, **filters)
 
 

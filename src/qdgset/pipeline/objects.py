@@ -43,7 +43,7 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
     Names are made file-safe; a name given by several sources is prefixed by its source
     (``ycb-025_mug``). ConfigError for an unreadable source.
     """
-    from qdgset.dataset.catalog import safe_name
+    from qdgset.dataset.schema import safe_name
     from qdgset.objects.sources import _mass_table, iter_source
 
     global_masses = _mass_table(None, cfg.masses) if cfg.masses is not None else {}
