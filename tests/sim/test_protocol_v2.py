@@ -65,7 +65,7 @@ def test_v1_settings_are_unchanged():
     assert d["gravity"] == 0 and d["close_check"] == 0 and d["hold_time"] == 0 and not d["multiccd"]
     # A file written before these settings existed still reads as @1.
     old = {k: v for k, v in d.items() if k not in ("solver_margin", "gravity", "gravity_frame", "gravity_dir", "hold_time",
-                                                  "hold_max_shift", "hold_checks", "approach_gap", "close_check",
+                                                  "hold_max_slip", "hold_checks", "approach_gap", "close_check",
                                                   "solver_iterations", "solver_tolerance", "ccd_iterations", "multiccd",
                                                   "bullet_friction_anchor")}
     assert Protocol.from_json(json.dumps(old)) == QDG_SHAKE_1
@@ -75,7 +75,7 @@ def test_bad_settings_are_refused():
     with pytest.raises(ConfigError):
         Evaluator(box([0.05, 0.05, 0.05]), QDG_SHAKE_2.with_(gravity_frame="world"))
     with pytest.raises(ConfigError):
-        Evaluator(box([0.05, 0.05, 0.05]), QDG_SHAKE_2.with_(hold_max_shift=-1.0))
+        Evaluator(box([0.05, 0.05, 0.05]), QDG_SHAKE_2.with_(hold_max_slip=-1.0))
 
 
 def test_pads_push_only_where_they_touch(cube):

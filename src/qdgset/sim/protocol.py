@@ -34,8 +34,10 @@ class Protocol:
     4. shake 2, ``shake_time``: the same with a rotation of ``±shake_angle`` about the hand's x axis
        through the point ``(0, 0, rotation_pivot_z)`` of the gripper frame;
     the object is held through a stage when both fingers touch it at each of ``shake_checks``
-    evenly spaced checks (the last at the end) and, with ``hold_max_shift`` > 0, its centre of mass
-    stayed that close to where it sat after closing; a trial stops at the first check it fails.
+    evenly spaced checks (the last at the end) and, with ``hold_max_slip`` > 0, the point of the
+    object that sat at the pad centre after closing is still within that distance of the pad
+    centre (slip along the pads; a pivot about the pads' axis does not count); a trial stops at the
+    first check it fails.
     """
 
     name: str = "qdg-shake"
@@ -91,9 +93,9 @@ class Protocol:
     gravity_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
     # A static hold under gravity before shake 1 (s): the lift.
     hold_time: float = 0.0
-    # Hold criterion on the object's motion: at every check the object's centre of mass must stay
-    # within this distance (m) of where it sat in the hand after closing (0 = contact only, as @1).
-    hold_max_shift: float = 0.0
+    # Hold criterion on slip: at every check the object point that sat at the pad centre after
+    # closing must stay within this distance (m) of the pad centre (0 = contact only, as @1).
+    hold_max_slip: float = 0.0
     # Checks after the lift (per stage, like shake_checks).
     hold_checks: int = 1
     # Closing, event-driven (0 = @1's fixed close_time + settle_time). The fingers' free travel is
@@ -160,8 +162,8 @@ class Protocol:
             raise ConfigError(f"protocol {self.id}: timestep, close_time and shake_time must be positive")
         if self.gravity_frame not in ("object", "gripper"):
             raise ConfigError(f"protocol {self.id}: gravity_frame must be 'object' or 'gripper', got {self.gravity_frame!r}")
-        if min(self.gravity, self.hold_max_shift, self.solver_margin, self.hold_time, self.approach_gap, self.close_check) < 0:
-            raise ConfigError(f"protocol {self.id}: gravity, hold_time, hold_max_shift, solver_margin, approach_gap and close_check must be ≥ 0")
+        if min(self.gravity, self.hold_max_slip, self.solver_margin, self.hold_time, self.approach_gap, self.close_check) < 0:
+            raise ConfigError(f"protocol {self.id}: gravity, hold_time, hold_max_slip, solver_margin, approach_gap and close_check must be ≥ 0")
         return self
 
     def to_json(self) -> str:

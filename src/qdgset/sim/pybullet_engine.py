@@ -77,7 +77,7 @@ from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.trial import TrialResults, check_poses, combine_results, pose_keys
+from qdgset.sim.trial import TrialResults, check_poses, combine_results, pose_keys, slip
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
 BULLET_MARGIN = 0.001
@@ -426,14 +426,21 @@ class PyBulletEvaluator:
         return left, right
 
     # ------------------------------------------------------------------ trial
-    def _com_in_hand(self, b: _Built) -> np.ndarray:
-        """The object's centre of mass (its base frame origin) in the hand link's frame (m)."""
+    def _pose_in_hand(self, b: _Built) -> np.ndarray:
+        """``[R | p]`` (3,4) of the object's base frame in the hand link's frame (m), for :func:`slip`.
+
+        The hand link's frame sits at the rotation pivot; shifting it back to the gripper frame's
+        origin makes the pad centre ``(0, 0, TCP_Z)``, as in MuJoCo."""
         c = self._c
         hand = c.getLinkState(b.hand, _HAND, computeForwardKinematics=1)
-        pos, _ = c.getBasePositionAndOrientation(b.obj)
+        pos, orn = c.getBasePositionAndOrientation(b.obj)
         # getLinkState: [4] worldLinkFramePosition, [5] worldLinkFrameOrientation (xyzw).
-        R = np.array(c.getMatrixFromQuaternion(hand[5])).reshape(3, 3)
-        return R.T @ (np.asarray(pos) - np.asarray(hand[4]))
+        Rh = np.array(c.getMatrixFromQuaternion(hand[5])).reshape(3, 3)
+        Ro = np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        out = np.empty((3, 4))
+        out[:, :3] = Rh.T @ Ro
+        out[:, 3] = Rh.T @ (np.asarray(pos) - np.asarray(hand[4])) + [0.0, 0.0, self.protocol.rotation_pivot_z]
+        return out
 
     def _approach(self, b: _Built) -> None:
         """Skip the fingers' free travel (as ``Evaluator._approach``): conservative advancement on
@@ -504,7 +511,7 @@ class PyBulletEvaluator:
         steps = self._close(b)
         t2 = time.perf_counter()
         left, right = self._finger_contacts(b)
-        com0 = self._com_in_hand(b) if p.hold_max_shift > 0 else None
+        pose0 = self._pose_in_hand(b)[None] if p.hold_max_slip > 0 else None
         tim["close"] += t2 - t1
         tim["contacts"] += time.perf_counter() - t2
         touched, success = left or right, left and right
@@ -541,8 +548,8 @@ class PyBulletEvaluator:
                 steps += nsteps
                 t2 = time.perf_counter()
                 held = all(self._finger_contacts(b))
-                if held and com0 is not None:
-                    held = float(np.linalg.norm(self._com_in_hand(b) - com0)) <= p.hold_max_shift
+                if held and pose0 is not None:
+                    held = float(slip(pose0, self._pose_in_hand(b)[None])[0]) <= p.hold_max_slip
                 tim[stage] += t2 - t1
                 tim["contacts"] += time.perf_counter() - t2
                 if not held:

@@ -158,6 +158,17 @@ def check_poses(poses: np.ndarray) -> np.ndarray:
     return poses
 
 
+def slip(pose0: np.ndarray, pose: np.ndarray, tcp: float = panda.TCP_Z) -> np.ndarray:
+    """How far (m) the object point that sat at the pad centre in ``pose0`` is from it in ``pose``.
+
+    Poses are (n,3,4) ``[R | p]`` of the object in the hand frame. Sliding along the pads moves that
+    point; turning about the axis through the pad centres does not.
+    """
+    c = np.array([0.0, 0.0, tcp])
+    a = np.einsum("nji,nj->ni", pose0[:, :, :3], c - pose0[:, :, 3])  # the point, object frame
+    return np.linalg.norm(np.einsum("nij,nj->ni", pose[:, :, :3], a) + pose[:, :, 3] - c, axis=1)
+
+
 def _stable(before: np.ndarray, after: np.ndarray, nsteps: int, dt: float) -> np.ndarray:
     """False where a rollout of ``nsteps`` went unstable: MuJoCo then resets the data (time too),
     so the final state's time falls short of the start time plus ``nsteps · dt``. Such a trial
@@ -354,22 +365,25 @@ class Evaluator:
         return self._penetrates(object_qpos(poses), poses)
 
     def _contacts(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Touch of each finger and the object's centre of mass in the hand frame, per state.
+        """Touch of each finger and the object's pose in the hand frame, per state.
 
-        Returns (n,2) bools (left, right finger within ``contact_dist`` of the object) and (n,3)
-        positions (m, hand body frame). Distances come from the check model (the hand's margins at
-        ``contact_dist``; geometry, not mass or friction, so one model serves every re-trial).
+        Returns (n,2) bools (left, right finger within ``contact_dist`` of the object) and (n,3,4)
+        poses ``[R | p]`` of the object body in the hand body frame (m). Distances come from the
+        check model (the hand's margins at ``contact_dist``; geometry, not mass or friction, so one
+        model serves every re-trial).
         """
         m, d = self.scene.check_model, self._check_data
         out = np.zeros((len(states), 2), dtype=bool)
-        com = np.zeros((len(states), 3))
+        pose = np.zeros((len(states), 3, 4))
         dist_max = self.protocol.contact_dist
         hb, ob = self.scene.hand_body, self.scene.object_body
         for i, st in enumerate(states):
             mujoco.mj_setState(m, d, st, _STATE_SPEC)
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            com[i] = d.xmat[hb].reshape(3, 3).T @ (d.xipos[ob] - d.xpos[hb])
+            Rh = d.xmat[hb].reshape(3, 3)
+            pose[i, :, :3] = Rh.T @ d.xmat[ob].reshape(3, 3)
+            pose[i, :, 3] = Rh.T @ (d.xpos[ob] - d.xpos[hb])
             n = d.ncon
             if not n:
                 continue
@@ -382,7 +396,7 @@ class Evaluator:
             side = self._side[other[touching]]
             out[i, 0] = bool(np.any(side == 1))
             out[i, 1] = bool(np.any(side == 2))
-        return out, com
+        return out, pose
 
     # ------------------------------------------------------------------ rollout
     def _rollout(self, states: np.ndarray, control: np.ndarray, models=None, force: np.ndarray | None = None) -> np.ndarray:
@@ -422,8 +436,8 @@ class Evaluator:
         """Close, shake 1, shake 2 with early exits. Returns touched, success, fitness, steps, timings.
 
         ``weights``: (n,3) the object's weight (N, world frame) during the shakes, None = no gravity.
-        Held at a check = both fingers touch the object and, with ``hold_max_shift`` > 0, its
-        centre of mass stayed within that distance of where it sat in the hand after closing.
+        Held at a check = both fingers touch the object and, with ``hold_max_slip`` > 0, the object
+        point that sat at the pad centre after closing is still that close to it (:func:`slip`).
         """
         p = self.protocol
         n = len(states)
@@ -447,7 +461,7 @@ class Evaluator:
             stable &= _stable(states, st, p.close_steps, p.timestep)
             steps += p.close_steps
         t1 = time.perf_counter()
-        c, com0 = self._contacts(st)
+        c, pose0 = self._contacts(st)
         timings["close"] += t1 - t0
         timings["contacts"] += time.perf_counter() - t1
         c &= stable[:, None]
@@ -464,12 +478,12 @@ class Evaluator:
                 st_alive = self._rollout(st[alive], control[a:b], sub(alive), None if weights is None else weights[alive])
                 steps[alive] += b - a
                 t1 = time.perf_counter()
-                c, com = self._contacts(st_alive)
+                c, pose = self._contacts(st_alive)
                 ok = _stable(st[alive], st_alive, b - a, p.timestep)
                 stable[alive] &= ok
                 held = c.all(axis=1) & ok
-                if p.hold_max_shift > 0:
-                    held &= np.linalg.norm(com - com0[alive], axis=1) <= p.hold_max_shift
+                if p.hold_max_slip > 0:
+                    held &= slip(pose0[alive], pose) <= p.hold_max_slip
                 timings[stage] += t1 - t0
                 timings["contacts"] += time.perf_counter() - t1
                 st[alive] = st_alive
