@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
@@ -43,29 +42,19 @@ def register(sub) -> None:
 def _objects(names: list[str]):
     import trimesh
 
+    from qdgset.bench.objects import PYBULLET_MUG_MASS, YCB_KEYS, pybullet_mug_path, ycb_objects
     from qdgset.objects.prepare import prepare_object
 
-    shared = Path(os.environ.get("QDGSET_SHARED", Path(__file__).resolve().parents[3].parent / "shared"))
-    ycb = shared / "objects" / "ycb"
-    masses = {}
-    if (ycb / "objects.json").exists():
-        masses = {k: v["mass_kg"] for k, v in json.loads((ycb / "objects.json").read_text())["objects"].items()}
+    ycb = {name: (path, mass) for name, path, mass in ycb_objects(names)}
     for name in names:
         if name == "box":
             yield name, prepare_object(trimesh.creation.box(extents=[0.05, 0.07, 0.12]), mass=0.2, name="box")
-        elif name == "pybullet_mug":
-            import pybullet_data
-
-            path = Path(pybullet_data.getDataPath()) / "objects" / "mug.obj"
-            yield name, prepare_object(path, mass=0.1, name="pybullet_mug")
-        elif name.startswith("ycb_"):
-            key = {"ycb_mug": "025_mug", "ycb_tennis_ball": "056_tennis_ball", "ycb_cracker_box": "003_cracker_box",
-                   "ycb_bowl": "024_bowl", "ycb_rubiks_cube": "077_rubiks_cube"}.get(name)
-            if key is None or key not in masses:
-                print(f"skipping {name}: YCB objects not found at {ycb}")
-                continue
-            yield name, prepare_object(ycb / f"{key}.stl", mass=masses[key], name=key)
-        else:
+        elif name == "pybullet_mug" and pybullet_mug_path():
+            yield name, prepare_object(pybullet_mug_path(), mass=PYBULLET_MUG_MASS, name="pybullet_mug")
+        elif name in ycb:
+            path, mass = ycb[name]
+            yield name, prepare_object(path, mass=mass, name=YCB_KEYS[name])
+        elif name not in YCB_KEYS:
             print(f"skipping unknown object {name!r}")
 
 

@@ -25,7 +25,6 @@ def confusion(pred: np.ndarray, ref: np.ndarray) -> dict:
     y = np.asarray(ref).astype(bool).ravel()
     if x.shape != y.shape:
         raise ValueError(f"label arrays of different lengths: {x.size} and {y.size}")
-    n = int(x.size)
     tp = int(np.sum(x & y))
     fp = int(np.sum(x & ~y))
     fn = int(np.sum(~x & y))
