@@ -175,7 +175,7 @@ def test_augmentation_rows_and_transfer_provenance(tmp_path, boxes, monkeypatch)
 
 
 def test_lock_refuses_a_second_driver(tmp_path, boxes):
-    from qdgset.pipeline.runner import dataset_lock
+    from qdgset.pipeline.lock import dataset_lock
 
     out = tmp_path / "out"
     with dataset_lock(out):

@@ -11,7 +11,8 @@ import trimesh
 
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import load_config
-from qdgset.pipeline.runner import LOCK_NAME, generate
+from qdgset.pipeline.lock import LOCK_NAME
+from qdgset.pipeline.runner import generate
 
 from .conftest import write_toml
 
@@ -82,7 +83,7 @@ def test_the_lock_file_is_removed_after_a_run(tmp_path, boxes):
 
 
 def test_lock_is_released_and_taken_again(tmp_path):
-    from qdgset.pipeline.runner import dataset_lock
+    from qdgset.pipeline.lock import dataset_lock
 
     out = tmp_path / "out"
     with dataset_lock(out):

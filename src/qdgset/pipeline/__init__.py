@@ -21,7 +21,9 @@ Modules:
 - :mod:`~qdgset.pipeline.executors`: in-process, local processes, Dask distributed;
 - :mod:`~qdgset.pipeline.taskloop`: the driver's one loop over an executor (submit, collect, resubmit lost tasks);
 - :mod:`~qdgset.pipeline.progress`: the one-line progress display;
-- :mod:`~qdgset.pipeline.runner`: the driver (catalog, resume, exactly-once, run summary).
+- :mod:`~qdgset.pipeline.runner`: the driver (catalog, resume, exactly-once);
+- :mod:`~qdgset.pipeline.lock`: one driver per dataset folder;
+- :mod:`~qdgset.pipeline.summary`: ``run_summary.json`` and the report after a run.
 
 See ``README.md`` in this folder for the cluster (Dask, SLURM) recipe. Imports here stay light
 (no numpy: the names below are imported on first use) so that spawned workers start with their

@@ -1,18 +1,19 @@
 """The driver of ``qdgset generate``: the catalog drives everything; the driver is its only writer.
 
-1. Lock the dataset folder (one driver at a time), check that it was made with the same result
-   settings (:meth:`GenerateConfig.result_settings`), put ``running`` rows left by a dead run back
-   to ``pending``, drop stale temporary files.
+1. Lock the dataset folder (one driver at a time, :mod:`qdgset.pipeline.lock`), check that it was
+   made with the same result settings (:meth:`GenerateConfig.result_settings`), put ``running``
+   rows left by a dead run back to ``pending``, drop stale temporary files.
 2. Register: every source object not yet in the catalog is prepared by a worker
    (:func:`qdgset.pipeline.objects.prepare_entry`: mesh and K augmentations written atomically)
    and added with its augmentations in one transaction (idempotent); an unusable mesh is recorded as
    a failed object with its error, and the run goes on.
 3. Work: claim objects (core objects first; an augmented object only once its core is done), hand
-   each to the executor, and on completion mark it done from its published grasp file (counts,
-   checksum, provenance) or failed with the error. A task whose worker was lost is resubmitted
+   each to the executor (:mod:`qdgset.pipeline.taskloop`), and on completion mark it done from its
+   published grasp file (counts, checksum, provenance) or failed with the error. A task whose worker was lost is resubmitted
    (:data:`Executor.max_attempts`); a duplicate completion of an object already done is ignored.
    Augmentations of a failed core are marked failed.
-4. Write ``run_summary.json`` in the dataset folder; build the report where asked and available.
+4. Write ``run_summary.json`` in the dataset folder; build the report where asked and available
+   (:mod:`qdgset.pipeline.summary`).
 
 Killing the driver at any moment loses nothing: files are published atomically under deterministic
 names, the catalog is only updated after, and a rerun reclaims the dead run's ``running`` rows,
@@ -24,18 +25,22 @@ from __future__ import annotations
 import json
 import os
 import time
-from contextlib import contextmanager
-from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
-from qdgset.atomic import write_text_atomic
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import GenerateConfig
+from qdgset.pipeline.lock import Held, dataset_lock
+from qdgset.pipeline.summary import (
+    SUMMARY_NAME,
+    RunStats,
+    build_report_if_available,
+    run_summary,
+    utc_now,
+    write_summary,
+)
 from qdgset.pipeline.taskloop import Task, TaskLoop
 
-SUMMARY_NAME = "run_summary.json"
-LOCK_NAME = ".qdgset-generate.lock"
 META_SETTINGS = "generate_settings"
 #: Seconds between two refreshes of the progress counters while objects are running.
 SHOW_EVERY_S = 2.0
@@ -43,86 +48,11 @@ SHOW_EVERY_S = 2.0
 HARD_TIMEOUT_GRACE_S = 30.0
 
 
-@contextmanager
-def dataset_lock(root: Path) -> Iterator[None]:
-    """An exclusive lock on the dataset folder for this driver (ConfigError when another holds it).
-
-    The lock file is removed when the run ends (a finished dataset leaves nothing behind); after a
-    kill it stays, unlocked, and the next run takes it over. A driver that opened the file just
-    before another one removed it notices (the path no longer names the file it locked) and
-    retries on the new file.
-    """
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / LOCK_NAME
-    for _attempt in range(20):
-        fh = open(path, "a+")
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no lock
-            break
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            other = fh.read().strip()
-            fh.close()
-            raise ConfigError(
-                f"{root}: another 'qdgset generate' is working on this dataset ({other or 'pid unknown'}); "
-                "wait for it or use another --out"
-            ) from None
-        try:
-            same = os.stat(path).st_ino == os.fstat(fh.fileno()).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        fh.close()  # removed by the driver that just finished: lock the new file instead
-    try:
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"pid {os.getpid()} since {_now()}\n")
-        fh.flush()
-        yield
-    finally:
-        try:
-            os.unlink(path)  # still holding the lock: nobody else can be using this file
-        except OSError:
-            pass
-        fh.close()
-
-
-class _Held:
-    """``with _Held(cm):`` exits a context manager that was entered already."""
-
-    def __init__(self, cm: Any) -> None:
-        self.cm = cm
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: Any) -> Any:
-        return self.cm.__exit__(*exc)
-
-
 def _remove_empty(root: Path) -> None:
     try:
         root.rmdir()
     except OSError:
         pass
-
-
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-class _Stats:
-    def __init__(self) -> None:
-        self.completed: list[dict] = []
-        self.failed: list[dict] = []
-        self.duplicates = 0
-        self.resubmitted = 0
-        self.reused = 0
-        self.busy_s = 0.0
 
 
 def generate(
@@ -152,8 +82,8 @@ def generate(
     from qdgset.pipeline.objects import enumerate_objects
 
     t_start = time.time()
-    started = _now()
-    stats = _Stats()
+    started = utc_now()
+    stats = RunStats()
     # Everything that can be refused is refused before the dataset folder is touched: a source
     # root that does not exist (or holds no object), an unwritable --out, a wrong --scheduler.
     source_entries = enumerate_objects(cfg)
@@ -169,7 +99,7 @@ def generate(
         if fresh:
             _remove_empty(root)
         raise
-    with _Held(lock):
+    with Held(lock):
         ds = None
         try:
             ds = Dataset.create(root)
@@ -205,12 +135,12 @@ def generate(
                     desc = ex.describe()
                     if executor is None:
                         ex.close()
-            summary = _summary(cfg, ds, stats, desc, started, t_start, reclaimed, entries)
-            _write_json(root / SUMMARY_NAME, summary)
+            summary = run_summary(cfg, ds, stats, desc, started, t_start, reclaimed, entries)
+            write_summary(root / SUMMARY_NAME, summary)
     want_report = cfg.report if report is None else report
     if want_report:
-        summary["report"] = _maybe_report(root, quiet)
-        _write_json(root / SUMMARY_NAME, summary)
+        summary["report"] = build_report_if_available(root, quiet)
+        write_summary(root / SUMMARY_NAME, summary)
     return summary
 
 
@@ -234,7 +164,7 @@ def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
         )
 
 
-def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: _Stats, entries: list) -> int:
+def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: RunStats, entries: list) -> int:
     from qdgset.pipeline.objects import catalog_rows, entry_task, prepare_entry
 
     from qdgset.pipeline.objects import apply_rescaling
@@ -310,7 +240,7 @@ def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error
     cat.mark_failed(name, f"cannot prepare the mesh: {error}")
 
 
-def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0) -> None:
+def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.0) -> None:
     from qdgset.pipeline.tasks import _matches, grasp_rel, object_task, run_object, timeout_message, worker_id
     from qdgset.sim.protocol import get_protocol
 
@@ -435,7 +365,7 @@ def _work(ds: Any, ex: Any, prog: Any, stats: _Stats, *, timeout_s: float = 0.0)
              after_round=show)
 
 
-def _done(cat: Any, name: str, res: dict, stats: _Stats, prog: Any) -> None:
+def _done(cat: Any, name: str, res: dict, stats: RunStats, prog: Any) -> None:
     from qdgset.dataset.errors import DatasetError
 
     rec = cat.get(name)
@@ -491,7 +421,7 @@ def _transfer_from_file(cat: Any, rec: Any) -> dict | None:
         return None
 
 
-def _fail_orphans(cat: Any, stats: _Stats, prog: Any) -> int:
+def _fail_orphans(cat: Any, stats: RunStats, prog: Any) -> int:
     """Mark failed the pending augmentations whose core object failed; return how many."""
     n = 0
     for rec in cat.objects(status="pending", kind="augmented"):
@@ -506,107 +436,3 @@ def _fail_orphans(cat: Any, stats: _Stats, prog: Any) -> int:
     if n:
         prog.log(f"{n} augmentation(s) not run: their core object failed")
     return n
-
-
-# --------------------------------------------------------------------------------------------
-# summary and report
-
-
-def _summary(cfg: GenerateConfig, ds: Any, stats: _Stats, executor: dict, started: str, t_start: float,
-             reclaimed: int, entries: int) -> dict:
-    cat = ds.catalog
-    wall = time.time() - t_start
-    done = cat.objects(status="done")
-    core_done = [r for r in done if r.core_object is None]
-    aug_done = [r for r in done if r.core_object is not None]
-    ran = [c for c in stats.completed if not c["reused"]]
-    busy = sum(float(c.get("task_s") or 0.0) for c in ran)
-    robust_run = sum(int(c.get("robust") or 0) for c in ran)
-    transfers = [r.extra.get("transfer") for r in aug_done if r.extra.get("transfer")]
-    workers = executor.get("workers") or 1
-
-    def tot(rows: list, col: str) -> int:
-        return int(sum(getattr(r, col) or 0 for r in rows))
-
-    return {
-        "format": "qdgset-run-summary/1",
-        "started_at": started,
-        "finished_at": _now(),
-        "wall_s": round(wall, 3),
-        "config": cfg.path or ("built-in default job" if cfg.is_default else None),
-        "settings": cfg.result_settings(),
-        "settings_hash": cfg.settings_hash(),
-        "executor": executor,
-        "source_objects": entries,
-        "catalog": cat.count_by_status(),
-        "this_run": {
-            "objects_finished": len(stats.completed),
-            "objects_searched": len(ran),
-            "objects_reused": stats.reused,
-            "objects_failed": len(stats.failed),
-            "reclaimed_running": reclaimed,
-            "resubmitted_lost_tasks": stats.resubmitted,
-            "duplicate_completions_ignored": stats.duplicates,
-            "worker_busy_s": round(busy, 3),
-            "objects_per_hour": round(len(ran) / wall * 3600.0, 2) if wall > 0 and ran else 0.0,
-            "robust_grasps": robust_run,
-            "robust_per_core_hour": round(robust_run / (wall * workers) * 3600.0, 1) if wall > 0 else 0.0,
-            "robust_per_busy_hour": round(robust_run / busy * 3600.0, 1) if busy > 0 else 0.0,
-        },
-        "dataset": {
-            "core_done": len(core_done),
-            "augmented_done": len(aug_done),
-            "grasps": tot(done, "grasps"),
-            "successes": tot(done, "successes"),
-            "robust": tot(done, "robust"),
-            "evaluations": tot(done, "evaluations"),
-            "robust_core": tot(core_done, "robust"),
-            "robust_augmented": tot(aug_done, "robust"),
-            "evaluations_core": tot(core_done, "evaluations"),
-            "evaluations_augmented": tot(aug_done, "evaluations"),
-        },
-        "transfer": {
-            "augmented": len(transfers),
-            "threshold": cfg.threshold,
-            "threshold_rule": "configured" if cfg.transfer_threshold is not None else
-                              f"auto: 500 x budget / 5000 (budget {cfg.budget})",
-            "successful": sum(1 for t in transfers if t.get("success")),
-            "mean_rate": round(sum(t.get("rate", 0.0) for t in transfers) / len(transfers), 4) if transfers else None,
-        },
-        "failures": [{"name": r.name, "error": r.error} for r in cat.objects(status="failed")][:50],
-    }
-
-
-def _write_json(path: Path, data: dict) -> None:
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
-
-
-def _maybe_report(root: Path, quiet: bool) -> dict:
-    """``qdgset.report.build_report(dataset_dir, out_dir)`` where the report layer offers it."""
-    import importlib
-    import importlib.util
-
-    def say(msg: str) -> None:
-        if not quiet:
-            print(msg, flush=True)
-
-    if importlib.util.find_spec("qdgset.report") is None:
-        say("report skipped: qdgset.report is not installed")
-        return {"built": False, "reason": "qdgset.report not installed"}
-    try:
-        mod = importlib.import_module("qdgset.report")
-    except Exception as exc:  # noqa: BLE001 - a broken report layer must not fail the run
-        say(f"report skipped: qdgset.report cannot be imported ({type(exc).__name__}: {exc})")
-        return {"built": False, "reason": f"import failed: {exc}"}
-    build = getattr(mod, "build_report", None)
-    if build is None:
-        say("report skipped: qdgset.report has no build_report(dataset_dir, out_dir) yet")
-        return {"built": False, "reason": "qdgset.report has no build_report"}
-    out_dir = root / "report"
-    try:
-        result = build(root, out_dir)
-    except Exception as exc:  # noqa: BLE001
-        say(f"report failed: {type(exc).__name__}: {exc}")
-        return {"built": False, "reason": f"build_report failed: {exc}"}
-    say(f"report: {out_dir}")
-    return {"built": True, "dir": str(out_dir), "result": str(result) if result is not None else None}
