@@ -16,7 +16,8 @@ Quick use::
 
 Modules:
 
-- :mod:`~qdgset.dataset.graspfile` :class:`GraspSet`, reading and (atomically) writing grasp files;
+- :mod:`~qdgset.dataset.grasps` :class:`GraspSet`, grasps in memory (poses, labels, object, run);
+- :mod:`~qdgset.dataset.graspfile` reading and (atomically) writing grasp files;
 - :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed, queries;
 - :mod:`~qdgset.dataset.schema` the catalog's tables, :class:`ObjectRecord` rows, object-name rules;
 - :mod:`~qdgset.dataset.loaders` a whole dataset for training, as GraspSets or flat arrays;
@@ -34,16 +35,16 @@ from __future__ import annotations
 from qdgset.util import lazy_exports
 
 _EXPORTS = {
-    "GraspSet": "graspfile",
-    "ObjectInfo": "graspfile",
+    "GraspSet": "grasps",
+    "ObjectInfo": "grasps",
     "read_grasp_file": "graspfile",
     "write_grasp_file": "graspfile",
     "read_run_attrs": "graspfile",
-    "empty_grasp_set": "graspfile",
-    "labels_from": "graspfile",
+    "empty_grasp_set": "grasps",
+    "labels_from": "grasps",
     "file_sha256": "graspfile",
-    "LABEL_KEYS": "graspfile",
-    "OPTIONAL_LABEL_KEYS": "graspfile",
+    "LABEL_KEYS": "grasps",
+    "OPTIONAL_LABEL_KEYS": "grasps",
     "REQUIRED_RUN_KEYS": "graspfile",
     "LINEAGE_KEYS": "graspfile",
     "Catalog": "catalog",

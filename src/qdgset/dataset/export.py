@@ -164,7 +164,7 @@ def export_dataset(
 
 
 def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) -> None:
-    from qdgset.dataset.graspfile import LABEL_DTYPES, LABEL_KEYS
+    from qdgset.dataset.grasps import LABEL_DTYPES, LABEL_KEYS
 
     sets = [g for _, g, _ in flat]
     label_keys = [k for k in (sets[0].labels if sets else LABEL_KEYS) if all(k in g.labels for g in sets)]

@@ -16,7 +16,8 @@ import numpy as np
 
 from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
-from qdgset.dataset.graspfile import LABEL_DTYPES, GraspSet, file_sha256, read_grasp_file
+from qdgset.dataset.graspfile import file_sha256, read_grasp_file
+from qdgset.dataset.grasps import LABEL_DTYPES, GraspSet
 
 
 def load_dataset_grasps(
