@@ -25,6 +25,10 @@ Users download the sets themselves; the layouts recognised are:
 Masses: ``iter_source(..., masses=TABLE)`` with a dict ``{name: kg}`` or a JSON file; without it a
 ``masses.json`` (``{name: kg}``) or an ``objects.json`` (``{"objects": {name: {"mass_kg": kg}}}``) in
 the root is used when present.
+
+One job, a little over 450 lines: one short adapter per layout in the table above, sharing the
+folder walks and mass tables; they stay in one module so that every recognised layout reads in one
+place.
 """
 
 from __future__ import annotations
