@@ -55,6 +55,7 @@ import numpy as np
 
 from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
+from qdgset.util import jsonable
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_cracker_box,ycb_tennis_ball,ycb_rubiks_cube,pybullet_mug"
 MAPPINGS = ("pad-centre", "genome", "unchanged")
@@ -309,18 +310,6 @@ def _fa(s: dict, key: str, fmt="{:.1f}") -> str:
     return txt if n is None else f"{txt} ({n}/{s['objects']})"
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    return x
-
-
 def print_tables(fig: dict, console) -> None:
     from rich.table import Table
 
@@ -432,7 +421,7 @@ def run(args: argparse.Namespace) -> int:
     print_tables(fig, console)
     console.print(f"total {fig['elapsed_s']:.0f} s")
     if args.json:
-        Path(args.json).write_text(json.dumps(_jsonable(fig), indent=2))
+        Path(args.json).write_text(json.dumps(jsonable(fig), indent=2))
     return 0
 
 

@@ -20,7 +20,6 @@ Each export also writes ``OUT/index.json`` (objects, files, counts, provenance).
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,24 +32,9 @@ from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import MESHES_DIR
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
+from qdgset.util import jsonable
 
 FORMATS = ("acronym", "json", "zarr")
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        return _jsonable(v.item())
-    if isinstance(v, float):
-        return None if math.isnan(v) or math.isinf(v) else v
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, bytes):
-        return v.decode("utf-8", "replace")
-    return v
 
 
 def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str) -> Path:
@@ -152,14 +136,14 @@ def export_dataset(
                 write_acronym_file(out / entry["file"], g, mesh_file)
             elif fmt == "json":
                 entry["file"] = f"{rec.name}.json"
-                write_text_atomic(out / entry["file"], json.dumps(_jsonable(_grasp_json(g, mesh_file))))
+                write_text_atomic(out / entry["file"], json.dumps(jsonable(_grasp_json(g, mesh_file))))
             else:
                 entry["file"] = "grasps.zarr"
                 flat.append((rec.name, g, mesh_file))
             index["objects"].append(entry)
     if fmt == "zarr":
         _write_zarr(zarr, target, flat)
-    write_text_atomic(out / "index.json", json.dumps(_jsonable(index), indent=1))
+    write_text_atomic(out / "index.json", json.dumps(jsonable(index), indent=1))
     return index
 
 
@@ -190,7 +174,7 @@ def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) 
             else:
                 chunks = (min(a.shape[0], 65536),) + a.shape[1:]
                 root.create_array(key, data=a, chunks=chunks)
-        root.attrs.update(_jsonable({
+        root.attrs.update(jsonable({
             "format": "qdgset-zarr", "version": 1, "objects": objects,
             "frames": "T_object_gripper (ACRONYM Franka gripper frame); object_index indexes 'objects'",
         }))

@@ -28,6 +28,7 @@ import trimesh
 from qdgset.atomic import write_bytes_atomic
 from qdgset.errors import ConfigError
 from qdgset.objects.entry import ObjectEntry
+from qdgset.util import cache_root
 
 #: A quick demo set: three convex shapes that fit the Panda's 8 cm opening and the (concave) mug.
 DEFAULT_SET = ("cube_5cm", "cylinder_can", "sphere_6cm", "mug")
@@ -88,8 +89,7 @@ PYBULLET_OBJECTS = {
 
 def default_cache_dir() -> Path:
     """``$QDGSET_CACHE/objects/builtin`` (``~/.cache/qdgset`` when the variable is unset)."""
-    base = os.environ.get("QDGSET_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "qdgset")
-    return Path(base) / "objects" / "builtin"
+    return cache_root() / "objects" / "builtin"
 
 
 def pybullet_data_path() -> Path:

@@ -20,6 +20,7 @@ import numpy as np
 import trimesh
 
 from qdgset.atomic import write_bytes_atomic
+from qdgset.util import cache_root
 
 #: A watertight mesh filling at least this fraction of its convex hull is treated as convex.
 CONVEX_FILL = 0.97
@@ -42,8 +43,7 @@ class DecompositionSettings:
 
 def default_cache_dir() -> Path:
     """``$QDGSET_CACHE`` or ``~/.cache/qdgset``, subfolder ``decomp``."""
-    base = os.environ.get("QDGSET_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "qdgset")
-    return Path(base) / "decomp"
+    return cache_root() / "decomp"
 
 
 def mesh_digest(mesh: trimesh.Trimesh, extra: dict | None = None) -> str:
