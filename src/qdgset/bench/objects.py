@@ -13,7 +13,6 @@ error, so a benchmark still runs on the objects every install has.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -47,10 +46,10 @@ def ycb_dir() -> Path:
 
 def ycb_masses(folder: str | os.PathLike | None = None) -> dict[str, float]:
     """``{key: mass_kg}`` from the YCB folder's ``objects.json``; empty where there is none."""
+    from qdgset.objects.sources import mass_table
+
     f = Path(folder if folder is not None else ycb_dir()) / "objects.json"
-    if not f.exists():
-        return {}
-    return {k: float(v["mass_kg"]) for k, v in json.loads(f.read_text())["objects"].items()}
+    return mass_table(None, f) if f.exists() else {}
 
 
 def ycb_objects(names: Iterable[str], *, log: Callable[[str], Any] = print) -> list[tuple[str, str, float]]:

@@ -63,8 +63,9 @@ _MESH_EXTS = tuple(e for e in SUPPORTED_FORMATS if e != ".urdf")
 _SAFE = re.compile(r"[^A-Za-z0-9_.+-]+")
 
 
-def safe_name(text: str) -> str:
-    """``text`` with every run of characters other than letters, digits, ``_.+-`` replaced by ``_``."""
+def entry_name(text: str) -> str:
+    """An entry name from a file path: every run of characters other than letters, digits, ``_.+-``
+    replaced by ``_``."""
     return _SAFE.sub("_", text).strip("_") or "object"
 
 
@@ -82,7 +83,9 @@ def _subdirs(root: Path) -> list[Path]:
     return sorted(d for d in root.iterdir() if d.is_dir() and not d.name.startswith("."))
 
 
-def _mass_table(root: Path | None, masses) -> dict[str, float]:
+def mass_table(root: Path | None, masses) -> dict[str, float]:
+    """``{name: kg}`` from ``masses`` (a dict or a JSON file), else from ``masses.json`` or
+    ``objects.json`` in ``root`` (see the module docstring); empty where there is none."""
     if masses is None:
         if root is None:
             return {}
@@ -182,7 +185,7 @@ def iter_3dnet(root: Path, *, units: str = "auto") -> Iterator[ObjectEntry]:
                 name = f"{cat.name}_{f.stem}"
                 if multi:
                     name = f"{db.name.split('_')[0]}_{name}"
-                yield ObjectEntry(safe_name(name), f, "3dnet", category=cat.name, units=units, extra={"database": db.name})
+                yield ObjectEntry(entry_name(name), f, "3dnet", category=cat.name, units=units, extra={"database": db.name})
 
 
 EGAD_SETS = {"train": "egad_train_set", "eval": "egad_eval_set"}
@@ -212,7 +215,7 @@ def iter_egad(root: Path, *, split: str = "both", units: str = "auto") -> Iterat
             m = _EGAD_RE.match(f.stem)
             if m:
                 extra.update(difficulty=m["letter"], complexity=int(m["number"]))
-            yield ObjectEntry(safe_name(f"{s}_{f.stem}"), f, "egad", category=s, units=units, extra=extra)
+            yield ObjectEntry(entry_name(f"{s}_{f.stem}"), f, "egad", category=s, units=units, extra=extra)
 
 
 def iter_shapenetcore(root: Path, *, synsets: Iterable[str] | None = None, units: str = "m") -> Iterator[ObjectEntry]:
@@ -380,7 +383,7 @@ def iter_folder(root: Path, *, recursive: bool = True, units: str = "m") -> Iter
     for f in files:
         if f.resolve() in referenced:
             continue
-        name = safe_name(f.relative_to(root).with_suffix("").as_posix().replace("/", "__"))
+        name = entry_name(f.relative_to(root).with_suffix("").as_posix().replace("/", "__"))
         if name in seen:
             seen[name] += 1
             name = f"{name}_{f.suffix.lower().lstrip('.')}"
@@ -467,7 +470,7 @@ def iter_source(kind: str, root: str | os.PathLike | None = None, *, masses=None
         rp = Path(root).expanduser()
         if not rp.is_dir() and key != "builtin":
             raise ConfigError(f"{rp}: source root folder does not exist (source {key!r})")
-    table = _mass_table(rp if key != "builtin" else None, masses)
+    table = mass_table(rp if key != "builtin" else None, masses)
     for entry in fn(rp, **opts):
         if entry.mass is None and entry.name in table:
             entry = replace(entry, mass=table[entry.name])

@@ -44,9 +44,9 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
     (``ycb-025_mug``). ConfigError for an unreadable source.
     """
     from qdgset.dataset.schema import safe_name
-    from qdgset.objects.sources import _mass_table, iter_source
+    from qdgset.objects.sources import iter_source, mass_table
 
-    global_masses = _mass_table(None, cfg.masses) if cfg.masses is not None else {}
+    global_masses = mass_table(None, cfg.masses) if cfg.masses is not None else {}
     entries = []
     for index, spec in enumerate(cfg.sources):
         got = []
