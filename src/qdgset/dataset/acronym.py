@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 
-from qdgset.dataset.schema import safe_name
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import Dataset
 from qdgset.dataset.graspfile import (
@@ -36,10 +35,11 @@ from qdgset.dataset.graspfile import (
     OPTIONAL_LABEL_KEYS,
     GraspSet,
     ObjectInfo,
-    _read_str,
     open_h5,
+    read_str,
 )
 from qdgset.dataset.ops import Report
+from qdgset.dataset.schema import safe_name
 
 #: Protocol name of labels derived from ACRONYM's own ``object_in_gripper``.
 ACRONYM_PROTOCOL = "acronym-flex"
@@ -75,7 +75,7 @@ def read_acronym_file(path: str | os.PathLike) -> AcronymGrasps:
                     raise DatasetError(f"{p}: missing {key!r} (not an ACRONYM grasp file?)")
             t = np.asarray(f["grasps/transforms"][()], dtype=np.float64)
             oig = np.asarray(f["grasps/qualities/flex/object_in_gripper"][()]).reshape(-1)
-            mesh_file = _read_str(f["object/file"])
+            mesh_file = read_str(f["object/file"])
 
             def scalar(key: str, default: float) -> float:
                 if key not in f:

@@ -231,7 +231,8 @@ def _py(value: Any) -> Any:
     return value
 
 
-def _read_str(ds: Any) -> str:
+def read_str(ds: Any) -> str:
+    """A string dataset's value as text (h5py gives bytes, str or a one-element array)."""
     v = ds[()]
     if isinstance(v, np.ndarray):
         v = v.reshape(-1)[0] if v.size else b""
@@ -302,7 +303,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
             f[_QUAL].visititems(visit)
             descriptors = rows("grasps/descriptors", 2)
             genomes = rows("grasps/genomes", 2) if "grasps/genomes" in f else None
-            obj_kwargs: dict[str, Any] = {"file": _read_str(need("object/file"))}
+            obj_kwargs: dict[str, Any] = {"file": read_str(need("object/file"))}
             for key in OBJECT_FLOATS:
                 obj_kwargs[key] = float(np.asarray(need(f"object/{key}")[()]).reshape(-1)[0])
             com = np.asarray(need("object/com")[()], dtype=np.float64).reshape(-1)
@@ -314,16 +315,16 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
                 if key in ("file", "com", "name", "sha256") + OBJECT_FLOATS or not isinstance(ds, h5py.Dataset):
                     continue
                 v = ds[()]
-                extra_obj[key] = _read_str(ds) if isinstance(v, (bytes, str)) else np.asarray(v)
+                extra_obj[key] = read_str(ds) if isinstance(v, (bytes, str)) else np.asarray(v)
             if "object/name" in f:
-                obj_kwargs["name"] = _read_str(f["object/name"])
+                obj_kwargs["name"] = read_str(f["object/name"])
             if "object/sha256" in f:
-                obj_kwargs["sha256"] = _read_str(f["object/sha256"])
-            gripper_type = _read_str(need("gripper/type"))
+                obj_kwargs["sha256"] = read_str(f["object/sha256"])
+            gripper_type = read_str(need("gripper/type"))
             cfg_ds = need("gripper/configuration")
             cfg_v = cfg_ds[()]
             if isinstance(cfg_v, (bytes, str)):
-                cfg: Any = _read_str(cfg_ds)
+                cfg: Any = read_str(cfg_ds)
             else:
                 cfg_a = np.asarray(cfg_v, dtype=np.float64)
                 cfg = float(cfg_a) if cfg_a.ndim == 0 else cfg_a

@@ -194,7 +194,7 @@ def prepare_entry(task: dict) -> dict:
     try:
         return {"ok": True, "objects": _prepare(entry, task)}
     except Exception as exc:  # any failure of one object is recorded, never raised
-        return {"ok": False, "name": entry.name, "error": _error_text(exc)}
+        return {"ok": False, "name": entry.name, "error": error_text(exc)}
 
 
 def _prepare(entry: Any, task: dict) -> list[dict]:
@@ -283,7 +283,8 @@ def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
     return out
 
 
-def _error_text(exc: BaseException) -> str:
+def error_text(exc: BaseException) -> str:
+    """One line for a task's failure: a qdgset error's message, else type, message and where it was raised."""
     from qdgset.errors import QdgsetError
 
     msg = str(exc).strip() or type(exc).__name__

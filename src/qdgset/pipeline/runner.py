@@ -241,7 +241,7 @@ def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error
 
 
 def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.0) -> None:
-    from qdgset.pipeline.tasks import _matches, grasp_rel, object_task, run_object, timeout_message, worker_id
+    from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, object_task, run_object, timeout_message, worker_id
     from qdgset.sim.protocol import get_protocol
 
     cat = ds.catalog
@@ -323,7 +323,7 @@ def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.
                 stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
                 continue
             final = ds.root / grasp_rel(rec.name)
-            if final.is_file() and _matches(final, spec, get_protocol(spec["protocol"]).id):
+            if final.is_file() and grasp_file_matches(final, spec, get_protocol(spec["protocol"]).id):
                 # published by an earlier run that died before recording it
                 _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": me}, stats, prog)
                 show()

@@ -128,9 +128,9 @@ def run_object(spec: dict) -> dict:
     except ObjectTimeout:
         out = {"ok": False, "name": name, "error": timeout_message(timeout), "timed_out": True}
     except Exception as exc:  # one object's failure is a result, never an exception
-        from qdgset.pipeline.objects import _error_text
+        from qdgset.pipeline.objects import error_text
 
-        out = {"ok": False, "name": name, "error": _error_text(exc), "traceback": traceback.format_exc(limit=8)}
+        out = {"ok": False, "name": name, "error": error_text(exc), "traceback": traceback.format_exc(limit=8)}
     finally:
         try:
             ppath.unlink()
@@ -295,7 +295,7 @@ def prepare_for_task(spec: dict) -> Any:
     )
 
 
-def _matches(path: Path, spec: dict, protocol_id: str) -> bool:
+def grasp_file_matches(path: Path, spec: dict, protocol_id: str) -> bool:
     """True where ``path`` is a readable grasp file made for this task (same seed, method, settings)."""
     from qdgset.dataset.errors import DatasetError
     from qdgset.dataset.graspfile import read_grasp_file
@@ -315,7 +315,7 @@ def _matches(path: Path, spec: dict, protocol_id: str) -> bool:
 
 
 def _reusable(final: Path, spec: dict, protocol_id: str) -> bool:
-    return final.is_file() and _matches(final, spec, protocol_id)
+    return final.is_file() and grasp_file_matches(final, spec, protocol_id)
 
 
 def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
@@ -330,14 +330,14 @@ def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
             fsync_dir(final.parent)
             return True
         except FileExistsError:
-            if _matches(final, spec, protocol_id):
+            if grasp_file_matches(final, spec, protocol_id):
                 return False
             try:
                 final.unlink()  # stale or corrupt: not a result of this task
             except FileNotFoundError:
                 pass
         except OSError:  # a file system without hard links: atomic replace instead
-            if final.exists() and _matches(final, spec, protocol_id):
+            if final.exists() and grasp_file_matches(final, spec, protocol_id):
                 return False
             os.replace(tmp, final)
             fsync_dir(final.parent)
