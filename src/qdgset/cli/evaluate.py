@@ -13,7 +13,7 @@ import numpy as np
 
 from qdgset import code_version
 from qdgset.errors import ConfigError
-from qdgset.grippers.sampling import demo_poses  # noqa: F401  (re-exported: older imports of it from here)
+from qdgset.grippers.sampling import demo_poses
 
 
 def register(sub: argparse._SubParsersAction) -> None:
