@@ -221,8 +221,6 @@ def print_tables(fig: dict, console, per_object: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
     from rich.console import Console
 
     from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
@@ -244,15 +242,25 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--json: cannot write into {parent}")
     console = Console(width=160)
 
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
+    from qdgset.progress import Progress
 
     only = [s.strip() for s in args.objects.split(",")] if args.objects else None
-    cases = load_cases(root, sample=args.sample, seed=args.seed, only=only, log=log)
-    if not cases:
-        raise ConfigError(f"--objects {args.objects!r} matches no file under {root}/grasps")
-    log(f"{len(cases)} objects, {sum(len(c.flex) for c in cases)} grasps")
-    fig = run_bench(cases, protocols, engines, half=args.half_dt, dr=args.dr, seed=args.seed, threads=args.threads, progress=log)
+    runs = len(protocols) * (len(engines) + (1 if args.half_dt else 0))
+    with Progress("qdgset bench fidelity", unit="object runs") as prog:
+        done = {"n": 0}
+
+        def log(msg: str) -> None:
+            prog.update(stage=msg)
+
+        def step(msg: str) -> None:
+            done["n"] += 1
+            prog.update(completed=done["n"], stage=msg)
+
+        cases = load_cases(root, sample=args.sample, seed=args.seed, only=only, log=log)
+        if not cases:
+            raise ConfigError(f"--objects {args.objects!r} matches no file under {root}/grasps")
+        prog.update(total=runs * len(cases), stage=f"{len(cases)} objects, {sum(len(c.flex) for c in cases)} grasps")
+        fig = run_bench(cases, protocols, engines, half=args.half_dt, dr=args.dr, seed=args.seed, threads=args.threads, progress=step)
     print_tables(fig, console, args.per_object)
     if args.json:
         Path(args.json).write_text(json.dumps(fig, indent=1))

@@ -76,29 +76,39 @@ def _held_costs(res) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
     from rich.console import Console
-    from rich.table import Table
 
     from qdgset.errors import ConfigError
-    from qdgset.grippers.sampling import demo_poses
     from qdgset.sim.protocol import get_protocol
-    from qdgset.sim.trial import Evaluator
 
     if args.poses < 1 or args.pybullet < 0:
         raise ConfigError("--poses must be at least 1 and --pybullet at least 0")
     protocol = get_protocol(args.protocol)
     baseline = get_protocol(args.baseline) if args.baseline else None
     fine = protocol.with_(name=f"{protocol.name}-halfdt", timestep=protocol.timestep / 2)
+    from qdgset.progress import Progress
+
     console = Console(width=220)
     figures = {}
+    names = [s.strip() for s in args.objects.split(",") if s.strip()]
+    prog = Progress("qdgset bench trial", total=len(names), unit="objects")
 
     def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
+        prog.update(stage=msg)
 
-    for name, obj in _objects([s.strip() for s in args.objects.split(",") if s.strip()]):
-        log(f"{name}: {args.poses} poses ...")
+    with prog:
+        _run_objects(args, names, protocol, baseline, fine, figures, log, console)
+        prog.update(completed=len(names))
+    _print(args, figures, protocol, baseline, console)
+    return 0
+
+
+def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -> None:
+    from qdgset.grippers.sampling import demo_poses
+    from qdgset.sim.trial import Evaluator
+
+    for k, (name, obj) in enumerate(_objects(names)):
+        log(f"{name}: {args.poses} poses")
         rng = np.random.default_rng(args.seed)
         poses = demo_poses(obj.mesh, args.poses, rng)
         ev = Evaluator(obj, protocol, threads=1)
@@ -124,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             **_held_costs(res),
         }
         if baseline is not None:
-            log(f"{name}: baseline {baseline.id} ...")
+            log(f"{name}: baseline {baseline.id}")
             bev = Evaluator(obj, baseline, threads=1)
             t0 = time.perf_counter()
             bres = bev.evaluate(valid_poses, seed=args.seed, dr_trials=0)
@@ -135,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
                 **_held_costs(bres),
                 "agreement": _agree(res, bres),
             }
-        log(f"{name}: half timestep ...")
+        log(f"{name}: half timestep")
         res_fine = Evaluator(obj, fine, threads=1).evaluate(valid_poses, seed=args.seed, dr_trials=0)
         f["agreement_half_dt"] = _agree(res, res_fine)
         if args.pybullet > 0:
@@ -144,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
             except ImportError as exc:
                 console.print(f"[yellow]PyBullet engine unavailable: {exc}[/]")
             else:
-                log(f"{name}: PyBullet on {min(args.pybullet, len(valid_poses))} poses ...")
+                log(f"{name}: PyBullet on {min(args.pybullet, len(valid_poses))} poses")
                 sub = valid_poses[: args.pybullet]
                 with PyBulletEvaluator(obj, protocol) as pb:
                     t0 = time.perf_counter()
@@ -161,6 +171,10 @@ def run(args: argparse.Namespace) -> int:
                     "agreement": _agree(res_pb, res_mj),
                 }
         figures[name] = f
+
+
+def _print(args, figures, protocol, baseline, console) -> None:
+    from rich.table import Table
 
     def k(d: dict) -> str:
         x = d["kappa"]
@@ -201,4 +215,3 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"{name}: time by stage (s) {f['stage_s']}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2))
-    return 0
