@@ -18,6 +18,8 @@ Modules:
 - :mod:`~qdgset.sim.protocol` :class:`Protocol` (every setting that changes a label), the registry;
 - :mod:`~qdgset.sim.scene` the MJCF of one object and the hand, compiled once per object;
 - :mod:`~qdgset.sim.collision` a vectorised, conservative pre-screen of the penetration query;
+- :mod:`~qdgset.sim.poses` pose checks, grasp keys, the object's state for a pose, slip at the pads;
+- :mod:`~qdgset.sim.results` :class:`TrialResults` and how labels combine nominal trials and re-trials;
 - :mod:`~qdgset.sim.trial` :class:`Evaluator`: batched, deterministic trials with ``mujoco.rollout``;
 - :mod:`~qdgset.sim.randomise` re-trial noise drawn per (seed, grasp, re-trial);
 - :mod:`~qdgset.sim.pybullet_engine` :class:`PyBulletEvaluator`, the same trial on PyBullet;
@@ -39,8 +41,9 @@ _EXPORTS = {
     "build_scene": "scene",
     "PenetrationScreen": "collision",
     "Evaluator": "trial",
-    "TrialResults": "trial",
-    "check_poses": "trial",
+    "TrialResults": "results",
+    "combine_results": "results",
+    "check_poses": "poses",
     "dr_perturbations": "randomise",
     "PyBulletEvaluator": "pybullet_engine",
     "agreement": "pybullet_engine",

@@ -1,3 +1,7 @@
+
+Size: over 600 lines because it is a whole second engine in one class (world building, queries,
+stages, re-trials) plus the mapping notes above; the shared pieces (poses, results, noise, metrics)
+are imported from the sim modules MuJoCo uses.
 """The grasp trial of :mod:`qdgset.sim.trial` on PyBullet: an independent second opinion on labels.
 
 Usage::
@@ -77,7 +81,8 @@ from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.trial import TrialResults, check_poses, combine_results, pose_keys, slip
+from qdgset.sim.poses import check_poses, pose_keys, prepare_batch, slip
+from qdgset.sim.results import TrialResults, combine_results
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
 BULLET_MARGIN = 0.001
@@ -569,11 +574,8 @@ class PyBulletEvaluator:
     # ------------------------------------------------------------------ public
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
         """Run the full protocol on each ``T_object_gripper`` in ``poses`` (N,4,4); see ``Evaluator.evaluate``."""
-        poses = check_poses(poses)
+        poses, ndr = prepare_batch(poses, dr_trials, self.protocol)
         n = len(poses)
-        ndr = self.protocol.dr_trials if dr_trials is None else int(dr_trials)
-        if ndr < 0:
-            raise ConfigError(f"dr_trials must be ≥ 0, got {ndr}")
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         self._query = None

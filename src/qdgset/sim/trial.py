@@ -1,3 +1,7 @@
+
+Size: about 500 lines for one class, :class:`Evaluator`, whose stages (queries, approach, closing,
+shakes, re-trials) share its compiled models, data buffers and index tables; pose arithmetic and the
+result type live in :mod:`qdgset.sim.poses` and :mod:`qdgset.sim.results`.
 """Batched, deterministic grasp trials (the qdg-shake protocols, docs/protocols.md) on one prepared object.
 
 Usage::
@@ -23,9 +27,7 @@ so outcomes are bit-identical whatever the batch size, thread count or order.
 from __future__ import annotations
 
 import copy
-import hashlib
 import time
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -36,137 +38,15 @@ from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
+from qdgset.sim.poses import check_poses, mat2quat, object_qpos, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
+from qdgset.sim.results import TrialResults, combine_results
 from qdgset.sim.scene import Scene, build_scene
+
+__all__ = ["Evaluator", "TrialResults", "combine_results", "check_poses", "object_qpos", "pose_keys", "mat2quat", "slip"]
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL_SPEC_FORCE = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-
-
-@dataclass
-class TrialResults:
-    """Outcome arrays, one row per pose (the label columns of docs/file-format.md) and cost counters."""
-
-    valid: np.ndarray
-    touched: np.ndarray
-    success: np.ndarray
-    fitness: np.ndarray
-    robust: np.ndarray
-    quality: np.ndarray  # DR success fraction, NaN where not measured
-    dr_holds: np.ndarray
-    dr_trials: np.ndarray
-    steps: np.ndarray  # simulated timesteps spent on each pose (re-trials included)
-    trials: np.ndarray  # simulated trials counted for the budget: 1 + re-trials
-    timings: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.valid)
-
-    def labels(self) -> dict[str, np.ndarray]:
-        """The label columns of the grasp file (``grasps/qualities/qdgset/*``)."""
-        return {
-            "valid": self.valid.astype(np.int8),
-            "touched": self.touched.astype(np.int8),
-            "success": self.success.astype(np.int8),
-            "fitness": self.fitness.astype(np.int8),
-            "robust": self.robust.astype(np.int8),
-            "quality": self.quality.astype(np.float64),
-            "dr_holds": self.dr_holds.astype(np.int16),
-            "dr_trials": self.dr_trials.astype(np.int16),
-        }
-
-    @staticmethod
-    def concatenate(parts: list["TrialResults"]) -> "TrialResults":
-        names = ["valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "steps", "trials"]
-        out = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
-        timings: dict = {}
-        for p in parts:
-            for k, v in p.timings.items():
-                timings[k] = timings.get(k, 0.0) + v
-        return TrialResults(**out, timings=timings)
-
-
-def combine_results(
-    valid: np.ndarray,
-    touched: np.ndarray,
-    success: np.ndarray,
-    fitness: np.ndarray,
-    steps: np.ndarray,
-    holds: np.ndarray | None,
-    dr_steps: np.ndarray | None,
-    robust_k: int,
-    timings: dict,
-) -> TrialResults:
-    """Labels of a batch from its nominal trials and the re-trials of its successes (any engine).
-
-    ``holds`` is (n_success, ndr): whether each re-trial of each success (in index order) survived
-    both shakes, or None when no re-trials ran; ``dr_steps`` the steps they cost per success.
-    ``robust`` = both shakes survived and the first ``robust_k`` re-trials held.
-    """
-    n = len(valid)
-    quality = np.full(n, np.nan)
-    dr_holds = np.zeros(n, np.int16)
-    dr_count = np.zeros(n, np.int16)
-    robust_dr = np.ones(n, bool)
-    steps = steps.copy()
-    if holds is not None:
-        sidx = np.flatnonzero(success)
-        ndr = holds.shape[1]
-        dr_holds[sidx] = holds.sum(axis=1)
-        dr_count[sidx] = ndr
-        quality[sidx] = holds.mean(axis=1)
-        robust_dr[sidx] = holds[:, : min(robust_k, ndr)].all(axis=1)
-        steps[sidx] += dr_steps
-    return TrialResults(
-        valid=valid,
-        touched=touched,
-        success=success,
-        fitness=fitness,
-        robust=(fitness == 2) & robust_dr,
-        quality=quality,
-        dr_holds=dr_holds,
-        dr_trials=dr_count,
-        steps=steps,
-        trials=np.ones(n, np.int64) + dr_count,
-        timings=timings,
-    )
-
-
-def pose_keys(poses: np.ndarray) -> np.ndarray:
-    """A 63-bit integer per pose from its float64 bytes: the grasp's identity for noise streams."""
-    poses = np.ascontiguousarray(poses, dtype=np.float64)
-    keys = np.empty(len(poses), dtype=np.uint64)
-    for i, p in enumerate(poses):
-        keys[i] = int.from_bytes(hashlib.blake2b(p.tobytes(), digest_size=8).digest(), "little") >> 1
-    return keys
-
-
-def check_poses(poses: np.ndarray) -> np.ndarray:
-    """Validate an (N,4,4) array of rigid transforms (raises ConfigError) and return it as float64."""
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim == 2 and poses.shape == (4, 4):
-        poses = poses[None]
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ConfigError(f"poses must be an (N,4,4) array of transforms, got shape {poses.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise ConfigError("poses contain NaN or infinite values")
-    R = poses[:, :3, :3]
-    err = np.abs(R @ np.transpose(R, (0, 2, 1)) - np.eye(3)).max(axis=(1, 2)) if len(poses) else np.zeros(0)
-    bad = np.flatnonzero((err > 1e-5) | (np.linalg.det(R) < 0) | np.any(np.abs(poses[:, 3] - [0, 0, 0, 1]) > 1e-9, axis=1))
-    if len(bad):
-        raise ConfigError(f"{len(bad)} poses are not rigid transforms (first: index {bad[0]}); rotation must be orthonormal, last row 0 0 0 1")
-    return poses
-
-
-def slip(pose0: np.ndarray, pose: np.ndarray, tcp: float = panda.TCP_Z) -> np.ndarray:
-    """How far (m) the object point that sat at the pad centre in ``pose0`` is from it in ``pose``.
-
-    Poses are (n,3,4) ``[R | p]`` of the object in the hand frame. Sliding along the pads moves that
-    point; turning about the axis through the pad centres does not.
-    """
-    c = np.array([0.0, 0.0, tcp])
-    a = np.einsum("nji,nj->ni", pose0[:, :, :3], c - pose0[:, :, 3])  # the point, object frame
-    return np.linalg.norm(np.einsum("nij,nj->ni", pose[:, :, :3], a) + pose[:, :, 3] - c, axis=1)
 
 
 def _stable(before: np.ndarray, after: np.ndarray, nsteps: int, dt: float) -> np.ndarray:
@@ -174,29 +54,6 @@ def _stable(before: np.ndarray, after: np.ndarray, nsteps: int, dt: float) -> np
     so the final state's time falls short of the start time plus ``nsteps · dt``. Such a trial
     counts as failed at that stage (a reset state would otherwise be judged as if it were real)."""
     return after[:, 0] >= before[:, 0] + (nsteps - 0.5) * dt
-
-
-def mat2quat(R: np.ndarray) -> np.ndarray:
-    """Quaternions (wxyz) of rotation matrices (n,3,3), exactly as MuJoCo computes them.
-
-    ``mju_mat2Quat`` per matrix rather than scipy's vectorised conversion: the two differ in the
-    last bit for about two thirds of the matrices, and a trial is chaotic enough for such a bit to
-    flip a label; keeping MuJoCo's keeps every protocol's labels bit-identical to earlier releases.
-    """
-    R = np.ascontiguousarray(R, dtype=np.float64).reshape(-1, 9)
-    quat = np.empty((len(R), 4))
-    for i in range(len(R)):
-        mujoco.mju_mat2Quat(quat[i], R[i])
-    return quat
-
-
-def object_qpos(poses: np.ndarray) -> np.ndarray:
-    """Free-joint qpos (pos, quat wxyz) of the object in the gripper frame for each T_object_gripper."""
-    R = poses[:, :3, :3]
-    t = poses[:, :3, 3]
-    Rt = np.transpose(R, (0, 2, 1))  # R_G_obj
-    pos = -np.einsum("nij,nj->ni", Rt, t)
-    return np.concatenate([pos, mat2quat(Rt)], axis=1)
 
 
 class Evaluator:
@@ -580,11 +437,8 @@ class Evaluator:
         0 → none, quality stays NaN). ``robust`` = survived both shakes and held in all of the first
         ``robust_k`` re-trials (only the shakes when no re-trials are run).
         """
-        poses = check_poses(poses)
+        poses, ndr = prepare_batch(poses, dr_trials, self.protocol)
         n = len(poses)
-        ndr = self.protocol.dr_trials if dr_trials is None else int(dr_trials)
-        if ndr < 0:
-            raise ConfigError(f"dr_trials must be ≥ 0, got {ndr}")
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         q = object_qpos(poses)

@@ -1,0 +1,102 @@
+"""What a batch of trials returns: one row of labels per pose, and the costs (any engine).
+
+:class:`TrialResults` holds the label columns of a grasp file (docs/file-format.md) plus cost
+counters; :func:`combine_results` builds them from the nominal trials and the re-trials of the
+successes, so both engines define ``quality`` and ``robust`` in exactly one place
+(docs/protocols.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class TrialResults:
+    """Outcome arrays, one row per pose (the label columns of docs/file-format.md) and cost counters."""
+
+    valid: np.ndarray
+    touched: np.ndarray
+    success: np.ndarray
+    fitness: np.ndarray
+    robust: np.ndarray
+    quality: np.ndarray  # DR success fraction, NaN where not measured
+    dr_holds: np.ndarray
+    dr_trials: np.ndarray
+    steps: np.ndarray  # simulated timesteps spent on each pose (re-trials included)
+    trials: np.ndarray  # simulated trials counted for the budget: 1 + re-trials
+    timings: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.valid)
+
+    def labels(self) -> dict[str, np.ndarray]:
+        """The label columns of the grasp file (``grasps/qualities/qdgset/*``)."""
+        return {
+            "valid": self.valid.astype(np.int8),
+            "touched": self.touched.astype(np.int8),
+            "success": self.success.astype(np.int8),
+            "fitness": self.fitness.astype(np.int8),
+            "robust": self.robust.astype(np.int8),
+            "quality": self.quality.astype(np.float64),
+            "dr_holds": self.dr_holds.astype(np.int16),
+            "dr_trials": self.dr_trials.astype(np.int16),
+        }
+
+    @staticmethod
+    def concatenate(parts: list["TrialResults"]) -> "TrialResults":
+        names = ["valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "steps", "trials"]
+        out = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+        timings: dict = {}
+        for p in parts:
+            for k, v in p.timings.items():
+                timings[k] = timings.get(k, 0.0) + v
+        return TrialResults(**out, timings=timings)
+
+
+def combine_results(
+    valid: np.ndarray,
+    touched: np.ndarray,
+    success: np.ndarray,
+    fitness: np.ndarray,
+    steps: np.ndarray,
+    holds: np.ndarray | None,
+    dr_steps: np.ndarray | None,
+    robust_k: int,
+    timings: dict,
+) -> TrialResults:
+    """Labels of a batch from its nominal trials and the re-trials of its successes (any engine).
+
+    ``holds`` is (n_success, ndr): whether each re-trial of each success (in index order) survived
+    both shakes, or None when no re-trials ran; ``dr_steps`` the steps they cost per success.
+    ``robust`` = both shakes survived and the first ``robust_k`` re-trials held.
+    """
+    n = len(valid)
+    quality = np.full(n, np.nan)
+    dr_holds = np.zeros(n, np.int16)
+    dr_count = np.zeros(n, np.int16)
+    robust_dr = np.ones(n, bool)
+    steps = steps.copy()
+    if holds is not None:
+        sidx = np.flatnonzero(success)
+        ndr = holds.shape[1]
+        dr_holds[sidx] = holds.sum(axis=1)
+        dr_count[sidx] = ndr
+        quality[sidx] = holds.mean(axis=1)
+        robust_dr[sidx] = holds[:, : min(robust_k, ndr)].all(axis=1)
+        steps[sidx] += dr_steps
+    return TrialResults(
+        valid=valid,
+        touched=touched,
+        success=success,
+        fitness=fitness,
+        robust=(fitness == 2) & robust_dr,
+        quality=quality,
+        dr_holds=dr_holds,
+        dr_trials=dr_count,
+        steps=steps,
+        trials=np.ones(n, np.int64) + dr_count,
+        timings=timings,
+    )
