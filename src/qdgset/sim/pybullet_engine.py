@@ -1,7 +1,3 @@
-
-Size: over 600 lines because it is a whole second engine in one class (world building, queries,
-stages, re-trials) plus the mapping notes above; the shared pieces (poses, results, noise, metrics)
-are imported from the sim modules MuJoCo uses.
 """The grasp trial of :mod:`qdgset.sim.trial` on PyBullet: an independent second opinion on labels.
 
 Usage::
@@ -64,6 +60,10 @@ How the scene maps onto PyBullet (one DIRECT physics client per evaluator, no gr
   depend on batch order or on DR re-trials run before (tested).
 
 Quaternions: PyBullet's are ``xyzw`` (scipy's order); MuJoCo's ``wxyz`` never appear here.
+
+Size: over 600 lines because it is a whole second engine in one class (world building, queries,
+stages, re-trials) plus the mapping notes above; the shared pieces (poses, results, noise, metrics)
+are imported from the sim modules MuJoCo uses.
 """
 
 from __future__ import annotations

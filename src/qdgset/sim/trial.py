@@ -1,7 +1,3 @@
-
-Size: about 500 lines for one class, :class:`Evaluator`, whose stages (queries, approach, closing,
-shakes, re-trials) share its compiled models, data buffers and index tables; pose arithmetic and the
-result type live in :mod:`qdgset.sim.poses` and :mod:`qdgset.sim.results`.
 """Batched, deterministic grasp trials (the qdg-shake protocols, docs/protocols.md) on one prepared object.
 
 Usage::
@@ -22,6 +18,10 @@ How a batch runs (each stage only for the trials still alive, so hopeless poses 
 Determinism: every trial starts from a state built only from its pose (and, for re-trials, from noise
 drawn from ``(seed, pose bytes, re-trial index)``), with a zero warm-start, on a model compiled once;
 so outcomes are bit-identical whatever the batch size, thread count or order.
+
+Size: about 500 lines for one class, :class:`Evaluator`, whose stages (queries, approach, closing,
+shakes, re-trials) share its compiled models, data buffers and index tables; pose arithmetic and the
+result type live in :mod:`qdgset.sim.poses` and :mod:`qdgset.sim.results`.
 """
 
 from __future__ import annotations
