@@ -76,6 +76,15 @@ def object_qpos(poses: np.ndarray) -> np.ndarray:
     return np.concatenate([pos, mat2quat(Rt)], axis=1)
 
 
+def object_weights(protocol: Protocol, mass: float, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
+    """The object's weight (N) in a trial's world frame (the gripper frame at its start) for each
+    ``T_object_gripper``, ``mass`` (kg) times ``mass_factor``; None when the protocol has no gravity."""
+    if protocol.gravity <= 0:
+        return None
+    g = protocol.gravity_vector(poses[:, :3, :3])
+    return g * (float(mass) * np.asarray(mass_factor, dtype=float).reshape(-1, 1))
+
+
 def prepare_batch(poses: np.ndarray, dr_trials: int | None, protocol: Protocol) -> tuple[np.ndarray, int]:
     """The checked (N,4,4) poses and the number of re-trials per success (``None`` → the protocol's)."""
     poses = check_poses(poses)

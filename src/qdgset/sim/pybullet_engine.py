@@ -81,7 +81,7 @@ from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.poses import check_poses, pose_keys, prepare_batch, slip
+from qdgset.sim.poses import check_poses, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.results import TrialResults, combine_results
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
@@ -565,11 +565,7 @@ class PyBulletEvaluator:
         return touched, success, fitness, steps, tim
 
     def _weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
-        p = self.protocol
-        if p.gravity <= 0:
-            return None
-        g = p.gravity_vector(poses[:, :3, :3])
-        return g * (self.obj.mass * np.asarray(mass_factor, dtype=float).reshape(-1, 1))
+        return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
     # ------------------------------------------------------------------ public
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:

@@ -38,7 +38,7 @@ from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
-from qdgset.sim.poses import check_poses, mat2quat, object_qpos, pose_keys, prepare_batch, slip
+from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.results import TrialResults, combine_results
 from qdgset.sim.scene import Scene, build_scene
@@ -423,11 +423,7 @@ class Evaluator:
 
     def weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
         """The object's weight (N) in the trial's world frame for each ``T_object_gripper``; None without gravity."""
-        p = self.protocol
-        if p.gravity <= 0:
-            return None
-        g = p.gravity_vector(poses[:, :3, :3])
-        return g * (self.obj.mass * np.asarray(mass_factor, dtype=float).reshape(-1, 1))
+        return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
     # ------------------------------------------------------------------ public
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
