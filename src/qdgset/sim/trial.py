@@ -95,8 +95,15 @@ class Evaluator:
         self._advance_model.geom_margin[:] = 0.0
         self._advance_model.geom_margin[self._finger_geom] = 2 * panda.MAX_FINGER
         self._advance_data = mujoco.MjData(self._advance_model)
-        self._q_is_sweep = np.zeros(self.scene.query_model.ngeom, dtype=bool)
-        self._q_is_sweep[self.scene.query_sweep_geoms] = True
+        # The query model's sweep volumes alone (the hand's own geoms collide with nothing there):
+        # the reach half of the collision query; the penetration half runs on the trial's model.
+        self._reach_model = copy.copy(self.scene.query_model)
+        q_hand = np.flatnonzero(np.isin(self.scene.query_model.geom_bodyid, [
+            self.scene.hand_body, m.geom_bodyid[self.scene.left_geoms[0]], m.geom_bodyid[self.scene.right_geoms[0]]]))
+        q_hand = q_hand[~np.isin(q_hand, self.scene.query_sweep_geoms)]
+        self._reach_model.geom_contype[q_hand] = 0
+        self._reach_model.geom_conaffinity[q_hand] = 0
+        self._pen_data = mujoco.MjData(m)
         self._data = mujoco.MjData(m)
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
@@ -174,30 +181,35 @@ class Evaluator:
         states[:, 1 + sl.start : 1 + sl.stop] = qpos_obj
         return states
 
-    def _query(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _query(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None, *, reach: bool = True
+               ) -> tuple[np.ndarray, np.ndarray]:
         """(penetrating, reachable) for each object configuration, with the hand open.
 
         penetrating: the open hand cuts into the object deeper than the protocol's tolerance.
         reachable: the object meets the volume a finger sweeps while closing; where it does not,
         closing cannot touch it (exact, no simulation needed). With ``poses`` (the same
         configurations as T_object_gripper), a vectorised conservative pre-screen
-        (:mod:`qdgset.sim.collision`) settles the clear cases; MuJoCo answers the rest.
+        (:mod:`qdgset.sim.collision`) settles the clear cases; MuJoCo answers the rest, first the
+        penetration on the hand alone, then, for the poses that do not penetrate, the reach on the
+        sweep volumes alone (two cheap queries instead of one over every pair). ``reach=False``
+        skips the second (all False).
         """
         s = self.scene
-        m, d = s.query_model, self._query_data
         sl = s.object_qpos
         tol = -self.protocol.penetration_tol
         reach_dist = self.protocol.contact_dist
         n = len(qpos_obj)
         pen = np.zeros(n, dtype=bool)
-        reach = np.zeros(n, dtype=bool)
+        out_reach = np.zeros(n, dtype=bool)
         todo = np.arange(n)
         if poses is not None and n:
             free, certain = self.screen.screen(poses)
             pen[certain] = True
             todo = np.flatnonzero(~(free | certain))
+        m, d = s.model, self._pen_data
         base = self._template[1 : 1 + m.nq]
-        is_sweep = self._q_is_sweep
+        is_obj = self._is_obj
+        side = self._side
         for i in todo:
             d.qpos[:] = base
             d.qpos[sl] = qpos_obj[i]
@@ -206,15 +218,24 @@ class Evaluator:
             k = d.ncon
             if k:
                 g = d.contact.geom[:k]
-                dist = d.contact.dist[:k]
-                sweep = is_sweep[g[:, 0]] | is_sweep[g[:, 1]]
-                pen[i] = bool(np.any((dist < tol) & ~sweep))
-                reach[i] = bool(np.any((dist <= reach_dist) & sweep))
-        return pen, reach
+                hand = (side[g[:, 0]] > 0) | (side[g[:, 1]] > 0)
+                pair = hand & (is_obj[g[:, 0]] | is_obj[g[:, 1]])
+                pen[i] = bool(np.any((d.contact.dist[:k] < tol) & pair))
+        if not reach:
+            return pen, out_reach
+        m, d = self._reach_model, self._query_data
+        for i in todo[~pen[todo]]:
+            d.qpos[:] = base
+            d.qpos[sl] = qpos_obj[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            k = d.ncon
+            out_reach[i] = bool(k and np.any(d.contact.dist[:k] <= reach_dist))
+        return pen, out_reach
 
     def _penetrates(self, qpos_obj: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
         """True where the open hand penetrates the object deeper than the tolerance."""
-        return self._query(qpos_obj, poses)[0]
+        return self._query(qpos_obj, poses, reach=False)[0]
 
     def collides(self, poses: np.ndarray) -> np.ndarray:
         """Collision query only: True where the open hand at ``T_object_gripper`` penetrates the object."""
