@@ -80,7 +80,7 @@ class Protocol:
     dr_mass_range: tuple[float, float] = (0.7, 1.3)  # multiplies the object's mass
     # ---- settings added with qdg-shake@2; their defaults reproduce qdg-shake@1 exactly ----
     # Contact margin of the geoms the solver sees (m). @1 used contact_dist here, which made the
-    # contacts push 1 mm before the surfaces touched (MuJoCo ≥ 3 adds both geoms' margins and makes
+    # contacts push 1 mm before the surfaces touched (MuJoCo 4.0, as pinned, adds both geoms' margins and makes
     # every contact inside them active); 0 = forces only where surfaces really touch. Touch checks
     # always use contact_dist, on a separate copy of the model.
     solver_margin: float = 0.001
