@@ -31,7 +31,7 @@ from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_tennis_ball,ycb_cracker_box,pybullet_mug"
-BASELINES = ("uniform", "surface-normal", "antipodal", "polar")
+BASELINES = ("uniform", "surface-normal", "approach", "antipodal", "polar")
 #: The box this bench builds itself (``--objects box``) and its mass (kg).
 BOX_EXTENTS, BOX_MASS = (0.04, 0.06, 0.10), 0.15
 
@@ -48,7 +48,7 @@ def register(sub) -> None:
     p.add_argument("--budget", type=int, default=20_000, help="simulated trials per run, re-trials included (default 20000)")
     p.add_argument("--seeds", default="3", help="a count (3 → seeds 0,1,2) or a comma-separated list (default 3)")
     p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"comma-separated: {', '.join(YCB_KEYS)}, pybullet_mug, box, or PATH[@MASS_KG] (default {DEFAULT_OBJECTS})")
-    p.add_argument("--methods", default=None, help="comma-separated method names (default: contact-me-scs, contact-me-rand, the default method and the four baselines)")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: contact-me-scs, contact-me-rand, the default method and the five baselines)")
     p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake; qdg-shake-fast for quick runs)")
     p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust voxel (default 3)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads per run (default 1)")

@@ -12,6 +12,11 @@ sampler oversamples so that it usually returns ``n`` accepted poses.
 - ``antipodal``: a fresh surface point, the inward ray along ``-n`` to the opposite surface;
   accepted when the normals are within 15° of antiparallel and the width ≤ 0.08 m; uniform rotation
   about the contact axis, midpoint at a uniform gripper depth in ``ANTIPODAL_DEPTH``.
+- ``approach``: Eppner et al.'s approach-based sampling, the strongest of their samplers on most
+  objects: a fresh uniform surface point, the approach axis ``-n`` tilted by a direction uniform on
+  the cap of half-angle :data:`APPROACH_MAX_TILT` (45°) around it, uniform roll, the point on the
+  approach axis at gripper depth ``PALM_Z + d`` with ``d ~ U[0, 0.046]`` (palm 0–4.6 cm from the
+  surface point), no filtering.
 - ``polar``: a direction ``u`` uniform on the sphere; the approach runs along ``-u`` on the ray
   through the centre of mass; the first surface point hit from outside sits at depth
   ``PALM_Z + d``, ``d ~ U[0, 0.046]``; uniform roll.
@@ -31,6 +36,9 @@ from qdgset.search.geometry import ANTIPODAL_MAX_ANGLE, ANTIPODAL_MAX_WIDTH, STA
 from qdgset.search.spaces import ANTIPODAL_DEPTH
 
 Sampler = Callable[[int, np.random.Generator], tuple[np.ndarray, np.ndarray]]
+
+#: Largest tilt of the approach sampler's axis from the inward normal (rad).
+APPROACH_MAX_TILT = np.pi / 4
 
 
 def _surface(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +62,29 @@ def surface_normal_sampler(obj: PreparedObject) -> Sampler:
     def sample(n: int, rng: np.random.Generator):
         p, nrm = _surface(obj.mesh, n, rng)
         R = geo.roll_about_z(geo.frame_from_z(-nrm), rng.uniform(0, 2 * np.pi, n))
+        d = rng.uniform(0.0, STANDOFF_MAX, n)
+        return geo.poses_from(R, geo.wrist_for(p, R, panda.PALM_Z + d)), np.ones(n, bool)
+
+    return sample
+
+
+def tilted_directions(axis: np.ndarray, max_tilt: float, rng: np.random.Generator) -> np.ndarray:
+    """Unit vectors uniform (in solid angle) on the cap of half-angle ``max_tilt`` around each ``axis`` row."""
+    axis = geo.normalize(np.asarray(axis, float))
+    n = len(axis)
+    cos_t = 1.0 - rng.random(n) * (1.0 - np.cos(max_tilt))
+    sin_t = np.sqrt(np.clip(1.0 - cos_t**2, 0.0, None))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    u = geo.perpendicular(axis)
+    v = np.cross(axis, u)
+    return cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
+
+
+def approach_sampler(obj: PreparedObject, *, max_tilt: float = APPROACH_MAX_TILT) -> Sampler:
+    def sample(n: int, rng: np.random.Generator):
+        p, nrm = _surface(obj.mesh, n, rng)
+        a = tilted_directions(-nrm, max_tilt, rng)
+        R = geo.roll_about_z(geo.frame_from_z(a), rng.uniform(0, 2 * np.pi, n))
         d = rng.uniform(0.0, STANDOFF_MAX, n)
         return geo.poses_from(R, geo.wrist_for(p, R, panda.PALM_Z + d)), np.ones(n, bool)
 
@@ -117,7 +148,7 @@ def polar_sampler(obj: PreparedObject) -> Sampler:
     return sample
 
 
-SAMPLERS = ("uniform", "surface-normal", "antipodal", "polar")
+SAMPLERS = ("uniform", "surface-normal", "approach", "antipodal", "polar")
 
 
 def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float) -> Sampler:
@@ -125,6 +156,8 @@ def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: fl
         return uniform_sampler(obj, center, side)
     if name == "surface-normal":
         return surface_normal_sampler(obj)
+    if name == "approach":
+        return approach_sampler(obj)
     if name == "antipodal":
         return antipodal_sampler(obj)
     if name == "polar":

@@ -7,8 +7,9 @@ Names (``qdgset search --method NAME``):
   σ = 0.05 on every gene; 500 offspring per generation; re-trials for every success
   (``dr_policy="success"``). ``contact-me-scs`` is the paper's reference configuration.
 - ``SPACE-random``: uniform random genomes of the space, no selection.
-- ``uniform``, ``surface-normal``, ``antipodal``, ``polar``: the samplers of "A Billion Ways to
-  Grasp", with the same evaluator, re-trial policy and archive accounting as ``contact-me-scs``.
+- ``uniform``, ``surface-normal``, ``approach``, ``antipodal``, ``polar``: the samplers of "A
+  Billion Ways to Grasp" (``approach``: surface point, inward normal tilted up to 45°, any roll,
+  palm 0–4.6 cm from the surface), with the same evaluator, re-trial policy and archive accounting as ``contact-me-scs``.
 - ``contact-lazy``: ``contact-me-scs`` that spends no simulation where it cannot change the archive:
   re-trials only for grasps that survived both shakes and whose voxel is not robust yet
   (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
