@@ -167,3 +167,16 @@ def test_scheduler_without_the_cluster_extra_is_a_clear_error(monkeypatch):
         make_executor(scheduler="tcp://127.0.0.1:8786")
     with pytest.raises(ConfigError, match="--workers must be >= 0"):
         make_executor(workers=-1)
+
+
+def test_the_stored_protocol_names_its_version():
+    """A bare protocol name means its latest version: the catalog must record which one, so that a
+    dataset begun under qdg-shake@1 refuses to resume under @2 instead of mixing their labels."""
+    from qdgset.sim.protocol import DEFAULT_PROTOCOL
+
+    bare = parse_config({"protocol": "qdg-shake"})
+    assert bare.result_settings()["protocol"] == DEFAULT_PROTOCOL == "qdg-shake@2"
+    old = parse_config({"protocol": "qdg-shake@1"})
+    assert old.result_settings()["protocol"] == "qdg-shake@1"
+    assert old.settings_hash() != bare.settings_hash()
+    assert parse_config({}).result_settings()["protocol"] == DEFAULT_PROTOCOL

@@ -3,7 +3,7 @@
 Schema (every key optional; unknown keys are refused with the list of known ones)::
 
     seed = 0                      # master seed; per-object seeds derive from (seed, object name)
-    protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol)
+    protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol; a bare name = its latest version, stored as NAME@VERSION)
     method = "contact-curious"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
@@ -137,10 +137,16 @@ class GenerateConfig:
         return auto_transfer_threshold(self.budget) if self.transfer_threshold is None else int(self.transfer_threshold)
 
     def result_settings(self) -> dict:
-        """The settings that change results: stored in the catalog, compared on resume."""
+        """The settings that change results: stored in the catalog, compared on resume.
+
+        The protocol is stored as ``NAME@VERSION``: a bare name means the latest version, so a
+        dataset begun under an older version must not silently resume under a newer one.
+        """
+        from qdgset.sim.protocol import get_protocol
+
         out = {
             "seed": self.seed,
-            "protocol": self.protocol,
+            "protocol": get_protocol(self.protocol).id,
             "method": self.method,
             "budget": self.budget,
             "dr_trials": self.dr_trials,
