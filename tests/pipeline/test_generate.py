@@ -230,3 +230,26 @@ def test_a_dead_local_worker_is_replaced_and_its_task_resubmitted(tmp_path, boxe
     assert s["catalog"] == {"pending": 0, "running": 0, "done": 4, "failed": 0}
     assert s["this_run"]["resubmitted_lost_tasks"] >= 1
     assert_consistent(tmp_path / "out")
+
+
+def test_a_catalog_with_a_bare_protocol_name_means_version_1(tmp_path, boxes):
+    """Catalogs written before protocols were stored as NAME@VERSION hold 'qdg-shake', which then
+    meant @1: such a dataset resumes under 'qdg-shake@1' and is refused under the bare name (now @2)."""
+    import json
+
+    from qdgset.dataset.catalog import open_catalog
+    from qdgset.pipeline.runner import META_SETTINGS
+
+    for f in ("box_b.obj", "box_c.obj"):
+        (boxes / f).unlink()
+    out = tmp_path / "out"
+    v1 = write_toml(tmp_path / "a.toml", boxes, k=0, protocol="qdg-shake@1")
+    _run(v1, out)
+    with open_catalog(out) as cat:  # make it look like an older release wrote it
+        settings = json.loads(cat.get_meta(META_SETTINGS))
+        assert settings["protocol"] == "qdg-shake@1"
+        settings["protocol"] = "qdg-shake"
+        cat.set_meta(META_SETTINGS, settings)
+    _run(v1, out)  # resumes: nothing to redo, no error
+    with pytest.raises(ConfigError, match="other settings.*protocol"):
+        _run(write_toml(tmp_path / "b.toml", boxes, k=0, protocol="qdg-shake"), out)

@@ -155,6 +155,11 @@ def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
         cat.set_meta(META_SETTINGS, want)
         return
     have_d = json.loads(have)
+    # Catalogs written before protocols were stored as NAME@VERSION hold a bare name, which then
+    # could only mean version 1.
+    proto = have_d.get("protocol")
+    if isinstance(proto, str) and "@" not in proto:
+        have_d["protocol"] = f"{proto}@1"
     diff = [k for k in sorted(set(want) | set(have_d)) if want.get(k) != have_d.get(k)]
     if diff:
         detail = ", ".join(f"{k}: {have_d.get(k)!r} there, {want.get(k)!r} now" for k in diff[:5])
