@@ -599,14 +599,15 @@ class PyBulletEvaluator:
             timings["dr"] = time.perf_counter() - t0
         return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
 
-    def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr).
+    def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr)
+        of re-trials ``first .. first+ndr-1``.
 
         The object is turned about its centre of mass and shifted, in the gripper frame, exactly as
         ``Evaluator._domain_randomised`` does, with the same noise streams.
         """
         n = len(poses)
-        pert = dr_perturbations(pose_keys(poses), seed, ndr, self.protocol)
+        pert = dr_perturbations(pose_keys(poses), seed, ndr, self.protocol, first)
         com = self.obj.com
         out = np.empty((n, ndr, 4, 4))
         for i in range(n):
@@ -621,10 +622,11 @@ class PyBulletEvaluator:
                 out[i, j] = np.linalg.inv(T2)
         return out, pert.friction, pert.mass
 
-    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
-        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose."""
+    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
+        pose (re-trials ``first .. first+ndr-1``)."""
         n = len(poses)
-        pp, fr, ma = self.perturbed_poses(poses, seed, ndr)
+        pp, fr, ma = self.perturbed_poses(poses, seed, ndr, first)
         flat = pp.reshape(n * ndr, 4, 4)
         self._query = None
         pen = self._penetrates(flat)

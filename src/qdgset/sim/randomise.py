@@ -26,8 +26,9 @@ class Perturbations:
     mass: np.ndarray
 
 
-def dr_perturbations(keys: np.ndarray, seed: int, k: int, protocol: Protocol) -> Perturbations:
-    """Noise for each grasp key and re-trial index ``0..k-1`` under ``protocol``'s ranges."""
+def dr_perturbations(keys: np.ndarray, seed: int, k: int, protocol: Protocol, first: int = 0) -> Perturbations:
+    """Noise for each grasp key and re-trial index ``first .. first+k-1`` under ``protocol``'s ranges
+    (re-trial ``j``'s noise is the same whichever ``first`` asks for it)."""
     n = len(keys)
     pos = np.empty((n, k, 3))
     rotvec = np.empty((n, k, 3))
@@ -37,7 +38,7 @@ def dr_perturbations(keys: np.ndarray, seed: int, k: int, protocol: Protocol) ->
     mlo, mhi = protocol.dr_mass_range
     for i, key in enumerate(keys):
         for j in range(k):
-            rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(key), j])
+            rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(key), first + j])
             pos[i, j] = rng.normal(0.0, protocol.dr_position_sigma, 3)
             axis = rng.normal(size=3)
             axis /= np.linalg.norm(axis) + 1e-300

@@ -479,8 +479,9 @@ class Evaluator:
             timings["dr"] = time.perf_counter() - t0
         return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
 
-    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int) -> tuple[np.ndarray, np.ndarray]:
-        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each pose.
+    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
+        pose: re-trials ``first .. first+ndr-1`` (each one's noise depends only on seed, pose and index).
 
         The object is moved about its centre of mass by each re-trial's rotation and translation
         (object frame unchanged, so the weight's direction stays that of the nominal pose: gravity
@@ -489,7 +490,7 @@ class Evaluator:
         """
         n = len(poses)
         keys = pose_keys(poses)
-        pert = dr_perturbations(keys, seed, ndr, self.protocol)
+        pert = dr_perturbations(keys, seed, ndr, self.protocol, first)
         base = object_qpos(poses)
         R = np.transpose(poses[:, :3, :3], (0, 2, 1))  # R_G_obj
         com_w = base[:, :3] + R @ self.obj.com
