@@ -45,7 +45,7 @@ def test_contact_me_scs_budget_and_accounting(box_evaluator):
     assert res.history[0].generation == 0
 
 
-@pytest.mark.parametrize("method", [DEFAULT_METHOD, "contact-bandit"])
+@pytest.mark.parametrize("method", [DEFAULT_METHOD, "contact-curious", "contact-bandit"])
 def test_same_seed_same_output(box_evaluator, method):
     a = _run(box_evaluator, method, budget=200, seed=3, batch_size=50)
     b = _run(box_evaluator, method, budget=200, seed=3, batch_size=50)
@@ -171,3 +171,57 @@ def test_evaluation_slices_do_not_change_results(box_evaluator):
     assert np.array_equal(a.samples["poses"], b.samples["poses"])
     for k in a.samples["labels"]:
         assert np.array_equal(a.samples["labels"][k], b.samples["labels"][k], equal_nan=True)
+
+
+def test_early_exit_retrials_keep_the_robust_labels(box_evaluator):
+    from qdgset.search.loop import retrial_labels
+
+    res = _run(box_evaluator, "contact-me-scs", budget=300, dr_policy="fit2")
+    lab = res.samples["labels"]
+    rows = np.flatnonzero(lab["fitness"] == 2)[:30]
+    poses = res.samples["poses"][rows]
+    full = retrial_labels(box_evaluator, poses, 0, 3)
+    lean = retrial_labels(box_evaluator, poses, 0, 3, early_exit=True)
+    assert np.array_equal(full["robust"], lean["robust"])
+    # a pose stops at its first drop: it ran one more re-trial than it held, or all of them
+    assert np.all((lean["dr_trials"] == 3) | (lean["dr_trials"] == lean["dr_holds"] + 1))
+    assert np.all(lean["dr_trials"][lean["robust"] == 1] == 3)
+    assert lean["dr_trials"].sum() <= full["dr_trials"].sum()
+    # re-trial j is the same whichever range asks for it
+    one = box_evaluator._domain_randomised(poses[:5], 0, 1, 2)[0][:, 0]
+    assert np.array_equal(one, box_evaluator._domain_randomised(poses[:5], 0, 3)[0][:, 2])
+
+
+def test_lean_accounting_simulates_one_robust_grasp_per_voxel(box_evaluator):
+    res = _run(box_evaluator, DEFAULT_METHOD, budget=600, batch_size=200)
+    _check_accounting(res)
+    s = res.samples
+    cells = res.archive.index_of(s["poses"][:, :3, 3])
+    rob = s["labels"]["robust"] == 1
+    assert rob.sum() == res.archive.stats().robust > 0
+    assert len(np.unique(cells[rob])) == rob.sum()
+    # no simulation into a cell after it turned robust
+    for c in np.unique(cells[rob]):
+        rows = np.flatnonzero(cells == c)
+        first = rows[rob[rows]][0]
+        assert np.all(rows <= first) or np.all(s["generation"][rows[rows > first]] == s["generation"][first])
+
+
+def test_robust_parent_selection():
+    from qdgset.search.archive import GridArchive
+    from qdgset.search.emitters import ParentSelector
+
+    a = GridArchive(np.zeros(3), 0.1, 2, cell_size=0.01)
+    a.occupied[:50] = True
+    a.success[10:50] = True
+    a.robust[40:50] = True
+    a.genome[:50] = 0.0
+    rng = np.random.default_rng(0)
+    sel = ParentSelector("robust", robust_threshold=10)
+    assert set(sel.select(a, 200, rng)) <= set(range(40, 50))
+    a.robust[45:50] = False  # too few robust cells: the successful ones
+    assert set(sel.select(a, 200, rng)) <= set(range(10, 50))
+    a.success[:] = a.robust[:] = False  # none: every occupied cell
+    assert len(set(sel.select(a, 500, rng))) > 40
+    with pytest.raises(ConfigError):
+        ParentSelector("best")

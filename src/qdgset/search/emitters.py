@@ -13,7 +13,10 @@ Parent selection (:class:`ParentSelector`), over elites that carry a genome:
 - ``curiosity``: the ``scs`` pool, each cell weighted by ``exp(curiosity)``, where a cell's
   curiosity (reset when its elite changes) gains ``+1`` for each offspring that made a cell newly
   successful or newly robust and loses ``penalty`` for each offspring that did neither
-  (Cully & Demiris 2018's curiosity score, clipped to [-``clip``, ``clip``]).
+  (Cully & Demiris 2018's curiosity score, clipped to [-``clip``, ``clip``]);
+- ``robust``: curiosity weights over the robust cells once at least ``robust_threshold`` exist,
+  else over the successful cells, else over all occupied cells: parents are the grasps that
+  already hold under randomisation, whose neighbours are the likeliest to hold too.
 """
 
 from __future__ import annotations
@@ -69,6 +72,9 @@ class Proposal:
         )
 
 
+SELECTIONS = ("uniform", "scs", "curiosity", "robust")
+
+
 @dataclass
 class ParentSelector:
     """How parents are drawn from the archive (see the module docstring)."""
@@ -77,16 +83,23 @@ class ParentSelector:
     threshold: int = 500
     penalty: float = 0.5
     clip: float = 6.0
+    robust_threshold: int = 10
 
     def __post_init__(self) -> None:
-        if self.kind not in ("uniform", "scs", "curiosity"):
-            raise ConfigError(f"unknown parent selection {self.kind!r}; known: uniform, scs, curiosity")
+        if self.kind not in SELECTIONS:
+            raise ConfigError(f"unknown parent selection {self.kind!r}; known: {', '.join(SELECTIONS)}")
 
     def pool(self, archive: GridArchive) -> np.ndarray:
         has_genome = ~np.isnan(archive.genome[:, 0])
         occupied = np.flatnonzero(archive.occupied & has_genome)
         if self.kind == "uniform":
             return occupied
+        if self.kind == "robust":
+            rob = np.flatnonzero(archive.robust & has_genome)
+            if len(rob) >= self.robust_threshold:
+                return rob
+            succ = np.flatnonzero(archive.success & has_genome)
+            return succ if len(succ) else occupied
         succ = np.flatnonzero(archive.success & has_genome)
         return succ if len(succ) >= self.threshold else occupied
 
@@ -94,13 +107,13 @@ class ParentSelector:
         pool = self.pool(archive)
         if len(pool) == 0:
             return None
-        if self.kind != "curiosity":
+        if self.kind not in ("curiosity", "robust"):
             return pool[rng.integers(len(pool), size=n)]
         w = np.exp(np.clip(archive.curiosity[pool], -self.clip, self.clip))
         return pool[rng.choice(len(pool), size=n, p=w / w.sum())]
 
     def feedback(self, archive: GridArchive, parents: np.ndarray, gained: np.ndarray) -> None:
-        if self.kind != "curiosity":
+        if self.kind not in ("curiosity", "robust"):
             return
         ok = parents >= 0
         delta = np.where(gained, 1.0, -self.penalty)

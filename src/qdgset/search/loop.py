@@ -1,6 +1,6 @@
 """The search loop: ask a generation, screen it, simulate it, insert it, tell the emitters; until the budget.
 
-Budget accounting (DESIGN §4): ``evaluations_total`` counts every simulated trial — the nominal
+Budget accounting (docs/method.md): ``evaluations_total`` counts every simulated trial — the nominal
 trial of every pose handed to the simulator, invalid (penetrating) poses included, and every
 domain-randomised re-trial. ``evaluations_valid_first`` is the reference's count: nominal trials
 of valid poses. Proposals dropped *before* simulation by geometry alone cost nothing and are
@@ -8,7 +8,7 @@ counted apart: genomes without a pose (no antipodal partner), wrists outside the
 have no cell), and — with ``skip_robust_cells`` — wrists in a cell whose elite is already robust
 (a robust elite has the maximal rank, fitness 2 and k/k re-trials held, so no newcomer can replace
 it). No collision query is made outside the simulator: a penetrating pose is an invalid pose, which
-DESIGN §4 counts as a trial, so screening poses with ``Evaluator.collides`` first would change no
+docs/method.md counts as a trial, so screening poses with ``Evaluator.collides`` first would change no
 count (the evaluator already runs that query before any stepping and simulates nothing for them);
 it would only hide invalid poses from the budget, which we do not do.
 
@@ -16,11 +16,19 @@ Domain-randomised re-trials (``robust_k`` per grasp, "holds in k of k"), ``dr_po
 
 - ``success`` (the reference): every success gets ``robust_k`` re-trials;
 - ``fit2``: only successes that survived both shakes (the only ones that can be robust);
-- ``lazy``: ``fit2`` minus those whose cell already holds a robust elite (they cannot enter it).
+- ``lazy``: ``fit2`` minus those whose cell already holds a robust elite (they cannot enter it);
+  where several rows of one evaluation slice share a cell, they get their re-trials one after the
+  other (in batch order) until one is robust.
 
 With ``fit2``/``lazy`` the nominal trial runs first and the chosen poses are evaluated again with
 re-trials; the nominal trial is deterministic, so its repeat is not counted again (only the
 ``robust_k`` re-trials are). Rows without re-trials keep ``quality`` NaN and ``robust`` 0.
+``dr_early_exit`` stops a pose's re-trials at its first drop (it cannot be robust any more): the
+``robust`` labels are those of the full set, only fewer re-trials are spent and counted, and
+``quality`` is the fraction held of the re-trials run (see :func:`retrial_labels`).
+
+``insert_chunk`` > 0 screens, simulates and inserts a generation in chunks of that many rows, each
+chunk screened against the archive the previous chunks left (0: the whole generation at once).
 
 ``final_dr`` > 0 re-labels every elite of the final success archive with that many re-trials
 (quality = fraction held); re-trials already run for an elite are reused (the noise of re-trial
@@ -46,20 +54,43 @@ DR_POLICIES = ("success", "fit2", "lazy")
 LABELS = ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials")
 
 
-def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int) -> dict[str, np.ndarray]:
+def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
     """``robust``, ``quality``, ``dr_holds``, ``dr_trials`` of poses known to have survived both
     shakes, from ``k`` randomised re-trials each — the same values ``evaluate(poses, seed=seed,
     dr_trials=k)`` gives them.
 
+    ``early_exit``: run re-trial ``j`` only for the poses that held in re-trials ``0 .. j-1`` (and
+    stop a pose at its first drop). ``robust`` (held in all of the first ``robust_k``) is unchanged,
+    because re-trial ``j``'s noise depends only on (seed, pose, j); ``dr_trials`` is then the number
+    of re-trials actually run and ``quality`` = held / run.
+
     Uses the evaluator's re-trial stage directly when it has one (``retrials(poses, seed, k)``
-    public, else the MuJoCo engine's ``_domain_randomised``), which skips re-running the nominal
-    trial; otherwise falls back to ``evaluate``.
+    public, else the engine's ``_domain_randomised``), which skips re-running the nominal trial;
+    otherwise falls back to ``evaluate`` (which cannot stop early).
     """
     n = len(poses)
     fn = getattr(evaluator, "retrials", None) or getattr(evaluator, "_domain_randomised", None)
+    kk = min(evaluator.robust_k, k)
+    if fn is not None and n and early_exit:
+        holds = np.zeros((n, k), bool)
+        ran = np.zeros(n, np.int16)
+        alive = np.arange(n)
+        for j in range(k):
+            if len(alive) == 0:
+                break
+            h = np.asarray(fn(poses[alive], seed, 1, j)[0], bool).reshape(-1)
+            holds[alive, j] = h
+            ran[alive] += 1
+            alive = alive[h]
+        held = holds.sum(axis=1)
+        return {
+            "robust": holds[:, :kk].all(axis=1).astype(np.int8),
+            "quality": held / np.maximum(ran, 1),
+            "dr_holds": held.astype(np.int16),
+            "dr_trials": ran,
+        }
     if fn is not None and n:
         holds = np.asarray(fn(poses, seed, k)[0], bool).reshape(n, k)
-        kk = min(evaluator.robust_k, k)
         return {
             "robust": holds[:, :kk].all(axis=1).astype(np.int8),
             "quality": holds.mean(axis=1),
@@ -84,6 +115,8 @@ class LoopSettings:
     dr_policy: str = "success"
     final_dr: int = 0
     skip_robust_cells: bool = False
+    dr_early_exit: bool = False
+    insert_chunk: int = 0
     stall_generations: int = 200
     eval_chunk: int = 100
 
@@ -292,47 +325,76 @@ class Search:
 
     # ------------------------------------------------------------------ evaluation
     def _evaluate(self, poses: np.ndarray, cells: np.ndarray) -> tuple[dict, np.ndarray]:
-        """Simulate ``poses`` in slices of ``eval_chunk`` (outcomes do not depend on the slicing; it
-        bounds memory: the engine builds one model copy per randomised re-trial of a slice)."""
-        step = max(1, int(self.settings.eval_chunk))
-        if len(poses) <= step:
-            return self._evaluate_slice(poses, cells)
-        parts = [self._evaluate_slice(poses[a : a + step], cells[a : a + step]) for a in range(0, len(poses), step)]
-        labels = {k: np.concatenate([np.asarray(p[0][k]) for p in parts]) for k in parts[0][0]}
-        return labels, np.concatenate([p[1] for p in parts])
-
-    def _evaluate_slice(self, poses: np.ndarray, cells: np.ndarray) -> tuple[dict, np.ndarray]:
+        """Labels and trials spent per pose. The simulator is called in slices of ``eval_chunk``
+        poses (outcomes do not depend on the slicing; it bounds memory: the engine builds one model
+        copy per randomised re-trial of a slice)."""
         s = self.settings
         k = s.robust_k
+        step = max(1, int(s.eval_chunk))
+
+        def sliced(fn, x: np.ndarray) -> dict:
+            parts = [fn(x[a : a + step]) for a in range(0, len(x), step)]
+            return {key: np.concatenate([np.asarray(p[key]) for p in parts]) for key in parts[0]}
+
         if s.dr_policy == "success" or k == 0:
-            res = self.ev.evaluate(poses, seed=self.seed, dr_trials=k)
-            labels = res.labels()
-            trials = res.trials.astype(np.int64)
+            res = [self.ev.evaluate(poses[a : a + step], seed=self.seed, dr_trials=k) for a in range(0, len(poses), step)]
+            labs = [r.labels() for r in res]
+            labels = {key: np.concatenate([lab[key] for lab in labs]) for key in labs[0]}
+            trials = np.concatenate([r.trials for r in res]).astype(np.int64)
             self.counters.nominal_trials += len(poses)
             self.counters.dr_retrials += int(trials.sum()) - len(poses)
         else:
-            res = self.ev.evaluate(poses, seed=self.seed, dr_trials=0)
-            labels = res.labels()
+            labels = sliced(lambda x: self.ev.evaluate(x, seed=self.seed, dr_trials=0).labels(), poses)
             trials = np.ones(len(poses), np.int64)
             self.counters.nominal_trials += len(poses)
-            need = res.fitness == 2
+            need = labels["fitness"] == 2
             if s.dr_policy == "lazy":
                 need &= ~self.archive.robust[cells]
             labels["robust"] = np.zeros(len(poses), np.int8)
-            idx = np.flatnonzero(need)
-            if len(idx):
-                l2 = retrial_labels(self.ev, poses[idx], self.seed, k)
+            for key in ("quality", "dr_holds", "dr_trials"):
+                labels[key] = labels[key].copy()
+            pending = np.flatnonzero(need)
+            while len(pending):
+                if s.dr_policy == "lazy":
+                    # one candidate per cell at a time: a cell that turned robust needs no more
+                    _, first = np.unique(cells[pending], return_index=True)
+                    idx = pending[np.sort(first)]
+                else:
+                    idx = pending
+                l2 = sliced(lambda x: retrial_labels(self.ev, x, self.seed, k, early_exit=s.dr_early_exit), poses[idx])
                 for key in ("robust", "quality", "dr_holds", "dr_trials"):
-                    labels[key] = labels[key].copy()
                     labels[key][idx] = l2[key]
                 trials[idx] += l2["dr_trials"].astype(np.int64)
                 self.counters.dr_retrials += int(l2["dr_trials"].sum())
+                rest = np.setdiff1d(pending, idx)
+                done = cells[idx][l2["robust"] == 1]
+                pending = rest[~np.isin(cells[rest], done)]
         self.counters.evaluations_total += int(trials.sum())
         self.counters.evaluations_valid_first += int(np.asarray(labels["valid"], bool).sum())
         return labels, trials
 
     def _process(self, prop: Proposal, generation: int, scheduler: Scheduler | None) -> int:
-        """Screen, simulate and insert one batch of proposals; return how many were simulated."""
+        """Screen, simulate and insert one batch of proposals, in chunks of ``insert_chunk`` rows
+        (each chunk screened against the archive as the previous chunks left it); tell the
+        scheduler once; return how many were simulated."""
+        n = len(prop)
+        full = AddResult(
+            cells=np.full(n, -1, np.int64),
+            status=np.full(n, OUTSIDE, np.int8),
+            new_success=np.zeros(n, bool),
+            new_robust=np.zeros(n, bool),
+        )
+        trials_all = np.zeros(n, np.int64)
+        step = int(self.settings.insert_chunk or n) or 1
+        simulated = 0
+        for a in range(0, n, step):
+            rows = np.arange(a, min(n, a + step))
+            simulated += self._process_chunk(prop.select(rows), rows, generation, full, trials_all)
+        if scheduler is not None:
+            scheduler.tell(prop, full, trials_all)
+        return simulated
+
+    def _process_chunk(self, prop: Proposal, at: np.ndarray, generation: int, full: AddResult, trials_all: np.ndarray) -> int:
         n = len(prop)
         arch = self.archive
         cells = arch.index_of(prop.poses[:, :3, 3])
@@ -343,29 +405,23 @@ class Search:
             robust_cell = keep & arch.robust[np.maximum(cells, 0)]
             self.counters.dropped_robust_cell += int(robust_cell.sum())
             keep &= ~robust_cell
+        full.cells[at] = cells
+        full.status[at] = np.where(cells < 0, OUTSIDE, REJECTED)
         rows = np.flatnonzero(keep)
-        full = AddResult(
-            cells=cells,
-            status=np.where(cells < 0, OUTSIDE, REJECTED).astype(np.int8),
-            new_success=np.zeros(n, bool),
-            new_robust=np.zeros(n, bool),
-        )
-        trials_all = np.zeros(n, np.int64)
-        if len(rows):
-            sub = prop.select(rows)
-            labels, trials = self._evaluate(sub.poses, cells[rows])
-            genomes = sub.genomes if sub.genomes is not None else np.full((len(rows), arch.genome_dim), np.nan)
-            emitter = sub.emitter if sub.emitter is not None else np.full(len(rows), -1, np.int64)
-            ids = self.log.append(sub.poses, genomes, labels, trials, generation, emitter)
-            res = arch.add(sub.poses, labels, self.rng, genomes=genomes, sample_ids=ids)
-            changed = np.unique(res.cells[res.status > 0])
-            self._cell_dr[changed] = np.asarray(labels["dr_trials"])[arch.sample[changed] - ids[0]]
-            full.status[rows] = res.status
-            full.new_success[rows] = res.new_success
-            full.new_robust[rows] = res.new_robust
-            trials_all[rows] = trials
-        if scheduler is not None:
-            scheduler.tell(prop, full, trials_all)
+        if len(rows) == 0:
+            return 0
+        sub = prop.select(rows)
+        labels, trials = self._evaluate(sub.poses, cells[rows])
+        genomes = sub.genomes if sub.genomes is not None else np.full((len(rows), arch.genome_dim), np.nan)
+        emitter = sub.emitter if sub.emitter is not None else np.full(len(rows), -1, np.int64)
+        ids = self.log.append(sub.poses, genomes, labels, trials, generation, emitter)
+        res = arch.add(sub.poses, labels, self.rng, genomes=genomes, sample_ids=ids)
+        changed = np.unique(res.cells[res.status > 0])
+        self._cell_dr[changed] = np.asarray(labels["dr_trials"])[arch.sample[changed] - ids[0]]
+        full.status[at[rows]] = res.status
+        full.new_success[at[rows]] = res.new_success
+        full.new_robust[at[rows]] = res.new_robust
+        trials_all[at[rows]] = trials
         return len(rows)
 
     def _report(self, generation: int, evaluated: int) -> GenerationReport:

@@ -55,8 +55,17 @@ class MethodSpec:
     scs_threshold: int = 500
     dr_policy: str = "success"
     skip_robust_cells: bool = False
+    dr_early_exit: bool = False
+    insert_chunk: int = 0
     description: str = ""
     extra: dict = field(default_factory=dict)
+
+
+#: The trial accounting of the default method, given to the baseline samplers too so that they are
+#: compared at their strongest: re-trials only for grasps that survived both shakes in a cell that is
+#: not robust yet, one candidate per cell at a time, stopped at the first drop; no simulation of
+#: wrists in robust cells; generations screened and inserted in chunks of 100.
+LEAN = {"dr_policy": "lazy", "skip_robust_cells": True, "dr_early_exit": True, "insert_chunk": 100}
 
 
 def _registry() -> dict[str, MethodSpec]:
@@ -66,7 +75,7 @@ def _registry() -> dict[str, MethodSpec]:
         reg[f"{sp}-me-rand"] = MethodSpec(f"{sp}-me-rand", "qd", space=sp, emitters=(("uniform", 0.05),), description=f"ME-rand in the {sp} space")
         reg[f"{sp}-random"] = MethodSpec(f"{sp}-random", "random", space=sp, description=f"uniform random genomes of the {sp} space")
     for sa in SAMPLERS:
-        reg[sa] = MethodSpec(sa, "sampler", sampler=sa, description=f"{sa} sampler (Eppner et al. 2019)")
+        reg[sa] = MethodSpec(sa, "sampler", sampler=sa, **LEAN, description=f"{sa} sampler (Eppner et al. 2019), with the default method's trial accounting")
     reg["contact-lazy"] = MethodSpec(
         "contact-lazy", "qd", space="contact", dr_policy="lazy", skip_robust_cells=True,
         description="contact-me-scs with re-trials only where they can change the archive and no simulation of wrists in already-robust cells",
@@ -75,6 +84,11 @@ def _registry() -> dict[str, MethodSpec]:
         reg[f"{sp}-curious"] = MethodSpec(
             f"{sp}-curious", "qd", space=sp, emitters=(("curiosity", 0.05),), dr_policy="lazy", skip_robust_cells=True,
             description=f"{sp}-me-scs with lazy re-trials, no simulation in robust voxels, curiosity-weighted parents",
+        )
+    for sp in SPACES:
+        reg[f"{sp}-robust"] = MethodSpec(
+            f"{sp}-robust", "qd", space=sp, emitters=(("robust", 0.05),), **LEAN,
+            description=f"MAP-Elites in the {sp} space, curiosity-weighted parents among robust cells, lean trial accounting",
         )
     reg["contact-bandit"] = MethodSpec(
         "contact-bandit", "qd", space="contact",
@@ -87,7 +101,7 @@ def _registry() -> dict[str, MethodSpec]:
 
 METHODS: dict[str, MethodSpec] = _registry()
 #: The method ``qdgset search`` uses when none is named (chosen on ``qdgset bench search``).
-DEFAULT_METHOD = "contact-curious"
+DEFAULT_METHOD = "approach-robust"
 #: The paper's reference QD method.
 REFERENCE_METHOD = "contact-me-scs"
 
@@ -137,12 +151,15 @@ def build_search(
         dr_policy=spec.dr_policy,
         final_dr=int(final_dr),
         skip_robust_cells=spec.skip_robust_cells,
+        dr_early_exit=spec.dr_early_exit,
+        insert_chunk=spec.insert_chunk,
     )
     space = make_space(spec.space, obj) if spec.space else None
     archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin)
     if spec.kind == "qd":
         emitters = [
-            GaussianEmitter(space, ParentSelector(sel, threshold=spec.scs_threshold), sigma, name=f"{sel}-{sigma:g}")
+            GaussianEmitter(space, ParentSelector(sel, threshold=spec.scs_threshold), np.asarray(sigma, float),
+                            name=f"{sel}-{float(np.mean(sigma)):g}")
             for sel, sigma in spec.emitters
         ]
         initial = Scheduler(archive, [RandomEmitter(space)], batch_size=batch_size)

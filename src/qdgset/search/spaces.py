@@ -1,4 +1,4 @@
-"""Genome spaces of QDG-6DoF (DESIGN §4): genomes in [-1, 1]^G → gripper poses ``T_object_gripper``.
+"""Genome spaces of QDG-6DoF (docs/method.md): genomes in [-1, 1]^G → gripper poses ``T_object_gripper``.
 
 Every space is vectorised: :meth:`GenomeSpace.to_poses` maps an (n, G) batch to (n, 4, 4) poses
 and an (n,) mask of genomes that give a pose at all (the antipodal space rejects points without an
@@ -102,6 +102,16 @@ class ContactSpace(GenomeSpace):
     name = "contact"
     genes = ("x", "y", "z", "nu", "d", "xi", "omega")
     nu_max = np.pi
+    #: nu = nu_max · t ** nu_power for the gene's position t ∈ [0, 1] (1: linear)
+    nu_power = 1.0
+
+    def _nu(self, g: np.ndarray) -> np.ndarray:
+        t = 0.5 * (np.clip(g, -1.0, 1.0) + 1.0)
+        return self.nu_max * t**self.nu_power
+
+    def _nu_gene(self, nu: np.ndarray) -> np.ndarray:
+        t = np.clip(nu / self.nu_max, 0.0, 1.0) ** (1.0 / self.nu_power)
+        return 2.0 * t - 1.0
 
     def _normal_frames(self, n: np.ndarray) -> np.ndarray:
         """Frames F = [v, u, -n] (columns): ``z`` along the inward normal."""
@@ -114,7 +124,7 @@ class ContactSpace(GenomeSpace):
         s = self.samples
         idx = s.snap(self._box_point(g[:, :3]))
         p, n = s.points[idx], s.normals[idx]
-        nu = _scale(g[:, 3], 0.0, self.nu_max)
+        nu = self._nu(g[:, 3])
         d = _scale(g[:, 4], 0.0, STANDOFF_MAX)
         xi = _scale(g[:, 5], 0.0, 2 * np.pi)
         omega = _scale(g[:, 6], 0.0, 2 * np.pi)
@@ -147,7 +157,7 @@ class ContactSpace(GenomeSpace):
         out[hit] = np.column_stack(
             [
                 self._box_genes(ps),
-                _unscale(nu, 0.0, self.nu_max),
+                self._nu_gene(nu),
                 _unscale(d, 0.0, STANDOFF_MAX),
                 _unscale(xi, 0.0, 2 * np.pi),
                 _unscale(omega, 0.0, 2 * np.pi),
@@ -159,6 +169,12 @@ class ContactSpace(GenomeSpace):
 class ApproachSpace(ContactSpace):
     name = "approach"
     nu_max = np.pi / 4
+
+
+class NormalSpace(ContactSpace):
+    name = "normal"
+    nu_max = np.pi / 4
+    nu_power = 2.0
 
 
 class AntipodalSpace(GenomeSpace):
@@ -224,6 +240,7 @@ class RawSpace(GenomeSpace):
 SPACES: dict[str, type[GenomeSpace]] = {
     "contact": ContactSpace,
     "approach": ApproachSpace,
+    "normal": NormalSpace,
     "antipodal": AntipodalSpace,
     "raw": RawSpace,
 }
