@@ -70,13 +70,53 @@ def test_search_cli_user_errors(box_mesh, tmp_path, capsys):
 
 def test_bench_search_one_quick_run(tmp_path, capsys):
     out = tmp_path / "bench"
-    args = ["bench", "search", "--objects", "box", "--methods", "antipodal", "--budget", "60", "--seeds", "1", "--protocol", "qdg-shake-fast", "--out", str(out)]
+    args = ["bench", "search", "--objects", "box", "--methods", "antipodal", "--budget", "60", "--seeds", "1", "--protocol", "qdg-shake-fast", "--judge", "none", "--out", str(out)]
     assert main(args) == 0
     rec = json.loads((out / "results.jsonl").read_text())
     assert rec["method"] == "antipodal" and rec["evaluations_total"] >= 60 and rec["protocol"].startswith("qdg-shake-fast@")
+    cp = rec["checkpoints"][0]
+    assert cp["budget"] == 60 and cp["trials"] <= 60 and cp["judged"] is None
     assert main(args + ["--resume"]) == 0
     assert "0 runs to do" in capsys.readouterr().out
     assert main(["bench", "search", "--objects", "box", "--methods", "nope", "--budget", "60"]) == 2
+    assert main(["bench", "search", "--objects", "box", "--budgets", "60,x"]) == 2
+
+
+def test_checkpoint_figures_and_first_judged(box_evaluator):
+    """Figures read at checkpoints from the log; the judge runs on the oldest successes of each voxel."""
+    from qdgset.bench.search import checkpoint_figures, first_judged
+    from qdgset.search.methods import DEFAULT_METHOD, build_search
+
+    res = build_search(DEFAULT_METHOD, box_evaluator, budget=400, seed=0, batch_size=100).run()
+    s = res.samples
+    cells = res.archive.index_of(s["poses"][:, :3, 3])
+    success = s["labels"]["success"] == 1
+
+    class Recorder:  # the real MuJoCo evaluator as the judge, recording what it is asked
+        def __init__(self):
+            self.asked = []
+
+        def evaluate(self, poses, *, seed, dr_trials):
+            self.asked.append(len(poses))
+            return box_evaluator.evaluate(poses, seed=seed, dr_trials=dr_trials)
+
+    judge = Recorder()
+    judged, ran = first_judged(judge, s["poses"], cells, success, 0)
+    assert ran == sum(judge.asked) and ran <= success.sum()
+    # judged rows are successes, one per voxel at most, and every voxel with a fitness-2 success has one
+    assert np.all(success[judged]) and len(np.unique(cells[judged])) == judged.sum()
+    fit2 = success & (s["labels"]["fitness"] == 2)
+    assert set(cells[judged]) == set(cells[fit2])
+    # the judged row of a voxel is its oldest fitness-2 success (same engine: same labels)
+    for c in np.unique(cells[judged])[:20]:
+        assert np.flatnonzero(judged & (cells == c))[0] == np.flatnonzero(fit2 & (cells == c))[0]
+    cps = checkpoint_figures(res, [100, 250, 10_000], judged)
+    assert [c["budget"] for c in cps] == [100, 250, 10_000]
+    assert all(c["trials"] <= c["budget"] for c in cps)
+    assert cps[-1]["robust"] == res.archive.stats().robust and cps[-1]["stopped_early"]
+    assert cps[-1]["successful"] == res.archive.stats().successful
+    assert [c["robust"] for c in cps] == sorted(c["robust"] for c in cps)
+    assert cps[-1]["judged"] == len(np.unique(cells[fit2]))
 
 
 @pytest.mark.slow
@@ -84,16 +124,20 @@ def test_bench_search_quick(box_mesh, tmp_path, capsys):
     brick = tmp_path / "brick.stl"
     brick.write_bytes(box_mesh.read_bytes())
     out = tmp_path / "bench"
-    rc = main(["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out)])
-    assert rc == 0
+    args = ["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "default,contact-me-scs,antipodal", "--budgets", "80,150",
+            "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out)]
+    assert main(args) == 0
     text = capsys.readouterr().out
-    assert "contact-me-scs robust voxels / best baseline" in text
+    assert "robust voxels / best baseline's (own labels)" in text and "judged voxels / best baseline's (second engine)" in text
+    assert "at 80 simulated trials" in text and "at 150 simulated trials" in text
     lines = (out / "results.jsonl").read_text().splitlines()
-    assert len(lines) == 2 * 2 * 2
+    assert len(lines) == 2 * 3 * 2
+    rec = json.loads(lines[0])
+    assert rec["judge"] == "pybullet" and rec["checkpoints"][1]["judged"] is not None
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["per_object"]) == {"box", "brick"}
+    assert set(summary["150"]["per_object"]) == {"box", "brick"}
+    assert "default_over_best_baseline_judged" in summary["150"]["ratios"]
     assert (out / "robust_vs_evaluations.png").stat().st_size > 1000
     # resume reuses every run
-    rc = main(["bench", "search", "--objects", "box", "--methods", "contact-me-scs,antipodal", "--budget", "150", "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out), "--resume"])
-    assert rc == 0
+    assert main(args + ["--resume"]) == 0
     assert "0 runs to do" in capsys.readouterr().out

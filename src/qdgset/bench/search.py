@@ -1,21 +1,29 @@
-"""``qdgset bench search``: sample efficiency of every search method on a few objects.
+"""``qdgset bench search``: robust voxels per simulated trial of every search method, judged twice.
 
-For each object (YCB mug, tennis ball and cracker box from the YCB folder when present, see
-:mod:`qdgset.bench.objects`; pybullet_data's mug, the built-in box, or any mesh path given as
-``PATH[@MASS_KG]``), method and seed, one search of ``--budget`` simulated trials (re-trials and invalid poses included) on the
-same evaluator, archive and re-trial accounting; reported per method and object, mean ± std over
-seeds:
+For each object, method and seed, one search of the largest ``--budgets`` checkpoint on the same
+evaluator, archive and trial accounting (every simulated trial counted: invalid poses and
+re-trials included). Every figure is read at each checkpoint from the run's log in evaluation
+order, so the methods are compared at the trials they *actually* spent up to it (the record says
+``stopped_early`` when a run ended before a checkpoint):
 
-- successful voxels and robust voxels (elite holds both shakes and k of k randomised re-trials);
-- evaluations per robust voxel (every simulated trial counted) and the reference's count (valid
-  first evaluations per robust voxel);
-- wall time.
+- ``robust``: distinct 1 cm wrist voxels holding a grasp that is robust under the default
+  protocol's labels (both shakes and k of k randomised re-trials);
+- ``judged``: distinct wrist voxels holding a success that the second engine (PyBullet, same
+  protocol, nominal trial) also holds through both shakes; every success of the run is re-judged;
+- ``successful`` voxels, trials spent, wall time (search only) and wall seconds per robust voxel.
 
-Also the two headline ratios: ``contact-me-scs`` robust voxels over the best baseline sampler's
-(per object), and the default method's robust voxels per trial over ``contact-me-scs``'s
-(averaged over objects, each object weighted equally). ``--out DIR`` gets ``results.jsonl`` (one
-line per run, appended as runs finish, reused by ``--resume``), ``summary.json`` and
-``robust_vs_evaluations.png`` (robust voxels against simulated trials, one panel per object).
+Objects (``--objects``, comma-separated): ``ycb`` (the five YCB scans when the YCB folder is
+present), ``builtin`` (the built-in default set), ``acronym`` (six objects of the ACRONYM folder, see
+:data:`ACRONYM_OBJECTS`, when it is present), a single name of either kind (``ycb_mug``,
+``builtin:cube_5cm``, ``acronym:Mug_5b0c``: the first ACRONYM file whose name starts so),
+``pybullet_mug``, ``box``, or ``PATH[@MASS_KG]``. No run is dropped from an average: a run without a
+robust voxel counts as 0, and a ratio over a zero is reported as ``inf``.
+
+Headline ratios per checkpoint and object: the default method over the best baseline sampler (the
+best by each label set), the default method over ``contact-me-scs``, and wall time per robust voxel
+of the default method over the best sampler's; with the minimum and the geometric mean over objects.
+``--out DIR`` gets ``results.jsonl`` (one line per run, appended as runs finish, reused by
+``--resume``), ``summary.json`` and ``robust_vs_evaluations.png``.
 """
 
 from __future__ import annotations
@@ -30,8 +38,19 @@ import numpy as np
 from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
 
-DEFAULT_OBJECTS = "ycb_mug,ycb_tennis_ball,ycb_cracker_box,pybullet_mug"
+#: ACRONYM objects of the bench (file-name prefixes): a bottle, a bowl, a knife, two mugs, scissors.
+ACRONYM_OBJECTS = (
+    "Bottle_3dbd66422997d234b811ffed11682339",
+    "Bowl_75467099fb4d6984df85db41e3677c28_0.0087517",
+    "Knife_5aaec976445f88662b994aa4e028ede1_0.0140175",
+    "Mug_5b0c679eb8a2156c4314179664d18101",
+    "Mug_24651c3767aa5089e19f4cee87249aca_0.000274333",
+    "Scissors_7269bfabad0e849fae2e418ba2a26fc3",
+)
+DEFAULT_OBJECTS = "ycb,builtin,acronym"
+DEFAULT_BUDGETS = "8000,30000"
 BASELINES = ("uniform", "surface-normal", "approach", "antipodal", "polar")
+REFERENCE = "contact-me-scs"
 #: The box this bench builds itself (``--objects box``) and its mass (kg).
 BOX_EXTENTS, BOX_MASS = (0.04, 0.06, 0.10), 0.15
 
@@ -39,17 +58,19 @@ BOX_EXTENTS, BOX_MASS = (0.04, 0.06, 0.10), 0.15
 def _default_methods() -> str:
     from qdgset.search.methods import DEFAULT_METHOD
 
-    ms = ["contact-me-scs", "contact-me-rand", DEFAULT_METHOD, *BASELINES]
-    return ",".join(dict.fromkeys(ms))
+    return ",".join(dict.fromkeys([DEFAULT_METHOD, REFERENCE, *BASELINES]))
 
 
 def register(sub) -> None:
-    p = sub.add_parser("search", help="robust voxels per simulated trial of every search method on a few objects")
-    p.add_argument("--budget", type=int, default=20_000, help="simulated trials per run, re-trials included (default 20000)")
+    p = sub.add_parser("search", help="robust voxels per simulated trial of every search method, labels judged by both engines")
+    p.add_argument("--budgets", default=DEFAULT_BUDGETS, help=f"comma-separated checkpoints in simulated trials, re-trials included; each run spends the largest (default {DEFAULT_BUDGETS})")
+    p.add_argument("--budget", type=int, default=None, help="a single checkpoint (same as --budgets N)")
     p.add_argument("--seeds", default="3", help="a count (3 → seeds 0,1,2) or a comma-separated list (default 3)")
-    p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"comma-separated: {', '.join(YCB_KEYS)}, pybullet_mug, box, or PATH[@MASS_KG] (default {DEFAULT_OBJECTS})")
-    p.add_argument("--methods", default=None, help="comma-separated method names (default: contact-me-scs, contact-me-rand, the default method and the five baselines)")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake; qdg-shake-fast for quick runs)")
+    p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"comma-separated: ycb, builtin, acronym (groups), {', '.join(YCB_KEYS)}, builtin:NAME, acronym:PREFIX, pybullet_mug, box, or PATH[@MASS_KG] (default {DEFAULT_OBJECTS})")
+    p.add_argument("--acronym", default=None, help="ACRONYM folder for acronym objects (default: $QDGSET_ACRONYM or the shared folder)")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: the default method, contact-me-scs and the five baselines)")
+    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake, its latest version; qdg-shake-fast for quick runs)")
+    p.add_argument("--judge", choices=("pybullet", "none"), default="pybullet", help="re-judge every success with this engine (default pybullet)")
     p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust voxel (default 3)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads per run (default 1)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel processes (default 1)")
@@ -59,64 +80,192 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def resolve_objects(names: list[str]) -> list[tuple[str, str | None, float]]:
-    """(name, mesh path or None for the box, mass; NaN where unknown) of each available object;
-    prints what it skips (:func:`qdgset.bench.objects.resolve_objects`)."""
+def _acronym_root(root: str | None) -> Path:
+    from qdgset.bench.fidelity import default_acronym_dir
+
+    return Path(root) if root else default_acronym_dir()
+
+
+def _acronym_object(prefix: str, root: Path):
+    """(name, scaled trimesh, mass) of the first grasp file under ``root/grasps`` named ``prefix*``."""
+    import trimesh
+
+    from qdgset.dataset.acronym import read_acronym_file, resolve_acronym_mesh
+
+    files = sorted((root / "grasps").glob(f"{prefix}*.h5"))
+    if not files:
+        raise ConfigError(f"--objects acronym:{prefix}: no grasp file {root / 'grasps'}/{prefix}*.h5")
+    a = read_acronym_file(files[0])
+    mesh = trimesh.load(str(resolve_acronym_mesh(a, root)), force="mesh", process=True)
+    mesh.apply_scale(a.scale)
+    return files[0].stem.split("_")[0] + "_" + files[0].stem.split("_")[1][:6], mesh, float(a.mass) if np.isfinite(a.mass) else float("nan")
+
+
+def resolve_objects(names: list[str], acronym: str | None = None, log=print) -> list[tuple[str, object, float]]:
+    """(name, mesh path / trimesh / None for the box, mass; NaN where unknown) of each available
+    object, in order; groups expanded; prints what it skips."""
     from qdgset.bench.objects import resolve_objects as resolve
 
-    return resolve(names, builtin=lambda n: (None, BOX_MASS) if n == "box" else None, unknown_mass=float("nan"))
+    root = _acronym_root(acronym)
+    out: list[tuple[str, object, float]] = []
+    for name in names:
+        if name == "ycb":
+            out += resolve(list(YCB_KEYS), log=log)
+        elif name == "builtin" or name.startswith("builtin:"):
+            from qdgset.objects.builtin import DEFAULT_SET, builtin_objects
+
+            for e in builtin_objects(list(DEFAULT_SET) if name == "builtin" else name.split(":", 1)[1]):
+                out.append((f"builtin_{e.name}", str(e.path), float("nan")))
+        elif name == "acronym" or name.startswith("acronym:"):
+            if not (root / "grasps").is_dir():
+                log(f"skipping {name}: no ACRONYM folder at {root} (pass --acronym DIR)")
+                continue
+            for prefix in ACRONYM_OBJECTS if name == "acronym" else [name.split(":", 1)[1]]:
+                out.append(_acronym_object(prefix, root))
+        else:
+            out += resolve([name], builtin=lambda n: (None, BOX_MASS) if n == "box" else None, unknown_mass=float("nan"), log=log)
+    return list({o[0]: o for o in out}.values())
 
 
-def _prepare(path: str | None, mass: float, name: str):
+def _prepare(mesh, mass: float, name: str):
     from qdgset.objects.prepare import prepare_object
 
-    if path is None:
+    if mesh is None:
         import trimesh
 
-        return prepare_object(trimesh.creation.box(extents=list(BOX_EXTENTS)), mass=mass, name=name)
-    return prepare_object(path, mass=None if np.isnan(mass) else mass, name=name)
+        mesh = trimesh.creation.box(extents=list(BOX_EXTENTS))
+    return prepare_object(mesh, mass=None if np.isnan(mass) else mass, name=name)
+
+
+def checkpoint_figures(res, budgets: list[int], judged: np.ndarray | None) -> list[dict]:
+    """Figures of a finished search at each checkpoint (see the module docstring).
+
+    ``judged`` (n_samples,) bool: the second engine held the row through both shakes (rows that
+    are not successes are False); None when nothing was re-judged.
+    """
+    s = res.samples
+    lab = s["labels"]
+    cum = np.cumsum(s["trials"])
+    cells = res.archive.index_of(s["poses"][:, :3, 3])
+    hist_trials = np.array([h.evaluations_total for h in res.history], float)
+    hist_wall = np.array([h.elapsed_s for h in res.history], float)
+    rob = lab["robust"] == 1
+    suc = lab["success"] == 1
+    out = []
+    for b in budgets:
+        m = cum <= b
+        spent = int(cum[m][-1]) if m.any() else 0
+        g = int(np.searchsorted(hist_trials, spent)) if len(hist_trials) else 0
+        wall = float(hist_wall[min(g, len(hist_wall) - 1)]) if len(hist_wall) else 0.0
+        robust = int(len(np.unique(cells[m & rob])))
+        row = {
+            "budget": int(b),
+            "trials": spent,
+            "stopped_early": bool(spent < b and int(cum[-1] if len(cum) else 0) < b),
+            "robust": robust,
+            "successful": int(len(np.unique(cells[m & suc]))),
+            "judged": None if judged is None else int(len(np.unique(cells[m & judged]))),
+            "wall_s": wall,
+            "wall_per_robust": wall / robust if robust else None,
+        }
+        out.append(row)
+    return out
+
+
+def first_judged(judge, poses: np.ndarray, cells: np.ndarray, success: np.ndarray, seed: int) -> tuple[np.ndarray, int]:
+    """For each wrist voxel, the earliest success (in log order) that ``judge``'s nominal trial holds
+    through both shakes; (n,) bool marking those rows, and the judge trials run.
+
+    Exact for counting judged voxels at any checkpoint: a voxel's successes are judged one at a
+    time, oldest first (one per voxel per batched round), until one holds, so every earlier
+    success of that voxel was judged and dropped.
+    """
+    judged = np.zeros(len(poses), bool)
+    pending = np.flatnonzero(success & (cells >= 0))
+    ran = 0
+    while len(pending):
+        _, first = np.unique(cells[pending], return_index=True)
+        idx = pending[np.sort(first)]
+        held = np.asarray(judge.evaluate(poses[idx], seed=seed, dr_trials=0).fitness) == 2
+        ran += len(idx)
+        judged[idx[held]] = True
+        rest = np.setdiff1d(pending, idx)
+        pending = rest[~np.isin(cells[rest], cells[idx[held]])]
+    return judged, ran
 
 
 _EVALUATORS: dict = {}
 
 
-def run_one(obj_name: str, path: str | None, mass: float, method: str, seed: int, budget: int, robust_k: int, threads: int, protocol: str = "qdg-shake") -> dict:
-    """One search; a JSON-able record of its figures and its robust-voxel curve."""
-    from qdgset.search.methods import build_search
-    from qdgset.sim.trial import Evaluator
+def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoco"):
+    if key + (engine,) not in _EVALUATORS:
+        for k in [k for k in _EVALUATORS if k[:-1] != key]:
+            del _EVALUATORS[k]
+        obj = next((e.obj for k, e in _EVALUATORS.items() if k[:-1] == key), None) or _prepare(mesh, mass, name)
+        if engine == "mujoco":
+            from qdgset.sim.trial import Evaluator
 
-    key = (obj_name, path, threads, protocol)
-    if key not in _EVALUATORS:
-        _EVALUATORS.clear()
-        _EVALUATORS[key] = Evaluator(_prepare(path, mass, obj_name), protocol, threads=threads, robust_k=robust_k)
-    ev = _EVALUATORS[key]
+            _EVALUATORS[key + (engine,)] = Evaluator(obj, protocol, threads=threads, robust_k=robust_k)
+        else:
+            from qdgset.sim.pybullet_engine import PyBulletEvaluator
+
+            _EVALUATORS[key + (engine,)] = PyBulletEvaluator(obj, protocol, robust_k=robust_k)
+    return _EVALUATORS[key + (engine,)]
+
+
+def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: list[int], robust_k: int, threads: int,
+            protocol: str = "qdg-shake", judge: str = "pybullet") -> dict:
+    """One search of ``max(budgets)`` trials, its successes re-judged; a JSON-able record."""
+    from qdgset.search.methods import build_search
+
+    key = (obj_name, str(mesh) if not hasattr(mesh, "vertices") else obj_name, threads, protocol, robust_k)
+    ev = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k)
     t0 = time.perf_counter()
-    res = build_search(method, ev, budget=budget, seed=seed, robust_k=robust_k).run()
+    res = build_search(method, ev, budget=max(budgets), seed=seed, robust_k=robust_k).run()
     wall = time.perf_counter() - t0
+    judged = None
+    judge_s = 0.0
+    judge_trials = 0
+    if judge != "none":
+        pb = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k, engine=judge)
+        t1 = time.perf_counter()
+        judged, judge_trials = first_judged(pb, res.samples["poses"], res.archive.index_of(res.samples["poses"][:, :3, 3]),
+                                            res.samples["labels"]["success"] == 1, seed)
+        judge_s = time.perf_counter() - t1
     st = res.archive.stats()
     c = res.counters
     return {
         "object": obj_name,
         "method": res.method,
         "seed": seed,
-        "budget": budget,
+        "budgets": list(budgets),
         "robust_k": robust_k,
         "protocol": ev.protocol.id,
         "protocol_json": ev.protocol.to_json(),
+        "judge": judge,
+        "checkpoints": checkpoint_figures(res, budgets, judged),
         "successful": st.successful,
         "robust": st.robust,
-        "filled": st.filled,
-        "qd_score": st.qd_score,
         "evaluations_total": c.evaluations_total,
         "evaluations_valid_first": c.evaluations_valid_first,
         "dr_retrials": c.dr_retrials,
         "dropped": c.dropped_no_pose + c.dropped_outside + c.dropped_robust_cell,
-        "evals_per_robust": c.evaluations_total / st.robust if st.robust else None,
-        "valid_first_per_robust": c.evaluations_valid_first / st.robust if st.robust else None,
         "wall_s": wall,
+        "judge_s": judge_s,
+        "judge_trials": judge_trials if judge != "none" else 0,
         "curve": [[h.evaluations_total, h.robust, h.successful] for h in res.history],
         "emitters": dict(zip(res.emitter_names, res.emitter_pulls)),
     }
+
+
+def _parse_ints(text: str, what: str) -> list[int]:
+    try:
+        vals = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError as exc:
+        raise ConfigError(f"{what} {text!r}: expected comma-separated integers") from exc
+    if not vals or min(vals) < 1:
+        raise ConfigError(f"{what} {text!r}: expected positive integers")
+    return sorted(set(vals))
 
 
 def _parse_seeds(text: str) -> list[int]:
@@ -132,53 +281,71 @@ def _parse_seeds(text: str) -> list[int]:
         raise ConfigError(f"--seeds {text!r}: expected a count or a comma-separated list of integers") from exc
 
 
-def _mean_std(vals: list[float]) -> tuple[float, float]:
+def _mean_std(vals: list) -> tuple[float, float]:
     a = np.asarray([v for v in vals if v is not None], float)
     if len(a) == 0:
         return float("nan"), float("nan")
     return float(a.mean()), float(a.std())
 
 
-def summarise(records: list[dict], default_method: str, reference: str = "contact-me-scs") -> dict:
-    """Per (object, method) means/stds and the two headline ratios."""
-    table: dict = {}
-    for r in records:
-        table.setdefault(r["object"], {}).setdefault(r["method"], []).append(r)
-    out: dict = {"per_object": {}, "ratios": {}}
-    rpt_gain = []
-    for obj, by_m in table.items():
-        rows = {}
-        for m, rs in by_m.items():
-            rob = [r["robust"] for r in rs]
-            rows[m] = {
-                "runs": len(rs),
-                "successful": _mean_std([r["successful"] for r in rs]),
-                "robust": _mean_std(rob),
-                "evaluations": _mean_std([r["evaluations_total"] for r in rs]),
-                "evals_per_robust": _mean_std([r["evaluations_total"] / max(r["robust"], 1e-9) if r["robust"] else None for r in rs]),
-                "valid_first_per_robust": _mean_std([r["valid_first_per_robust"] for r in rs]),
-                "robust_per_trial": _mean_std([r["robust"] / r["evaluations_total"] for r in rs]),
-                "wall_s": _mean_std([r["wall_s"] for r in rs]),
-            }
-        out["per_object"][obj] = rows
-        base = [b for b in BASELINES if b in rows]
-        if reference in rows and base:
-            best = max(base, key=lambda b: rows[b]["robust"][0])
-            rb = rows[best]["robust"][0]
-            out["ratios"].setdefault("reference_over_best_baseline", {})[obj] = {
-                "best_baseline": best,
-                "ratio": rows[reference]["robust"][0] / rb if rb > 0 else float("inf"),
-            }
-        if reference in rows and default_method in rows and default_method != reference:
-            a = rows[default_method]["robust_per_trial"][0]
-            b = rows[reference]["robust_per_trial"][0]
-            g = a / b if b > 0 else float("inf")
-            out["ratios"].setdefault("default_over_reference_per_trial", {})[obj] = g
-            rpt_gain.append(g)
-    if rpt_gain:
-        out["ratios"]["default_over_reference_per_trial_mean"] = float(np.mean(rpt_gain))
-        g = np.asarray(rpt_gain, float)
-        out["ratios"]["default_over_reference_per_trial_geomean"] = float(np.exp(np.log(g[np.isfinite(g) & (g > 0)]).mean())) if np.any(np.isfinite(g) & (g > 0)) else float("nan")
+def _ratio(a: float, b: float) -> float:
+    if b > 0:
+        return a / b
+    return float("inf") if a > 0 else float("nan")
+
+
+def _gmean(vals: list[float]) -> float:
+    v = np.asarray([x for x in vals if np.isfinite(x) and x > 0], float)
+    return float(np.exp(np.log(v).mean())) if len(v) else float("nan")
+
+
+def summarise(records: list[dict], default_method: str, reference: str = REFERENCE) -> dict:
+    """Per checkpoint, object and method: mean ± std over seeds; and the headline ratios."""
+    out: dict = {}
+    budgets = sorted({cp["budget"] for r in records for cp in r["checkpoints"]})
+    for b in budgets:
+        table: dict = {}
+        for r in records:
+            cp = next((c for c in r["checkpoints"] if c["budget"] == b), None)
+            if cp is not None:
+                table.setdefault(r["object"], {}).setdefault(r["method"], []).append(cp)
+        per_obj: dict = {}
+        ratios: dict = {}
+        for obj, by_m in table.items():
+            rows = {}
+            for m, cps in by_m.items():
+                rows[m] = {
+                    "runs": len(cps),
+                    "stopped_early": sum(bool(c["stopped_early"]) for c in cps),
+                    "trials": _mean_std([c["trials"] for c in cps]),
+                    "robust": _mean_std([c["robust"] for c in cps]),
+                    "judged": _mean_std([c["judged"] for c in cps]),
+                    "successful": _mean_std([c["successful"] for c in cps]),
+                    "wall_s": _mean_std([c["wall_s"] for c in cps]),
+                    # per-voxel wall time of the pooled runs (a run without a robust voxel adds its time, not a division by 0)
+                    "wall_per_robust": sum(c["wall_s"] for c in cps) / max(sum(c["robust"] for c in cps), 1e-12),
+                }
+            per_obj[obj] = rows
+            base = [x for x in BASELINES if x in rows]
+            if default_method in rows and base:
+                d = rows[default_method]
+                best = max(base, key=lambda x: rows[x]["robust"][0])
+                jbest = max(base, key=lambda x: np.nan_to_num(rows[x]["judged"][0], nan=-1))
+                ratios.setdefault("default_over_best_baseline", {})[obj] = {"best": best, "ratio": _ratio(d["robust"][0], rows[best]["robust"][0])}
+                if not np.isnan(d["judged"][0]):
+                    ratios.setdefault("default_over_best_baseline_judged", {})[obj] = {"best": jbest, "ratio": _ratio(d["judged"][0], rows[jbest]["judged"][0])}
+                ratios.setdefault("wall_per_robust_default_over_best", {})[obj] = _ratio(d["wall_per_robust"], rows[best]["wall_per_robust"])
+            if default_method in rows and reference in rows and default_method != reference:
+                ratios.setdefault("default_over_reference", {})[obj] = _ratio(rows[default_method]["robust"][0], rows[reference]["robust"][0])
+                if not np.isnan(rows[default_method]["judged"][0]):
+                    ratios.setdefault("default_over_reference_judged", {})[obj] = _ratio(rows[default_method]["judged"][0], rows[reference]["judged"][0])
+        agg = {}
+        for k, v in ratios.items():
+            vals = [x["ratio"] if isinstance(x, dict) else x for x in v.values()]
+            fin = [x for x in vals if not np.isnan(x)]  # 0/0 (neither found one) has no ratio
+            agg[k] = {"min": float(np.min(fin)) if fin else float("nan"), "max": float(np.max(fin)) if fin else float("nan"),
+                      "geomean": _gmean(vals), "objects": len(vals)}
+        out[str(b)] = {"per_object": per_obj, "ratios": ratios, "aggregate": agg}
     return out
 
 
@@ -190,63 +357,75 @@ def plot(records: list[dict], path: Path) -> None:
 
     objs = list(dict.fromkeys(r["object"] for r in records))
     methods = list(dict.fromkeys(r["method"] for r in records))
-    fig, axes = plt.subplots(1, len(objs), figsize=(4.6 * len(objs), 4.0), squeeze=False)
+    cols = min(len(objs), 5)
+    rows_n = int(np.ceil(len(objs) / cols))
+    fig, axes = plt.subplots(rows_n, cols, figsize=(4.0 * cols, 3.4 * rows_n + 0.6), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, obj in zip(axes[0], objs):
+    for ax in axes.flat[len(objs):]:
+        ax.axis("off")
+    for ax, obj in zip(axes.flat, objs):
         for i, m in enumerate(methods):
-            runs = [r for r in records if r["object"] == obj and r["method"] == m]
+            runs = [r for r in records if r["object"] == obj and r["method"] == m and r["curve"]]
             if not runs:
                 continue
-            xmax = max(r["curve"][-1][0] for r in runs if r["curve"])
+            xmax = max(r["curve"][-1][0] for r in runs)
             grid = np.linspace(0, xmax, 60)
-            ys = []
-            for r in runs:
-                cv = np.asarray(r["curve"], float)
-                ys.append(np.interp(grid, np.r_[0.0, cv[:, 0]], np.r_[0.0, cv[:, 1]]))
-            ys = np.asarray(ys)
+            ys = np.asarray([np.interp(grid, np.r_[0.0, np.asarray(r["curve"], float)[:, 0]], np.r_[0.0, np.asarray(r["curve"], float)[:, 1]]) for r in runs])
             col = colors[i % len(colors)]
-            ax.plot(grid, ys.mean(0), label=m, color=col, lw=2.0 if m.startswith("contact") else 1.3)
+            ax.plot(grid, ys.mean(0), label=m, color=col, lw=2.0 if i == 0 else 1.2)
             if len(ys) > 1:
                 ax.fill_between(grid, ys.min(0), ys.max(0), color=col, alpha=0.15, lw=0)
-        ax.set_title(obj)
-        ax.set_xlabel("simulated trials (re-trials included)")
-        ax.set_ylabel("robust voxels")
+        ax.set_title(obj, fontsize=9)
+        ax.set_xlabel("simulated trials", fontsize=8)
+        ax.set_ylabel("robust voxels", fontsize=8)
+        ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
     handles = {}
-    for ax in axes[0]:
+    for ax in axes.flat:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles.keys()), loc="lower center", ncol=min(len(handles), 7), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
-    fig.savefig(path, dpi=110)
+    fig.tight_layout(rect=(0, 0.6 / (3.4 * rows_n + 0.6), 1, 1))
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def _print_summary(summary: dict, default_method: str) -> None:
-    def ms(v, fmt="{:.0f}"):
-        m, s = v
-        if np.isnan(m):
-            return "-"
-        return (fmt + " ± " + fmt).format(m, s)
+def _ms(v, fmt="{:.0f}") -> str:
+    m, s = v
+    if m is None or np.isnan(m):
+        return "-"
+    return (fmt + "±" + fmt).format(m, s)
 
-    for obj, rows in summary["per_object"].items():
-        print(f"\n{obj}")
-        print(f"  {'method':22s} {'runs':>4s} {'successful':>12s} {'robust':>12s} {'trials/robust':>15s} {'valid1st/robust':>15s} {'wall s':>10s}")
-        for m, r in sorted(rows.items(), key=lambda kv: -kv[1]["robust"][0]):
-            print(
-                f"  {m:22s} {r['runs']:4d} {ms(r['successful']):>12s} {ms(r['robust']):>12s} "
-                f"{ms(r['evals_per_robust'], '{:.1f}'):>15s} {ms(r['valid_first_per_robust'], '{:.1f}'):>15s} {ms(r['wall_s']):>10s}"
+
+def _print_summary(summary: dict, default_method: str) -> None:
+    for b, part in summary.items():
+        print(f"\n=== at {int(b)} simulated trials ===")
+        for obj, rows in part["per_object"].items():
+            print(f"\n{obj}")
+            print(f"  {'method':20s} {'runs':>4s} {'trials':>12s} {'robust':>11s} {'judged':>11s} {'successful':>11s} {'s/robust':>9s}")
+            for m, r in sorted(rows.items(), key=lambda kv: -kv[1]["robust"][0]):
+                early = f" ({r['stopped_early']} stopped early)" if r["stopped_early"] else ""
+                wpr = r["wall_per_robust"]
+                print(f"  {m:20s} {r['runs']:4d} {_ms(r['trials']):>12s} {_ms(r['robust']):>11s} {_ms(r['judged']):>11s} "
+                      f"{_ms(r['successful']):>11s} {wpr if wpr < 1e9 else float('inf'):9.2f}{early}")
+        rat = part["ratios"]
+        titles = {
+            "default_over_best_baseline": f"{default_method} robust voxels / best baseline's (own labels)",
+            "default_over_best_baseline_judged": f"{default_method} judged voxels / best baseline's (second engine)",
+            "default_over_reference": f"{default_method} robust voxels / {REFERENCE}'s",
+            "default_over_reference_judged": f"{default_method} judged voxels / {REFERENCE}'s",
+            "wall_per_robust_default_over_best": f"{default_method} wall s per robust voxel / best baseline's (< 1 is faster)",
+        }
+        print()
+        for key, title in titles.items():
+            if key not in rat:
+                continue
+            vals = " ".join(
+                f"{o}={(v['ratio'] if isinstance(v, dict) else v):.2f}" + (f"[{v['best']}]" if isinstance(v, dict) else "")
+                for o, v in rat[key].items()
             )
-    rat = summary["ratios"]
-    if "reference_over_best_baseline" in rat:
-        print("\ncontact-me-scs robust voxels / best baseline's:")
-        for obj, v in rat["reference_over_best_baseline"].items():
-            print(f"  {obj:22s} {v['ratio']:.2f}  (best baseline: {v['best_baseline']})")
-    if "default_over_reference_per_trial" in rat:
-        print(f"\n{default_method} robust voxels per trial / contact-me-scs's:")
-        for obj, v in rat["default_over_reference_per_trial"].items():
-            print(f"  {obj:22s} {v:.2f}")
-        print(f"  {'mean over objects':22s} {rat['default_over_reference_per_trial_mean']:.2f}  (geometric mean {rat['default_over_reference_per_trial_geomean']:.2f})")
+            a = part["aggregate"][key]
+            print(f"{title}: min {a['min']:.2f}, geomean {a['geomean']:.2f} over {a['objects']} objects\n    {vals}")
 
 
 def _job(args_tuple):
@@ -255,14 +434,21 @@ def _job(args_tuple):
 
 def run(args: argparse.Namespace) -> int:
     from qdgset.search.methods import DEFAULT_METHOD, get_method
+    from qdgset.sim.protocol import get_protocol
 
-    if args.budget < 1:
+    budgets = [args.budget] if args.budget is not None else _parse_ints(args.budgets, "--budgets")
+    if min(budgets) < 1:
         raise ConfigError("--budget must be at least 1")
     if args.jobs < 1 or args.threads < 1:
         raise ConfigError("--jobs and --threads must be at least 1")
     seeds = _parse_seeds(args.seeds)
     methods = [get_method(m.strip()).name for m in (args.methods or _default_methods()).split(",") if m.strip()]
-    objects = resolve_objects([o.strip() for o in args.objects.split(",") if o.strip()])
+    if args.judge == "pybullet":
+        try:
+            import pybullet  # noqa: F401
+        except ImportError as exc:
+            raise ConfigError("--judge pybullet needs pybullet installed (pip install qdgset[pybullet]); or pass --judge none") from exc
+    objects = resolve_objects([o.strip() for o in args.objects.split(",") if o.strip()], args.acronym)
     if not objects:
         print("no objects to benchmark")
         return 1
@@ -279,16 +465,14 @@ def run(args: argparse.Namespace) -> int:
             done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
         elif log.exists():
             log.unlink()
-    from qdgset.sim.protocol import get_protocol
-
-    proto_json = get_protocol(args.protocol).to_json()
-    done = [r for r in done if r["budget"] == args.budget and r["robust_k"] == args.robust_k
-            and (args.report_only or r.get("protocol_json") == proto_json)]
+    proto = get_protocol(args.protocol)
+    done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
+            and r.get("judge") == args.judge and (args.report_only or r.get("protocol_json") == proto.to_json())]
     done = list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [
-        (name, path, mass, m, s, args.budget, args.robust_k, args.threads, args.protocol)
-        for name, path, mass in objects
+        (name, mesh, mass, m, s, budgets, args.robust_k, args.threads, args.protocol, args.judge)
+        for name, mesh, mass in objects
         for m in methods
         for s in seeds
         if (name, m, s) not in have
@@ -297,7 +481,8 @@ def run(args: argparse.Namespace) -> int:
     records = [r for r in done if (r["object"], r["method"], r["seed"]) in wanted]
     if args.report_only:
         jobs = []
-    print(f"bench search ({get_protocol(args.protocol).id}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds at {args.budget} trials; {len(jobs)} runs to do")
+    print(f"bench search ({proto.id}, judge {args.judge}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds, "
+          f"checkpoints {', '.join(map(str, budgets))} trials; {len(jobs)} runs to do")
 
     from qdgset.progress import Progress
 
@@ -309,8 +494,10 @@ def run(args: argparse.Namespace) -> int:
         new_runs.append(r)
         prog.update(completed=len(new_runs), trials=sum(int(x["evaluations_total"]) for x in new_runs),
                     robust=sum(int(x["robust"]) for x in new_runs))
-        print(f"  {r['object']:16s} {r['method']:20s} seed {r['seed']}: {r['robust']:5d} robust, {r['successful']:5d} successful voxels, "
-              f"{r['evaluations_total']} trials, {r['wall_s']:.0f} s", flush=True)
+        last = r["checkpoints"][-1]
+        judged = "" if last["judged"] is None else f", {last['judged']:5d} judged"
+        print(f"  {r['object']:16s} {r['method']:20s} seed {r['seed']}: {last['robust']:5d} robust{judged}, {last['successful']:5d} successful voxels, "
+              f"{last['trials']} trials, {r['wall_s']:.0f} s (+{r['judge_s']:.0f} s judging)", flush=True)
         if out is not None:
             with open(out / "results.jsonl", "a") as fh:
                 fh.write(json.dumps(r) + "\n")
@@ -326,8 +513,10 @@ def run(args: argparse.Namespace) -> int:
                 for r in pool.map(_job, jobs):
                     record(r)
     summary = summarise(records, DEFAULT_METHOD)
-    summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else get_protocol(args.protocol).id, "budget": args.budget, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
     _print_summary(summary, DEFAULT_METHOD)
+    summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else proto.id,
+                           "budgets": budgets, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "judge": args.judge,
+                           "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
     if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
         plot(records, out / "robust_vs_evaluations.png")
