@@ -21,15 +21,8 @@ DOCS = ROOT / "docs"
 SCANNED = [ROOT / "src" / "qdgset", ROOT / "tests"]
 SUFFIXES = {".py", ".md", ".toml", ".cfg", ".txt", ".yaml", ".yml"}
 
-# Files still allowed to cite the design document, relative to the repository root: the search
-# layer only, which the search issue rewrites (its references go with that rewrite).
-ALLOWED_DESIGN_REFERENCES = {
-    "src/qdgset/search/__init__.py",
-    "src/qdgset/search/archive.py",
-    "src/qdgset/search/geometry.py",
-    "src/qdgset/search/loop.py",
-    "src/qdgset/search/spaces.py",
-}
+# Files still allowed to cite the design document, relative to the repository root (none left).
+ALLOWED_DESIGN_REFERENCES: set[str] = set()
 # Pages that other work is writing (links to them are allowed). Remove a page from here when it
 # lands; test_pending_pages_are_still_pending fails as soon as it exists.
 PENDING_PAGES: set[str] = set()

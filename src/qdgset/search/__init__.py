@@ -1,4 +1,4 @@
-"""QDG-6DoF grasp search (DESIGN §4): genome spaces, the voxel archive, emitters, the loop, baselines.
+"""QDG-6DoF grasp search (docs/method.md): genome spaces, the voxel archive, emitters, the loop, baselines.
 
 Quick use::
 

@@ -1,4 +1,4 @@
-"""The QDG-6DoF archive (DESIGN §4): a 1 cm voxel grid of wrist positions, one elite per voxel.
+"""The QDG-6DoF archive (docs/method.md): a 1 cm voxel grid of wrist positions, one elite per voxel.
 
 The grid is a cube centred on the object's bounding-box centre whose side is the object's largest
 extent plus the hand's reach on both sides (``2 × FINGERTIP_Z`` = 0.2244 m) plus a margin, rounded
@@ -99,7 +99,7 @@ class GridArchive:
 
     @classmethod
     def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02) -> "GridArchive":
-        """The DESIGN §4 grid: side = max extent + 2 × fingertip length + ``margin``."""
+        """The grid of docs/method.md: side = max extent + 2 × fingertip length + ``margin``."""
         side = float(np.max(obj.extents)) + 2.0 * panda.FINGERTIP_Z + float(margin)
         return cls(obj.center, side, genome_dim, cell_size=cell_size)
 

@@ -1,7 +1,7 @@
 """Geometry the search needs: surface samples of an object, batched frames and rotations, ray casts.
 
 Plain functions over numpy arrays (trimesh style); everything is vectorised over a batch, nothing
-loops over triangles in Python. Frames follow DESIGN §2: a gripper rotation's columns are the
+loops over triangles in Python. Frames follow docs/conventions.md: a gripper rotation's columns are the
 gripper ``x`` (closing), ``y`` and ``z`` (approach) axes in the object frame.
 """
 
@@ -12,14 +12,15 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from qdgset.grippers import panda
 
-#: Surface samples per object used by the genome spaces (DESIGN §4: ~10^4).
+#: Surface samples per object used by the genome spaces (docs/method.md: ~10^4).
 DEFAULT_SURFACE_SAMPLES = 10_000
 #: Fixed sampling seed: the same mesh always gives the same samples.
 SURFACE_SEED = 0
-#: Antipodal acceptance (DESIGN §4): normals within this angle of antiparallel (rad) ...
+#: Antipodal acceptance (docs/method.md): normals within this angle of antiparallel (rad) ...
 ANTIPODAL_MAX_ANGLE = np.deg2rad(15.0)
 #: ... and a width the open hand can take (m).
 ANTIPODAL_MAX_WIDTH = panda.MAX_OPENING
@@ -44,24 +45,18 @@ def perpendicular(v: np.ndarray) -> np.ndarray:
 
 
 def rot_z(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((len(a), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    return R
+    """(n,3,3) rotations by angles ``a`` (rad) about z."""
+    return Rotation.from_euler("z", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
 
 
 def rot_y(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((len(a), 3, 3))
-    R[:, 0, 0], R[:, 0, 2], R[:, 2, 0], R[:, 2, 2], R[:, 1, 1] = c, s, -s, c, 1.0
-    return R
+    """(n,3,3) rotations by angles ``a`` (rad) about y."""
+    return Rotation.from_euler("y", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    R = np.zeros((len(a), 3, 3))
-    R[:, 1, 1], R[:, 1, 2], R[:, 2, 1], R[:, 2, 2], R[:, 0, 0] = c, -s, s, c, 1.0
-    return R
+    """(n,3,3) rotations by angles ``a`` (rad) about x."""
+    return Rotation.from_euler("x", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
 
 
 def frame_from_z(z: np.ndarray) -> np.ndarray:
@@ -98,30 +93,8 @@ def wrist_for(point: np.ndarray, R: np.ndarray, depth: np.ndarray) -> np.ndarray
 
 
 def uniform_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
-    """(n,3,3) rotations uniform on SO(3) (Shoemake's method from unit quaternions)."""
-    u1, u2, u3 = rng.random((3, n))
-    a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
-    w = a * np.sin(2 * np.pi * u2)
-    x = a * np.cos(2 * np.pi * u2)
-    y = b * np.sin(2 * np.pi * u3)
-    z = b * np.cos(2 * np.pi * u3)
-    return quat_wxyz_to_matrix(np.stack([w, x, y, z], axis=1))
-
-
-def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
-    q = normalize(np.asarray(q, dtype=float))
-    w, x, y, z = q.T
-    R = np.empty((len(q), 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - w * z)
-    R[:, 0, 2] = 2 * (x * z + w * y)
-    R[:, 1, 0] = 2 * (x * y + w * z)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - w * x)
-    R[:, 2, 0] = 2 * (x * z - w * y)
-    R[:, 2, 1] = 2 * (y * z + w * x)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    """(n,3,3) rotations uniform on SO(3), drawn from ``rng`` (SciPy's ``Rotation.random``)."""
+    return Rotation.random(int(n), random_state=rng).as_matrix().reshape(-1, 3, 3)
 
 
 def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -186,7 +159,7 @@ class SurfaceSamples:
 
 
 def antipodal_partners(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Cast a ray from each point along ``-normal`` through the object; test the pair (DESIGN §4)."""
+    """Cast a ray from each point along ``-normal`` through the object; test the pair (docs/method.md)."""
     eps = 1e-5
     d = -normals
     hit, p2, face = first_hits(mesh, points + eps * d, d)
