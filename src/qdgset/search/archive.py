@@ -95,7 +95,6 @@ class GridArchive:
         self.genome = np.full((n, self.genome_dim), np.nan)
         self.pose = np.zeros((n, 4, 4))
         self.sample = np.full(n, -1, np.int64)
-        self.curiosity = np.zeros(n)
 
     @classmethod
     def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02) -> "GridArchive":
@@ -170,7 +169,6 @@ class GridArchive:
             if win:
                 new_success[r] = success[r] and not self.success[c]
                 new_robust[r] = robust[r] and not self.robust[c]
-                self.curiosity[c] = 0.0
                 self.occupied[c] = True
                 self.valid[c] = True
                 self.success[c] = success[r]

@@ -11,7 +11,7 @@ Parent selection (:class:`ParentSelector`), over elites that carry a genome:
 - ``scs`` (ME-scs): the successful cells once at least ``threshold`` exist (the reference waits
   for 500), else all occupied cells;
 - ``curiosity``: the ``scs`` pool, each cell weighted by ``exp(curiosity)``, where a cell's
-  curiosity (reset when its elite changes) gains ``+1`` for each offspring that made a cell newly
+  curiosity (kept by the selector, reset when the cell's elite changes) gains ``+1`` for each offspring that made a cell newly
   successful or newly robust and loses ``penalty`` for each offspring that did neither
   (Cully & Demiris 2018's curiosity score, clipped to [-``clip``, ``clip``]);
 - ``robust``: curiosity weights over the robust cells once at least ``robust_threshold`` exist,
@@ -84,6 +84,8 @@ class ParentSelector:
     penalty: float = 0.5
     clip: float = 6.0
     robust_threshold: int = 10
+    _curiosity: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _owner: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.kind not in SELECTIONS:
@@ -103,22 +105,36 @@ class ParentSelector:
         succ = np.flatnonzero(archive.success & has_genome)
         return succ if len(succ) >= self.threshold else occupied
 
+    def curiosity(self, archive: GridArchive, cells: np.ndarray) -> np.ndarray:
+        """Curiosity of ``cells``' current elites; a cell whose elite changed since (another
+        ``archive.sample`` id) starts again from 0."""
+        if self._curiosity is None or len(self._curiosity) != archive.cells:
+            self._curiosity = np.zeros(archive.cells)
+            self._owner = np.full(archive.cells, -2, np.int64)
+        cells = np.asarray(cells, np.int64)
+        stale = cells[self._owner[cells] != archive.sample[cells]]
+        self._curiosity[stale] = 0.0
+        self._owner[stale] = archive.sample[stale]
+        return self._curiosity[cells]
+
     def select(self, archive: GridArchive, n: int, rng: np.random.Generator) -> np.ndarray | None:
         pool = self.pool(archive)
         if len(pool) == 0:
             return None
         if self.kind not in ("curiosity", "robust"):
             return pool[rng.integers(len(pool), size=n)]
-        w = np.exp(np.clip(archive.curiosity[pool], -self.clip, self.clip))
+        w = np.exp(np.clip(self.curiosity(archive, pool), -self.clip, self.clip))
         return pool[rng.choice(len(pool), size=n, p=w / w.sum())]
 
     def feedback(self, archive: GridArchive, parents: np.ndarray, gained: np.ndarray) -> None:
         if self.kind not in ("curiosity", "robust"):
             return
         ok = parents >= 0
+        cells = np.unique(parents[ok])
+        self.curiosity(archive, cells)  # reset the cells whose elite changed
         delta = np.where(gained, 1.0, -self.penalty)
-        np.add.at(archive.curiosity, parents[ok], delta[ok])
-        np.clip(archive.curiosity, -self.clip, self.clip, out=archive.curiosity)
+        np.add.at(self._curiosity, parents[ok], delta[ok])
+        self._curiosity[cells] = np.clip(self._curiosity[cells], -self.clip, self.clip)
 
 
 class Emitter:
