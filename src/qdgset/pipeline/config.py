@@ -4,7 +4,7 @@ Schema (every key optional; unknown keys are refused with the list of known ones
 
     seed = 0                      # master seed; per-object seeds derive from (seed, object name)
     protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol; a bare name = its latest version, stored as NAME@VERSION)
-    method = "contact-curious"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
+    method = "approach-robust"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
     quality_trials = 0            # >0: every success-archive elite re-tried that many times at the end,

@@ -9,15 +9,23 @@ Names (``qdgset search --method NAME``):
 - ``SPACE-random``: uniform random genomes of the space, no selection.
 - ``uniform``, ``surface-normal``, ``approach``, ``antipodal``, ``polar``: the samplers of "A
   Billion Ways to Grasp" (``approach``: surface point, inward normal tilted up to 45°, any roll,
-  palm 0–4.6 cm from the surface), with the same evaluator, re-trial policy and archive accounting as ``contact-me-scs``.
+  palm 0–4.6 cm from the surface), with the default method's lean trial accounting (:data:`LEAN`),
+  so that the bench compares the default with each sampler at its strongest.
+- ``SPACE-robust``, ``approach-robust`` being :data:`DEFAULT_METHOD`: MAP-Elites whose parents are
+  drawn among the robust cells once 10 exist (else the successful, else all occupied cells),
+  curiosity-weighted, σ = 0.05, with the lean accounting: re-trials only for grasps that survived
+  both shakes in a cell that is not robust yet, one candidate per cell at a time and stopped at the
+  first drop (the robust labels are those of the full k re-trials), no simulation of wrists in
+  robust cells, generations screened and inserted in chunks of 100. Chosen on ``qdgset bench
+  search`` (docs/method.md has the figures and why each part is there).
 - ``contact-lazy``: ``contact-me-scs`` that spends no simulation where it cannot change the archive:
   re-trials only for grasps that survived both shakes and whose voxel is not robust yet
   (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
   robust elite (``skip_robust_cells``; such an elite has the top rank, nothing can replace it).
-- ``SPACE-curious``, ``contact-curious`` being :data:`DEFAULT_METHOD`: ``contact-lazy`` (in that
-  space) with curiosity-weighted parent
-  selection (Cully & Demiris 2018): a parent's weight grows with the offspring that made a voxel
-  newly successful or newly robust and shrinks with those that did not (or were screened out).
+- ``SPACE-curious``: ``contact-lazy`` (in that space) with curiosity-weighted parent selection
+  (Cully & Demiris 2018): a parent's weight grows with the offspring that made a voxel newly
+  successful or newly robust and shrinks with those that did not (or were screened out). The
+  default before ``approach-robust``; kept for comparison.
 - ``contact-bandit``: ``contact-lazy`` with a UCB1 bandit sharing each generation among four
   emitters (curiosity σ = 0.02 / 0.05 / 0.15, scs σ = 0.05); measured no better than
   ``contact-curious`` on the YCB mug, kept for experiments.
