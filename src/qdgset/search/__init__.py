@@ -20,6 +20,7 @@ Modules (layers: this package imports objects, grippers and sim, never dataset):
 - :mod:`~qdgset.search.emitters` parent selection, Gaussian/random/sampler emitters, bandit scheduler;
 - :mod:`~qdgset.search.baselines` uniform, surface-normal, antipodal and polar samplers;
 - :mod:`~qdgset.search.loop` the ask/evaluate/tell loop, budget accounting, re-trial policies;
+- :mod:`~qdgset.search.records` the loop's settings, counters, sample log and :class:`SearchResult`;
 - :mod:`~qdgset.search.methods` named methods and :func:`build_search`.
 """
 
