@@ -444,10 +444,10 @@ def run(args: argparse.Namespace) -> int:
     seeds = _parse_seeds(args.seeds)
     methods = [get_method(m.strip()).name for m in (args.methods or _default_methods()).split(",") if m.strip()]
     if args.judge == "pybullet":
-        try:
-            import pybullet  # noqa: F401
-        except ImportError as exc:
-            raise ConfigError("--judge pybullet needs pybullet installed (pip install qdgset[pybullet]); or pass --judge none") from exc
+        import importlib.util
+
+        if importlib.util.find_spec("pybullet") is None:
+            raise ConfigError("--judge pybullet needs pybullet installed (pip install qdgset[pybullet]); or pass --judge none")
     objects = resolve_objects([o.strip() for o in args.objects.split(",") if o.strip()], args.acronym)
     if not objects:
         print("no objects to benchmark")
