@@ -125,3 +125,13 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
     assert "transfer: " in r.stdout and "(auto: 500 x budget / 5000 (budget 200))" in r.stdout
     assert "\x1b[" not in r.stderr and "Traceback" not in r.stderr
     assert os.path.exists(tmp_path / "out" / "run_summary.json")
+
+
+def test_label_note_names_the_early_stop_of_the_default_method():
+    from qdgset.cli.generate import label_note
+
+    lean = label_note({"dr_trials": 3, "method": "approach-robust"})
+    assert "stop at its first drop" in lean and "dr_trials says how many ran" in lean
+    assert "stop at" not in label_note({"dr_trials": 3, "method": "contact-me-scs"})
+    assert "fraction of 10 randomised re-trials" in label_note({"dr_trials": 3, "quality_trials": 10, "method": "approach-robust"})
+    assert "fraction of the 3" in label_note({"dr_trials": 3, "method": "no-such-method"})

@@ -90,7 +90,20 @@ def label_note(settings: dict) -> str:
     """What the counts mean, in the words of this run's settings (the same text as the README)."""
     k = int(settings.get("dr_trials", 3))
     q = int(settings.get("quality_trials") or 0)
-    quality = (f"quality = fraction of {q} randomised re-trials held, for every success-archive elite" if q else
-               f"quality = fraction of the {k} randomised re-trials held, where the search ran them "
-               f"(NaN elsewhere; set quality_trials = 10 for the protocol's N)")
+    early = False
+    try:
+        from qdgset.search.methods import get_method
+
+        early = get_method(str(settings.get("method", "default"))).dr_early_exit
+    except Exception:  # an unknown method name in an old catalog: describe the plain case
+        pass
+    if q:
+        quality = f"quality = fraction of {q} randomised re-trials held, for every success-archive elite"
+    elif early:
+        quality = (f"quality = fraction held of the re-trials run, where the search ran them: a grasp's {k} re-trials "
+                   f"stop at its first drop (dr_trials says how many ran; NaN where none; set quality_trials = 10 "
+                   f"for the protocol's N)")
+    else:
+        quality = (f"quality = fraction of the {k} randomised re-trials held, where the search ran them "
+                   f"(NaN elsewhere; set quality_trials = 10 for the protocol's N)")
     return (f"labels: robust = survived both shakes and held in all {k} randomised re-trials (k of k); {quality}")
