@@ -47,3 +47,33 @@ def test_resolve_objects_keeps_order_builtins_and_paths(fake_shared, tmp_path):
                    ("thing", str(mesh), 0.25), ("thing", str(mesh), -1.0)]
     with pytest.raises(ConfigError, match="neither a known object"):
         resolve_objects(["no_such_thing"], log=lambda m: None)
+
+
+def test_bench_objects_groups(fake_shared, tmp_path):
+    import math
+
+    from qdgset.bench.objects import bench_objects
+
+    logged = []
+    got = bench_objects(["ycb", "builtin:cube_5cm", "acronym", "ycb_mug"], acronym=tmp_path / "no_acronym", log=logged.append)
+    names = [g[0] for g in got]
+    assert names == ["ycb_mug", "builtin_cube_5cm"]  # no repeats; the bowl has no scan, no ACRONYM folder
+    assert math.isnan(got[1][2]) and got[1][1].endswith("cube_5cm.obj")
+    assert any("no ACRONYM folder" in m for m in logged)
+
+
+def test_acronym_objects_are_scaled_to_metres():
+    import numpy as np
+
+    from qdgset.bench.objects import ACRONYM_OBJECTS, acronym_dir, acronym_object, bench_objects
+
+    if not (acronym_dir() / "grasps").is_dir():
+        pytest.skip("needs ../shared/acronym (the ACRONYM calibration set)")
+    got = bench_objects(["acronym"], log=lambda m: None)
+    assert len(got) == len(ACRONYM_OBJECTS) == 6
+    for name, mesh, mass in got:
+        ext = np.ptp(np.asarray(mesh.vertices), axis=0)
+        assert 0.01 < ext.max() < 0.5, name  # metres, not the model's units
+        assert 0 < mass < 1.0
+    with pytest.raises(ConfigError, match="no grasp file"):
+        acronym_object("NoSuchCategory_")

@@ -46,11 +46,10 @@ def register(sub) -> None:
 
 
 def default_acronym_dir() -> Path:
-    """``$QDGSET_ACRONYM`` or ``shared/acronym`` beside the checkout."""
-    env = os.environ.get("QDGSET_ACRONYM")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[3].parent / "shared" / "acronym"
+    """``$QDGSET_ACRONYM`` or ``shared/acronym`` beside the checkout (:func:`qdgset.bench.objects.acronym_dir`)."""
+    from qdgset.bench.objects import acronym_dir
+
+    return acronym_dir()
 
 
 @dataclass

@@ -8,7 +8,11 @@ error, so a benchmark still runs on the objects every install has.
 - :func:`ycb_dir`, :func:`ycb_masses`: the folder and its masses;
 - :func:`ycb_objects`: ``(name, path, mass)`` of the available YCB objects among ``names``;
 - :func:`resolve_objects`: a ``--objects`` list (YCB names, ``pybullet_mug``, the benchmark's own
-  built-ins, ``PATH[@MASS_KG]``) as ``(name, mesh, mass)``.
+  built-ins, ``PATH[@MASS_KG]``) as ``(name, mesh, mass)``;
+- :func:`acronym_dir`, :func:`acronym_object`, :data:`ACRONYM_OBJECTS`: objects of an ACRONYM
+  folder (``$QDGSET_ACRONYM`` or ``shared/acronym``), their meshes scaled to metres;
+- :func:`bench_objects`: :func:`resolve_objects` plus the groups ``ycb``, ``builtin`` (the built-in
+  default set), ``builtin:NAME``, ``acronym`` (:data:`ACRONYM_OBJECTS`) and ``acronym:PREFIX``.
 """
 
 from __future__ import annotations
@@ -28,6 +32,15 @@ YCB_KEYS = {
     "ycb_bowl": "024_bowl",
     "ycb_rubiks_cube": "077_rubiks_cube",
 }
+#: ACRONYM objects of the benchmarks (file-name prefixes): a bottle, a bowl, a knife, two mugs, scissors.
+ACRONYM_OBJECTS = (
+    "Bottle_3dbd66422997d234b811ffed11682339",
+    "Bowl_75467099fb4d6984df85db41e3677c28_0.0087517",
+    "Knife_5aaec976445f88662b994aa4e028ede1_0.0140175",
+    "Mug_5b0c679eb8a2156c4314179664d18101",
+    "Mug_24651c3767aa5089e19f4cee87249aca_0.000274333",
+    "Scissors_7269bfabad0e849fae2e418ba2a26fc3",
+)
 #: pybullet_data's mug and the mass the benchmarks give it (kg).
 PYBULLET_MUG_MASS = 0.1
 
@@ -116,3 +129,60 @@ def resolve_objects(
             raise ConfigError(f"--objects: {name!r} is neither a known object nor an existing mesh path")
         out.append((Path(path).stem, path, float(mass) if mass else unknown_mass))
     return out
+
+
+def acronym_dir() -> Path:
+    """``$QDGSET_ACRONYM``, or ``shared/acronym`` beside the repository."""
+    env = os.environ.get("QDGSET_ACRONYM")
+    return Path(env) if env else shared_dir() / "acronym"
+
+
+def acronym_object(prefix: str, root: str | os.PathLike | None = None) -> tuple[str, Any, float]:
+    """(short name, trimesh scaled to metres, mass; NaN where the file has none) of the first grasp
+    file under ``root/grasps`` whose name starts with ``prefix``."""
+    import math
+
+    import trimesh
+
+    from qdgset.dataset.acronym import read_acronym_file, resolve_acronym_mesh
+
+    root = Path(root) if root is not None else acronym_dir()
+    files = sorted((root / "grasps").glob(f"{prefix}*.h5"))
+    if not files:
+        raise ConfigError(f"--objects acronym:{prefix}: no grasp file {root / 'grasps'}/{prefix}*.h5")
+    a = read_acronym_file(files[0])
+    mesh = trimesh.load(str(resolve_acronym_mesh(a, root)), force="mesh", process=True)
+    mesh.apply_scale(a.scale)
+    category, ident = files[0].stem.split("_")[:2]
+    return f"{category}_{ident[:6]}", mesh, float(a.mass) if math.isfinite(a.mass) else float("nan")
+
+
+def bench_objects(
+    names: Iterable[str],
+    *,
+    acronym: str | os.PathLike | None = None,
+    builtin: Callable[[str], tuple[Any, float | None] | None] = lambda name: None,
+    log: Callable[[str], Any] = print,
+) -> list[tuple[str, Any, float]]:
+    """``(name, mesh, mass)`` of every object of a ``--objects`` list with groups (see the module
+    docstring), in order and without repeats; a missing YCB or ACRONYM folder skips its objects
+    with a message. Masses are NaN where unknown (the density default applies)."""
+    root = Path(acronym) if acronym else acronym_dir()
+    out: list[tuple[str, Any, float]] = []
+    for name in names:
+        if name == "ycb":
+            out += resolve_objects(list(YCB_KEYS), log=log)
+        elif name == "builtin" or name.startswith("builtin:"):
+            from qdgset.objects.builtin import DEFAULT_SET, builtin_objects
+
+            for e in builtin_objects(list(DEFAULT_SET) if name == "builtin" else name.split(":", 1)[1]):
+                out.append((f"builtin_{e.name}", str(e.path), float("nan")))
+        elif name == "acronym" or name.startswith("acronym:"):
+            if not (root / "grasps").is_dir():
+                log(f"skipping {name}: no ACRONYM folder at {root} (pass --acronym DIR)")
+                continue
+            for prefix in ACRONYM_OBJECTS if name == "acronym" else [name.split(":", 1)[1]]:
+                out.append(acronym_object(prefix, root))
+        else:
+            out += resolve_objects([name], builtin=builtin, unknown_mass=float("nan"), log=log)
+    return list({o[0]: o for o in out}.values())

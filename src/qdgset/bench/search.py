@@ -14,8 +14,9 @@ order, so the methods are compared at the trials they *actually* spent up to it 
 
 Objects (``--objects``, comma-separated): ``ycb`` (the five YCB scans when the YCB folder is
 present), ``builtin`` (the built-in default set), ``acronym`` (six objects of the ACRONYM folder, see
-:data:`ACRONYM_OBJECTS`, when it is present), a single name of either kind (``ycb_mug``,
-``builtin:cube_5cm``, ``acronym:Mug_5b0c``: the first ACRONYM file whose name starts so),
+:data:`qdgset.bench.objects.ACRONYM_OBJECTS`, when it is present), a single name of either kind (``ycb_mug``,
+``builtin:cube_5cm``, ``acronym:Mug_5b0c``: the first ACRONYM file whose name starts so;
+:func:`qdgset.bench.objects.bench_objects`),
 ``pybullet_mug``, ``box``, or ``PATH[@MASS_KG]``. No run is dropped from an average: a run without a
 robust voxel counts as 0, and a ratio over a zero is reported as ``inf``.
 
@@ -24,6 +25,9 @@ best by each label set), the default method over ``contact-me-scs``, and wall ti
 of the default method over the best sampler's; with the minimum and the geometric mean over objects.
 ``--out DIR`` gets ``results.jsonl`` (one line per run, appended as runs finish, reused by
 ``--resume``), ``summary.json`` and ``robust_vs_evaluations.png``.
+
+About 480 lines, one job: one bench (the runs, their figures at checkpoints, the second engine's
+judgement, the summary, its table and its plot); the objects live in :mod:`qdgset.bench.objects`.
 """
 
 from __future__ import annotations
@@ -38,15 +42,6 @@ import numpy as np
 from qdgset.bench.objects import YCB_KEYS
 from qdgset.errors import ConfigError
 
-#: ACRONYM objects of the bench (file-name prefixes): a bottle, a bowl, a knife, two mugs, scissors.
-ACRONYM_OBJECTS = (
-    "Bottle_3dbd66422997d234b811ffed11682339",
-    "Bowl_75467099fb4d6984df85db41e3677c28_0.0087517",
-    "Knife_5aaec976445f88662b994aa4e028ede1_0.0140175",
-    "Mug_5b0c679eb8a2156c4314179664d18101",
-    "Mug_24651c3767aa5089e19f4cee87249aca_0.000274333",
-    "Scissors_7269bfabad0e849fae2e418ba2a26fc3",
-)
 DEFAULT_OBJECTS = "ycb,builtin,acronym"
 DEFAULT_BUDGETS = "8000,30000"
 BASELINES = ("uniform", "surface-normal", "approach", "antipodal", "polar")
@@ -80,51 +75,12 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _acronym_root(root: str | None) -> Path:
-    from qdgset.bench.fidelity import default_acronym_dir
-
-    return Path(root) if root else default_acronym_dir()
-
-
-def _acronym_object(prefix: str, root: Path):
-    """(name, scaled trimesh, mass) of the first grasp file under ``root/grasps`` named ``prefix*``."""
-    import trimesh
-
-    from qdgset.dataset.acronym import read_acronym_file, resolve_acronym_mesh
-
-    files = sorted((root / "grasps").glob(f"{prefix}*.h5"))
-    if not files:
-        raise ConfigError(f"--objects acronym:{prefix}: no grasp file {root / 'grasps'}/{prefix}*.h5")
-    a = read_acronym_file(files[0])
-    mesh = trimesh.load(str(resolve_acronym_mesh(a, root)), force="mesh", process=True)
-    mesh.apply_scale(a.scale)
-    return files[0].stem.split("_")[0] + "_" + files[0].stem.split("_")[1][:6], mesh, float(a.mass) if np.isfinite(a.mass) else float("nan")
-
-
 def resolve_objects(names: list[str], acronym: str | None = None, log=print) -> list[tuple[str, object, float]]:
     """(name, mesh path / trimesh / None for the box, mass; NaN where unknown) of each available
-    object, in order; groups expanded; prints what it skips."""
-    from qdgset.bench.objects import resolve_objects as resolve
+    object, groups expanded (:func:`qdgset.bench.objects.bench_objects`); prints what it skips."""
+    from qdgset.bench.objects import bench_objects
 
-    root = _acronym_root(acronym)
-    out: list[tuple[str, object, float]] = []
-    for name in names:
-        if name == "ycb":
-            out += resolve(list(YCB_KEYS), log=log)
-        elif name == "builtin" or name.startswith("builtin:"):
-            from qdgset.objects.builtin import DEFAULT_SET, builtin_objects
-
-            for e in builtin_objects(list(DEFAULT_SET) if name == "builtin" else name.split(":", 1)[1]):
-                out.append((f"builtin_{e.name}", str(e.path), float("nan")))
-        elif name == "acronym" or name.startswith("acronym:"):
-            if not (root / "grasps").is_dir():
-                log(f"skipping {name}: no ACRONYM folder at {root} (pass --acronym DIR)")
-                continue
-            for prefix in ACRONYM_OBJECTS if name == "acronym" else [name.split(":", 1)[1]]:
-                out.append(_acronym_object(prefix, root))
-        else:
-            out += resolve([name], builtin=lambda n: (None, BOX_MASS) if n == "box" else None, unknown_mass=float("nan"), log=log)
-    return list({o[0]: o for o in out}.values())
+    return bench_objects(names, acronym=acronym, builtin=lambda n: (None, BOX_MASS) if n == "box" else None, log=log)
 
 
 def _prepare(mesh, mass: float, name: str):
