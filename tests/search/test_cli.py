@@ -134,9 +134,11 @@ def test_bench_search_quick(box_mesh, tmp_path, capsys):
     assert len(lines) == 2 * 3 * 2
     rec = json.loads(lines[0])
     assert rec["judge"] == "pybullet" and rec["checkpoints"][1]["judged"] is not None
+    assert all(c["robust_judged"] <= min(c["robust"], c["judged"] + c["robust"]) for r in map(json.loads, lines) for c in r["checkpoints"])
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["150"]["per_object"]) == {"box", "brick"}
     assert "default_over_best_baseline_judged" in summary["150"]["ratios"]
+    assert "robust voxels the second engine also holds" in text
     assert (out / "robust_vs_evaluations.png").stat().st_size > 1000
     # resume reuses every run
     assert main(args + ["--resume"]) == 0

@@ -9,7 +9,10 @@ order, so the methods are compared at the trials they *actually* spent up to it 
 - ``robust``: distinct 1 cm wrist voxels holding a grasp that is robust under the default
   protocol's labels (both shakes and k of k randomised re-trials);
 - ``judged``: distinct wrist voxels holding a success that the second engine (PyBullet, same
-  protocol, nominal trial) also holds through both shakes; every success of the run is re-judged;
+  protocol, nominal trial) also holds through both shakes; every success of the run is re-judged
+  (the count of an outside judge that looks at successes, as the search issue's was);
+- ``robust_judged``: distinct wrist voxels holding a robust grasp (own labels) that the second
+  engine also holds through both shakes: the robust voxels that survive the other engine;
 - ``successful`` voxels, trials spent, wall time (search only) and wall seconds per robust voxel.
 
 Objects (``--objects``, comma-separated): ``ycb`` (the five YCB scans when the YCB folder is
@@ -93,11 +96,12 @@ def _prepare(mesh, mass: float, name: str):
     return prepare_object(mesh, mass=None if np.isnan(mass) else mass, name=name)
 
 
-def checkpoint_figures(res, budgets: list[int], judged: np.ndarray | None) -> list[dict]:
+def checkpoint_figures(res, budgets: list[int], judged: np.ndarray | None, robust_judged: np.ndarray | None = None) -> list[dict]:
     """Figures of a finished search at each checkpoint (see the module docstring).
 
     ``judged`` (n_samples,) bool: the second engine held the row through both shakes (rows that
-    are not successes are False); None when nothing was re-judged.
+    are not successes are False); ``robust_judged`` the same for robust rows; None when nothing was
+    re-judged.
     """
     s = res.samples
     lab = s["labels"]
@@ -121,6 +125,7 @@ def checkpoint_figures(res, budgets: list[int], judged: np.ndarray | None) -> li
             "robust": robust,
             "successful": int(len(np.unique(cells[m & suc]))),
             "judged": None if judged is None else int(len(np.unique(cells[m & judged]))),
+            "robust_judged": None if robust_judged is None else int(len(np.unique(cells[m & robust_judged]))),
             "wall_s": wall,
             "wall_per_robust": wall / robust if robust else None,
         }
@@ -179,14 +184,21 @@ def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: l
     t0 = time.perf_counter()
     res = build_search(method, ev, budget=max(budgets), seed=seed, robust_k=robust_k).run()
     wall = time.perf_counter() - t0
-    judged = None
+    judged = robust_judged = None
     judge_s = 0.0
     judge_trials = 0
     if judge != "none":
         pb = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k, engine=judge)
         t1 = time.perf_counter()
-        judged, judge_trials = first_judged(pb, res.samples["poses"], res.archive.index_of(res.samples["poses"][:, :3, 3]),
-                                            res.samples["labels"]["success"] == 1, seed)
+        poses = res.samples["poses"]
+        cells = res.archive.index_of(poses[:, :3, 3])
+        judged, judge_trials = first_judged(pb, poses, cells, res.samples["labels"]["success"] == 1, seed)
+        # robust rows: those already held above, then the oldest robust row of each other voxel
+        rob = res.samples["labels"]["robust"] == 1
+        held = judged & rob
+        extra, more = first_judged(pb, poses, cells, rob & ~np.isin(cells, cells[held]), seed)
+        robust_judged = held | extra
+        judge_trials += more
         judge_s = time.perf_counter() - t1
     st = res.archive.stats()
     c = res.counters
@@ -199,7 +211,7 @@ def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: l
         "protocol": ev.protocol.id,
         "protocol_json": ev.protocol.to_json(),
         "judge": judge,
-        "checkpoints": checkpoint_figures(res, budgets, judged),
+        "checkpoints": checkpoint_figures(res, budgets, judged, robust_judged),
         "successful": st.successful,
         "robust": st.robust,
         "evaluations_total": c.evaluations_total,
@@ -276,6 +288,7 @@ def summarise(records: list[dict], default_method: str, reference: str = REFEREN
                     "trials": _mean_std([c["trials"] for c in cps]),
                     "robust": _mean_std([c["robust"] for c in cps]),
                     "judged": _mean_std([c["judged"] for c in cps]),
+                    "robust_judged": _mean_std([c.get("robust_judged") for c in cps]),
                     "successful": _mean_std([c["successful"] for c in cps]),
                     "wall_s": _mean_std([c["wall_s"] for c in cps]),
                     # per-voxel wall time of the pooled runs (a run without a robust voxel adds its time, not a division by 0)
@@ -290,6 +303,10 @@ def summarise(records: list[dict], default_method: str, reference: str = REFEREN
                 ratios.setdefault("default_over_best_baseline", {})[obj] = {"best": best, "ratio": _ratio(d["robust"][0], rows[best]["robust"][0])}
                 if not np.isnan(d["judged"][0]):
                     ratios.setdefault("default_over_best_baseline_judged", {})[obj] = {"best": jbest, "ratio": _ratio(d["judged"][0], rows[jbest]["judged"][0])}
+                if not np.isnan(d["robust_judged"][0]):
+                    rjbest = max(base, key=lambda x: np.nan_to_num(rows[x]["robust_judged"][0], nan=-1))
+                    ratios.setdefault("default_over_best_baseline_robust_judged", {})[obj] = {
+                        "best": rjbest, "ratio": _ratio(d["robust_judged"][0], rows[rjbest]["robust_judged"][0])}
                 ratios.setdefault("wall_per_robust_default_over_best", {})[obj] = _ratio(d["wall_per_robust"], rows[best]["wall_per_robust"])
             if default_method in rows and reference in rows and default_method != reference:
                 ratios.setdefault("default_over_reference", {})[obj] = _ratio(rows[default_method]["robust"][0], rows[reference]["robust"][0])
@@ -358,16 +375,17 @@ def _print_summary(summary: dict, default_method: str) -> None:
         print(f"\n=== at {int(b)} simulated trials ===")
         for obj, rows in part["per_object"].items():
             print(f"\n{obj}")
-            print(f"  {'method':20s} {'runs':>4s} {'trials':>12s} {'robust':>11s} {'judged':>11s} {'successful':>11s} {'s/robust':>9s}")
+            print(f"  {'method':20s} {'runs':>4s} {'trials':>12s} {'robust':>11s} {'judged':>11s} {'rob+judged':>11s} {'successful':>11s} {'s/robust':>9s}")
             for m, r in sorted(rows.items(), key=lambda kv: -kv[1]["robust"][0]):
                 early = f" ({r['stopped_early']} stopped early)" if r["stopped_early"] else ""
                 wpr = r["wall_per_robust"]
-                print(f"  {m:20s} {r['runs']:4d} {_ms(r['trials']):>12s} {_ms(r['robust']):>11s} {_ms(r['judged']):>11s} "
+                print(f"  {m:20s} {r['runs']:4d} {_ms(r['trials']):>12s} {_ms(r['robust']):>11s} {_ms(r['judged']):>11s} {_ms(r['robust_judged']):>11s} "
                       f"{_ms(r['successful']):>11s} {wpr if wpr < 1e9 else float('inf'):9.2f}{early}")
         rat = part["ratios"]
         titles = {
             "default_over_best_baseline": f"{default_method} robust voxels / best baseline's (own labels)",
             "default_over_best_baseline_judged": f"{default_method} judged voxels / best baseline's (second engine)",
+            "default_over_best_baseline_robust_judged": f"{default_method} robust voxels the second engine also holds / best baseline's",
             "default_over_reference": f"{default_method} robust voxels / {REFERENCE}'s",
             "default_over_reference_judged": f"{default_method} judged voxels / {REFERENCE}'s",
             "wall_per_robust_default_over_best": f"{default_method} wall s per robust voxel / best baseline's (< 1 is faster)",
