@@ -82,7 +82,7 @@ from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.poses import check_poses, object_weights, pose_keys, prepare_batch, slip
-from qdgset.sim.results import TrialResults, combine_results
+from qdgset.sim.results import TrialResults, with_retrials
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
 BULLET_MARGIN = 0.001
@@ -591,13 +591,8 @@ class PyBulletEvaluator:
         for i in np.flatnonzero(valid):
             touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i], weight=None if w is None else w[i])
             add(tim)
-        sidx = np.flatnonzero(success)
-        holds = dr_steps = None
-        if ndr > 0 and len(sidx):
-            t0 = time.perf_counter()
-            holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
-            timings["dr"] = time.perf_counter() - t0
-        return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
+        return with_retrials(self._domain_randomised, poses, valid, touched, success, fitness, steps,
+                             seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
 
     def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr)

@@ -8,6 +8,7 @@ successes, so both engines define ``quality`` and ``robust`` in exactly one plac
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +55,32 @@ class TrialResults:
             for k, v in p.timings.items():
                 timings[k] = timings.get(k, 0.0) + v
         return TrialResults(**out, timings=timings)
+
+
+def with_retrials(
+    domain_randomised,
+    poses: np.ndarray,
+    valid: np.ndarray,
+    touched: np.ndarray,
+    success: np.ndarray,
+    fitness: np.ndarray,
+    steps: np.ndarray,
+    *,
+    seed: int,
+    ndr: int,
+    robust_k: int,
+    timings: dict,
+) -> TrialResults:
+    """The end of every engine's ``evaluate``: ``ndr`` re-trials of each success through the
+    engine's ``domain_randomised(poses, seed, ndr) -> (holds, steps)`` (timed as ``"dr"``), then
+    :func:`combine_results`."""
+    sidx = np.flatnonzero(success)
+    holds = dr_steps = None
+    if ndr > 0 and len(sidx):
+        t0 = time.perf_counter()
+        holds, dr_steps = domain_randomised(poses[sidx], seed, ndr)
+        timings["dr"] = time.perf_counter() - t0
+    return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, robust_k, timings)
 
 
 def combine_results(

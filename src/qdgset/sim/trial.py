@@ -40,7 +40,7 @@ from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.results import TrialResults, combine_results
+from qdgset.sim.results import TrialResults, combine_results, with_retrials
 from qdgset.sim.scene import Scene, build_scene
 
 __all__ = ["Evaluator", "TrialResults", "combine_results", "check_poses", "object_qpos", "pose_keys", "mat2quat", "slip"]
@@ -471,13 +471,8 @@ class Evaluator:
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
         for k, v in tim.items():
             timings[k] = timings.get(k, 0.0) + v
-        sidx = np.flatnonzero(success)
-        holds = dr_steps = None
-        if ndr > 0 and len(sidx):
-            t0 = time.perf_counter()
-            holds, dr_steps = self._domain_randomised(poses[sidx], seed, ndr)
-            timings["dr"] = time.perf_counter() - t0
-        return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, self.robust_k, timings)
+        return with_retrials(self._domain_randomised, poses, valid, touched, success, fitness, steps,
+                             seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
 
     def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
