@@ -129,3 +129,16 @@ def test_search_layer_does_not_import_dataset():
     code = "import sys, qdgset.search, qdgset.search.methods; print(sorted(m for m in sys.modules if m.startswith('qdgset.dataset') or m.startswith('qdgset.pipeline')))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_elementary_rotations_are_exact_cos_sin():
+    """Entries are cos/sin bit for bit (a quaternion route differs in the last bit, which changes
+    what a seeded search finds), and agree with SciPy's to rounding."""
+    from scipy.spatial.transform import Rotation
+
+    a = np.random.default_rng(3).uniform(-7, 7, 500)
+    c, s = np.cos(a), np.sin(a)
+    for f, (i, j), axis in ((geo.rot_x, (1, 2), "x"), (geo.rot_y, (2, 0), "y"), (geo.rot_z, (0, 1), "z")):
+        R = f(a)
+        assert np.array_equal(R[:, i, i], c) and np.array_equal(R[:, i, j], -s) and np.array_equal(R[:, j, i], s)
+        assert np.allclose(R, Rotation.from_euler(axis, a[:, None]).as_matrix(), atol=1e-12)

@@ -44,19 +44,34 @@ def perpendicular(v: np.ndarray) -> np.ndarray:
     return normalize(np.cross(helper, v))
 
 
+def _elementary(a: np.ndarray, i: int, j: int) -> np.ndarray:
+    """(n,3,3) rotations by angles ``a`` (rad) in the (i, j) plane, written out from cos and sin.
+
+    Not ``Rotation.from_euler``: SciPy goes through quaternions and differs in the last bit, and a
+    search is chaotic enough for such a bit to change which grasps it finds; these keep every
+    method's output for a seed what it was.
+    """
+    a = np.asarray(a, float).reshape(-1)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    k = 3 - i - j
+    R[:, i, i], R[:, i, j], R[:, j, i], R[:, j, j], R[:, k, k] = c, -s, s, c, 1.0
+    return R
+
+
 def rot_z(a: np.ndarray) -> np.ndarray:
     """(n,3,3) rotations by angles ``a`` (rad) about z."""
-    return Rotation.from_euler("z", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
+    return _elementary(a, 0, 1)
 
 
 def rot_y(a: np.ndarray) -> np.ndarray:
     """(n,3,3) rotations by angles ``a`` (rad) about y."""
-    return Rotation.from_euler("y", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
+    return _elementary(a, 2, 0)
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
     """(n,3,3) rotations by angles ``a`` (rad) about x."""
-    return Rotation.from_euler("x", np.asarray(a, float).reshape(-1, 1)).as_matrix().reshape(-1, 3, 3)
+    return _elementary(a, 1, 2)
 
 
 def frame_from_z(z: np.ndarray) -> np.ndarray:
