@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def register(sub) -> None:
@@ -91,11 +90,12 @@ def label_note(settings: dict) -> str:
     k = int(settings.get("dr_trials", 3))
     q = int(settings.get("quality_trials") or 0)
     early = False
-    try:
-        from qdgset.search.methods import get_method
+    from qdgset.errors import ConfigError
+    from qdgset.search.methods import get_method
 
+    try:
         early = get_method(str(settings.get("method", "default"))).dr_early_exit
-    except Exception:  # an unknown method name in an old catalog: describe the plain case
+    except ConfigError:  # a method name this release does not know (an old catalog): the plain case
         pass
     if q:
         quality = f"quality = fraction of {q} randomised re-trials held, for every success-archive elite"
