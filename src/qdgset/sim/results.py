@@ -57,6 +57,12 @@ class TrialResults:
         return TrialResults(**out, timings=timings)
 
 
+def blank_outcomes(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(touched, success, fitness, steps) for ``n`` poses before any stepping: nothing touched,
+    nothing held, no steps (what a pose keeps when it is never simulated)."""
+    return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, np.int8), np.zeros(n, np.int64)
+
+
 def with_retrials(
     domain_randomised,
     poses: np.ndarray,
