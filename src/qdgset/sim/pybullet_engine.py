@@ -82,7 +82,7 @@ from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.poses import check_poses, object_weights, pose_keys, prepare_batch, slip
-from qdgset.sim.results import TrialResults, with_retrials
+from qdgset.sim.results import TrialResults, blank_outcomes, with_retrials
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
 BULLET_MARGIN = 0.001
@@ -578,10 +578,7 @@ class PyBulletEvaluator:
         invalid = self._penetrates(poses)
         timings["collision"] = time.perf_counter() - t0
         valid = ~invalid
-        touched = np.zeros(n, bool)
-        success = np.zeros(n, bool)
-        fitness = np.zeros(n, np.int8)
-        steps = np.zeros(n, np.int64)
+        touched, success, fitness, steps = blank_outcomes(n)
 
         def add(tim: dict) -> None:
             for k, v in tim.items():

@@ -40,7 +40,7 @@ from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
-from qdgset.sim.results import TrialResults, combine_results, with_retrials
+from qdgset.sim.results import TrialResults, blank_outcomes, combine_results, with_retrials
 from qdgset.sim.scene import Scene, build_scene
 
 __all__ = ["Evaluator", "TrialResults", "combine_results", "check_poses", "object_qpos", "pose_keys", "mat2quat", "slip"]
@@ -319,10 +319,7 @@ class Evaluator:
         """
         p = self.protocol
         n = len(states)
-        touched = np.zeros(n, bool)
-        success = np.zeros(n, bool)
-        fitness = np.zeros(n, np.int8)
-        steps = np.zeros(n, np.int64)
+        touched, success, fitness, steps = blank_outcomes(n)
         timings = {"close": 0.0, "shake_z": 0.0, "shake_rx": 0.0, "contacts": 0.0}
         if n == 0:
             return touched, success, fitness, steps, timings
@@ -462,10 +459,7 @@ class Evaluator:
         invalid, reachable = self._query(q, poses)
         timings["collision"] = time.perf_counter() - t0
         valid = ~invalid
-        touched = np.zeros(n, bool)
-        success = np.zeros(n, bool)
-        fitness = np.zeros(n, np.int8)
-        steps = np.zeros(n, np.int64)
+        touched, success, fitness, steps = blank_outcomes(n)
         vidx = np.flatnonzero(valid & reachable)  # valid but unreachable: closes on air, no simulation
         tch, suc, fit, stp, tim = self._run_stages(self._states_for(q[vidx]), weights=self.weights(poses[vidx]))
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
