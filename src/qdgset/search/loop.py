@@ -17,8 +17,8 @@ Domain-randomised re-trials (``robust_k`` per grasp, "holds in k of k"), ``dr_po
 - ``success`` (the reference): every success gets ``robust_k`` re-trials;
 - ``fit2``: only successes that survived both shakes (the only ones that can be robust);
 - ``lazy``: ``fit2`` minus those whose cell already holds a robust elite (they cannot enter it);
-  where several rows of one evaluation slice share a cell, they get their re-trials one after the
-  other (in batch order) until one is robust.
+  where several rows simulated together (one chunk, below) share a cell, they get their re-trials
+  one after the other (in batch order) until one is robust.
 
 With ``fit2``/``lazy`` the nominal trial runs first and the chosen poses are evaluated again with
 re-trials; the nominal trial is deterministic, so its repeat is not counted again (only the
@@ -52,7 +52,6 @@ from qdgset.search.spaces import GenomeSpace
 
 # re-exported: the loop's settings and records live in qdgset.search.records
 __all__ = ["DR_POLICIES", "Counters", "GenerationReport", "LoopSettings", "Search", "SearchLog", "SearchResult", "retrial_labels"]
-
 
 
 def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
