@@ -25,7 +25,7 @@ def test_surface_samples_fixed_and_outward(box_obj):
     assert np.all(np.einsum("ij,ij->i", a.points, a.normals) > 0)
 
 
-@pytest.mark.parametrize("name", ["contact", "approach"])
+@pytest.mark.parametrize("name", ["contact", "approach", "normal"])
 def test_contact_geometry(box_obj, rng, name):
     sp = make_space(name, box_obj)
     g = sp.random(400, rng)
@@ -42,8 +42,12 @@ def test_contact_geometry(box_obj, rng, name):
     assert np.all(depth >= panda.PALM_Z - 1e-9) and np.all(depth <= panda.FINGERTIP_Z + 1e-9)
     tilt = np.arccos(np.clip(np.einsum("ij,ij->i", z, -n), -1, 1))
     assert tilt.max() <= sp.nu_max + 1e-9
-    if name == "approach":
+    if name in ("approach", "normal"):
         assert tilt.max() <= np.pi / 4 + 1e-9
+        # the normal space's tilt ν = π/4 · t²: its median is a quarter of the range, not a half
+        assert abs(np.median(tilt) - (np.pi / 4) * (0.25 if name == "normal" else 0.5)) < 0.06
+        back = sp.from_poses(poses)
+        assert np.allclose(back[:, 3], g[:, 3], atol=1e-6)
     else:
         assert tilt.max() > np.pi / 2  # the contact space tilts up to π
 

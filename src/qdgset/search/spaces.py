@@ -106,10 +106,14 @@ class ContactSpace(GenomeSpace):
     nu_power = 1.0
 
     def _nu(self, g: np.ndarray) -> np.ndarray:
+        if self.nu_power == 1.0:  # the linear map, computed as it always was (same bits)
+            return _scale(g, 0.0, self.nu_max)
         t = 0.5 * (np.clip(g, -1.0, 1.0) + 1.0)
         return self.nu_max * t**self.nu_power
 
     def _nu_gene(self, nu: np.ndarray) -> np.ndarray:
+        if self.nu_power == 1.0:
+            return _unscale(nu, 0.0, self.nu_max)
         t = np.clip(nu / self.nu_max, 0.0, 1.0) ** (1.0 / self.nu_power)
         return 2.0 * t - 1.0
 
