@@ -225,3 +225,17 @@ def test_robust_parent_selection():
     assert len(set(sel.select(a, 500, rng))) > 40
     with pytest.raises(ConfigError):
         ParentSelector("best")
+
+
+def test_a_mixed_in_sampler_gives_its_finds_genomes(box_evaluator):
+    res = _run(box_evaluator, "approach-robust-polar", budget=500, batch_size=100)
+    _check_accounting(res)
+    s = res.samples
+    assert res.emitter_names == ["robust-0.05", "polar"] and sum(res.emitter_pulls) > 0
+    rows = s["emitter"] == 1
+    assert rows.any()
+    # the polar sampler's poses got approach-space genomes, so its finds can be parents
+    assert (~np.isnan(s["genomes"][rows]).any(axis=1)).mean() > 0.5
+    a = _run(box_evaluator, "approach-robust-polar", budget=300, batch_size=100, seed=4)
+    b = _run(box_evaluator, "approach-robust-polar", budget=300, batch_size=100, seed=4)
+    assert np.array_equal(a.samples["poses"], b.samples["poses"])

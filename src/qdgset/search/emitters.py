@@ -193,15 +193,19 @@ class GaussianEmitter(Emitter):
 
 
 class SamplerEmitter(Emitter):
-    """A baseline sampler as an emitter (no genomes, no parents)."""
+    """A baseline sampler as an emitter (no parents). With ``space``, each pose gets the space's
+    best-effort genome (:meth:`GenomeSpace.from_poses`), so that its finds can be parents of the
+    Gaussian emitters it is mixed with; without, its samples carry no genome."""
 
-    def __init__(self, sampler: Sampler, name: str) -> None:
+    def __init__(self, sampler: Sampler, name: str, space: GenomeSpace | None = None) -> None:
         self.sampler = sampler
         self.name = name
+        self.space = space
 
     def ask(self, archive: GridArchive, n: int, rng: np.random.Generator) -> Proposal:
         poses, ok = self.sampler(n, rng)
-        return Proposal(poses=poses, ok=ok)
+        genomes = None if self.space is None else self.space.from_poses(poses)
+        return Proposal(poses=poses, ok=ok, genomes=genomes)
 
 
 @dataclass

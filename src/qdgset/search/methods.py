@@ -18,6 +18,11 @@ Names (``qdgset search --method NAME``):
   first drop (the robust labels are those of the full k re-trials), no simulation of wrists in
   robust cells, generations screened and inserted in chunks of 100. Chosen on ``qdgset bench
   search`` (docs/method.md has the figures and why each part is there).
+- ``approach-robust-polar``: ``approach-robust`` and the polar sampler as a second emitter (its
+  poses given approach-space genomes through :meth:`GenomeSpace.from_poses`, so its finds can be
+  parents), a UCB bandit sharing each generation. Measured at 8,000 trials: 609 robust voxels on
+  the YCB Rubik's cube (``approach-robust`` 418, polar 335), 805 on the tennis ball (823 ± 24,
+  polar 854); not yet on the whole bench, so not the default.
 - ``contact-lazy``: ``contact-me-scs`` that spends no simulation where it cannot change the archive:
   re-trials only for grasps that survived both shakes and whose voxel is not robust yet
   (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
@@ -51,7 +56,9 @@ class MethodSpec:
 
     ``kind``: ``qd`` (Gaussian emitters over ``space``), ``random`` (random genomes of ``space``) or
     ``sampler`` (the baseline ``sampler``). For ``qd``: one emitter per ``(selection, sigma)`` in
-    ``emitters``, shared through a UCB bandit when ``bandit`` (else round-robin).
+    ``emitters``, shared through a UCB bandit when ``bandit`` (else round-robin), plus the baseline
+    ``mix_sampler`` as one more emitter whose samples get genomes of ``space`` (so they can be
+    parents).
     """
 
     name: str
@@ -65,6 +72,7 @@ class MethodSpec:
     skip_robust_cells: bool = False
     dr_early_exit: bool = False
     insert_chunk: int = 0
+    mix_sampler: str | None = None
     description: str = ""
     extra: dict = field(default_factory=dict)
 
@@ -98,6 +106,10 @@ def _registry() -> dict[str, MethodSpec]:
             f"{sp}-robust", "qd", space=sp, emitters=(("robust", 0.05),), **LEAN,
             description=f"MAP-Elites in the {sp} space, curiosity-weighted parents among robust cells, lean trial accounting",
         )
+    reg["approach-robust-polar"] = MethodSpec(
+        "approach-robust-polar", "qd", space="approach", emitters=(("robust", 0.05),), bandit=True, mix_sampler="polar", **LEAN,
+        description="approach-robust and the polar sampler (its finds given approach-space genomes) shared by a UCB bandit",
+    )
     reg["contact-bandit"] = MethodSpec(
         "contact-bandit", "qd", space="contact",
         emitters=(("curiosity", 0.02), ("curiosity", 0.05), ("curiosity", 0.15), ("scs", 0.05)),
@@ -170,6 +182,9 @@ def build_search(
                             name=f"{sel}-{float(np.mean(sigma)):g}")
             for sel, sigma in spec.emitters
         ]
+        if spec.mix_sampler:
+            sampler = make_sampler(spec.mix_sampler, obj, center=archive.center, side=archive.side)
+            emitters.append(SamplerEmitter(sampler, spec.mix_sampler, space=space))
         initial = Scheduler(archive, [RandomEmitter(space)], batch_size=batch_size)
     elif spec.kind == "random":
         emitters = [RandomEmitter(space)]
