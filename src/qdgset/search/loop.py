@@ -71,31 +71,27 @@ def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exi
     n = len(poses)
     fn = getattr(evaluator, "retrials", None) or getattr(evaluator, "_domain_randomised", None)
     kk = min(evaluator.robust_k, k)
-    if fn is not None and n and early_exit:
-        holds = np.zeros((n, k), bool)
-        ran = np.zeros(n, np.int16)
-        alive = np.arange(n)
-        for j in range(k):
-            if len(alive) == 0:
-                break
-            h = np.asarray(fn(poses[alive], seed, 1, j)[0], bool).reshape(-1)
-            holds[alive, j] = h
-            ran[alive] += 1
-            alive = alive[h]
+    if fn is not None and n:
+        if early_exit:
+            holds = np.zeros((n, k), bool)
+            ran = np.zeros(n, np.int16)
+            alive = np.arange(n)
+            for j in range(k):
+                if len(alive) == 0:
+                    break
+                h = np.asarray(fn(poses[alive], seed, 1, j)[0], bool).reshape(-1)
+                holds[alive, j] = h
+                ran[alive] += 1
+                alive = alive[h]
+        else:
+            holds = np.asarray(fn(poses, seed, k)[0], bool).reshape(n, k)
+            ran = np.full(n, k, np.int16)
         held = holds.sum(axis=1)
         return {
             "robust": holds[:, :kk].all(axis=1).astype(np.int8),
             "quality": held / np.maximum(ran, 1),
             "dr_holds": held.astype(np.int16),
             "dr_trials": ran,
-        }
-    if fn is not None and n:
-        holds = np.asarray(fn(poses, seed, k)[0], bool).reshape(n, k)
-        return {
-            "robust": holds[:, :kk].all(axis=1).astype(np.int8),
-            "quality": holds.mean(axis=1),
-            "dr_holds": holds.sum(axis=1).astype(np.int16),
-            "dr_trials": np.full(n, k, np.int16),
         }
     r = evaluator.evaluate(poses, seed=seed, dr_trials=k)
     if not np.all(r.fitness == 2):  # pragma: no cover - determinism guard
@@ -180,10 +176,8 @@ class Search:
             return {key: np.concatenate([np.asarray(p[key]) for p in parts]) for key in parts[0]}
 
         if s.dr_policy == "success" or k == 0:
-            res = [self.ev.evaluate(poses[a : a + step], seed=self.seed, dr_trials=k) for a in range(0, len(poses), step)]
-            labs = [r.labels() for r in res]
-            labels = {key: np.concatenate([lab[key] for lab in labs]) for key in labs[0]}
-            trials = np.concatenate([r.trials for r in res]).astype(np.int64)
+            labels = sliced(lambda x: self.ev.evaluate(x, seed=self.seed, dr_trials=k).labels(), poses)
+            trials = 1 + labels["dr_trials"].astype(np.int64)  # the nominal trial and its re-trials
             self.counters.nominal_trials += len(poses)
             self.counters.dr_retrials += int(trials.sum()) - len(poses)
         else:
