@@ -67,9 +67,8 @@ class AcronymCase:
 def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only: list[str] | None = None,
                log=print) -> list[AcronymCase]:
     """Read every grasp file under ``root/grasps`` and prepare its object (CoACD results are cached)."""
-    import trimesh
-
-    from qdgset.dataset.acronym import read_acronym_file, resolve_acronym_mesh
+    from qdgset.bench.objects import acronym_mesh
+    from qdgset.dataset.acronym import read_acronym_file
     from qdgset.objects.prepare import prepare_object
 
     root = Path(root)
@@ -81,9 +80,7 @@ def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only:
     cases = []
     for f in files:
         a = read_acronym_file(f)
-        mesh_path = resolve_acronym_mesh(a, root)
-        mesh = trimesh.load(str(mesh_path), force="mesh", process=True)
-        mesh.apply_scale(a.scale)
+        mesh = acronym_mesh(a, root)
         t0 = time.perf_counter()
         obj = prepare_object(mesh, mass=a.mass if np.isfinite(a.mass) else None,
                              friction=a.friction if np.isfinite(a.friction) else 1.0, name=f.stem)

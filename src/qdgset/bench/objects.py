@@ -137,22 +137,31 @@ def acronym_dir() -> Path:
     return Path(env) if env else shared_dir() / "acronym"
 
 
+def acronym_mesh(grasps, root: str | os.PathLike) -> Any:
+    """The mesh an ACRONYM grasp file (:func:`qdgset.dataset.acronym.read_acronym_file`) refers to,
+    under the mesh root ``root``, scaled by its ``object/scale`` to metres (the grasps' frame)."""
+    import trimesh
+
+    from qdgset.dataset.acronym import resolve_acronym_mesh
+
+    mesh = trimesh.load(str(resolve_acronym_mesh(grasps, Path(root))), force="mesh", process=True)
+    mesh.apply_scale(grasps.scale)
+    return mesh
+
+
 def acronym_object(prefix: str, root: str | os.PathLike | None = None) -> tuple[str, Any, float]:
     """(short name, trimesh scaled to metres, mass; NaN where the file has none) of the first grasp
     file under ``root/grasps`` whose name starts with ``prefix``."""
     import math
 
-    import trimesh
-
-    from qdgset.dataset.acronym import read_acronym_file, resolve_acronym_mesh
+    from qdgset.dataset.acronym import read_acronym_file
 
     root = Path(root) if root is not None else acronym_dir()
     files = sorted((root / "grasps").glob(f"{prefix}*.h5"))
     if not files:
         raise ConfigError(f"--objects acronym:{prefix}: no grasp file {root / 'grasps'}/{prefix}*.h5")
     a = read_acronym_file(files[0])
-    mesh = trimesh.load(str(resolve_acronym_mesh(a, root)), force="mesh", process=True)
-    mesh.apply_scale(a.scale)
+    mesh = acronym_mesh(a, root)
     category, ident = files[0].stem.split("_")[:2]
     return f"{category}_{ident[:6]}", mesh, float(a.mass) if math.isfinite(a.mass) else float("nan")
 
