@@ -1,7 +1,7 @@
 """The QDG-6DoF archive (docs/method.md): a 1 cm voxel grid of wrist positions, one elite per voxel.
 
 The grid is a cube centred on the object's bounding-box centre whose side is the object's largest
-extent plus the hand's reach on both sides (``2 × FINGERTIP_Z`` = 0.2244 m) plus a margin, rounded
+extent plus the hand's reach on both sides (``2 × fingertip_z``, 0.2244 m for the Panda) plus a margin, rounded
 up to whole cells. A wrist outside the cube has no cell: it is rejected, never clamped into a
 border cell (the reference code's off-by-one clamp trap).
 
@@ -97,9 +97,11 @@ class GridArchive:
         self.sample = np.full(n, -1, np.int64)
 
     @classmethod
-    def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02) -> "GridArchive":
-        """The grid of docs/method.md: side = max extent + 2 × fingertip length + ``margin``."""
-        side = float(np.max(obj.extents)) + 2.0 * panda.FINGERTIP_Z + float(margin)
+    def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02,
+                   reach: float = panda.FINGERTIP_Z) -> "GridArchive":
+        """The grid of docs/method.md: side = max extent + 2 × ``reach`` + ``margin`` (m); ``reach``
+        is the gripper's fingertip length (``fingertip_z``, the Panda's by default)."""
+        side = float(np.max(obj.extents)) + 2.0 * float(reach) + float(margin)
         return cls(obj.center, side, genome_dim, cell_size=cell_size)
 
     @property

@@ -1,25 +1,26 @@
 """Baseline grasp samplers from "A Billion Ways to Grasp" (Eppner et al., ISRR 2019), vectorised.
 
-Each sampler is ``sampler(n, rng) -> (poses (n,4,4), ok (n,) bool)`` over one object; they feed
+Each sampler is ``sampler(n, rng) -> (poses (n,4,4), ok (n,) bool)`` over one object and one
+gripper (its palm height, finger depth and opening; the Panda by default); they feed
 the same evaluator and archive as the QD search (their samples carry no genome). Geometric
 rejections (no antipodal partner, a ray that misses) cost no simulated trial; the antipodal
 sampler oversamples so that it usually returns ``n`` accepted poses.
 
 - ``uniform``: wrist uniform in the archive cube, rotation uniform on SO(3).
 - ``surface-normal``: a fresh uniform surface point, approach along ``-n``, uniform roll, the
-  point at gripper depth ``PALM_Z + d`` with ``d ~ U[0, 0.046]`` (as the contact space with
+  point at gripper depth ``palm_z + d`` with ``d ~ U[0, finger depth]`` (0.046 m for the Panda) (as the contact space with
   ``nu = 0``).
 - ``antipodal``: a fresh surface point, the inward ray along ``-n`` to the opposite surface;
-  accepted when the normals are within 15° of antiparallel and the width ≤ 0.08 m; uniform rotation
-  about the contact axis, midpoint at a uniform gripper depth in ``ANTIPODAL_DEPTH``.
+  accepted when the normals are within 15° of antiparallel and the width ≤ the opening; uniform rotation
+  about the contact axis, midpoint at a uniform gripper depth in :func:`~qdgset.search.geometry.antipodal_depth`.
 - ``approach``: Eppner et al.'s approach-based sampling, the strongest of their samplers on most
   objects: a fresh uniform surface point, the approach axis ``-n`` tilted by a direction uniform on
   the cap of half-angle :data:`APPROACH_MAX_TILT` (45°) around it, uniform roll, the point on the
-  approach axis at gripper depth ``PALM_Z + d`` with ``d ~ U[0, 0.046]`` (palm 0–4.6 cm from the
+  approach axis at gripper depth ``palm_z + d`` with ``d ~ U[0, finger depth]`` (Panda: palm 0–4.6 cm from the
   surface point), no filtering.
 - ``polar``: a direction ``u`` uniform on the sphere; the approach runs along ``-u`` on the ray
   through the centre of mass; the first surface point hit from outside sits at depth
-  ``PALM_Z + d``, ``d ~ U[0, 0.046]``; uniform roll.
+  ``palm_z + d``, ``d ~ U[0, finger depth]``; uniform roll.
 """
 
 from __future__ import annotations
@@ -29,11 +30,10 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
-from qdgset.grippers import panda
+from qdgset.grippers.spec import GripperSpec, panda_spec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.search import geometry as geo
-from qdgset.search.geometry import ANTIPODAL_MAX_ANGLE, ANTIPODAL_MAX_WIDTH, STANDOFF_MAX
-from qdgset.search.spaces import ANTIPODAL_DEPTH
+from qdgset.search.geometry import ANTIPODAL_MAX_ANGLE, antipodal_depth, standoff_max
 
 Sampler = Callable[[int, np.random.Generator], tuple[np.ndarray, np.ndarray]]
 
@@ -58,12 +58,15 @@ def uniform_sampler(obj: PreparedObject, center: np.ndarray, side: float) -> Sam
     return sample
 
 
-def surface_normal_sampler(obj: PreparedObject) -> Sampler:
+def surface_normal_sampler(obj: PreparedObject, gripper: GripperSpec | None = None) -> Sampler:
+    gs = gripper or panda_spec()
+    dmax = standoff_max(gs)
+
     def sample(n: int, rng: np.random.Generator):
         p, nrm = _surface(obj.mesh, n, rng)
         R = geo.roll_about_z(geo.frame_from_z(-nrm), rng.uniform(0, 2 * np.pi, n))
-        d = rng.uniform(0.0, STANDOFF_MAX, n)
-        return geo.poses_from(R, geo.wrist_for(p, R, panda.PALM_Z + d)), np.ones(n, bool)
+        d = rng.uniform(0.0, dmax, n)
+        return geo.poses_from(R, geo.wrist_for(p, R, gs.palm_z + d)), np.ones(n, bool)
 
     return sample
 
@@ -80,18 +83,23 @@ def tilted_directions(axis: np.ndarray, max_tilt: float, rng: np.random.Generato
     return cos_t[:, None] * axis + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
 
 
-def approach_sampler(obj: PreparedObject, *, max_tilt: float = APPROACH_MAX_TILT) -> Sampler:
+def approach_sampler(obj: PreparedObject, *, max_tilt: float = APPROACH_MAX_TILT, gripper: GripperSpec | None = None) -> Sampler:
+    gs = gripper or panda_spec()
+    dmax = standoff_max(gs)
+
     def sample(n: int, rng: np.random.Generator):
         p, nrm = _surface(obj.mesh, n, rng)
         a = tilted_directions(-nrm, max_tilt, rng)
         R = geo.roll_about_z(geo.frame_from_z(a), rng.uniform(0, 2 * np.pi, n))
-        d = rng.uniform(0.0, STANDOFF_MAX, n)
-        return geo.poses_from(R, geo.wrist_for(p, R, panda.PALM_Z + d)), np.ones(n, bool)
+        d = rng.uniform(0.0, dmax, n)
+        return geo.poses_from(R, geo.wrist_for(p, R, gs.palm_z + d)), np.ones(n, bool)
 
     return sample
 
 
-def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8) -> Sampler:
+def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8, gripper: GripperSpec | None = None) -> Sampler:
+    gs = gripper or panda_spec()
+    max_width, depth_range = gs.max_opening, antipodal_depth(gs)
     cos_max = np.cos(ANTIPODAL_MAX_ANGLE)
     fn = np.asarray(obj.mesh.face_normals, float)
 
@@ -105,7 +113,7 @@ def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8) -> Sampler:
             ok = hit.copy()
             ok[hit] = -np.einsum("ij,ij->i", fn[face[hit]], n1[hit]) >= cos_max
             w = np.linalg.norm(np.nan_to_num(p2) - p1, axis=1)
-            ok &= (w <= ANTIPODAL_MAX_WIDTH) & (w > 1e-4)
+            ok &= (w <= max_width) & (w > 1e-4)
             got_p1.append(p1[ok])
             got_p2.append(p2[ok])
             have += int(ok.sum())
@@ -118,7 +126,7 @@ def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8) -> Sampler:
         k = len(p1)
         x = geo.normalize(p2 - p1)
         theta = rng.uniform(0, 2 * np.pi, k)
-        depth = rng.uniform(*ANTIPODAL_DEPTH, k)
+        depth = rng.uniform(*depth_range, k)
         u0 = geo.perpendicular(x)
         a = np.cos(theta)[:, None] * u0 + np.sin(theta)[:, None] * np.cross(x, u0)
         R = geo.frame_from_zx(a, x)
@@ -131,17 +139,19 @@ def antipodal_sampler(obj: PreparedObject, *, max_rounds: int = 8) -> Sampler:
     return sample
 
 
-def polar_sampler(obj: PreparedObject) -> Sampler:
+def polar_sampler(obj: PreparedObject, gripper: GripperSpec | None = None) -> Sampler:
+    gs = gripper or panda_spec()
+    dmax = standoff_max(gs)
     com = np.asarray(obj.com, float)
     reach = float(np.linalg.norm(obj.extents)) + 0.1
 
     def sample(n: int, rng: np.random.Generator):
         u = geo.normalize(rng.normal(size=(n, 3)))
         roll = rng.uniform(0, 2 * np.pi, n)
-        d = rng.uniform(0.0, STANDOFF_MAX, n)
+        d = rng.uniform(0.0, dmax, n)
         hit, p, _ = geo.first_hits(obj.mesh, com + reach * u, -u)
         R = geo.roll_about_z(geo.frame_from_z(-u), roll)
-        poses = geo.poses_from(R, geo.wrist_for(np.nan_to_num(p), R, panda.PALM_Z + d))
+        poses = geo.poses_from(R, geo.wrist_for(np.nan_to_num(p), R, gs.palm_z + d))
         poses[~hit] = np.eye(4)
         return poses, hit
 
@@ -151,17 +161,20 @@ def polar_sampler(obj: PreparedObject) -> Sampler:
 SAMPLERS = ("uniform", "surface-normal", "approach", "antipodal", "polar")
 
 
-def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float) -> Sampler:
+def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float,
+                 gripper: GripperSpec | None = None) -> Sampler:
+    """The sampler ``name`` on ``obj`` for ``gripper`` (default the Panda: standoffs, depths and
+    widths from its geometry)."""
     if name == "uniform":
         return uniform_sampler(obj, center, side)
     if name == "surface-normal":
-        return surface_normal_sampler(obj)
+        return surface_normal_sampler(obj, gripper)
     if name == "approach":
-        return approach_sampler(obj)
+        return approach_sampler(obj, gripper=gripper)
     if name == "antipodal":
-        return antipodal_sampler(obj)
+        return antipodal_sampler(obj, gripper=gripper)
     if name == "polar":
-        return polar_sampler(obj)
+        return polar_sampler(obj, gripper)
     from qdgset.errors import ConfigError
 
     raise ConfigError(f"unknown sampler {name!r}; known: {', '.join(SAMPLERS)}")

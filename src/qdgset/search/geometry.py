@@ -22,12 +22,23 @@ DEFAULT_SURFACE_SAMPLES = 10_000
 SURFACE_SEED = 0
 #: Antipodal acceptance (docs/method.md): normals within this angle of antiparallel (rad) ...
 ANTIPODAL_MAX_ANGLE = np.deg2rad(15.0)
-#: ... and a width the open hand can take (m).
+#: ... and a width the open hand can take (m; the Panda's, other grippers use their ``max_opening``).
 ANTIPODAL_MAX_WIDTH = panda.MAX_OPENING
 #: Standoff range of the contact and approach spaces (m): the contact point lies between the palm
 #: (``d = 0``: the point is at ``z = PALM_Z`` in the gripper frame) and the fingertips
-#: (``d = FINGERTIP_Z - PALM_Z`` ≈ 0.046 m), i.e. somewhere along the fingers.
+#: (``d = FINGERTIP_Z - PALM_Z`` ≈ 0.046 m for the Panda), i.e. somewhere along the fingers.
 STANDOFF_MAX = panda.FINGERTIP_Z - panda.PALM_Z
+
+
+def standoff_max(gripper) -> float:
+    """The standoff range (m) of ``gripper`` (a :class:`~qdgset.grippers.spec.GripperSpec`): its finger depth."""
+    return gripper.fingertip_z - gripper.palm_z
+
+
+def antipodal_depth(gripper) -> tuple[float, float]:
+    """Gripper depth range (m, gripper ``z``) of an antipodal midpoint: 1 cm above the palm to 4 mm
+    short of the fingertips."""
+    return (gripper.palm_z + 0.010, gripper.fingertip_z - 0.004)
 
 
 def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -152,7 +163,7 @@ class SurfaceSamples:
     normals: np.ndarray
     mesh: trimesh.Trimesh
     tree: cKDTree = field(repr=False)
-    _antipodal: tuple | None = field(default=None, repr=False)
+    _antipodal: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def of(cls, mesh: trimesh.Trimesh, count: int = DEFAULT_SURFACE_SAMPLES, seed: int = SURFACE_SEED) -> "SurfaceSamples":
@@ -166,15 +177,19 @@ class SurfaceSamples:
         _, idx = self.tree.query(np.asarray(query, dtype=float))
         return np.asarray(idx, dtype=np.int64)
 
-    def antipodal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(ok (n,), partner points (n,3), partner normals (n,3), widths (n,)) for all samples (cached)."""
-        if self._antipodal is None:
-            self._antipodal = antipodal_partners(self.mesh, self.points, self.normals)
-        return self._antipodal
+    def antipodal(self, max_width: float = ANTIPODAL_MAX_WIDTH) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(ok (n,), partner points (n,3), partner normals (n,3), widths (n,)) for all samples, pairs
+        at most ``max_width`` (m, the gripper's opening) apart (cached per width)."""
+        key = float(max_width)
+        if key not in self._antipodal:
+            self._antipodal[key] = antipodal_partners(self.mesh, self.points, self.normals, max_width=key)
+        return self._antipodal[key]
 
 
-def antipodal_partners(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Cast a ray from each point along ``-normal`` through the object; test the pair (docs/method.md)."""
+def antipodal_partners(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, *,
+                       max_width: float = ANTIPODAL_MAX_WIDTH) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cast a ray from each point along ``-normal`` through the object; test the pair (docs/method.md)
+    with ``max_width`` (m) the widest the open hand takes."""
     eps = 1e-5
     d = -normals
     hit, p2, face = first_hits(mesh, points + eps * d, d)
@@ -182,5 +197,5 @@ def antipodal_partners(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.nd
     n2[hit] = np.asarray(mesh.face_normals)[face[hit]]
     width = np.linalg.norm(p2 - points, axis=1)
     cosang = -np.einsum("ij,ij->i", np.nan_to_num(n2), normals)
-    ok = hit & (cosang >= np.cos(ANTIPODAL_MAX_ANGLE)) & (width <= ANTIPODAL_MAX_WIDTH) & (width > 1e-4)
+    ok = hit & (cosang >= np.cos(ANTIPODAL_MAX_ANGLE)) & (width <= max_width) & (width > 1e-4)
     return ok, p2, n2, np.where(hit, width, np.inf)

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from qdgset.errors import ConfigError
+from qdgset.grippers.spec import panda_spec
 from qdgset.search.archive import GridArchive
 from qdgset.search.baselines import SAMPLERS, make_sampler
 from qdgset.search.emitters import GaussianEmitter, ParentSelector, RandomEmitter, SamplerEmitter, Scheduler
@@ -174,8 +175,10 @@ def build_search(
         dr_early_exit=spec.dr_early_exit,
         insert_chunk=spec.insert_chunk,
     )
-    space = make_space(spec.space, obj) if spec.space else None
-    archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin)
+    gripper = getattr(evaluator, "gripper", None) or panda_spec()
+    space = make_space(spec.space, obj, gripper=gripper) if spec.space else None
+    archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin,
+                                     reach=gripper.fingertip_z)
     if spec.kind == "qd":
         emitters = [
             GaussianEmitter(space, ParentSelector(sel, threshold=spec.scs_threshold), np.asarray(sigma, float),
@@ -183,14 +186,14 @@ def build_search(
             for sel, sigma in spec.emitters
         ]
         if spec.mix_sampler:
-            sampler = make_sampler(spec.mix_sampler, obj, center=archive.center, side=archive.side)
+            sampler = make_sampler(spec.mix_sampler, obj, center=archive.center, side=archive.side, gripper=gripper)
             emitters.append(SamplerEmitter(sampler, spec.mix_sampler, space=space))
         initial = Scheduler(archive, [RandomEmitter(space)], batch_size=batch_size)
     elif spec.kind == "random":
         emitters = [RandomEmitter(space)]
         initial = None
     elif spec.kind == "sampler":
-        sampler = make_sampler(spec.sampler, obj, center=archive.center, side=archive.side)
+        sampler = make_sampler(spec.sampler, obj, center=archive.center, side=archive.side, gripper=gripper)
         emitters = [SamplerEmitter(sampler, spec.sampler)]
         initial = None
     else:

@@ -29,11 +29,13 @@ import numpy as np
 
 from qdgset.errors import ConfigError
 from qdgset.grippers import panda
+from qdgset.grippers.spec import GripperSpec, panda_spec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.search import geometry as geo
-from qdgset.search.geometry import STANDOFF_MAX, SurfaceSamples
+from qdgset.search.geometry import SurfaceSamples, antipodal_depth, standoff_max
 
-#: Gripper depth range of the antipodal midpoint (m, gripper ``z``): just above the palm to the tips.
+#: Gripper depth range of the antipodal midpoint for the Panda (m, gripper ``z``): just above the
+#: palm to the tips (other grippers: :func:`qdgset.search.geometry.antipodal_depth`).
 ANTIPODAL_DEPTH = (panda.PALM_Z + 0.010, panda.FINGERTIP_Z - 0.004)
 
 
@@ -51,9 +53,12 @@ class GenomeSpace:
     name = "space"
     genes: tuple[str, ...] = ()
 
-    def __init__(self, obj: PreparedObject, samples: SurfaceSamples | None = None) -> None:
+    def __init__(self, obj: PreparedObject, samples: SurfaceSamples | None = None,
+                 gripper: GripperSpec | None = None) -> None:
         self.obj = obj
         self._samples = samples
+        self.gripper = gripper or panda_spec()
+        self.standoff_max = standoff_max(self.gripper)
 
     @property
     def dim(self) -> int:
@@ -129,11 +134,11 @@ class ContactSpace(GenomeSpace):
         idx = s.snap(self._box_point(g[:, :3]))
         p, n = s.points[idx], s.normals[idx]
         nu = self._nu(g[:, 3])
-        d = _scale(g[:, 4], 0.0, STANDOFF_MAX)
+        d = _scale(g[:, 4], 0.0, self.standoff_max)
         xi = _scale(g[:, 5], 0.0, 2 * np.pi)
         omega = _scale(g[:, 6], 0.0, 2 * np.pi)
         R = self._normal_frames(n) @ geo.rot_z(xi) @ geo.rot_y(nu) @ geo.rot_z(omega)
-        wrist = geo.wrist_for(p, R, panda.PALM_Z + d)
+        wrist = geo.wrist_for(p, R, self.gripper.palm_z + d)
         return geo.poses_from(R, wrist), np.ones(len(g), dtype=bool)
 
     def from_poses(self, poses: np.ndarray) -> np.ndarray:
@@ -157,12 +162,12 @@ class ContactSpace(GenomeSpace):
         xi = np.mod(np.arctan2(al[:, 1], al[:, 0]), 2 * np.pi)
         M = np.transpose(geo.rot_z(xi) @ geo.rot_y(nu), (0, 2, 1)) @ L
         omega = np.mod(np.arctan2(M[:, 1, 0], M[:, 0, 0]), 2 * np.pi)
-        d = np.einsum("ij,ij->i", ps - w[hit], Rh[:, :, 2]) - panda.PALM_Z
+        d = np.einsum("ij,ij->i", ps - w[hit], Rh[:, :, 2]) - self.gripper.palm_z
         out[hit] = np.column_stack(
             [
                 self._box_genes(ps),
                 self._nu_gene(nu),
-                _unscale(d, 0.0, STANDOFF_MAX),
+                _unscale(d, 0.0, self.standoff_max),
                 _unscale(xi, 0.0, 2 * np.pi),
                 _unscale(omega, 0.0, 2 * np.pi),
             ]
@@ -189,13 +194,13 @@ class AntipodalSpace(GenomeSpace):
         g = self.check(genomes)
         s = self.samples
         idx = s.snap(self._box_point(g[:, :3]))
-        ok_all, p2_all, _, _ = s.antipodal()
+        ok_all, p2_all, _, _ = s.antipodal(self.gripper.max_opening)
         ok = ok_all[idx]
         p1 = s.points[idx]
         p2 = np.where(ok[:, None], p2_all[idx], p1 - 0.01 * s.normals[idx])
         x = geo.normalize(p2 - p1)
         theta = _scale(g[:, 3], 0.0, 2 * np.pi)
-        depth = _scale(g[:, 4], *ANTIPODAL_DEPTH)
+        depth = _scale(g[:, 4], *antipodal_depth(self.gripper))
         u0 = geo.perpendicular(x)
         a = np.cos(theta)[:, None] * u0 + np.sin(theta)[:, None] * np.cross(x, u0)
         R = geo.frame_from_zx(a, x)
@@ -211,7 +216,7 @@ class RawSpace(GenomeSpace):
 
     @property
     def radius(self) -> float:
-        return 0.5 * float(np.linalg.norm(self.obj.extents)) + panda.FINGERTIP_Z
+        return 0.5 * float(np.linalg.norm(self.obj.extents)) + self.gripper.fingertip_z
 
     def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         g = self.check(genomes)
@@ -250,8 +255,10 @@ SPACES: dict[str, type[GenomeSpace]] = {
 }
 
 
-def make_space(name: str, obj: PreparedObject, samples: SurfaceSamples | None = None) -> GenomeSpace:
-    """The genome space ``name`` (contact, approach, antipodal, raw) on ``obj``."""
+def make_space(name: str, obj: PreparedObject, samples: SurfaceSamples | None = None,
+               gripper: GripperSpec | None = None) -> GenomeSpace:
+    """The genome space ``name`` (contact, approach, antipodal, raw) on ``obj`` for ``gripper``
+    (default the Panda): standoffs, depths and widths come from the gripper's geometry."""
     if name not in SPACES:
         raise ConfigError(f"unknown genome space {name!r}; known: {', '.join(SPACES)}")
-    return SPACES[name](obj, samples)
+    return SPACES[name](obj, samples, gripper)

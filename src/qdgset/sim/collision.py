@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from qdgset.grippers import panda
+from qdgset.grippers.spec import GripperSpec, panda_spec
 
 
 def _halfspaces(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,8 +63,9 @@ class PenetrationScreen:
 
     @classmethod
     def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.002, cells: int = 48,
-              reach: float = 1e-3) -> "PenetrationScreen":
-        """Screen for an object's convex parts; ``reach`` (m) is the protocol's contact distance."""
+              reach: float = 1e-3, gripper: GripperSpec | None = None) -> "PenetrationScreen":
+        """Screen for an object's convex parts and ``gripper`` (default the Panda); ``reach`` (m) is
+        the protocol's contact distance."""
         allv = np.concatenate(parts)
         lo, hi = allv.min(0), allv.max(0)
         cell = float((hi - lo).max() / cells)
@@ -87,15 +88,16 @@ class PenetrationScreen:
                 d[a : a + 20000] = (flat[a : a + 20000] @ A.T - b).max(axis=1)
             region = grid[sl[0], sl[1], sl[2]]
             grid[sl[0], sl[1], sl[2]] = np.minimum(region, d.reshape(region.shape))
-        g = panda.hand_geometry()
-        open_left = g.finger_left + [panda.MAX_FINGER, 0.0, panda.FINGER_JOINT_Z]
-        open_right = g.finger_right + [-panda.MAX_FINGER, 0.0, panda.FINGER_JOINT_Z]
+        gs = gripper or panda_spec()
+        g = gs.geometry
+        open_left = g.finger_left + [gs.max_finger, 0.0, gs.finger_joint_z]
+        open_right = g.finger_right + [-gs.max_finger, 0.0, gs.finger_joint_z]
         probes = np.concatenate([
             _inner_points(g.hand, 0.016, probe_depth),
             _inner_points(open_left, 0.006, probe_depth),
             _inner_points(open_right, 0.006, probe_depth),
         ])
-        closed = np.array([0.0, 0.0, panda.FINGER_JOINT_Z])
+        closed = np.array([0.0, 0.0, gs.finger_joint_z])
         hand_all = np.concatenate([g.hand, open_left, open_right, g.finger_left + closed, g.finger_right + closed])
         hc = 0.5 * (hand_all.min(0) + hand_all.max(0))
         oc = 0.5 * (lo + hi)

@@ -16,14 +16,14 @@ How the scene maps onto PyBullet (one DIRECT physics client per evaluator, no gr
 
 - hand: one multibody with a fixed, shapeless base at the origin and four links, ``shake_z``
   (prismatic along ``z``), ``hand`` (revolute about ``x`` through ``(0, 0, rotation_pivot_z)``,
-  the hand hull of :func:`qdgset.grippers.panda.hand_geometry`), ``finger_left`` / ``finger_right``
-  (prismatic along ``±x`` at ``z = FINGER_JOINT_Z``, limits 0–0.04 m, the finger hulls). The two
+  the gripper's hand hull, :class:`qdgset.grippers.spec.GripperSpec`), ``finger_left`` / ``finger_right``
+  (prismatic along ``±x`` at the spec's ``finger_joint_z``, limits 0 to ``max_finger``, the finger hulls). The two
   shake joints are position servos that reach the reference exactly each substep (``positionGain =
   velocityGain = 1``, target velocity 0, 10 kN: kinematic driving through the constraint solver, so
-  contacts see the hand's velocity). Each finger is a velocity motor at ``close_speed / 2`` with a
-  ``grasp_force`` cap (free closing speed as MuJoCo's damping, full force when blocked) and a gear
+  contacts see the hand's velocity). Each finger is a velocity motor at half the gripper's closing
+  speed with its force as the cap (free closing speed as MuJoCo's damping, full force when blocked) and a gear
   constraint (ratio -1) couples them like MuJoCo's equality constraint. Finger link mass =
-  ``FINGER_MASS + finger_armature`` (the drive's reflected inertia, which PyBullet has no armature for).
+  ``finger_mass + finger_armature`` (the drive's reflected inertia, which PyBullet has no armature for).
 - object: one multibody whose base frame is the object's principal frame at its centre of mass
   (so PyBullet's inertial-frame conventions cannot shift it), mass and principal moments from the
   PreparedObject; convex part 0 on the base, each further part on its own link with a fixed joint
@@ -76,7 +76,9 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
 from qdgset.errors import ConfigError
-from qdgset.grippers import panda
+from qdgset.grippers.load import load_gripper
+from qdgset.grippers.spec import GripperSpec
+from qdgset.grippers.panda import box_inertia
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import Protocol, get_protocol
@@ -152,12 +154,14 @@ class PyBulletEvaluator:
         substeps: int | None = None,
         solver_iterations: int = 50,
         friction_anchor: bool | None = None,
+        gripper: str | GripperSpec | None = None,
     ) -> None:
         import pybullet
         from pybullet_utils import bullet_client
 
         self.obj = obj
         self.protocol = get_protocol(protocol).validate()
+        self.gripper: GripperSpec = load_gripper(gripper)
         if substeps is None:
             substeps = max(1, int(np.ceil(self.protocol.timestep / 0.001 - 1e-9)))
         if substeps < 1:
@@ -189,6 +193,7 @@ class PyBulletEvaluator:
             "solver_iterations": self.solver_iterations,
             "margin": self.margin,
             "friction_anchor": bool(self.friction_anchor),
+            "gripper": self.gripper.name,
         }
 
     def __enter__(self) -> "PyBulletEvaluator":
@@ -220,18 +225,19 @@ class PyBulletEvaluator:
 
     def _prepare_geometry(self) -> None:
         p, obj = self.protocol, self.obj
-        g = panda.hand_geometry()
+        gs = self.gripper
+        g = gs.geometry
         piv = np.array([0.0, 0.0, p.rotation_pivot_z])
         self._hand_v = self._erode(g.hand, "unshrunk_hand") - piv  # in the hand link frame (at the pivot)
         self._left_v = self._erode(g.finger_left, "unshrunk_hand")
         self._right_v = self._erode(g.finger_right, "unshrunk_hand")
         self._hand_com = np.array([0.0, 0.0, 0.5 * (g.hand.max(0)[2] + g.hand.min(0)[2])]) - piv
-        self._hand_I = panda.box_inertia(panda.HAND_MASS, g.hand.max(0) - g.hand.min(0))
+        self._hand_I = box_inertia(gs.hand_mass, g.hand.max(0) - g.hand.min(0))
         self._left_com = 0.5 * (g.finger_left.max(0) + g.finger_left.min(0))
         self._right_com = 0.5 * (g.finger_right.max(0) + g.finger_right.min(0))
-        self._finger_mass = panda.FINGER_MASS + p.finger_armature
-        self._finger_I = panda.box_inertia(self._finger_mass, g.finger_left.max(0) - g.finger_left.min(0))
-        self._finger_z = panda.FINGER_JOINT_Z - p.rotation_pivot_z
+        self._finger_mass = gs.finger_mass + p.finger_armature
+        self._finger_I = box_inertia(self._finger_mass, g.finger_left.max(0) - g.finger_left.min(0))
+        self._finger_z = gs.finger_joint_z - p.rotation_pivot_z
         # Object: principal frame P at the centre of mass (right-handed).
         w, V = np.linalg.eigh(0.5 * (obj.inertia + obj.inertia.T))
         if np.linalg.det(V) < 0:
@@ -281,7 +287,7 @@ class PyBulletEvaluator:
             baseCollisionShapeIndex=-1,
             basePosition=[0.0, 0.0, 0.0],
             baseOrientation=q0,
-            linkMasses=[1e-3, panda.HAND_MASS, self._finger_mass, self._finger_mass],
+            linkMasses=[1e-3, self.gripper.hand_mass, self._finger_mass, self._finger_mass],
             linkCollisionShapeIndices=shapes,
             linkVisualShapeIndices=[-1] * 4,
             linkPositions=[[0, 0, 0], [0, 0, p.rotation_pivot_z], [0, 0, self._finger_z], [0, 0, self._finger_z]],
@@ -306,8 +312,8 @@ class PyBulletEvaluator:
                 frictionAnchor=self.friction_anchor,
             )
         for link in (_LEFT, _RIGHT):
-            c.changeDynamics(hand, link, jointLowerLimit=0.0, jointUpperLimit=panda.MAX_FINGER, jointLimitForce=1e4)
-            c.resetJointState(hand, link, panda.MAX_FINGER, 0.0)
+            c.changeDynamics(hand, link, jointLowerLimit=0.0, jointUpperLimit=self.gripper.max_finger, jointLimitForce=1e4)
+            c.resetJointState(hand, link, self.gripper.max_finger, 0.0)
         gear = c.createConstraint(hand, _LEFT, hand, _RIGHT, pb.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0])
         c.changeConstraint(gear, gearRatio=-1.0, maxForce=1e4, erp=0.2)
         # Hold the hand still and the fingers open until a stage drives them.
@@ -451,13 +457,13 @@ class PyBulletEvaluator:
         """Skip the fingers' free travel (as ``Evaluator._approach``): conservative advancement on
         exact distances to ``approach_gap`` before first contact, then terminal closing speed."""
         c, p = self._c, self.protocol
-        q = panda.MAX_FINGER
+        q = self.gripper.max_finger
         for _ in range(12):
             for link in (_LEFT, _RIGHT):
                 c.resetJointState(b.hand, link, q, 0.0)
             pts = []
             for link in (_LEFT, _RIGHT):
-                pts += c.getClosestPoints(b.obj, b.hand, 2 * panda.MAX_FINGER, linkIndexB=link)
+                pts += c.getClosestPoints(b.obj, b.hand, self.gripper.max_opening, linkIndexB=link)
             if not pts:
                 break
             dist = min(pt[8] for pt in pts)
@@ -466,7 +472,7 @@ class PyBulletEvaluator:
             q = max(0.0, q - (dist - p.approach_gap))
             if q == 0.0:
                 break
-        v = 0.5 * p.close_speed
+        v = 0.5 * self.gripper.speed(p)
         for link in (_LEFT, _RIGHT):
             c.resetJointState(b.hand, link, q, -v)
 
@@ -509,9 +515,9 @@ class PyBulletEvaluator:
         self._place(b, pose)
         t1 = time.perf_counter()
         tim["build"] += t1 - t0
-        v = 0.5 * p.close_speed
+        v = 0.5 * self.gripper.speed(p)
         c.setJointMotorControlArray(
-            b.hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[-v, -v], forces=[p.grasp_force] * 2
+            b.hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[-v, -v], forces=[self.gripper.force(p)] * 2
         )
         steps = self._close(b)
         t2 = time.perf_counter()
@@ -554,7 +560,7 @@ class PyBulletEvaluator:
                 t2 = time.perf_counter()
                 held = all(self._finger_contacts(b))
                 if held and pose0 is not None:
-                    held = float(slip(pose0, self._pose_in_hand(b)[None])[0]) <= p.hold_max_slip
+                    held = float(slip(pose0, self._pose_in_hand(b)[None], self.gripper.tcp_z)[0]) <= p.hold_max_slip
                 tim[stage] += t2 - t1
                 tim["contacts"] += time.perf_counter() - t2
                 if not held:

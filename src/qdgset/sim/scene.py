@@ -1,4 +1,4 @@
-"""Compile the static MuJoCo scene of one object and the free-floating Panda hand (once per object).
+"""Compile the static MuJoCo scene of one object and a free-floating gripper (once per object and gripper).
 
 World frame = gripper frame ``G`` at the start of a trial: the hand sits at the origin and is driven
 by stiff position servos (spring + implicitly integrated damping + velocity feed-forward; the Euler
@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from qdgset.grippers import panda
+from qdgset.grippers.spec import GripperSpec, panda_spec
+from qdgset.grippers.panda import box_inertia
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.protocol import Protocol
 
@@ -57,34 +58,39 @@ def _inertia_attr(inertia: np.ndarray) -> str:
     return _fmt([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
 
 
-def sweep_hulls() -> tuple[np.ndarray, np.ndarray]:
+def sweep_hulls(gripper: GripperSpec | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (gripper frame) of the volumes each finger sweeps while closing from open to shut."""
-    g = panda.hand_geometry()
-    z = np.array([0.0, 0.0, panda.FINGER_JOINT_Z])
-    left = np.concatenate([g.finger_left + z, g.finger_left + z + [panda.MAX_FINGER, 0, 0]])
-    right = np.concatenate([g.finger_right + z, g.finger_right + z - [panda.MAX_FINGER, 0, 0]])
+    gs = gripper or panda_spec()
+    g = gs.geometry
+    z = np.array([0.0, 0.0, gs.finger_joint_z])
+    left = np.concatenate([g.finger_left + z, g.finger_left + z + [gs.max_finger, 0, 0]])
+    right = np.concatenate([g.finger_right + z, g.finger_right + z - [gs.max_finger, 0, 0]])
     return left, right
 
 
-def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -> str:
+def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, gripper: GripperSpec | None = None) -> str:
     """The MJCF text of the scene (object parts and hand hulls inline, no files needed).
 
     ``sweep`` adds, for the collision query only, two contact-only geoms covering the volumes the
     fingers sweep while closing: a pose whose object meets neither cannot be touched by a finger.
+    ``gripper``: the hand (default the Panda); its force and speed are :meth:`GripperSpec.force`
+    and :meth:`GripperSpec.speed` under ``protocol``.
     """
-    g = panda.hand_geometry()
+    gs = gripper or panda_spec()
+    g = gs.geometry
     p = protocol
     hand_ext = g.hand.max(0) - g.hand.min(0)
-    hand_i = panda.box_inertia(panda.HAND_MASS, hand_ext)
+    hand_i = box_inertia(gs.hand_mass, hand_ext)
     fing_ext = g.finger_left.max(0) - g.finger_left.min(0)
-    fing_i = panda.box_inertia(panda.FINGER_MASS, fing_ext)
-    hand_z_mass = panda.HAND_MASS + 2 * panda.FINGER_MASS
+    fing_i = box_inertia(gs.finger_mass, fing_ext)
+    hand_z_mass = gs.hand_mass + 2 * gs.finger_mass
+    force = gs.force(p)
     kv_z = 2.0 * p.hand_damping_ratio * np.sqrt(p.hand_kp * hand_z_mass)
     rot_inertia = hand_i[0] + hand_z_mass * 0.06**2
     kp_rx = p.hand_kp * rot_inertia / hand_z_mass
     kv_rx = 2.0 * p.hand_damping_ratio * np.sqrt(kp_rx * rot_inertia)
     mu = obj.friction
-    finger_damping = p.grasp_force / (0.5 * p.close_speed)
+    finger_damping = force / (0.5 * gs.speed(p))
     assets = [
         f'<mesh name="hand" vertex="{_fmt(g.hand)}"/>',
         f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
@@ -92,7 +98,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
     ]
     sweep_geoms = ""
     if sweep:
-        sl, sr = sweep_hulls()
+        sl, sr = sweep_hulls(gs)
         assets.append(f'<mesh name="sweep_left" vertex="{_fmt(sl)}"/>')
         assets.append(f'<mesh name="sweep_right" vertex="{_fmt(sr)}"/>')
         sweep_geoms = (
@@ -109,7 +115,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
     pad_com = 0.5 * (g.finger_left.max(0) + g.finger_left.min(0))
     pad_com_r = 0.5 * (g.finger_right.max(0) + g.finger_right.min(0))
     return f"""
-<mujoco model="qdgset-{obj.name}">
+<mujoco model="qdgset-{obj.name}-{gs.name}">
   <compiler angle="radian" inertiafromgeom="false" boundmass="1e-6" boundinertia="1e-9"/>
   <option timestep="{p.timestep}" gravity="0 0 0" integrator="Euler" cone="{p.cone}" impratio="{p.impratio}"
           iterations="{p.solver_iterations}" tolerance="{p.solver_tolerance:.9g}" ccd_iterations="{p.ccd_iterations}"
@@ -136,17 +142,17 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
       <inertial pos="0 0 0" mass="1e-3" diaginertia="1e-6 1e-6 1e-6"/>
       <body name="hand">
         <joint name="shake_rx" type="hinge" axis="1 0 0" pos="0 0 {p.rotation_pivot_z}" armature="0.001" damping="{kv_rx:.9g}"/>
-        <inertial pos="0 0 {z_hand_com:.6g}" mass="{panda.HAND_MASS}" diaginertia="{_fmt(hand_i)}"/>
+        <inertial pos="0 0 {z_hand_com:.6g}" mass="{gs.hand_mass}" diaginertia="{_fmt(hand_i)}"/>
         <geom name="hand" type="mesh" mesh="hand" class="hand"/>
         {sweep_geoms}
-        <body name="finger_left" pos="0 0 {panda.FINGER_JOINT_Z}">
-          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {panda.MAX_FINGER}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
-          <inertial pos="{_fmt(pad_com)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
+        <body name="finger_left" pos="0 0 {gs.finger_joint_z}">
+          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
+          <inertial pos="{_fmt(pad_com)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
           <geom name="finger_left" type="mesh" mesh="finger_left" class="hand"/>
         </body>
-        <body name="finger_right" pos="0 0 {panda.FINGER_JOINT_Z}">
-          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {panda.MAX_FINGER}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
-          <inertial pos="{_fmt(pad_com_r)}" mass="{panda.FINGER_MASS}" diaginertia="{_fmt(fing_i)}"/>
+        <body name="finger_right" pos="0 0 {gs.finger_joint_z}">
+          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
+          <inertial pos="{_fmt(pad_com_r)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
           <geom name="finger_right" type="mesh" mesh="finger_right" class="hand"/>
         </body>
       </body>
@@ -172,16 +178,16 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False) -
     <motor name="shake_rx_ff" joint="shake_rx" gear="{kv_rx:.9g}"/>
     <!-- Closing motor on the opening width: constant force, limited to the grasp force; the
          fingers' joint damping bounds the closing speed to grasp_force / finger_damping. -->
-    <motor name="width" tendon="width" forcelimited="true" forcerange="{-p.grasp_force:.9g} {p.grasp_force:.9g}"/>
+    <motor name="width" tendon="width" forcelimited="true" forcerange="{-force:.9g} {force:.9g}"/>
   </actuator>
 </mujoco>
 """
 
 
-def build_scene(obj: PreparedObject, protocol: Protocol) -> Scene:
-    """Compile the scene for ``obj`` under ``protocol``."""
-    model = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol))
-    query = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol, sweep=True))
+def build_scene(obj: PreparedObject, protocol: Protocol, gripper: GripperSpec | None = None) -> Scene:
+    """Compile the scene for ``obj`` under ``protocol`` with ``gripper`` (default the Panda)."""
+    model = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol, gripper=gripper))
+    query = mujoco.MjModel.from_xml_string(scene_xml(obj, protocol, sweep=True, gripper=gripper))
     assert query.nq == model.nq
     body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
     jnt = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "object")

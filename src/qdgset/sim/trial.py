@@ -34,7 +34,8 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from qdgset.errors import ConfigError
-from qdgset.grippers import panda
+from qdgset.grippers.load import load_gripper
+from qdgset.grippers.spec import GripperSpec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.protocol import Protocol, get_protocol
@@ -60,7 +61,8 @@ class Evaluator:
     """Judges grasp poses on one object under one protocol (compile once, evaluate many batches).
 
     ``threads``: rollout threads (1 = the calling thread only). ``chunk``: trials per rollout call
-    (bounds memory; results do not depend on it).
+    (bounds memory; results do not depend on it). ``gripper``: a built-in name, a spec file or a
+    :class:`~qdgset.grippers.spec.GripperSpec` (default the Panda, docs/grippers.md).
     """
 
     def __init__(
@@ -71,12 +73,14 @@ class Evaluator:
         threads: int = 1,
         chunk: int = 256,
         robust_k: int = 3,
+        gripper: str | GripperSpec | None = None,
     ) -> None:
         if threads < 1:
             raise ConfigError(f"threads must be ≥ 1, got {threads}")
         self.obj = obj
         self.protocol = get_protocol(protocol).validate()
-        self.scene: Scene = build_scene(obj, self.protocol)
+        self.gripper: GripperSpec = load_gripper(gripper)
+        self.scene: Scene = build_scene(obj, self.protocol, self.gripper)
         self.threads = int(threads)
         self.chunk = int(chunk)
         self.robust_k = int(robust_k)
@@ -93,7 +97,7 @@ class Evaluator:
         self._finger_geom[np.concatenate([self.scene.left_geoms, self.scene.right_geoms])] = True
         self._advance_model = copy.copy(self.scene.check_model)
         self._advance_model.geom_margin[:] = 0.0
-        self._advance_model.geom_margin[self._finger_geom] = 2 * panda.MAX_FINGER
+        self._advance_model.geom_margin[self._finger_geom] = self.gripper.max_opening
         self._advance_data = mujoco.MjData(self._advance_model)
         # The query model's sweep volumes alone (the hand's own geoms collide with nothing there):
         # the reach half of the collision query; the penetration half runs on the trial's model.
@@ -117,7 +121,8 @@ class Evaluator:
         self._side[self.scene.right_geoms] = 2
         self._side[self.scene.hand_geoms] = 3
         self.screen = PenetrationScreen.build(
-            obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist
+            obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist,
+            gripper=self.gripper,
         )
 
     # ------------------------------------------------------------------ setup
@@ -126,7 +131,7 @@ class Evaluator:
         mujoco.mj_resetData(m, d)
         for name in ("finger_left", "finger_right"):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
-            d.qpos[m.jnt_qposadr[j]] = panda.MAX_FINGER
+            d.qpos[m.jnt_qposadr[j]] = self.gripper.max_finger
         state = np.empty(self._nstate)
         mujoco.mj_getState(m, d, state, _STATE_SPEC)
         # State layout of mjSTATE_FULLPHYSICS starts with time, then qpos.
@@ -141,7 +146,8 @@ class Evaluator:
         p, s = self.protocol, self.scene
         nu = self.scene.model.nu
         close = np.zeros((p.close_steps, nu))
-        close[:, s.act_width] = -p.grasp_force
+        force = self.gripper.force(p)
+        close[:, s.act_width] = -force
         t = (np.arange(p.shake_steps) + 1) * p.timestep
         phase = np.clip(t / p.shake_time, 0.0, 1.0)
         # Out to +1 and back, then to -1 and back; zero velocity at both ends and in the middle.
@@ -154,12 +160,12 @@ class Evaluator:
             ("shake_rx", s.act_rx, s.act_rx_ff, p.shake_angle),
         ):
             c = np.zeros((p.shake_steps, nu))
-            c[:, s.act_width] = -p.grasp_force
+            c[:, s.act_width] = -force
             c[:, act] = amp * profile
             c[:, ff] = amp * dprofile
             if name == "shake_z" and p.hold_steps:
                 hold = np.zeros((p.hold_steps, nu))
-                hold[:, s.act_width] = -p.grasp_force
+                hold[:, s.act_width] = -force
                 c = np.concatenate([hold, c])
             stages[name] = c
         return stages
@@ -358,7 +364,7 @@ class Evaluator:
                 stable[alive] &= ok
                 held = c.all(axis=1) & ok
                 if p.hold_max_slip > 0:
-                    held &= slip(pose0[alive], pose) <= p.hold_max_slip
+                    held &= slip(pose0[alive], pose, self.gripper.tcp_z) <= p.hold_max_slip
                 timings[stage] += t1 - t0
                 timings["contacts"] += time.perf_counter() - t1
                 st[alive] = st_alive
@@ -382,7 +388,7 @@ class Evaluator:
         nq = m.nq
         gap = p.approach_gap
         for i, st in enumerate(out):
-            q = panda.MAX_FINGER
+            q = self.gripper.max_finger
             mujoco.mj_setState(m, d, st, _STATE_SPEC)
             for _ in range(12):
                 d.qpos[jl] = d.qpos[jr] = q
@@ -402,7 +408,7 @@ class Evaluator:
                 if q == 0.0:
                     break
             st[1 + jl] = st[1 + jr] = q
-            st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * p.close_speed
+            st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * self.gripper.speed(p)
         return out
 
     def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict,

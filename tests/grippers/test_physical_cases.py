@@ -1,0 +1,87 @@
+"""The physical cases hold for every built-in gripper and a user's own (docs/grippers.md): a face
+pair narrower than the opening holds with fitness 2, the same pose across a side wider than the
+opening is refused, closing on air fails without simulation, a pose through the object is invalid,
+low friction drops. Sizes are fractions of each gripper's own opening and finger depth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from qdgset.grippers.load import load_gripper
+from qdgset.objects.prepare import prepare_object
+from qdgset.sim.trial import Evaluator
+
+DOWN = np.array([0.0, 0.0, -1.0])
+X = np.array([1.0, 0.0, 0.0])
+Y = np.array([0.0, 1.0, 0.0])
+
+
+def box(extents, mass=0.1, friction=1.0):
+    return prepare_object(trimesh.creation.box(extents=extents), mass=mass, friction=friction, name="box")
+
+
+@pytest.fixture(scope="module", params=["panda", "wsg50", "toy"])
+def gripper(request, tmp_path_factory, make_toy_gripper):
+    if request.param == "toy":  # a user's URDF + YAML
+        return load_gripper(make_toy_gripper(tmp_path_factory.mktemp("toy")))
+    return load_gripper(request.param)
+
+
+def _cube(g):
+    """A cube a bit over half the opening, no taller than the fingers are deep."""
+    side = min(0.55 * g.max_opening, 0.9 * g.finger_depth)
+    return side
+
+
+def test_narrow_face_pair_holds_with_fitness_2(gripper):
+    s = _cube(gripper)
+    ev = Evaluator(box([s, s, s]), gripper=gripper)
+    r = ev.evaluate(gripper.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0, dr_trials=3)
+    assert r.valid[0] and r.success[0] and r.fitness[0] == 2 and r.robust[0]
+
+
+def test_same_pose_across_a_side_wider_than_the_opening_is_refused(gripper):
+    s = _cube(gripper)
+    ev = Evaluator(box([s, 1.25 * gripper.max_opening, s]), gripper=gripper)
+    r = ev.evaluate(np.stack([gripper.grasp_pose([0, 0, 0], DOWN, X), gripper.grasp_pose([0, 0, 0], DOWN, Y)]),
+                    seed=0, dr_trials=0)
+    assert r.success[0] and r.fitness[0] == 2
+    assert not r.valid[1] and not r.success[1]
+
+
+def test_closing_on_air_fails_without_simulation(gripper):
+    s = _cube(gripper)
+    ev = Evaluator(box([s, s, s]), gripper=gripper)
+    r = ev.evaluate(gripper.grasp_pose([0, 0, 0.5], DOWN, X)[None], seed=0)
+    assert r.valid[0] and not r.touched[0] and not r.success[0] and r.steps[0] == 0
+
+
+def test_pose_through_the_object_is_invalid(gripper):
+    s = _cube(gripper)
+    ev = Evaluator(box([s, s, s]), gripper=gripper)
+    T = gripper.grasp_pose([0, 0, 0], DOWN, X)
+    T[:3, 3] += DOWN * (gripper.tcp_z - gripper.palm_z)  # the palm at the cube's centre
+    r = ev.evaluate(T[None], seed=0)
+    assert not r.valid[0] and r.steps[0] == 0
+
+
+def test_low_friction_drops(gripper):
+    s = _cube(gripper)
+    # Friction 2 × force × 0.02 is far below the weight of 0.3 kg under the shakes.
+    ev = Evaluator(box([s, s, s], mass=0.3, friction=0.02), gripper=gripper)
+    r = ev.evaluate(gripper.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0, dr_trials=0)
+    assert r.success[0] and r.fitness[0] < 2 and not r.robust[0]
+
+
+@pytest.mark.slow
+def test_pybullet_engine_agrees_on_the_cases(gripper):
+    pytest.importorskip("pybullet")
+    from qdgset.sim.pybullet_engine import PyBulletEvaluator
+
+    s = _cube(gripper)
+    poses = np.stack([gripper.grasp_pose([0, 0, 0], DOWN, X), gripper.grasp_pose([0, 0, 0.5], DOWN, X)])
+    with PyBulletEvaluator(box([s, s, s]), gripper=gripper) as pb:
+        r = pb.evaluate(poses, seed=0, dr_trials=0)
+    assert r.fitness[0] == 2 and not r.touched[1]

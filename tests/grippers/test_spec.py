@@ -1,0 +1,87 @@
+"""Gripper specs: the Panda's equals its constants, built-ins and a user's URDF + YAML load, and a
+wrong spec is one clear error naming the field (docs/grippers.md)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qdgset.errors import ConfigError
+from qdgset.grippers import panda
+from qdgset.grippers.load import load_gripper
+from qdgset.grippers.spec import panda_spec
+
+
+def test_panda_spec_is_the_panda_module():
+    g = panda_spec()
+    assert g.max_opening == panda.MAX_OPENING and g.tcp_z == panda.TCP_Z and g.palm_z == panda.PALM_Z
+    assert g.fingertip_z == panda.FINGERTIP_Z and g.finger_joint_z == panda.FINGER_JOINT_Z
+    assert g.geometry is panda.hand_geometry()
+    assert load_gripper(None) is g and load_gripper("panda") is g and load_gripper("franka") is g
+
+
+def test_wsg50_geometry_matches_its_data_sheet():
+    g = load_gripper("wsg50")
+    assert g.max_opening == pytest.approx(0.110, abs=1e-6)  # WSG 50-110: 110 mm stroke
+    assert g.closed_gap == pytest.approx(0.0, abs=1e-6)
+    assert g.palm_z == pytest.approx(0.0725, abs=1e-4)  # top of the 72.5 mm base
+    assert g.pad_z_min < g.tcp_z < g.pad_z_max <= g.fingertip_z
+    assert g.grasp_force == 80.0 and not g.force_from_protocol
+    ext = g.geometry.hand.max(0) - g.geometry.hand.min(0)
+    assert ext == pytest.approx([0.146, 0.050, 0.0725], abs=1e-4)
+    doc = json.loads(g.to_json())
+    assert doc["type"] == "wsg_50" and len(doc["hulls"]["hand"]) >= 8
+
+
+def test_user_urdf_spec_is_understood(toy_spec):
+    g = load_gripper(toy_spec)
+    assert g.name == "toy" and g.acronym_type == "toy_gripper"
+    assert g.max_opening == pytest.approx(0.06, abs=1e-6)
+    assert g.palm_z == pytest.approx(0.04, abs=1e-6)
+    assert (g.pad_z_min, g.pad_z_max) == pytest.approx((0.04, 0.09), abs=1e-6)
+    assert g.tcp_z == pytest.approx(0.065, abs=1e-6)
+    # The left finger (opening towards +x) is joint_b's, whatever order the spec lists them in.
+    assert g.geometry.finger_left[:, 0].min() == pytest.approx(0.0, abs=1e-6)
+    assert g.geometry.finger_right[:, 0].max() == pytest.approx(0.0, abs=1e-6)
+    assert g.hand_mass == pytest.approx(0.5) and g.finger_mass == pytest.approx(0.02)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"finger_a": "joint_x"}, "no joint 'joint_x'"),
+    ({"travel": 0.0}, "zero opening"),
+    ({"axis_a": "0 1 0"}, "inconsistent axes"),
+    ({"closing": "[0, 1, 0]"}, "inconsistent axes"),
+    ({"closing": "[0, 0.5, 1]"}, "inconsistent axes"),
+])
+def test_wrong_specs_are_refused_with_the_field(tmp_path, make_toy_gripper, kwargs, message):
+    spec = make_toy_gripper(tmp_path / "bad", **kwargs)
+    with pytest.raises(ConfigError, match=message):
+        load_gripper(spec)
+
+
+def test_missing_field_and_unknown_gripper(tmp_path, make_toy_gripper):
+    spec = make_toy_gripper(tmp_path / "t")
+    spec.write_text("\n".join(ln for ln in spec.read_text().splitlines() if not ln.startswith("grasp_force")))
+    with pytest.raises(ConfigError, match="lacks field 'grasp_force'"):
+        load_gripper(spec)
+    with pytest.raises(ConfigError, match="unknown gripper 'robotiq'"):
+        load_gripper("robotiq")
+    with pytest.raises(ConfigError, match="not found"):
+        load_gripper(tmp_path / "nothing.yaml")
+
+
+def test_revolute_fingers_are_refused_with_the_reason(tmp_path, make_toy_gripper):
+    spec = make_toy_gripper(tmp_path / "rev")
+    urdf = spec.parent / "toy.urdf"
+    urdf.write_text(urdf.read_text().replace('name="joint_a" type="prismatic"', 'name="joint_a" type="revolute"'))
+    with pytest.raises(ConfigError, match="linkage grippers are not supported"):
+        load_gripper(spec)
+
+
+def test_grasp_pose_uses_the_grippers_tcp():
+    g = load_gripper("wsg50")
+    T = g.grasp_pose([0, 0, 0], [0, 0, -1], [1, 0, 0])
+    # The pad centre (z = tcp_z in the gripper frame) lands on the requested point.
+    assert np.allclose(T @ np.array([0, 0, g.tcp_z, 1.0]), [0, 0, 0, 1])
