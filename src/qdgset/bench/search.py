@@ -71,6 +71,7 @@ def register(sub) -> None:
     p.add_argument("--judge", choices=("pybullet", "none"), default="pybullet", help="re-judge every success with this engine (default pybullet)")
     p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust voxel (default 3)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads per run (default 1)")
+    p.add_argument("--gripper", default="panda", help="gripper: panda, wsg50 or a spec file (default panda)")
     p.add_argument("--jobs", type=int, default=1, help="runs in parallel processes (default 1)")
     p.add_argument("--out", default=None, help="folder for results.jsonl, summary.json and the PNG")
     p.add_argument("--resume", action="store_true", help="reuse runs already in OUT/results.jsonl with the same settings")
@@ -158,7 +159,7 @@ def first_judged(judge, poses: np.ndarray, cells: np.ndarray, success: np.ndarra
 _EVALUATORS: dict = {}
 
 
-def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoco"):
+def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoco", gripper=None):
     if key + (engine,) not in _EVALUATORS:
         for k in [k for k in _EVALUATORS if k[:-1] != key]:
             del _EVALUATORS[k]
@@ -166,21 +167,21 @@ def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoc
         if engine == "mujoco":
             from qdgset.sim.trial import Evaluator
 
-            _EVALUATORS[key + (engine,)] = Evaluator(obj, protocol, threads=threads, robust_k=robust_k)
+            _EVALUATORS[key + (engine,)] = Evaluator(obj, protocol, threads=threads, robust_k=robust_k, gripper=gripper)
         else:
             from qdgset.sim.pybullet_engine import PyBulletEvaluator
 
-            _EVALUATORS[key + (engine,)] = PyBulletEvaluator(obj, protocol, robust_k=robust_k)
+            _EVALUATORS[key + (engine,)] = PyBulletEvaluator(obj, protocol, robust_k=robust_k, gripper=gripper)
     return _EVALUATORS[key + (engine,)]
 
 
 def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: list[int], robust_k: int, threads: int,
-            protocol: str = "qdg-shake", judge: str = "pybullet") -> dict:
-    """One search of ``max(budgets)`` trials, its successes re-judged; a JSON-able record."""
+            protocol: str = "qdg-shake", judge: str = "pybullet", gripper: str = "panda") -> dict:
+    """One search of ``max(budgets)`` trials with ``gripper``, its successes re-judged; a JSON-able record."""
     from qdgset.search.methods import build_search
 
-    key = (obj_name, str(mesh) if not hasattr(mesh, "vertices") else obj_name, threads, protocol, robust_k)
-    ev = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k)
+    key = (obj_name, str(mesh) if not hasattr(mesh, "vertices") else obj_name, threads, protocol, robust_k, gripper)
+    ev = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k, gripper=gripper)
     t0 = time.perf_counter()
     res = build_search(method, ev, budget=max(budgets), seed=seed, robust_k=robust_k).run()
     wall = time.perf_counter() - t0
@@ -188,7 +189,7 @@ def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: l
     judge_s = 0.0
     judge_trials = 0
     if judge != "none":
-        pb = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k, engine=judge)
+        pb = _evaluator(key, mesh, mass, obj_name, protocol, threads, robust_k, engine=judge, gripper=gripper)
         t1 = time.perf_counter()
         poses = res.samples["poses"]
         cells = res.archive.index_of(poses[:, :3, 3])
@@ -208,6 +209,7 @@ def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: l
         "seed": seed,
         "budgets": list(budgets),
         "robust_k": robust_k,
+        "gripper": gripper,
         "protocol": ev.protocol.id,
         "protocol_json": ev.protocol.to_json(),
         "judge": judge,
@@ -407,6 +409,7 @@ def _job(args_tuple):
 
 
 def run(args: argparse.Namespace) -> int:
+    from qdgset.grippers.load import load_gripper
     from qdgset.search.methods import DEFAULT_METHOD, get_method
     from qdgset.sim.protocol import get_protocol
 
@@ -440,12 +443,16 @@ def run(args: argparse.Namespace) -> int:
         elif log.exists():
             log.unlink()
     proto = get_protocol(args.protocol)
+    # A built-in by its name, a spec file by its absolute path (as records store it).
+    spec = load_gripper(args.gripper)
+    gripper = str(Path(args.gripper).resolve()) if Path(str(args.gripper)).is_file() else spec.name
     done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
-            and r.get("judge") == args.judge and (args.report_only or r.get("protocol_json") == proto.to_json())]
+            and r.get("judge") == args.judge and r.get("gripper", "panda") == gripper
+            and (args.report_only or r.get("protocol_json") == proto.to_json())]
     done = list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [
-        (name, mesh, mass, m, s, budgets, args.robust_k, args.threads, args.protocol, args.judge)
+        (name, mesh, mass, m, s, budgets, args.robust_k, args.threads, args.protocol, args.judge, gripper)
         for name, mesh, mass in objects
         for m in methods
         for s in seeds
@@ -455,7 +462,7 @@ def run(args: argparse.Namespace) -> int:
     records = [r for r in done if (r["object"], r["method"], r["seed"]) in wanted]
     if args.report_only:
         jobs = []
-    print(f"bench search ({proto.id}, judge {args.judge}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds, "
+    print(f"bench search ({proto.id}, gripper {spec.name}, judge {args.judge}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds, "
           f"checkpoints {', '.join(map(str, budgets))} trials; {len(jobs)} runs to do")
 
     from qdgset.progress import Progress
@@ -490,6 +497,7 @@ def run(args: argparse.Namespace) -> int:
     _print_summary(summary, DEFAULT_METHOD)
     summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else proto.id,
                            "budgets": budgets, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "judge": args.judge,
+                           "gripper": gripper,
                            "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
     if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))

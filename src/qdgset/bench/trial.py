@@ -35,6 +35,7 @@ def register(sub) -> None:
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
     p.add_argument("--baseline", default="qdg-shake@1", help="protocol to compare speed and labels with ('' = none; default qdg-shake@1)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--gripper", default="panda", help="gripper: panda, wsg50 or a spec file (default panda)")
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.set_defaults(func=run)
 
@@ -104,14 +105,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -> None:
+    from qdgset.grippers.load import load_gripper
     from qdgset.grippers.sampling import demo_poses
     from qdgset.sim.trial import Evaluator
 
+    gripper = load_gripper(getattr(args, "gripper", None))
     for k, (name, obj) in enumerate(_objects(names)):
         log(f"{name}: {args.poses} poses")
         rng = np.random.default_rng(args.seed)
-        poses = demo_poses(obj.mesh, args.poses, rng)
-        ev = Evaluator(obj, protocol, threads=1)
+        poses = demo_poses(obj.mesh, args.poses, rng, gripper=gripper)
+        ev = Evaluator(obj, protocol, threads=1, gripper=gripper)
         ev.collides(poses[:20])  # warm-up
         t0 = time.perf_counter()
         invalid = ev.collides(poses)
@@ -122,6 +125,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         t_eval = time.perf_counter() - t0
         f = {
             "protocol": protocol.id,
+            "gripper": gripper.name,
             "parts": len(obj.parts),
             "poses": len(poses),
             "valid": int(res.valid.sum()),
@@ -135,7 +139,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         }
         if baseline is not None:
             log(f"{name}: baseline {baseline.id}")
-            bev = Evaluator(obj, baseline, threads=1)
+            bev = Evaluator(obj, baseline, threads=1, gripper=gripper)
             t0 = time.perf_counter()
             bres = bev.evaluate(valid_poses, seed=args.seed, dr_trials=0)
             t_base = time.perf_counter() - t0
@@ -146,7 +150,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                 "agreement": _agree(res, bres),
             }
         log(f"{name}: half timestep")
-        res_fine = Evaluator(obj, fine, threads=1).evaluate(valid_poses, seed=args.seed, dr_trials=0)
+        res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=0)
         f["agreement_half_dt"] = _agree(res, res_fine)
         if args.pybullet > 0:
             try:
@@ -156,7 +160,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
             else:
                 log(f"{name}: PyBullet on {min(args.pybullet, len(valid_poses))} poses")
                 sub = valid_poses[: args.pybullet]
-                with PyBulletEvaluator(obj, protocol) as pb:
+                with PyBulletEvaluator(obj, protocol, gripper=gripper) as pb:
                     t0 = time.perf_counter()
                     res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=0)
                     t_pb = time.perf_counter() - t0

@@ -40,19 +40,38 @@ def _physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dr", type=int, default=None, help="randomised re-trials per success (default: the protocol's; 0 = none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials")
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
+    add_gripper_option(p)
 
 
-def make_evaluator(obj, protocol: str, engine: str, threads: int):
-    """The trial engine for ``engine`` ('mujoco' or 'pybullet')."""
+def add_gripper_option(p: argparse.ArgumentParser) -> None:
+    """``--gripper``: a built-in name or a spec file (docs/grippers.md)."""
+    from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER
+
+    p.add_argument("--gripper", default=DEFAULT_GRIPPER,
+                   help=f"gripper: {', '.join(BUILTIN)} or a spec file (.yaml, docs/grippers.md); default {DEFAULT_GRIPPER}")
+
+
+def gripper_fields(spec) -> dict:
+    """``GraspSet`` keyword arguments recording ``spec`` (ACRONYM's gripper/type and configuration)."""
+    return {"gripper_type": spec.acronym_type, "gripper_configuration": round(spec.max_opening, 9)}
+
+
+def gripper_run(spec) -> dict:
+    """``run/`` attributes recording a gripper other than the default Panda (whose files stay as they were)."""
+    return {} if spec.name == "panda" else {"gripper": spec.name, "gripper_json": spec.to_json()}
+
+
+def make_evaluator(obj, protocol: str, engine: str, threads: int, gripper=None):
+    """The trial engine for ``engine`` ('mujoco' or 'pybullet') with ``gripper`` (default the Panda)."""
     if engine == "mujoco":
         from qdgset.sim.trial import Evaluator
 
-        return Evaluator(obj, protocol, threads=threads)
+        return Evaluator(obj, protocol, threads=threads, gripper=gripper)
     try:
         from qdgset.sim.pybullet_engine import PyBulletEvaluator
     except ImportError as exc:  # pragma: no cover - depends on the optional extra
         raise ConfigError(f"the pybullet engine needs the 'pybullet' extra: pip install 'qdgset[pybullet]' ({exc})") from exc
-    return PyBulletEvaluator(obj, protocol)
+    return PyBulletEvaluator(obj, protocol, gripper=gripper)
 
 
 def load_poses(path: str) -> np.ndarray:
@@ -80,8 +99,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
+    from qdgset.grippers.load import load_gripper
+
+    gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = make_evaluator(obj, args.protocol, args.engine, args.threads)
+    ev = make_evaluator(obj, args.protocol, args.engine, args.threads, gripper)
     t0 = time.perf_counter()
     res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
     elapsed = time.perf_counter() - t0
@@ -102,7 +124,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
             "evaluations_valid_first": int(res.valid.sum()),
             "elapsed_s": elapsed,
             "simulated_steps": int(res.steps.sum()),
+            **gripper_run(gripper),
         },
+        **gripper_fields(gripper),
     )
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     print(_summary(res, elapsed))

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from qdgset import code_version
+from qdgset.cli.evaluate import add_gripper_option, gripper_fields, gripper_run
 from qdgset.errors import ConfigError
 
 KEEP = ("archive+negatives", "archive", "all")
@@ -56,17 +57,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stop-after-bootstrap", action="store_true", help="stop right after evaluating the bootstrap population")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="grasp file to write (.h5)")
+    add_gripper_option(p)
     p.set_defaults(func=run_search_cmd)
 
 
-def bootstrap_population(path: str, space_name: str | None, mode: str = "auto") -> tuple[np.ndarray | None, np.ndarray | None, str]:
-    """(genomes, poses, description) of the successes of a grasp file, for a search's generation 0."""
+def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", gripper=None, mesh=None
+                         ) -> tuple[np.ndarray | None, np.ndarray | None, str]:
+    """(genomes, poses, description) of the successes of a grasp file, for a search's generation 0.
+
+    A file made with another gripper than ``gripper`` gives poses mapped onto it
+    (:func:`qdgset.grippers.transfer.map_poses`: grasp frames aligned at the pad centre; with the
+    object's ``mesh``, widths beyond its opening dropped); genomes are only reused for the same gripper.
+    """
     from qdgset.dataset.graspfile import read_grasp_file
+    from qdgset.grippers.load import load_gripper
+    from qdgset.grippers.transfer import file_gripper, map_poses
 
     g = read_grasp_file(path)
     s = g.success_archive()
     if len(s) == 0:
         raise ConfigError(f"--bootstrap {path}: the file holds no successful grasp")
+    target = load_gripper(gripper)
+    source = file_gripper(g.run)
+    if source.name != target.name:
+        if mode == "genomes":
+            raise ConfigError(f"--bootstrap {path}: made with gripper {source.name!r}, not {target.name!r}: "
+                              "its genomes do not carry over (use --bootstrap-as poses or auto)")
+        poses, kept = map_poses(s.transforms, source, target, mesh)
+        if len(poses) == 0:
+            raise ConfigError(f"--bootstrap {path}: none of its {len(s)} grasps fits {target.name!r}'s opening")
+        return None, poses, f"{len(poses)} poses mapped from {source.name} to {target.name} ({len(s) - len(poses)} too wide)"
     same_space = space_name is not None and g.run.get("space") == space_name and s.genomes is not None
     if mode == "genomes" and not same_space:
         raise ConfigError(f"--bootstrap {path}: no genomes of the {space_name} space in the file (run/space = {g.run.get('space')!r})")
@@ -82,6 +102,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
 
+    from qdgset.grippers.load import load_gripper
     from qdgset.paths import check_output_file
 
     if args.budget < 1:
@@ -100,11 +121,14 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))  # before minutes of search
     init_g = init_p = None
     boot_desc = None
-    if args.bootstrap:
-        init_g, init_p, boot_desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as)
-
+    if args.bootstrap and not Path(args.bootstrap).is_file():
+        raise ConfigError(f"--bootstrap {args.bootstrap}: no such grasp file")
+    gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k)
+    if args.bootstrap:
+        init_g, init_p, boot_desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh)
+
+    ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
     overrides = {} if args.dr_policy is None else {"dr_policy": args.dr_policy}
     search = build_search(
         spec, ev, budget=args.budget, seed=args.seed, robust_k=args.robust_k, final_dr=args.dr,
@@ -140,6 +164,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
                     "filled": st.filled, "successful": st.successful, "robust": st.robust, "qd_score": st.qd_score},
         "emitters": dict(zip(result.emitter_names, result.emitter_pulls)),
         "elite": np.isin(rows, result.elite_rows()).astype(np.int8),
+        **gripper_run(gripper),
     }
     if args.bootstrap:
         run["bootstrap_from"] = str(args.bootstrap)
@@ -155,6 +180,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         run=run,
         genomes=smp["genomes"][rows] if result.space else None,
         extra_qualities={"search/elite": elite, "search/generation": smp["generation"][rows]},
+        **gripper_fields(gripper),
     )
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     print(

@@ -16,12 +16,13 @@ import numpy as np
 from qdgset.grippers import panda
 
 
-def demo_poses(mesh, n: int, rng: np.random.Generator) -> np.ndarray:
+def demo_poses(mesh, n: int, rng: np.random.Generator, gripper=None) -> np.ndarray:
     """``n`` poses ``T_object_gripper`` (n,4,4) around ``mesh``: the pad centre up to 3.5 cm inside
     a surface point, the approach axis along the inward normal turned by a random rotation (rotation
     vector with σ = 0.35 rad per component), the closing axis random about it.
 
-    Deterministic given ``rng``'s state.
+    Deterministic given ``rng``'s state. ``gripper``: a :class:`~qdgset.grippers.spec.GripperSpec`
+    whose pad centre is placed (default the Panda's).
     """
     import trimesh
     from scipy.spatial.transform import Rotation
@@ -32,4 +33,5 @@ def demo_poses(mesh, n: int, rng: np.random.Generator) -> np.ndarray:
     approach = np.einsum("nij,nj->ni", tilt, -normals)
     closing = np.cross(approach, rng.normal(size=(n, 3)))
     depth = rng.uniform(0.0, 0.035, n)
-    return np.stack([panda.grasp_pose(p + a * d, a, c) for p, a, c, d in zip(pts, approach, closing, depth)])
+    tcp_z = panda.TCP_Z if gripper is None else gripper.tcp_z
+    return np.stack([panda.grasp_pose(p + a * d, a, c, tcp_z=tcp_z) for p, a, c, d in zip(pts, approach, closing, depth)])

@@ -171,3 +171,23 @@ def panda_spec() -> GripperSpec:
             "mass": "0.73 kg hand, 0.015 kg per finger (Franka Emika URDF inertials)",
         },
     )
+
+
+def spec_from_json(text: str) -> GripperSpec:
+    """The :class:`GripperSpec` :meth:`GripperSpec.to_json` wrote (as recorded in a grasp file's ``run/``)."""
+    from scipy.spatial import ConvexHull
+
+    d = json.loads(text)
+    hulls = {k: np.asarray(v, float) for k, v in d["hulls"].items()}
+    faces = {k: np.asarray(ConvexHull(v).simplices) for k, v in hulls.items()}
+    geo = HandGeometry(hulls["hand"], hulls["finger_left"], hulls["finger_right"],
+                       faces["hand"], faces["finger_left"], faces["finger_right"])
+    return GripperSpec(
+        name=d["name"], acronym_type=d["type"], geometry=geo, finger_joint_z=float(d["finger_joint_z_m"]),
+        max_finger=float(d["finger_travel_m"]), closed_gap=float(d["closed_gap_m"]), palm_z=float(d["palm_z_m"]),
+        pad_z_min=float(d["pad_z_m"][0]), pad_z_max=float(d["pad_z_m"][1]), tcp_z=float(d["tcp_z_m"]),
+        fingertip_z=float(d["fingertip_z_m"]), hand_mass=float(d["hand_mass_kg"]), finger_mass=float(d["finger_mass_kg"]),
+        grasp_force=float(d["grasp_force_n"]), close_speed=float(d["close_speed_m_s"]),
+        force_from_protocol=bool(d["force_from_protocol"]), description=d.get("description", ""),
+        source=d.get("source", ""), sources=d.get("sources", {}),
+    )
