@@ -85,6 +85,9 @@ def register(sub) -> None:
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
     p.add_argument("--json", default=None, metavar="OUT", help="also write every figure to this JSON file")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    p.add_argument("--across-grippers", default=None, metavar="A:B,...",
+                   help="instead of augmentations: gripper A's archive mapped onto gripper B against B from scratch, for each pair "
+                        "(e.g. panda:wsg50,wsg50:panda; docs/grippers.md)")
     p.set_defaults(func=run)
 
 
@@ -414,6 +417,21 @@ def run(args: argparse.Namespace) -> int:
         else:
             console.print(msg, highlight=False)
 
+    if args.across_grippers:
+        from qdgset.bench.transfer_grippers import parse_pairs, print_table, run_across
+
+        pairs = parse_pairs(args.across_grippers)
+        if args.core_budget < 1:
+            raise ConfigError("--core-budget must be at least 1 simulated trial")
+        with prog:
+            fig = run_across([s.strip() for s in args.objects.split(",") if s.strip()], pairs, core_budget=args.core_budget,
+                             seed=args.seed, method=args.method, robust_k=args.robust_k, protocol=args.protocol,
+                             threads=args.threads, log=log)
+        print_table(fig, console)
+        console.print(f"total {fig['elapsed_s']:.0f} s")
+        if args.json:
+            Path(args.json).write_text(json.dumps(jsonable(fig), indent=2))
+        return 0
     with prog:
         fig = _run_bench_args(args, log)
     fig["pooled"] = pooled_over_objects(fig)

@@ -61,13 +61,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_search_cmd)
 
 
-def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", gripper=None, mesh=None
-                         ) -> tuple[np.ndarray | None, np.ndarray | None, str]:
+def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", gripper=None, mesh=None,
+                         collides=None) -> tuple[np.ndarray | None, np.ndarray | None, str]:
     """(genomes, poses, description) of the successes of a grasp file, for a search's generation 0.
 
     A file made with another gripper than ``gripper`` gives poses mapped onto it
     (:func:`qdgset.grippers.transfer.map_poses`: grasp frames aligned at the pad centre; with the
-    object's ``mesh``, widths beyond its opening dropped); genomes are only reused for the same gripper.
+    object's ``mesh``, widths beyond its opening dropped; with ``collides``, the gripper's collision
+    query, poses cutting into the object backed off); genomes are only reused for the same gripper.
     """
     from qdgset.dataset.graspfile import read_grasp_file
     from qdgset.grippers.load import load_gripper
@@ -83,7 +84,7 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
         if mode == "genomes":
             raise ConfigError(f"--bootstrap {path}: made with gripper {source.name!r}, not {target.name!r}: "
                               "its genomes do not carry over (use --bootstrap-as poses or auto)")
-        poses, kept = map_poses(s.transforms, source, target, mesh)
+        poses, kept = map_poses(s.transforms, source, target, mesh, collides=collides)
         if len(poses) == 0:
             raise ConfigError(f"--bootstrap {path}: none of its {len(s)} grasps fits {target.name!r}'s opening")
         return None, poses, f"{len(poses)} poses mapped from {source.name} to {target.name} ({len(s) - len(poses)} too wide)"
@@ -125,10 +126,11 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         raise ConfigError(f"--bootstrap {args.bootstrap}: no such grasp file")
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    if args.bootstrap:
-        init_g, init_p, boot_desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh)
-
     ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
+    if args.bootstrap:
+        init_g, init_p, boot_desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh,
+                                                         ev.collides)
+
     overrides = {} if args.dr_policy is None else {"dr_policy": args.dr_policy}
     search = build_search(
         spec, ev, budget=args.budget, seed=args.seed, robust_k=args.robust_k, final_dr=args.dr,

@@ -53,13 +53,17 @@ def grasp_widths(poses: np.ndarray, gripper: GripperSpec, mesh) -> np.ndarray:
     return out
 
 
-def map_poses(poses: np.ndarray, source: GripperSpec, target: GripperSpec, mesh=None
-              ) -> tuple[np.ndarray, np.ndarray]:
+def map_poses(poses: np.ndarray, source: GripperSpec, target: GripperSpec, mesh=None, collides=None,
+              step: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
     """(``T_object_gripper`` of ``target`` (k,4,4), indices kept (k,)) for ``source``'s poses (n,4,4).
 
     Each pose keeps its rotation and is moved along its approach axis by ``source.tcp_z -
     target.tcp_z``, so both pad centres coincide. With ``mesh`` (object frame), poses whose width
-    through the pad centre is wider than ``target``'s opening are dropped.
+    through the pad centre is wider than ``target``'s opening are dropped. With ``collides`` (the
+    target's collision query, e.g. :meth:`qdgset.sim.trial.Evaluator.collides`: no simulation), a
+    pose whose open hand cuts into the object is backed off along its approach axis in ``step``
+    increments, by at most the finger depth the target lacks, to the first clear one: a hand with
+    shorter fingers grips the same object points nearer its fingertips.
     """
     poses = np.asarray(poses, float).reshape(-1, 4, 4)
     out = poses.copy()
@@ -68,4 +72,16 @@ def map_poses(poses: np.ndarray, source: GripperSpec, target: GripperSpec, mesh=
     if mesh is not None and len(poses):
         w = grasp_widths(poses, source, mesh)
         keep = np.flatnonzero(~(w > target.max_opening))
-    return out[keep], keep
+    out = out[keep]
+    lack = (source.tcp_z - source.palm_z) - (target.tcp_z - target.palm_z)
+    if collides is not None and len(out) and lack > 0:
+        todo = np.flatnonzero(collides(out))
+        for k in range(1, int(np.ceil(lack / step - 1e-9)) + 1):
+            if not len(todo):
+                break
+            trial = out[todo].copy()
+            trial[:, :3, 3] -= trial[:, :3, 2] * min(k * step, lack)
+            clear = ~collides(trial)
+            out[todo[clear]] = trial[clear]
+            todo = todo[~clear]
+    return out, keep
