@@ -19,6 +19,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("dataset", metavar="DATASET", type=Path)
     p.add_argument("--out", required=True, type=Path, metavar="NEW", help="new dataset folder (absent or empty)")
     p.add_argument("--source", action="append", metavar="S", help="keep objects from this source (repeatable)")
+    p.add_argument("--gripper", action="append", metavar="G",
+                   help="keep objects searched with this gripper: a name (panda, wsg50) or a spec path as configured (repeatable)")
     p.add_argument("--min-size", type=float, metavar="M", help="minimum bounding-box diagonal (m)")
     p.add_argument("--max-size", type=float, metavar="M", help="maximum bounding-box diagonal (m)")
     p.add_argument("--min-quality", type=float, metavar="Q",
@@ -102,7 +104,7 @@ def cmd_subset(args: argparse.Namespace) -> int:
     statuses = None if args.status.strip() == "any" else [s.strip() for s in args.status.split(",") if s.strip()]
     kind = "core" if args.core_only else "augmented" if args.augmented_only else None
     rep = subset_dataset(
-        args.dataset, args.out, sources=args.source, min_size=args.min_size, max_size=args.max_size,
+        args.dataset, args.out, sources=args.source, min_size=args.min_size, max_size=args.max_size, grippers=args.gripper,
         min_quality=args.min_quality, kind=kind, statuses=statuses, verify=not args.no_verify,
     )
     _print_report(rep)

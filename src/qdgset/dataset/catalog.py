@@ -445,9 +445,12 @@ class Catalog:
         kind: str | None = None,
         core_object: str | None = None,
         names: Sequence[str] | None = None,
+        gripper: str | Sequence[str] | None = None,
     ) -> list[ObjectRecord]:
-        """Objects matching every filter given; ``kind`` is ``core`` or ``augmented``."""
-        where, params = where_clause(status=status, source=source, kind=kind, core_object=core_object, names=names)
+        """Objects matching every filter given; ``kind`` is ``core`` or ``augmented``; ``gripper`` a
+        gripper name or spec path as the run's config gave it (``panda`` where none was given)."""
+        where, params = where_clause(status=status, source=source, kind=kind, core_object=core_object, names=names,
+                                     gripper=gripper)
         sql = "SELECT * FROM objects" + (f" WHERE {' AND '.join(where)}" if where else "") + " ORDER BY id"
         return [record_from_row(r) for r in self._con.execute(sql, params)]
 

@@ -164,11 +164,13 @@ def subset_dataset(
     statuses: Sequence[str] | None = ("done",),
     names: Sequence[str] | None = None,
     verify: bool = True,
+    grippers: Sequence[str] | None = None,
 ) -> Report:
     """Write the objects of ``dataset`` matching every filter to a new dataset folder ``out``.
 
     ``min_size``/``max_size`` bound the object's bounding-box diagonal (m, after scale);
-    ``kind`` is ``core`` or ``augmented``; ``statuses`` selects catalog statuses (None = all).
+    ``kind`` is ``core`` or ``augmented``; ``statuses`` selects catalog statuses (None = all);
+    ``grippers`` keeps objects searched with those grippers (names, or spec paths as configured).
     ``min_quality`` keeps only the grasps whose DR quality is at least that value (unmeasured
     quality does not pass) and leaves out objects with none left. Meshes and grasp files are copied
     (byte for byte unless filtered); with ``verify``, checksums are checked first.
@@ -190,7 +192,7 @@ def subset_dataset(
                     f"--source {bad[0]}: no object of {src_root} comes from that source "
                     f"(sources there: {', '.join(known) or 'none'})"
                 )
-        records = src.objects(status=statuses, source=sources, kind=kind, names=names)
+        records = src.objects(status=statuses, source=sources, kind=kind, names=names, gripper=grippers)
         with staged_dataset(out) as dst:
             rep = Report(out=Path(out))
             writer = _Writer(dst)

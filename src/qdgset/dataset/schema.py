@@ -178,8 +178,10 @@ def where_clause(
     kind: str | None = None,
     core_object: str | None = None,
     names: Sequence[str] | None = None,
+    gripper: str | Sequence[str] | None = None,
 ) -> tuple[list[str], list[Any]]:
-    """SQL conditions and their parameters for :meth:`Catalog.objects` filters."""
+    """SQL conditions and their parameters for :meth:`Catalog.objects` filters. ``gripper``: the
+    gripper a row was searched with (``extra_json``'s ``gripper``; rows without one are the Panda's)."""
     where: list[str] = []
     params: list[Any] = []
     for col, val in (("status", status), ("source", source)):
@@ -202,6 +204,10 @@ def where_clause(
     if core_object is not None:
         where.append("core_object = ?")
         params.append(core_object)
+    if gripper is not None:
+        vals = [gripper] if isinstance(gripper, str) else list(gripper)
+        where.append(f"COALESCE(json_extract(extra_json, '$.gripper'), 'panda') IN ({', '.join('?' * len(vals))})")
+        params.extend(vals)
     if names is not None:
         names = list(names)
         where.append(f"name IN ({', '.join('?' * len(names))})" if names else "0")

@@ -109,6 +109,7 @@ class GenerateConfig:
     sources: tuple[SourceSpec, ...] = (SourceSpec("builtin", options={"names": "default"}),)
     seed: int = 0
     protocol: str = "qdg-shake"
+    gripper: str = "panda"  # a built-in name or a spec file's absolute path (docs/grippers.md)
     method: str = DEFAULT_METHOD
     budget: int = DEFAULT_BUDGET
     dr_trials: int = 3
@@ -160,6 +161,11 @@ class GenerateConfig:
             "continue_budget": self.continue_budget,
         }
         # only where used, so that datasets made before these settings existed resume unchanged
+        if self.gripper != "panda":
+            from qdgset.grippers.load import load_gripper
+
+            g = load_gripper(self.gripper)
+            out["gripper"] = f"{g.name}@{g.digest}"  # an edited spec file must not resume silently
         if self.quality_trials:
             out["quality_trials"] = self.quality_trials
         rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
@@ -188,7 +194,7 @@ def default_config() -> GenerateConfig:
 # parsing
 
 _TOP_KEYS = {
-    "seed", "protocol", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
+    "seed", "protocol", "gripper", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
     "friction", "keep", "report", "augmentation", "transfer", "limits", "sources",
 }
 _AUG_KEYS = {"count", "range"}
@@ -247,6 +253,13 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
             if not isinstance(data[key], str) or not data[key]:
                 raise ConfigError(f"{name}: {key} must be a non-empty string, got {data[key]!r}")
             kw[key] = data[key]
+    if "gripper" in data:
+        g = data["gripper"]
+        if not isinstance(g, str) or not g:
+            raise ConfigError(f"{name}: gripper must be a built-in name (panda, wsg50) or a spec file, got {g!r}")
+        if g.lower().endswith((".yaml", ".yml")):
+            g = str((base / g).resolve())
+        kw["gripper"] = g
     if "budget" in data:
         kw["budget"] = _int(data["budget"], f"{name}: budget", lo=1)
     if "dr_trials" in data:
@@ -322,6 +335,12 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
         check_method(cfg.method)
     except ConfigError as exc:
         raise ConfigError(f"{name}: method: {exc}") from exc
+    from qdgset.grippers.load import load_gripper
+
+    try:
+        load_gripper(cfg.gripper)
+    except ConfigError as exc:
+        raise ConfigError(f"{name}: gripper: {exc}") from exc
     if cfg.keep not in KEEP_CHOICES:
         raise ConfigError(f"{name}: keep must be one of {', '.join(KEEP_CHOICES)}, not {cfg.keep!r}")
     if not cfg.sources:

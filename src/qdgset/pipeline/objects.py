@@ -271,6 +271,8 @@ def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
             quality_trials=cfg.quality_trials,
             settings_hash=cfg.settings_hash(),
         )
+        if cfg.gripper != "panda":  # Panda rows stay as they were (docs/catalog.md)
+            extra["gripper"] = cfg.gripper
         r.update(
             extra=extra,
             budget=cfg.budget if is_core else cfg.continue_budget,

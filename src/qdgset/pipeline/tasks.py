@@ -63,6 +63,7 @@ def object_task(rec: Any, root: Path, core: Any | None = None) -> dict:
         "transfer_threshold": int(extra.get("transfer_threshold", 500)),
         "quality_trials": int(extra.get("quality_trials") or 0),
         "settings_hash": extra.get("settings_hash", ""),
+        "gripper": extra.get("gripper"),
         "core": None,
     }
     if rec.core_object is not None:
@@ -169,7 +170,7 @@ def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
     obj = prepare_for_task(spec)
     k = int(spec["dr_trials"])
     qk = int(spec.get("quality_trials") or 0)
-    ev = Evaluator(obj, protocol=protocol, threads=1, robust_k=k)
+    ev = Evaluator(obj, protocol=protocol, threads=1, robust_k=k, gripper=spec.get("gripper"))
     core = spec.get("core")
     transfer = None
     final.parent.mkdir(parents=True, exist_ok=True)
@@ -221,6 +222,8 @@ def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
         "history": rows["history"],  # per-generation counts: the report's sample-efficiency curves
         "decomposition": obj.decomposition,
     }
+    if ev.gripper.name != "panda":  # Panda files stay as they were
+        run.update(gripper=ev.gripper.name, gripper_json=ev.gripper.to_json())
     if core is not None:
         run.update(
             core_object=core["name"],
@@ -244,6 +247,8 @@ def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
         ),
         run=run,
         genomes=rows["genomes"],
+        gripper_type=ev.gripper.acronym_type,
+        gripper_configuration=round(ev.gripper.max_opening, 9),
     )
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_path(final, tag=".part")
