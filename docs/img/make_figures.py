@@ -3,6 +3,7 @@
 - ``gripper_frame.png``: the Panda hand's convex collision hulls (``qdgset.grippers.panda``) in the
   gripper frame, looking along ``+y`` (the closing plane x-z) and along ``-x`` (the y-z plane),
   with the axes and the documented offsets along ``+z``.
+- ``gripper_<name>.png``: each built-in gripper open and shut (``qdgset gripper check``'s drawing).
 """
 
 from __future__ import annotations
@@ -93,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     out_dir = Path(args[0]) if args else HERE
     print(gripper_frame(out_dir / "gripper_frame.png"))
+    from qdgset.grippers.load import BUILTIN, load_gripper
+    from qdgset.report.gripper_figure import gripper_figure
+
+    for name in BUILTIN:  # docs/grippers.md: each built-in gripper open and shut
+        print(gripper_figure(load_gripper(name), out_dir / f"gripper_{name}.png"))
     return 0
 
 

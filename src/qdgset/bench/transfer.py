@@ -424,7 +424,8 @@ def run(args: argparse.Namespace) -> int:
         if args.core_budget < 1:
             raise ConfigError("--core-budget must be at least 1 simulated trial")
         with prog:
-            fig = run_across([s.strip() for s in args.objects.split(",") if s.strip()], pairs, core_budget=args.core_budget,
+            resolved = resolve_objects([s.strip() for s in args.objects.split(",") if s.strip()], log=log)
+            fig = run_across(resolved, pairs, core_budget=args.core_budget,
                              seed=args.seed, method=args.method, robust_k=args.robust_k, protocol=args.protocol,
                              threads=args.threads, log=log)
         print_table(fig, console)

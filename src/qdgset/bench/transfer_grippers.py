@@ -83,12 +83,11 @@ def run_pair(name, mesh, mass, source: str, target: str, *, core_budget: int, se
     return rec
 
 
-def run_across(objects, pairs, *, core_budget: int, seed: int, method: str, robust_k: int = 3,
+def run_across(resolved, pairs, *, core_budget: int, seed: int, method: str, robust_k: int = 3,
                protocol: str = "qdg-shake", threads: int = 1, log=print) -> dict:
-    """Every pair on every object, and per pair the mean ratio over objects (each weighted equally)."""
-    from qdgset.bench.transfer import resolve_objects
-
-    resolved = resolve_objects(objects, log=log)
+    """Every pair on every object of ``resolved`` ((name, mesh, mass) as
+    :func:`qdgset.bench.transfer.resolve_objects` gives them), and per pair the mean ratio over
+    objects (each weighted equally)."""
     if not resolved:
         raise ConfigError("no object available to benchmark")
     t0 = time.perf_counter()

@@ -1,0 +1,58 @@
+"""``qdgset gripper check SPEC`` and ``qdgset gripper list`` (docs/grippers.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("gripper", help="check a gripper spec, list the built-in grippers",
+                       description="Grippers are data: a built-in name or a YAML spec naming a URDF or MJCF model (docs/grippers.md).")
+    gs = p.add_subparsers(dest="gripper_command", metavar="SUBCOMMAND")
+    gs.required = True
+    c = gs.add_parser("check", help="print what a spec gives (opening, TCP, pads) and draw the open and closed hand")
+    c.add_argument("spec", help="a built-in name (panda, wsg50) or a spec file (.yaml)")
+    c.add_argument("--out", default=None, help="PNG of the open and closed hand (default SPEC_NAME.png in the current folder)")
+    c.add_argument("--json", action="store_true", help="print the figures as JSON")
+    c.set_defaults(func=run_check)
+    ls = gs.add_parser("list", help="the built-in grippers and their openings")
+    ls.set_defaults(func=run_list)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from qdgset.grippers.load import load_gripper
+    from qdgset.paths import check_output_file
+    from qdgset.report.gripper_figure import gripper_figure
+
+    spec = load_gripper(args.spec)
+    out = check_output_file(args.out or f"{spec.name}.png", suffixes=(".png",))
+    s = spec.summary()
+    if args.json:
+        print(json.dumps(s, indent=1))
+    else:
+        print(f"{spec.name} ({s['type']}): {s['description']}")
+        print(f"  opening {s['max_opening_m'] * 1000:.1f} mm ({s['finger_travel_m'] * 1000:.1f} mm per finger, "
+              f"{s['closed_gap_m'] * 1000:.1f} mm apart when shut)")
+        print(f"  grasp frame: palm top z {s['palm_z_m'] * 1000:.1f} mm, pads z {s['pad_z_m'][0] * 1000:.1f}–"
+              f"{s['pad_z_m'][1] * 1000:.1f} mm, pad centre (TCP) z {s['tcp_z_m'] * 1000:.1f} mm, fingertips z "
+              f"{s['fingertip_z_m'] * 1000:.1f} mm (finger depth {s['finger_depth_m'] * 1000:.1f} mm)")
+        ext = s["hand_extent_m"]
+        print(f"  hand {ext[0] * 1000:.0f} × {ext[1] * 1000:.0f} × {ext[2] * 1000:.0f} mm, pad {s['pad_size_m'][0] * 1000:.1f} × "
+              f"{s['pad_size_m'][1] * 1000:.1f} mm (y × z)")
+        force = "the protocol's (70 N, 0.1 m/s)" if s["force_from_protocol"] else f"{s['grasp_force_n']:g} N per finger, {s['close_speed_m_s']:g} m/s"
+        print(f"  drive: {force}; masses: hand {s['hand_mass_kg']:g} kg, finger {s['finger_mass_kg']:g} kg")
+        for k, v in s["sources"].items():
+            print(f"  source, {k}: {v}")
+    gripper_figure(spec, out)
+    print(f"wrote {out}")
+    return 0
+
+
+def run_list(args: argparse.Namespace) -> int:
+    from qdgset.grippers.load import BUILTIN, load_gripper
+
+    for name in BUILTIN:
+        g = load_gripper(name)
+        print(f"{name:8s} {g.acronym_type:10s} opening {g.max_opening * 1000:5.1f} mm, pad centre z {g.tcp_z * 1000:5.1f} mm  {g.description}")
+    return 0
