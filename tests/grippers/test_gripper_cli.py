@@ -91,6 +91,12 @@ def test_bootstrap_from_another_gripper(tmp_path, cube_file, capsys):
     assert main(["search", str(cube_file), "--gripper", "wsg50", "--bootstrap", str(tmp_path / "panda.h5"),
                  "--bootstrap-as", "genomes", "--quiet", "--out", str(tmp_path / "w2.h5")]) == 2
     assert "do not carry over" in capsys.readouterr().err
+    # show-grasp draws the hand the file records
+    assert main(["show-grasp", str(tmp_path / "wsg.h5"), "--out", str(tmp_path / "w.png")]) == 0
+    from qdgset.report.glyph import glyph_segments
+
+    wsg = load_gripper("wsg50")
+    assert glyph_segments(wsg.max_opening, wsg)[2, 1, 2] == wsg.fingertip_z
 
 
 def test_generate_config_gripper_and_catalog_filter(tmp_path, toy_spec):

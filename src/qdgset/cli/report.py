@@ -54,7 +54,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "show-grasp",
         help="render grasps on their object to a PNG (offscreen, no OpenGL needed)",
-        description="Draw one grasp (or a few) with the Panda hand's hulls on the object mesh, two views, into a "
+        description="Draw one grasp (or a few) with the gripper's hulls (the file's; the Panda by default) on the object mesh, two views, into a "
         "PNG. GRASPS is a grasp file, or a dataset folder followed by an object name. Without --index, the best "
         "grasp (robust, highest quality) is shown.",
     )

@@ -9,6 +9,7 @@ one object (listed as a warning) instead of the whole page.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -299,17 +300,23 @@ class ObjectGrasps:
     faces: np.ndarray
     record: ObjectRecord | None = None
 
+    @functools.cached_property
+    def gripper(self):
+        """The gripper the grasps were made with (``run/gripper``; none recorded: the Panda)."""
+        from qdgset.grippers.transfer import file_gripper
+
+        return file_gripper(self.grasps.run)
+
     @property
     def opening(self) -> float:
         """Opening width of the gripper glyph (m): ``gripper/configuration`` when it is a width."""
-        from qdgset.grippers.panda import MAX_OPENING
-
+        top = self.gripper.max_opening
         cfg = self.grasps.gripper_configuration
         try:
             w = float(cfg)
         except (TypeError, ValueError):
-            return MAX_OPENING
-        return w if 0.0 < w <= MAX_OPENING + 1e-9 else MAX_OPENING
+            return top
+        return w if 0.0 < w <= top + 1e-9 else top
 
 
 def load_mesh_arrays(path: Path, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,8 +1,10 @@
 """Gripper markers in the gripper frame (docs/conventions.md) and their placement at grasp poses.
 
-The glyph is ACRONYM's familiar line drawing of the Panda hand: a stem from the hand base (origin)
-to the palm, a palm bar along ``x`` at ``z = PALM_Z`` and one line per finger from the palm up to
-the fingertips (``z = FINGERTIP_Z``) at ``x = ±opening/2``.
+The glyph is ACRONYM's familiar line drawing of the hand: a stem from the hand base (origin)
+to the palm, a palm bar along ``x`` at ``z = palm_z`` and one line per finger from the palm up to
+the fingertips (``z = fingertip_z``) at ``x = ±opening/2``. ``gripper`` (a
+:class:`~qdgset.grippers.spec.GripperSpec`, docs/grippers.md) gives those heights and hulls; the
+Panda's by default.
 """
 
 from __future__ import annotations
@@ -12,10 +14,10 @@ import numpy as np
 from qdgset.grippers import panda
 
 
-def glyph_segments(opening: float = panda.MAX_OPENING) -> np.ndarray:
+def glyph_segments(opening: float = panda.MAX_OPENING, gripper=None) -> np.ndarray:
     """The glyph's 4 line segments in the gripper frame, (4, 2, 3) metres."""
     h = 0.5 * float(opening)
-    z0, z1 = panda.PALM_Z, panda.FINGERTIP_Z
+    z0, z1 = (panda.PALM_Z, panda.FINGERTIP_Z) if gripper is None else (gripper.palm_z, gripper.fingertip_z)
     return np.array(
         [
             [[0.0, 0.0, 0.0], [0.0, 0.0, z0]],  # stem
@@ -35,19 +37,20 @@ def transform_points(transforms: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out.reshape((t.shape[0],) + p.shape)
 
 
-def placed_segments(transforms: np.ndarray, opening: float = panda.MAX_OPENING) -> np.ndarray:
+def placed_segments(transforms: np.ndarray, opening: float = panda.MAX_OPENING, gripper=None) -> np.ndarray:
     """Glyph segments of every pose in the object frame, (N*4, 2, 3)."""
-    seg = transform_points(transforms, glyph_segments(opening))  # (N, 4, 2, 3)
+    seg = transform_points(transforms, glyph_segments(opening, gripper))  # (N, 4, 2, 3)
     return seg.reshape(-1, 2, 3)
 
 
-def hand_meshes(opening: float = panda.MAX_OPENING) -> list[tuple[np.ndarray, np.ndarray, str]]:
+def hand_meshes(opening: float = panda.MAX_OPENING, gripper=None) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """Convex hulls of the hand body and both fingers in the gripper frame, at ``opening`` (m):
     ``[(vertices, faces, part)]`` with part ``hand``, ``finger_left``, ``finger_right``."""
-    g = panda.hand_geometry()
-    h = 0.5 * float(opening)
-    left = g.finger_left + np.array([h, 0.0, panda.FINGER_JOINT_Z])
-    right = g.finger_right + np.array([-h, 0.0, panda.FINGER_JOINT_Z])
+    g = panda.hand_geometry() if gripper is None else gripper.geometry
+    jz = panda.FINGER_JOINT_Z if gripper is None else gripper.finger_joint_z
+    h = 0.5 * (float(opening) - (0.0 if gripper is None else gripper.closed_gap))
+    left = g.finger_left + np.array([h, 0.0, jz])
+    right = g.finger_right + np.array([-h, 0.0, jz])
     return [
         (np.asarray(g.hand), np.asarray(g.hand_faces), "hand"),
         (left, np.asarray(g.finger_left_faces), "finger_left"),

@@ -1,8 +1,8 @@
 """``qdgset show-grasp``: a PNG of one grasp (or a few) on its object, for papers and bug reports.
 
 Rendered with matplotlib's 3-D axes (Agg), so it works on any machine without an OpenGL context:
-the object mesh and the Panda hand's convex hulls (:func:`qdgset.grippers.panda.hand_geometry`,
-open to the stored opening width) placed at ``T_object_gripper`` go into one shaded
+the object mesh and the gripper's convex hulls (the one the file records, ``run/gripper``; the
+Panda where none is recorded; docs/grippers.md), open to the stored opening width, placed at ``T_object_gripper`` go into one shaded
 ``Poly3DCollection`` (one collection, so that matplotlib depth-sorts hand and object faces
 together). Two views: for a single grasp, one along the gripper's ``y`` axis (the fingers and their
 closing line ``x`` in the image plane) and one oblique; for several grasps, two oblique views.
@@ -37,8 +37,7 @@ def default_indices(g: ObjectGrasps, k: int = 1) -> list[int]:
     ``k`` > 1 each next one is the best that differs from those chosen (pad centre at least
     :data:`DISTINCT_PAD_M` away or approach at least :data:`DISTINCT_ANGLE_RAD` apart), falling back
     to the next best where no such grasp is left."""
-    from qdgset.grippers.panda import TCP_Z
-
+    tcp_z = g.gripper.tcp_z
     labels = g.grasps.labels
     n = len(g.grasps)
     if n == 0:
@@ -49,7 +48,7 @@ def default_indices(g: ObjectGrasps, k: int = 1) -> list[int]:
         return [int(i) for i in key[:k]]
     T = g.grasps.transforms
     approach = T[:, :3, 2]
-    pad = T[:, :3, 3] + TCP_Z * approach
+    pad = T[:, :3, 3] + tcp_z * approach
     chosen: list[int] = []
     for i in key:
         if len(chosen) >= k:
@@ -157,7 +156,7 @@ def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: i
     tris.append(t)
     cols.append(c)
     for k in range(len(idx)):
-        for v, f, part in hand_meshes(g.opening):
+        for v, f, part in hand_meshes(g.opening, g.gripper):
             vw = transform_points(T[k:k + 1], v)[0]
             rgb = colors[k] if part == "hand" else 0.6 * colors[k] + 0.4 * np.array([0.2, 0.2, 0.2])
             t, c = _shade(vw, f, rgb)

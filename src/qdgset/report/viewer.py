@@ -123,7 +123,7 @@ class Viewer:
                 self._lines.remove()
                 self._lines = None
             if rows.size:
-                seg = placed_segments(self.obj.grasps.transforms[rows], self.obj.opening)
+                seg = placed_segments(self.obj.grasps.transforms[rows], self.obj.opening, self.obj.gripper)
                 rgb = np.repeat(srgb_to_linear_u8(marker_colors(self.obj, rows)), 4, axis=0)
                 colors = np.repeat(rgb[:, None, :], 2, axis=1)
                 self._lines = self.server.scene.add_line_segments(
