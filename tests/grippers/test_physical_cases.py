@@ -22,7 +22,7 @@ def box(extents, mass=0.1, friction=1.0):
     return prepare_object(trimesh.creation.box(extents=extents), mass=mass, friction=friction, name="box")
 
 
-@pytest.fixture(scope="module", params=["panda", "wsg50", "toy"])
+@pytest.fixture(scope="module", params=["panda", "wsg50", "xarm", "toy"])
 def gripper(request, tmp_path_factory, make_toy_gripper):
     if request.param == "toy":  # a user's URDF + YAML
         return load_gripper(make_toy_gripper(tmp_path_factory.mktemp("toy")))

@@ -76,8 +76,26 @@ def test_revolute_fingers_are_refused_with_the_reason(tmp_path, make_toy_gripper
     spec = make_toy_gripper(tmp_path / "rev")
     urdf = spec.parent / "toy.urdf"
     urdf.write_text(urdf.read_text().replace('name="joint_a" type="prismatic"', 'name="joint_a" type="revolute"'))
-    with pytest.raises(ConfigError, match="linkage grippers are not supported"):
+    with pytest.raises(ConfigError, match="names the joints of the pad links in field 'pads'"):
         load_gripper(spec)
+    spec.write_text(spec.read_text() + "pads: [joint_a, joint_b]\n")
+    with pytest.raises(ConfigError, match="inconsistent axes: one finger joint is prismatic"):
+        load_gripper(spec)
+
+
+def test_xarm_linkage_moves_its_pads_on_an_arc():
+    g = load_gripper("xarm")
+    assert g.linkage and g.crank == pytest.approx(0.055, abs=1e-4)  # outer knuckle to finger joint
+    assert g.max_opening == pytest.approx(0.0889, abs=5e-4)  # UFactory: 0-86 mm stroke
+    # the pads stay parallel and move on a circle of the crank's radius about the pivot
+    for q in np.linspace(0.0, g.max_finger, 5):
+        left, right = g.fingers_at(q)
+        assert np.allclose(left - left.mean(0), g.fingers_at(0.0)[0] - g.fingers_at(0.0)[0].mean(0))
+        tip = np.array([g.pivot_x, 0.0, g.pivot_z]) + g.crank * np.array([np.sin(g.crank_angle + q), 0, np.cos(g.crank_angle + q)])
+        assert np.linalg.norm(tip - np.array([g.pivot_x, 0, g.pivot_z])) == pytest.approx(g.crank)
+        assert g.opening_at(q) == pytest.approx(left[:, 0].min() - right[:, 0].max(), abs=1e-9)
+    assert g.finger_offset(g.max_finger)[2] < -0.005  # the pads drop over 5 mm opening out
+    assert len(g.knuckles_at(0.3)) == 2
 
 
 def test_grasp_pose_uses_the_grippers_tcp():

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+import numpy as np
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("gripper", help="check a gripper spec, list the built-in grippers",
@@ -32,8 +34,15 @@ def run_check(args: argparse.Namespace) -> int:
         print(json.dumps(s, indent=1))
     else:
         print(f"{spec.name} ({s['type']}): {s['description']}")
-        print(f"  opening {s['max_opening_m'] * 1000:.1f} mm ({s['finger_travel_m'] * 1000:.1f} mm per finger, "
-              f"{s['closed_gap_m'] * 1000:.1f} mm apart when shut)")
+        if spec.linkage:
+            dz = float(spec.finger_offset(spec.max_finger)[2])
+            print(f"  opening {s['max_opening_m'] * 1000:.1f} mm ({s['closed_gap_m'] * 1000:.1f} mm apart when shut); parallel linkage: "
+                  f"crank {spec.crank * 1000:.1f} mm turning {np.degrees(spec.max_finger):.1f}° per finger about y at "
+                  f"x ±{spec.pivot_x * 1000:.1f} mm, z {spec.pivot_z * 1000:.1f} mm; the pads move {dz * 1000:+.1f} mm along z "
+                  "from shut to open (heights below: at half opening)")
+        else:
+            print(f"  opening {s['max_opening_m'] * 1000:.1f} mm ({s['finger_travel_m'] * 1000:.1f} mm per finger, "
+                  f"{s['closed_gap_m'] * 1000:.1f} mm apart when shut)")
         print(f"  grasp frame: palm top z {s['palm_z_m'] * 1000:.1f} mm, pads z {s['pad_z_m'][0] * 1000:.1f}–"
               f"{s['pad_z_m'][1] * 1000:.1f} mm, pad centre (TCP) z {s['tcp_z_m'] * 1000:.1f} mm, fingertips z "
               f"{s['fingertip_z_m'] * 1000:.1f} mm (finger depth {s['finger_depth_m'] * 1000:.1f} mm)")

@@ -28,11 +28,12 @@ from qdgset.grippers.spec import GripperSpec, panda_spec
 
 DATA_DIR = Path(__file__).parent / "data"
 #: Built-in grippers: name → spec file in ``qdgset/grippers/data`` (the Panda is built in code).
-BUILTIN = {"panda": None, "wsg50": "wsg50.yaml"}
+BUILTIN = {"panda": None, "wsg50": "wsg50.yaml", "xarm": "xarm.yaml"}
 ALIASES = {"franka": "panda", "franka_panda": "panda", "wsg_50": "wsg50", "wsg-50": "wsg50"}
 DEFAULT_GRIPPER = "panda"
 _REQUIRED = ("name", "model", "palm", "fingers", "grasp_force", "close_speed")
-_KNOWN = set(_REQUIRED) | {"type", "description", "frame", "tcp_z", "hand_mass", "finger_mass", "sources"}
+_KNOWN = set(_REQUIRED) | {"type", "description", "frame", "tcp_z", "hand_mass", "finger_mass", "sources", "pads",
+                           "knuckle_mass"}
 
 
 def gripper_names() -> list[str]:
@@ -270,11 +271,11 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
         if j < 0:
             names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(model.njnt)]
             raise ConfigError(f"{p}: field 'fingers': no joint {name!r} in {model_path.name} (joints: {', '.join(map(str, names))})")
-        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
-            raise ConfigError(f"{p}: finger joint {name!r} is revolute: linkage grippers are not supported yet "
-                              "(the engines model prismatic jaws)")
-        if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_SLIDE:
-            raise ConfigError(f"{p}: finger joint {name!r} must be prismatic")
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and not doc.get("pads"):
+            raise ConfigError(f"{p}: finger joint {name!r} is revolute: a linkage gripper's spec also names the "
+                              "joints of the pad links in field 'pads' (docs/grippers.md); other linkages are not supported")
+        if int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
+            raise ConfigError(f"{p}: finger joint {name!r} must be prismatic, or the crank of a parallel linkage")
         if not model.jnt_limited[j]:
             raise ConfigError(f"{p}: zero opening: finger joint {name!r} has no travel (its limits are "
                               "missing or equal): give its range in the model")
@@ -296,6 +297,13 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
         return in_G(_geom_points(model, data, geoms))
 
     q0 = model.qpos0.copy()
+    kinds = {int(model.jnt_type[j]) for j in joints}
+    if kinds == {int(mujoco.mjtJoint.mjJNT_HINGE)}:
+        return _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path)
+    if len(kinds) > 1:
+        raise ConfigError(f"{p}: inconsistent axes: one finger joint is prismatic and the other revolute")
+    if doc.get("pads"):
+        raise ConfigError(f"{p}: field 'pads' is for parallel-linkage grippers (revolute finger joints) only")
     fingers = []
     for j, name in zip(joints, doc["fingers"]):
         body = int(model.jnt_bodyid[j])
@@ -384,3 +392,144 @@ def _number(v, field: str, p: Path) -> float:
     if not np.isfinite(x) or x <= 0:
         raise ConfigError(f"{p}: field {field!r} must be positive, got {v!r}")
     return x
+
+
+def _descendants(model, body: int) -> set[int]:
+    out = {body}
+    for b in range(1, model.nbody):
+        c = b
+        while c not in out and c != 0:
+            c = int(model.body_parentid[c])
+        if c in out:
+            out.add(b)
+    return out
+
+
+def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path) -> GripperSpec:
+    """A parallel-linkage gripper: each ``fingers`` joint turns a crank (knuckle), each ``pads``
+    joint carries a pad link that counter-rotates so that the pad keeps its orientation."""
+    import mujoco
+
+    pads = doc.get("pads")
+    if not (isinstance(pads, list) and len(pads) == 2 and all(isinstance(x, str) for x in pads)):
+        raise ConfigError(f"{p}: field 'pads' must list the two pad links' joints, got {pads!r}")
+    q0 = model.qpos0.copy()
+    R_G_w = T_G_w[:3, :3]
+    sides = []
+    for crank_j, pad_name in zip(joints, pads):
+        cname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, crank_j)
+        pj = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, pad_name)
+        if pj < 0:
+            raise ConfigError(f"{p}: field 'pads': no joint {pad_name!r} in {model_path.name}")
+        if model.jnt_type[pj] != mujoco.mjtJoint.mjJNT_HINGE:
+            raise ConfigError(f"{p}: pad joint {pad_name!r} must be revolute (it keeps the pad parallel)")
+        crank_body, pad_body = int(model.jnt_bodyid[crank_j]), int(model.jnt_bodyid[pj])
+        if int(model.body_parentid[crank_body]) not in _group(model, palm):
+            raise ConfigError(f"{p}: finger joint {cname!r} must turn a link fixed to the palm")
+        if pad_body not in _descendants(model, crank_body) or pad_body == crank_body:
+            raise ConfigError(f"{p}: pad joint {pad_name!r} must move a link carried by the crank of {cname!r}")
+        data.qpos[:] = q0
+        mujoco.mj_kinematics(model, data)
+        axis_c = R_G_w @ data.xaxis[crank_j]
+        axis_p = R_G_w @ data.xaxis[pj]
+        if abs(axis_c[1]) < np.cos(np.deg2rad(2.0)):
+            raise ConfigError(f"{p}: inconsistent axes: crank joint {cname!r} turns about {axis_c.round(3).tolist()} "
+                              "in the grasp frame, not about y (perpendicular to frame.approach and frame.closing)")
+        dot = float(axis_c @ axis_p)
+        if abs(dot) < np.cos(np.deg2rad(2.0)):
+            raise ConfigError(f"{p}: pad joint {pad_name!r} is not parallel to crank {cname!r}: not a parallel linkage")
+        sgn = np.sign(dot)
+        ac, ap = model.jnt_qposadr[crank_j], model.jnt_qposadr[pj]
+        if not model.jnt_limited[crank_j] or model.jnt_range[crank_j][1] - model.jnt_range[crank_j][0] <= 1e-6:
+            raise ConfigError(f"{p}: zero opening: crank joint {cname!r} has no range")
+
+        def config(v, ac=ac, ap=ap, sgn=sgn):
+            q = q0.copy()
+            q[ac] = v
+            q[ap] = q0[ap] - sgn * (v - q0[ac])  # counter-rotation: the pad link keeps its orientation
+            return q
+
+        lo, hi = (float(v) for v in model.jnt_range[crank_j])
+        a, b = group_points(pad_body, config(lo)), group_points(pad_body, config(hi))
+        if len(a) < 4:
+            raise ConfigError(f"{p}: pad link of {pad_name!r} has no collision geometry")
+        if not np.allclose(a - a.mean(0), b - b.mean(0), atol=1e-5):
+            raise ConfigError(f"{p}: the pad link of {pad_name!r} turns while {cname!r} moves: not a parallel linkage")
+        v_shut, v_open = (lo, hi) if abs(a.mean(0)[0]) < abs(b.mean(0)[0]) else (hi, lo)
+        shut, opened = (a, b) if v_shut == lo else (b, a)
+        data.qpos[:] = config(v_shut)
+        mujoco.mj_kinematics(model, data)
+        P = in_G(data.xanchor[crank_j][None])[0]
+        Q = in_G(data.xanchor[pj][None])[0]
+        knuckle = group_points(crank_body, config(v_shut))
+        c = Q - P
+        side = float(np.sign(opened.mean(0)[0] - shut.mean(0)[0]))
+        sides.append({"name": cname, "pad": pad_name, "P": P, "c": c, "side": side, "shut": shut,
+                      "range": abs(hi - lo), "knuckle": knuckle - P if len(knuckle) >= 4 else None,
+                      "finger_mass": float(sum(model.body_mass[g] for g in _descendants(model, pad_body))),
+                      "knuckle_mass": float(sum(model.body_mass[g] for g in _group(model, crank_body)))})
+    if sides[0]["side"] == sides[1]["side"]:
+        raise ConfigError(f"{p}: inconsistent axes: both cranks open towards the same side")
+    left, right = sorted(sides, key=lambda f: -f["side"])
+    # Left crank: angle from +z towards +x; the right one must be its mirror image (x -> -x).
+    crank = float(np.hypot(left["c"][0], left["c"][2]))
+    a0 = float(np.arctan2(left["c"][0], left["c"][2]))
+    a0r = float(np.arctan2(-right["c"][0], right["c"][2]))
+    mirror = (abs(left["P"][0] + right["P"][0]) < 1e-3 and abs(left["P"][2] - right["P"][2]) < 1e-3
+              and abs(crank - float(np.hypot(right["c"][0], right["c"][2]))) < 1e-4 and abs(a0 - a0r) < 1e-3
+              and abs(left["range"] - right["range"]) < 1e-3 and abs(left["c"][1]) < 1e-3 and abs(right["c"][1]) < 1e-3)
+    if not mirror:
+        raise ConfigError(f"{p}: the two fingers' linkages are not mirror images about the approach axis "
+                          "(pivots, crank lengths, angles and ranges must match)")
+    qmax = 0.5 * (left["range"] + right["range"])
+    hand = _hull(group_points(palm, q0), f"palm {palm_name!r}", p)
+    left_shut = _hull(left["shut"], f"pad link of {left['pad']!r}", p)
+    right_shut = _hull(right["shut"], f"pad link of {right['pad']!r}", p)
+    gap = float(left_shut[:, 0].min() - right_shut[:, 0].max())
+    if gap < -5e-4:
+        raise ConfigError(f"{p}: the fingers overlap by {-gap * 1000:.1f} mm when shut: check the joint ranges")
+    jz = float(min(left_shut[:, 2].min(), right_shut[:, 2].min()))
+    origin = np.array([0.0, 0.0, jz])
+    # Heights at half opening (the pads move along z on their arc): docs/grippers.md.
+    dz = crank * (np.cos(a0 + 0.5 * qmax) - np.cos(a0))
+    inner = left_shut[left_shut[:, 0] <= left_shut[:, 0].min() + 1e-3]
+    pad_lo, pad_hi = float(inner[:, 2].min() + dz), float(inner[:, 2].max() + dz)
+    tcp = doc.get("tcp_z")
+    tcp_z = 0.5 * (pad_lo + pad_hi) if tcp is None else _number(tcp, "tcp_z", p)
+    fingertip = float(max(left_shut[:, 2].max(), right_shut[:, 2].max()) + dz)
+    palm_z = _top_at_centre(hand)
+    if not palm_z < tcp_z <= fingertip + 1e-9:
+        raise ConfigError(f"{p}: the pad centre (z {tcp_z:.4f} m) must lie between the palm top ({palm_z:.4f}) "
+                          f"and the fingertips ({fingertip:.4f}): check frame.approach")
+    kl = _hull(left["knuckle"], "left crank", p) if left["knuckle"] is not None else None
+    kr = _hull(right["knuckle"], "right crank", p) if right["knuckle"] is not None else None
+    geo = HandGeometry(hand, left_shut - origin, right_shut - origin, _faces(hand), _faces(left_shut), _faces(right_shut))
+    return GripperSpec(
+        name=str(doc["name"]),
+        acronym_type=str(doc.get("type", doc["name"])),
+        geometry=geo,
+        finger_joint_z=jz,
+        max_finger=qmax,
+        closed_gap=max(gap, 0.0),
+        palm_z=palm_z,
+        pad_z_min=pad_lo,
+        pad_z_max=pad_hi,
+        tcp_z=float(tcp_z),
+        fingertip_z=fingertip,
+        hand_mass=_number(doc.get("hand_mass", float(sum(model.body_mass[b] for b in _group(model, palm)))), "hand_mass", p),
+        finger_mass=_number(doc.get("finger_mass", 0.5 * (left["finger_mass"] + right["finger_mass"])), "finger_mass", p),
+        grasp_force=_number(doc["grasp_force"], "grasp_force", p),
+        close_speed=_number(doc["close_speed"], "close_speed", p),
+        kinematics="parallel-linkage",
+        crank=crank,
+        pivot_x=float(0.5 * (left["P"][0] - right["P"][0])),
+        pivot_z=float(0.5 * (left["P"][2] + right["P"][2])),
+        crank_angle=a0,
+        knuckle_left=kl,
+        knuckle_right=kr,
+        knuckle_mass=_number(doc.get("knuckle_mass", max(0.5 * (left["knuckle_mass"] + right["knuckle_mass"]), 1e-3)),
+                             "knuckle_mass", p),
+        description=str(doc.get("description", "")),
+        source=str(model_path.name),
+        sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
+    )

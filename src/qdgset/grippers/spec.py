@@ -2,9 +2,15 @@
 read about a hand (docs/grippers.md).
 
 Every value is in the grasp frame ``G`` of docs/conventions.md: origin at the hand base, ``+z`` the
-approach direction, the fingers closing along ``±x``; metres, kilograms, newtons. Fingers are two
-prismatic jaws moved symmetrically by one drive (the Franka hand's rack, the WSG-50's belt): finger
-``q = 0`` is closed, ``q = max_finger`` fully open, and both always move by the same amount.
+approach direction, the fingers closing along ``±x``; metres, kilograms, newtons. The two fingers
+are moved symmetrically by one drive; finger ``q = 0`` is shut, ``q = max_finger`` fully open, and
+both always move by the same amount. Two kinds (``kinematics``):
+
+- ``prismatic``: jaws sliding along ``±x`` (the Franka hand's rack, the WSG-50's belt); ``q`` in m;
+- ``parallel-linkage``: each finger rides on a crank of length ``crank`` turning about an axis along
+  ``y`` through ``(±pivot_x, 0, pivot_z)`` and keeps its orientation (a four-bar parallelogram, as
+  in the xArm and Robotiq grippers), so its pad moves on an arc; ``q`` is the crank angle (rad) from
+  shut, ``crank_angle`` the left crank's angle from ``+z`` towards ``+x`` when shut.
 
 - :func:`panda_spec`: the Franka hand, built from :mod:`qdgset.grippers.panda`'s constants and hulls,
   so every Panda label and file is bit-identical to what the hand-written model gave;
@@ -17,7 +23,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -60,15 +66,69 @@ class GripperSpec:
     grasp_force: float
     close_speed: float
     force_from_protocol: bool = False
+    kinematics: str = "prismatic"
+    crank: float = 0.0
+    pivot_x: float = 0.0
+    pivot_z: float = 0.0
+    crank_angle: float = 0.0
+    knuckle_left: np.ndarray | None = None
+    knuckle_right: np.ndarray | None = None
+    knuckle_mass: float = 0.0
     description: str = ""
     source: str = ""
     sources: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ derived
     @property
+    def linkage(self) -> bool:
+        """True for a parallel-linkage gripper (fingers on cranks), False for prismatic jaws."""
+        return self.kinematics == "parallel-linkage"
+
+    @property
     def max_opening(self) -> float:
         """Distance between the pads fully open (m)."""
-        return self.closed_gap + 2 * self.max_finger
+        if not self.linkage:
+            return self.closed_gap + 2 * self.max_finger
+        return self.opening_at(self.max_finger)
+
+    def finger_offset(self, q: float) -> np.ndarray:
+        """Translation (m, ``G``) of the left finger from its shut pose at finger position ``q``
+        (the right finger's is the same with ``x`` negated)."""
+        if not self.linkage:
+            return np.array([float(q), 0.0, 0.0])
+        a0 = self.crank_angle
+        return self.crank * np.array([np.sin(a0 + q) - np.sin(a0), 0.0, np.cos(a0 + q) - np.cos(a0)])
+
+    def opening_at(self, q: float) -> float:
+        """Distance between the pads at finger position ``q`` (m)."""
+        return self.closed_gap + 2.0 * float(self.finger_offset(q)[0])
+
+    def q_for_opening(self, width: float) -> float:
+        """The finger position whose opening is ``width`` (m), clipped to the range."""
+        if not self.linkage:
+            return float(np.clip(0.5 * (width - self.closed_gap), 0.0, self.max_finger))
+        lo, hi = 0.0, self.max_finger
+        for _ in range(60):  # the opening grows monotonically with q
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self.opening_at(mid) < width else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    def fingers_at(self, q: float) -> tuple[np.ndarray, np.ndarray]:
+        """Both finger hulls in ``G`` at finger position ``q`` (rows left, right)."""
+        g = self.geometry
+        z = np.array([0.0, 0.0, self.finger_joint_z])
+        off = self.finger_offset(q)
+        return g.finger_left + z + off, g.finger_right + z + off * [-1.0, 1.0, 1.0]
+
+    def knuckles_at(self, q: float) -> list[np.ndarray]:
+        """The crank (knuckle) hulls in ``G`` at finger position ``q`` (empty for prismatic jaws)."""
+        if not self.linkage or self.knuckle_left is None:
+            return []
+        c, s = np.cos(q), np.sin(q)
+        Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # left crank: +z turns towards +x
+        Rm = Ry.T  # the right one turns the other way
+        pl, pr = np.array([self.pivot_x, 0.0, self.pivot_z]), np.array([-self.pivot_x, 0.0, self.pivot_z])
+        return [self.knuckle_left @ Ry.T + pl, self.knuckle_right @ Rm.T + pr]
 
     @property
     def finger_depth(self) -> float:
@@ -114,6 +174,7 @@ class GripperSpec:
             "grasp_force_n": self.grasp_force,
             "close_speed_m_s": self.close_speed,
             "force_from_protocol": self.force_from_protocol,
+            "kinematics": self.kinematics,
             "description": self.description,
             "source": self.source,
             "sources": dict(self.sources),
@@ -124,7 +185,16 @@ class GripperSpec:
         g = self.geometry
         doc = self.summary()
         doc["finger_joint_z_m"] = self.finger_joint_z
+        doc["exact"] = {f.name: getattr(self, f.name) for f in fields(self)
+                        if isinstance(getattr(self, f.name), (int, float, str, bool))}
         doc["hulls"] = {k: np.asarray(getattr(g, k)).tolist() for k in ("hand", "finger_left", "finger_right")}
+        if self.linkage:
+            doc["linkage"] = {"crank_m": self.crank, "pivot_x_m": self.pivot_x, "pivot_z_m": self.pivot_z,
+                              "crank_angle_rad": self.crank_angle, "range_rad": self.max_finger,
+                              "knuckle_mass_kg": self.knuckle_mass}
+            if self.knuckle_left is not None:
+                doc["hulls"]["knuckle_left"] = np.asarray(self.knuckle_left).tolist()
+                doc["hulls"]["knuckle_right"] = np.asarray(self.knuckle_right).tolist()
         return json.dumps(doc, sort_keys=True)
 
     @functools.cached_property
@@ -179,15 +249,8 @@ def spec_from_json(text: str) -> GripperSpec:
 
     d = json.loads(text)
     hulls = {k: np.asarray(v, float) for k, v in d["hulls"].items()}
-    faces = {k: np.asarray(ConvexHull(v).simplices) for k, v in hulls.items()}
+    faces = {k: np.asarray(ConvexHull(hulls[k]).simplices) for k in ("hand", "finger_left", "finger_right")}
     geo = HandGeometry(hulls["hand"], hulls["finger_left"], hulls["finger_right"],
                        faces["hand"], faces["finger_left"], faces["finger_right"])
-    return GripperSpec(
-        name=d["name"], acronym_type=d["type"], geometry=geo, finger_joint_z=float(d["finger_joint_z_m"]),
-        max_finger=float(d["finger_travel_m"]), closed_gap=float(d["closed_gap_m"]), palm_z=float(d["palm_z_m"]),
-        pad_z_min=float(d["pad_z_m"][0]), pad_z_max=float(d["pad_z_m"][1]), tcp_z=float(d["tcp_z_m"]),
-        fingertip_z=float(d["fingertip_z_m"]), hand_mass=float(d["hand_mass_kg"]), finger_mass=float(d["finger_mass_kg"]),
-        grasp_force=float(d["grasp_force_n"]), close_speed=float(d["close_speed_m_s"]),
-        force_from_protocol=bool(d["force_from_protocol"]), description=d.get("description", ""),
-        source=d.get("source", ""), sources=d.get("sources", {}),
-    )
+    return GripperSpec(geometry=geo, knuckle_left=hulls.get("knuckle_left"), knuckle_right=hulls.get("knuckle_right"),
+                       sources=d.get("sources", {}), **d["exact"])

@@ -46,11 +46,22 @@ def placed_segments(transforms: np.ndarray, opening: float = panda.MAX_OPENING, 
 def hand_meshes(opening: float = panda.MAX_OPENING, gripper=None) -> list[tuple[np.ndarray, np.ndarray, str]]:
     """Convex hulls of the hand body and both fingers in the gripper frame, at ``opening`` (m):
     ``[(vertices, faces, part)]`` with part ``hand``, ``finger_left``, ``finger_right``."""
-    g = panda.hand_geometry() if gripper is None else gripper.geometry
-    jz = panda.FINGER_JOINT_Z if gripper is None else gripper.finger_joint_z
-    h = 0.5 * (float(opening) - (0.0 if gripper is None else gripper.closed_gap))
-    left = g.finger_left + np.array([h, 0.0, jz])
-    right = g.finger_right + np.array([-h, 0.0, jz])
+    if gripper is not None:
+        q = gripper.q_for_opening(float(opening))
+        left, right = gripper.fingers_at(q)
+        g = gripper.geometry
+        out = [(np.asarray(g.hand), np.asarray(g.hand_faces), "hand"),
+               (left, np.asarray(g.finger_left_faces), "finger_left"),
+               (right, np.asarray(g.finger_right_faces), "finger_right")]
+        for k in gripper.knuckles_at(q):
+            from scipy.spatial import ConvexHull
+
+            out.append((k, np.asarray(ConvexHull(k).simplices), "hand"))
+        return out
+    g = panda.hand_geometry()
+    h = 0.5 * float(opening)
+    left = g.finger_left + np.array([h, 0.0, panda.FINGER_JOINT_Z])
+    right = g.finger_right + np.array([-h, 0.0, panda.FINGER_JOINT_Z])
     return [
         (np.asarray(g.hand), np.asarray(g.hand_faces), "hand"),
         (left, np.asarray(g.finger_left_faces), "finger_left"),

@@ -28,15 +28,14 @@ def gripper_figure(spec, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     g = spec.geometry
-    z0 = np.array([0.0, 0.0, spec.finger_joint_z])
     fig, axes = plt.subplots(1, 3, figsize=(12, 4.6), gridspec_kw={"width_ratios": [1, 1, 0.7]})
     for ax, q, title in ((axes[0], spec.max_finger, "open"), (axes[1], 0.0, "closed")):
-        left = g.finger_left + z0 + [q, 0, 0]
-        right = g.finger_right + z0 - [q, 0, 0]
-        for part, colour in ((g.hand, "0.6"), (left, "tab:blue"), (right, "tab:orange")):
+        left, right = spec.fingers_at(q)
+        parts = [(g.hand, "0.6"), (left, "tab:blue"), (right, "tab:orange")] + [(k, "0.4") for k in spec.knuckles_at(q)]
+        for part, colour in parts:
             o = _outline(part[:, [0, 2]])
             ax.fill(o[:, 0], o[:, 1], color=colour, alpha=0.5, lw=1, ec="k")
-        w = spec.closed_gap + 2 * q
+        w = spec.opening_at(q)
         ax.axhline(spec.palm_z, color="k", ls=":", lw=0.8)
         ax.plot([-w / 2, -w / 2], [spec.pad_z_min, spec.pad_z_max], color="tab:red", lw=3)
         ax.plot([w / 2, w / 2], [spec.pad_z_min, spec.pad_z_max], color="tab:red", lw=3)
@@ -50,7 +49,7 @@ def gripper_figure(spec, path: str | Path) -> Path:
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
     ax = axes[2]
-    for part, colour in ((g.hand, "0.6"), (g.finger_left + z0, "tab:blue")):
+    for part, colour in ((g.hand, "0.6"), (spec.fingers_at(0.0)[0], "tab:blue")):
         o = _outline(part[:, [1, 2]])
         ax.fill(o[:, 0], o[:, 1], color=colour, alpha=0.5, lw=1, ec="k")
     ax.plot(0, spec.tcp_z, "r+", ms=12, mew=2)

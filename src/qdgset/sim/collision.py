@@ -90,15 +90,24 @@ class PenetrationScreen:
             grid[sl[0], sl[1], sl[2]] = np.minimum(region, d.reshape(region.shape))
         gs = gripper or panda_spec()
         g = gs.geometry
-        open_left = g.finger_left + [gs.max_finger, 0.0, gs.finger_joint_z]
-        open_right = g.finger_right + [-gs.max_finger, 0.0, gs.finger_joint_z]
+        if gs.linkage:
+            open_left, open_right = gs.fingers_at(gs.max_finger)
+            shut_left, shut_right = gs.fingers_at(0.0)
+            knuckles_open = gs.knuckles_at(gs.max_finger)
+            knuckles = knuckles_open + gs.knuckles_at(0.0) + [v for q in np.linspace(0, gs.max_finger, 9) for v in gs.fingers_at(q)]
+        else:
+            open_left = g.finger_left + [gs.max_finger, 0.0, gs.finger_joint_z]
+            open_right = g.finger_right + [-gs.max_finger, 0.0, gs.finger_joint_z]
+            closed = np.array([0.0, 0.0, gs.finger_joint_z])
+            shut_left, shut_right = g.finger_left + closed, g.finger_right + closed
+            knuckles_open, knuckles = [], []
         probes = np.concatenate([
             _inner_points(g.hand, 0.016, probe_depth),
             _inner_points(open_left, 0.006, probe_depth),
             _inner_points(open_right, 0.006, probe_depth),
+            *[_inner_points(k, 0.004, probe_depth) for k in knuckles_open],
         ])
-        closed = np.array([0.0, 0.0, gs.finger_joint_z])
-        hand_all = np.concatenate([g.hand, open_left, open_right, g.finger_left + closed, g.finger_right + closed])
+        hand_all = np.concatenate([g.hand, open_left, open_right, shut_left, shut_right, *knuckles])
         hc = 0.5 * (hand_all.min(0) + hand_all.max(0))
         oc = 0.5 * (lo + hi)
         return cls(

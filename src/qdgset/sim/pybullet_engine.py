@@ -238,6 +238,31 @@ class PyBulletEvaluator:
         self._finger_mass = gs.finger_mass + p.finger_armature
         self._finger_I = box_inertia(self._finger_mass, g.finger_left.max(0) - g.finger_left.min(0))
         self._finger_z = gs.finger_joint_z - p.rotation_pivot_z
+        if gs.linkage:
+            # Per side: the knuckle link at the pivot (hinge about ±y) and the finger link at the
+            # crank's end (hinge tied to the knuckle's, counter-rotating): docs/grippers.md.
+            jz = np.array([0.0, 0.0, gs.finger_joint_z])
+            self._pivots, self._c0, self._knuckle_v = [], [], []
+            for sx, finger, knuckle, key in ((1.0, g.finger_left, gs.knuckle_left, "_left_v"),
+                                             (-1.0, g.finger_right, gs.knuckle_right, "_right_v")):
+                pivot = np.array([sx * gs.pivot_x, 0.0, gs.pivot_z])
+                c0 = gs.crank * np.array([sx * np.sin(gs.crank_angle), 0.0, np.cos(gs.crank_angle)])
+                local = finger + jz - pivot - c0
+                setattr(self, key, self._erode(local, "unshrunk_hand"))
+                self._pivots.append(pivot - piv)
+                self._c0.append(c0)
+                self._knuckle_v.append(None if knuckle is None else self._erode(knuckle, "unshrunk_hand"))
+                if sx > 0:
+                    self._left_com = 0.5 * (local.max(0) + local.min(0))
+                else:
+                    self._right_com = 0.5 * (local.max(0) + local.min(0))
+            self._knuckle_mass = max(gs.knuckle_mass, 1e-3)
+            self._knuckle_I = box_inertia(self._knuckle_mass, np.array([0.01, 0.01, gs.crank]))
+            # Links in depth-first order (PyBullet reorders them so otherwise): knuckle, finger, knuckle, finger.
+            self._left, self._right, self._drive, self._distal = 3, 5, (2, 4), (3, 5)
+        else:
+            self._left, self._right, self._drive, self._distal = _LEFT, _RIGHT, (_LEFT, _RIGHT), ()
+        self._crank = gs.crank if gs.linkage else 1.0
         # Object: principal frame P at the centre of mass (right-handed).
         w, V = np.linalg.eigh(0.5 * (obj.inertia + obj.inertia.T))
         if np.linalg.det(V) < 0:
@@ -278,6 +303,8 @@ class PyBulletEvaluator:
         return s
 
     def _build_hand(self) -> int:
+        if self.gripper.linkage:
+            return self._build_linkage_hand()
         c, pb = self._c, self._pb
         p = self.protocol
         shapes = [-1, self._shape(self._hand_v), self._shape(self._left_v), self._shape(self._right_v)]
@@ -322,6 +349,56 @@ class PyBulletEvaluator:
             forces=[_SERVO_FORCE] * 2, positionGains=[1.0, 1.0], velocityGains=[1.0, 1.0],
         )
         c.setJointMotorControlArray(hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[0.0, 0.0], forces=[0.0, 0.0])
+        return hand
+
+    def _build_linkage_hand(self) -> int:
+        """The hand of a parallel-linkage gripper: links shake_z, hand, knuckle left/right (hinges
+        about ±y at the pivots), finger left/right (hinges at the cranks' ends); gear constraints
+        tie the knuckles together and each finger to its knuckle (counter-rotating)."""
+        c, pb = self._c, self._pb
+        p, gs = self.protocol, self.gripper
+        kshape = [-1 if v is None else self._shape(v) for v in self._knuckle_v]
+        shapes = [-1, self._shape(self._hand_v), kshape[0], self._shape(self._left_v), kshape[1], self._shape(self._right_v)]
+        q0 = [0.0, 0.0, 0.0, 1.0]
+        kcom = [(0.5 * c0).tolist() for c0 in self._c0]
+        hand = c.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            basePosition=[0.0, 0.0, 0.0],
+            baseOrientation=q0,
+            linkMasses=[1e-3, gs.hand_mass, self._knuckle_mass, self._finger_mass, self._knuckle_mass, self._finger_mass],
+            linkCollisionShapeIndices=shapes,
+            linkVisualShapeIndices=[-1] * 6,
+            linkPositions=[[0, 0, 0], [0, 0, p.rotation_pivot_z], self._pivots[0].tolist(), self._c0[0].tolist(),
+                           self._pivots[1].tolist(), self._c0[1].tolist()],
+            linkOrientations=[q0] * 6,
+            linkInertialFramePositions=[[0, 0, 0], self._hand_com.tolist(), kcom[0], self._left_com.tolist(),
+                                        kcom[1], self._right_com.tolist()],
+            linkInertialFrameOrientations=[q0] * 6,
+            linkParentIndices=[0, 1, 2, 3, 2, 5],  # 0 = base, i + 1 = link i
+            linkJointTypes=[pb.JOINT_PRISMATIC, pb.JOINT_REVOLUTE] + [pb.JOINT_REVOLUTE] * 4,
+            linkJointAxis=[[0, 0, 1], [1, 0, 0], [0, 1, 0], [0, 1, 0], [0, -1, 0], [0, -1, 0]],
+        )
+        inertias = [[1e-6] * 3, self._hand_I.tolist(), self._knuckle_I.tolist(), self._finger_I.tolist(),
+                    self._knuckle_I.tolist(), self._finger_I.tolist()]
+        c.changeDynamics(hand, -1, linearDamping=0.0, angularDamping=0.0)
+        for link in range(6):
+            c.changeDynamics(hand, link, localInertiaDiagonal=inertias[link], lateralFriction=1.0, spinningFriction=0.0,
+                             rollingFriction=0.0, restitution=0.0, frictionAnchor=self.friction_anchor)
+        qmax = gs.max_finger
+        for link in self._drive:
+            c.changeDynamics(hand, link, jointLowerLimit=0.0, jointUpperLimit=qmax, jointLimitForce=1e4)
+            c.resetJointState(hand, link, qmax, 0.0)
+        for link in self._distal:
+            c.resetJointState(hand, link, -qmax, 0.0)
+        for a, b_, ratio in ((2, 4, -1.0), (2, 3, 1.0), (4, 5, 1.0)):
+            gear = c.createConstraint(hand, a, hand, b_, pb.JOINT_GEAR, [0, 1, 0], [0, 0, 0], [0, 0, 0])
+            c.changeConstraint(gear, gearRatio=ratio, maxForce=1e4, erp=0.2)
+        c.setJointMotorControlArray(
+            hand, [_Z, _HAND], pb.POSITION_CONTROL, targetPositions=[0.0, 0.0], targetVelocities=[0.0, 0.0],
+            forces=[_SERVO_FORCE] * 2, positionGains=[1.0, 1.0], velocityGains=[1.0, 1.0],
+        )
+        c.setJointMotorControlArray(hand, [2, 3, 4, 5], pb.VELOCITY_CONTROL, targetVelocities=[0.0] * 4, forces=[0.0] * 4)
         return hand
 
     def _build_object(self, friction_factor: float = 1.0, mass_factor: float = 1.0) -> tuple[int, int]:
@@ -432,8 +509,8 @@ class PyBulletEvaluator:
     def _finger_contacts(self, b: _Built) -> tuple[bool, bool]:
         d = self.protocol.contact_dist
         c = self._c
-        left = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=_LEFT))
-        right = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=_RIGHT))
+        left = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=self._left))
+        right = bool(c.getClosestPoints(b.obj, b.hand, d, linkIndexB=self._right))
         return left, right
 
     # ------------------------------------------------------------------ trial
@@ -458,23 +535,31 @@ class PyBulletEvaluator:
         exact distances to ``approach_gap`` before first contact, then terminal closing speed."""
         c, p = self._c, self.protocol
         q = self.gripper.max_finger
+        linkage = self.gripper.linkage
         for _ in range(12):
-            for link in (_LEFT, _RIGHT):
+            for link in self._drive:
                 c.resetJointState(b.hand, link, q, 0.0)
+            for link in self._distal:
+                c.resetJointState(b.hand, link, -q, 0.0)
             pts = []
-            for link in (_LEFT, _RIGHT):
+            for link in (self._left, self._right):
                 pts += c.getClosestPoints(b.obj, b.hand, self.gripper.max_opening, linkIndexB=link)
             if not pts:
                 break
             dist = min(pt[8] for pt in pts)
             if dist <= 2.0 * p.approach_gap:
                 break
-            q = max(0.0, q - (dist - p.approach_gap))
+            if linkage:  # a turn of dq moves every pad point by at most crank·dq
+                q = max(0.0, q - (dist - p.approach_gap) / self._crank)
+            else:
+                q = max(0.0, q - (dist - p.approach_gap))
             if q == 0.0:
                 break
-        v = 0.5 * self.gripper.speed(p)
-        for link in (_LEFT, _RIGHT):
+        v = 0.5 * self.gripper.speed(p) / self._crank
+        for link in self._drive:
             c.resetJointState(b.hand, link, q, -v)
+        for link in self._distal:
+            c.resetJointState(b.hand, link, -q, v)
 
     def _close(self, b: _Built) -> int:
         """The closing stage; returns the protocol steps it took."""
@@ -491,7 +576,7 @@ class PyBulletEvaluator:
             for _ in range(k * sub):
                 c.stepSimulation()
             done += k
-            speed = max(abs(c.getJointState(b.hand, link)[1]) for link in (_LEFT, _RIGHT))
+            speed = max(abs(c.getJointState(b.hand, link)[1]) for link in self._drive) * self._crank
             if speed < 1e-3:  # at rest on the object, or shut on nothing
                 break
         settle = p.steps(p.settle_time)
@@ -515,9 +600,10 @@ class PyBulletEvaluator:
         self._place(b, pose)
         t1 = time.perf_counter()
         tim["build"] += t1 - t0
-        v = 0.5 * self.gripper.speed(p)
-        c.setJointMotorControlArray(
-            b.hand, [_LEFT, _RIGHT], pb.VELOCITY_CONTROL, targetVelocities=[-v, -v], forces=[self.gripper.force(p)] * 2
+        v = 0.5 * self.gripper.speed(p) / self._crank
+        c.setJointMotorControlArray(  # a crank's torque limit = pad force × crank length
+            b.hand, list(self._drive), pb.VELOCITY_CONTROL, targetVelocities=[-v, -v],
+            forces=[self.gripper.force(p) * self._crank] * 2
         )
         steps = self._close(b)
         t2 = time.perf_counter()

@@ -62,10 +62,55 @@ def sweep_hulls(gripper: GripperSpec | None = None) -> tuple[np.ndarray, np.ndar
     """Vertices (gripper frame) of the volumes each finger sweeps while closing from open to shut."""
     gs = gripper or panda_spec()
     g = gs.geometry
+    if gs.linkage:  # the pads move on an arc: the hull of 17 poses along it (sagitta ≪ contact_dist)
+        poses = [gs.fingers_at(q) for q in np.linspace(0.0, gs.max_finger, 17)]
+        return np.concatenate([a for a, _ in poses]), np.concatenate([b for _, b in poses])
     z = np.array([0.0, 0.0, gs.finger_joint_z])
     left = np.concatenate([g.finger_left + z, g.finger_left + z + [gs.max_finger, 0, 0]])
     right = np.concatenate([g.finger_right + z, g.finger_right + z - [gs.max_finger, 0, 0]])
     return left, right
+
+
+def _linkage_bodies(gs: GripperSpec, p: Protocol, force: float, fing_i: np.ndarray) -> tuple[list[str], str, str]:
+    """(mesh assets, finger bodies, equalities) of a parallel-linkage hand: per side a knuckle body
+    turning on a hinge about ``±y`` at the pivot (the crank; the actuated joint ``finger_*``) and
+    the finger body on its end, whose hinge ``distal_*`` is tied to ``-finger_*`` so that the pad
+    keeps its orientation. Joint damping gives the pads the closing speed; the tendon ``width``
+    (coefficient = crank length) turns the motor's force into pad force."""
+    speed = gs.speed(p)
+    c = gs.crank
+    damping = 2.0 * force * c * c / speed
+    arm = p.finger_armature * c * c
+    ki = box_inertia(max(gs.knuckle_mass, 1e-3), np.array([0.01, 0.01, c]))
+    assets, bodies = [], []
+    jz = np.array([0.0, 0.0, gs.finger_joint_z])
+    for name, sx, axis, finger, knuckle in (
+        ("left", 1.0, "0 1 0", gs.geometry.finger_left, gs.knuckle_left),
+        ("right", -1.0, "0 -1 0", gs.geometry.finger_right, gs.knuckle_right),
+    ):
+        pivot = np.array([sx * gs.pivot_x, 0.0, gs.pivot_z])
+        c0 = c * np.array([sx * np.sin(gs.crank_angle), 0.0, np.cos(gs.crank_angle)])
+        local = finger + jz - pivot - c0  # the finger hull in its body frame at the crank's end
+        assets.append(f'<mesh name="finger_{name}" vertex="{_fmt(local)}"/>')
+        kgeom = ""
+        if knuckle is not None:
+            assets.append(f'<mesh name="knuckle_{name}" vertex="{_fmt(knuckle)}"/>')
+            kgeom = f'<geom name="knuckle_{name}" type="mesh" mesh="knuckle_{name}" class="hand"/>'
+        com = 0.5 * (local.max(0) + local.min(0))
+        bodies.append(f"""
+        <body name="knuckle_{name}" pos="{_fmt(pivot)}">
+          <joint name="finger_{name}" type="hinge" axis="{axis}" range="0 {gs.max_finger:.9g}" armature="{arm:.9g}" damping="{damping:.9g}"/>
+          <inertial pos="{_fmt(0.5 * c0)}" mass="{max(gs.knuckle_mass, 1e-3):.9g}" diaginertia="{_fmt(ki)}"/>
+          {kgeom}
+          <body name="finger_{name}" pos="{_fmt(c0)}">
+            <joint name="distal_{name}" type="hinge" axis="{axis}" armature="{arm:.9g}"/>
+            <inertial pos="{_fmt(com)}" mass="{gs.finger_mass:.9g}" diaginertia="{_fmt(fing_i)}"/>
+            <geom name="finger_{name}" type="mesh" mesh="finger_{name}" class="hand"/>
+          </body>
+        </body>""")
+    eq = ('<joint joint1="distal_left" joint2="finger_left" polycoef="0 -1 0 0 0" solref="0.005 1"/>'
+          '<joint joint1="distal_right" joint2="finger_right" polycoef="0 -1 0 0 0" solref="0.005 1"/>')
+    return assets, "".join(bodies), eq
 
 
 def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, gripper: GripperSpec | None = None) -> str:
@@ -91,11 +136,17 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, g
     kv_rx = 2.0 * p.hand_damping_ratio * np.sqrt(kp_rx * rot_inertia)
     mu = obj.friction
     finger_damping = force / (0.5 * gs.speed(p))
-    assets = [
-        f'<mesh name="hand" vertex="{_fmt(g.hand)}"/>',
-        f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
-        f'<mesh name="finger_right" vertex="{_fmt(g.finger_right)}"/>',
-    ]
+    assets = [f'<mesh name="hand" vertex="{_fmt(g.hand)}"/>']
+    if gs.linkage:
+        link_assets, fingers_xml, link_eq = _linkage_bodies(gs, p, force, fing_i)
+        assets += link_assets
+        coef = f"{gs.crank:.9g}"
+    else:
+        assets += [
+            f'<mesh name="finger_left" vertex="{_fmt(g.finger_left)}"/>',
+            f'<mesh name="finger_right" vertex="{_fmt(g.finger_right)}"/>',
+        ]
+        link_eq, coef = "", "1"
     sweep_geoms = ""
     if sweep:
         sl, sr = sweep_hulls(gs)
@@ -114,6 +165,17 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, g
     z_hand_com = 0.5 * (g.hand.max(0)[2] + g.hand.min(0)[2])
     pad_com = 0.5 * (g.finger_left.max(0) + g.finger_left.min(0))
     pad_com_r = 0.5 * (g.finger_right.max(0) + g.finger_right.min(0))
+    if not gs.linkage:
+        fingers_xml = f"""<body name="finger_left" pos="0 0 {gs.finger_joint_z}">
+          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
+          <inertial pos="{_fmt(pad_com)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
+          <geom name="finger_left" type="mesh" mesh="finger_left" class="hand"/>
+        </body>
+        <body name="finger_right" pos="0 0 {gs.finger_joint_z}">
+          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
+          <inertial pos="{_fmt(pad_com_r)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
+          <geom name="finger_right" type="mesh" mesh="finger_right" class="hand"/>
+        </body>"""
     return f"""
 <mujoco model="qdgset-{obj.name}-{gs.name}">
   <compiler angle="radian" inertiafromgeom="false" boundmass="1e-6" boundinertia="1e-9"/>
@@ -145,16 +207,7 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, g
         <inertial pos="0 0 {z_hand_com:.6g}" mass="{gs.hand_mass}" diaginertia="{_fmt(hand_i)}"/>
         <geom name="hand" type="mesh" mesh="hand" class="hand"/>
         {sweep_geoms}
-        <body name="finger_left" pos="0 0 {gs.finger_joint_z}">
-          <joint name="finger_left" type="slide" axis="1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
-          <inertial pos="{_fmt(pad_com)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
-          <geom name="finger_left" type="mesh" mesh="finger_left" class="hand"/>
-        </body>
-        <body name="finger_right" pos="0 0 {gs.finger_joint_z}">
-          <joint name="finger_right" type="slide" axis="-1 0 0" range="0 {gs.max_finger}" armature="{p.finger_armature}" damping="{finger_damping:.9g}"/>
-          <inertial pos="{_fmt(pad_com_r)}" mass="{gs.finger_mass}" diaginertia="{_fmt(fing_i)}"/>
-          <geom name="finger_right" type="mesh" mesh="finger_right" class="hand"/>
-        </body>
+        {fingers_xml}
       </body>
     </body>
     <body name="object">
@@ -164,10 +217,10 @@ def scene_xml(obj: PreparedObject, protocol: Protocol, *, sweep: bool = False, g
     </body>
   </worldbody>
   <tendon>
-    <fixed name="width"><joint joint="finger_left" coef="1"/><joint joint="finger_right" coef="1"/></fixed>
+    <fixed name="width"><joint joint="finger_left" coef="{coef}"/><joint joint="finger_right" coef="{coef}"/></fixed>
   </tendon>
   <equality>
-    <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>
+    <joint joint1="finger_left" joint2="finger_right" polycoef="0 1 0 0 0" solref="0.005 1"/>{link_eq}
   </equality>
   <actuator>
     <!-- Hand servos: a stiff spring to the reference position plus a feed-forward of c·v_ref that
@@ -198,11 +251,14 @@ def build_scene(obj: PreparedObject, protocol: Protocol, gripper: GripperSpec | 
         return np.flatnonzero(model.geom_bodyid == b)
 
     hand_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand")
+    # A linkage's knuckles count as hand (their contacts are not finger touch).
+    knuckles = [b for b in (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("knuckle_left", "knuckle_right")) if b >= 0]
+    hand_geoms = np.flatnonzero(np.isin(model.geom_bodyid, [hand_body, *knuckles]))
     # Touch checks see contacts up to contact_dist; the simulated model's margins (solver_margin)
     # decide where forces act. A copy that differs only in the hand's margins keeps the two apart.
     check = copy.copy(model)
     hand_all = np.flatnonzero(np.isin(model.geom_bodyid, [
-        hand_body,
+        hand_body, *knuckles,
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger_left"),
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "finger_right"),
     ]))
@@ -214,7 +270,7 @@ def build_scene(obj: PreparedObject, protocol: Protocol, gripper: GripperSpec | 
         object_body=body,
         object_qpos=slice(adr, adr + 7),
         object_geoms=geoms_of("object"),
-        hand_geoms=geoms_of("hand"),
+        hand_geoms=hand_geoms,
         left_geoms=geoms_of("finger_left"),
         right_geoms=geoms_of("finger_right"),
         act_z=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "shake_z"),

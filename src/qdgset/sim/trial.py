@@ -93,6 +93,12 @@ class Evaluator:
         jids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("finger_left", "finger_right")]
         self._finger_qpos = tuple(int(m.jnt_qposadr[j]) for j in jids)
         self._finger_qvel = tuple(int(m.jnt_dofadr[j]) for j in jids)
+        # A parallel linkage's pad hinges (tied to -finger_*); the crank length converts pad
+        # travel (m) to crank angle (rad).
+        dids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("distal_left", "distal_right")]
+        self._distal_qpos = tuple(int(m.jnt_qposadr[j]) for j in dids if j >= 0)
+        self._distal_qvel = tuple(int(m.jnt_dofadr[j]) for j in dids if j >= 0)
+        self._crank = self.gripper.crank if self.gripper.linkage else 1.0
         self._finger_geom = np.zeros(m.ngeom, dtype=bool)
         self._finger_geom[np.concatenate([self.scene.left_geoms, self.scene.right_geoms])] = True
         self._advance_model = copy.copy(self.scene.check_model)
@@ -132,6 +138,8 @@ class Evaluator:
         for name in ("finger_left", "finger_right"):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             d.qpos[m.jnt_qposadr[j]] = self.gripper.max_finger
+        for a in self._distal_qpos:
+            d.qpos[a] = -self.gripper.max_finger
         state = np.empty(self._nstate)
         mujoco.mj_getState(m, d, state, _STATE_SPEC)
         # State layout of mjSTATE_FULLPHYSICS starts with time, then qpos.
@@ -387,11 +395,14 @@ class Evaluator:
         vl, vr = self._finger_qvel
         nq = m.nq
         gap = p.approach_gap
+        linkage = self.gripper.linkage
         for i, st in enumerate(out):
             q = self.gripper.max_finger
             mujoco.mj_setState(m, d, st, _STATE_SPEC)
             for _ in range(12):
                 d.qpos[jl] = d.qpos[jr] = q
+                for a in self._distal_qpos:
+                    d.qpos[a] = -q
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_collision(m, d)
                 k = d.ncon
@@ -404,11 +415,17 @@ class Evaluator:
                 dist = float(d.contact.dist[:k][fing].min())
                 if dist <= 2.0 * gap:
                     break
-                q = max(0.0, q - (dist - gap))
+                if linkage:  # a turn of dq moves every pad point by at most crank·dq
+                    q = max(0.0, q - (dist - gap) / self._crank)
+                else:
+                    q = max(0.0, q - (dist - gap))
                 if q == 0.0:
                     break
             st[1 + jl] = st[1 + jr] = q
-            st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * self.gripper.speed(p)
+            st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * self.gripper.speed(p) / self._crank
+            for a, v in zip(self._distal_qpos, self._distal_qvel):
+                st[1 + a] = -q
+                st[1 + nq + v] = 0.5 * self.gripper.speed(p) / self._crank
         return out
 
     def _close_event_driven(self, states: np.ndarray, models, steps: np.ndarray, timings: dict,
@@ -436,7 +453,7 @@ class Evaluator:
             done += k
             # The fingers at rest (on the object, or shut on nothing): nothing changes any more.
             speed = np.maximum(np.abs(st[alive, 1 + nq + vl]), np.abs(st[alive, 1 + nq + vr]))
-            alive = alive[speed >= 1e-3]
+            alive = alive[speed * self._crank >= 1e-3]
         settle = p.steps(p.settle_time)
         before = st
         st = self._rollout(before, control[:settle], models)
