@@ -103,3 +103,30 @@ def test_grasp_pose_uses_the_grippers_tcp():
     T = g.grasp_pose([0, 0, 0], [0, 0, -1], [1, 0, 0])
     # The pad centre (z = tcp_z in the gripper frame) lands on the requested point.
     assert np.allclose(T @ np.array([0, 0, g.tcp_z, 1.0]), [0, 0, 0, 1])
+
+
+MJCF = """<mujoco model="toy_mjcf">
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.06 0.02 0.02" pos="0 0 0.02" mass="0.5"/>
+      <body name="finger_a" pos="-0.005 0 0">
+        <joint name="joint_a" type="slide" axis="-1 0 0" range="0 0.03"/>
+        <geom type="box" size="0.005 0.01 0.025" pos="0 0 0.065" mass="0.02"/>
+      </body>
+      <body name="finger_b" pos="0.005 0 0">
+        <joint name="joint_b" type="slide" axis="1 0 0" range="0 0.03"/>
+        <geom type="box" size="0.005 0.01 0.025" pos="0 0 0.065" mass="0.02"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_mjcf_spec_reads_like_the_urdf_one(tmp_path, toy_spec):
+    (tmp_path / "toy.xml").write_text(MJCF)
+    spec = tmp_path / "toy.yaml"
+    spec.write_text(toy_spec.read_text().replace("model: toy.urdf", "model: toy.xml"))
+    a, b = load_gripper(spec), load_gripper(toy_spec)
+    for k in ("max_opening", "palm_z", "pad_z_min", "pad_z_max", "tcp_z", "fingertip_z", "hand_mass", "finger_mass"):
+        assert getattr(a, k) == pytest.approx(getattr(b, k), abs=1e-9), k
