@@ -117,3 +117,26 @@ def test_generate_config_gripper_and_catalog_filter(tmp_path, toy_spec):
         assert cat.names(gripper="wsg50") == ["b"]
         assert cat.names(gripper="panda") == ["a"]
         assert cat.names(gripper=["panda", "wsg50"]) == ["a", "b"]
+
+
+@pytest.mark.slow
+def test_a_dataset_mixes_grippers_per_source(tmp_path):
+    from qdgset.dataset.catalog import open_catalog
+    from qdgset.pipeline.config import parse_config
+    from qdgset.pipeline.runner import generate
+
+    cfg = parse_config({
+        "budget": 300, "batch_size": 150, "augmentation": {"count": 1},
+        "sources": [{"kind": "builtin", "options": {"names": "cube_5cm"}},
+                    {"kind": "builtin", "options": {"names": "cylinder_can"}, "gripper": "wsg50"}],
+    })
+    assert cfg.result_settings()["source_grippers"]["1"].startswith("wsg50@")
+    generate(cfg, tmp_path / "ds", workers=1, progress=False, quiet=True, report=False)
+    with open_catalog(tmp_path / "ds") as cat:
+        assert cat.names(gripper="wsg50") == ["cylinder_can", "cylinder_can_aug000"]
+        assert cat.names(gripper="panda") == ["cube_5cm", "cube_5cm_aug000"]
+        assert all(r.status == "done" for r in cat.objects())
+    with h5py.File(tmp_path / "ds" / "grasps" / "cylinder_can_aug000.h5") as f:
+        assert f["gripper/type"][()].decode() == "wsg_50" and f["run"].attrs["gripper"] == "wsg50"
+    with h5py.File(tmp_path / "ds" / "grasps" / "cube_5cm.h5") as f:
+        assert f["gripper/type"][()].decode() == "panda" and "gripper" not in f["run"].attrs

@@ -4,6 +4,7 @@ Schema (every key optional; unknown keys are refused with the list of known ones
 
     seed = 0                      # master seed; per-object seeds derive from (seed, object name)
     protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol; a bare name = its latest version, stored as NAME@VERSION)
+    gripper = "panda"             # panda, wsg50, xarm or a spec file relative to the config (docs/grippers.md)
     method = "approach-robust"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
@@ -43,8 +44,9 @@ Schema (every key optional; unknown keys are refused with the list of known ones
                                   # object, stored in the catalog); reference = a JSON file of sizes
                                   # in metres ({name: m} or [m, ...]), a list of sizes, or
                                   # "source:N" (the sizes of source N of this config, e.g. YCB)
+    gripper = "wsg50"             # optional: this source's gripper (a dataset may mix grippers)
 
-The same keys in YAML. Settings that change results (seed, protocol, method, budget, dr_trials,
+The same keys in YAML. Settings that change results (seed, protocol, gripper, method, budget, dr_trials,
 quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling) are stored
 in the dataset's catalog; a later run on the same dataset must use the same ones (sources and
 limits may grow).
@@ -100,6 +102,7 @@ class SourceSpec:
     masses: Any = None
     limit: int | None = None
     rescale: dict | None = None  # {"reference": path | [sizes] | "source:N", "measure": ...}
+    gripper: str | None = None  # this source's gripper (default: the config's), docs/grippers.md
 
 
 @dataclass(frozen=True)
@@ -161,11 +164,14 @@ class GenerateConfig:
             "continue_budget": self.continue_budget,
         }
         # only where used, so that datasets made before these settings existed resume unchanged
-        if self.gripper != "panda":
-            from qdgset.grippers.load import load_gripper
+        from qdgset.grippers.load import load_gripper
 
+        if self.gripper != "panda":
             g = load_gripper(self.gripper)
             out["gripper"] = f"{g.name}@{g.digest}"  # an edited spec file must not resume silently
+        per_source = {str(i): load_gripper(s.gripper) for i, s in enumerate(self.sources) if s.gripper}
+        if per_source:
+            out["source_grippers"] = {k: f"{g.name}@{g.digest}" for k, g in per_source.items()}
         if self.quality_trials:
             out["quality_trials"] = self.quality_trials
         rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
@@ -199,9 +205,18 @@ _TOP_KEYS = {
 }
 _AUG_KEYS = {"count", "range"}
 _TRANSFER_KEYS = {"threshold", "continue_budget"}
-_SOURCE_KEYS = {"kind", "root", "options", "masses", "limit", "rescale"}
+_SOURCE_KEYS = {"kind", "root", "options", "masses", "limit", "rescale", "gripper"}
 _LIMIT_KEYS = {"object_timeout_s"}
 _RESCALE_KEYS = {"reference", "measure"}
+
+
+def _gripper(value: Any, base: Path, where: str) -> str:
+    """A gripper setting: a built-in name, or a spec file (resolved against the config's folder)."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where} must be a built-in name (panda, wsg50, xarm) or a spec file, got {value!r}")
+    if value.lower().endswith((".yaml", ".yml")):
+        return str((base / os.path.expanduser(value)).resolve())
+    return value
 
 
 def load_config(path: str | os.PathLike) -> GenerateConfig:
@@ -254,12 +269,7 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
                 raise ConfigError(f"{name}: {key} must be a non-empty string, got {data[key]!r}")
             kw[key] = data[key]
     if "gripper" in data:
-        g = data["gripper"]
-        if not isinstance(g, str) or not g:
-            raise ConfigError(f"{name}: gripper must be a built-in name (panda, wsg50) or a spec file, got {g!r}")
-        if g.lower().endswith((".yaml", ".yml")):
-            g = str((base / g).resolve())
-        kw["gripper"] = g
+        kw["gripper"] = _gripper(data["gripper"], base, f"{name}: gripper")
     if "budget" in data:
         kw["budget"] = _int(data["budget"], f"{name}: budget", lo=1)
     if "dr_trials" in data:
@@ -337,10 +347,11 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
         raise ConfigError(f"{name}: method: {exc}") from exc
     from qdgset.grippers.load import load_gripper
 
-    try:
-        load_gripper(cfg.gripper)
-    except ConfigError as exc:
-        raise ConfigError(f"{name}: gripper: {exc}") from exc
+    for where, g in [("gripper", cfg.gripper)] + [(f"sources[{i}]: gripper", s.gripper) for i, s in enumerate(cfg.sources) if s.gripper]:
+        try:
+            load_gripper(g)
+        except ConfigError as exc:
+            raise ConfigError(f"{name}: {where}: {exc}") from exc
     if cfg.keep not in KEEP_CHOICES:
         raise ConfigError(f"{name}: keep must be one of {', '.join(KEEP_CHOICES)}, not {cfg.keep!r}")
     if not cfg.sources:
@@ -381,7 +392,9 @@ def _sources(value: Any, base: Path, name: str) -> tuple[SourceSpec, ...]:
             limit = _int(limit, f"{where}: limit", lo=0)
         masses = _masses(s["masses"], base, f"{where}: masses") if "masses" in s else None
         rescale = _rescale(s["rescale"], base, f"{where}: rescale", i) if s.get("rescale") is not None else None
-        out.append(SourceSpec(kind=kind, root=root, options=dict(opts), masses=masses, limit=limit, rescale=rescale))
+        gripper = _gripper(s["gripper"], base, f"{where}: gripper") if s.get("gripper") is not None else None
+        out.append(SourceSpec(kind=kind, root=root, options=dict(opts), masses=masses, limit=limit, rescale=rescale,
+                              gripper=gripper))
     for i, spec in enumerate(out):
         ref = (spec.rescale or {}).get("reference")
         if isinstance(ref, str) and ref.startswith("source:"):

@@ -53,7 +53,8 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
         for e in iter_source(spec.kind, spec.root, masses=spec.masses, **spec.options):
             if e.mass is None and e.name in global_masses:
                 e = replace(e, mass=global_masses[e.name])
-            e = replace(e, extra={**e.extra, "source_index": index})
+            e = replace(e, extra={**e.extra, "source_index": index,
+                                  **({"gripper": spec.gripper} if spec.gripper else {})})
             got.append(e)
             if spec.limit and len(got) >= spec.limit:
                 break
@@ -224,6 +225,7 @@ def _prepare(entry: Any, task: dict) -> list[dict]:
             "load": {k: rep.get(k) for k in ("format", "units", "units_converted", "faces_in", "faces", "watertight", "warnings") if k in rep},
             "simplify": simp.to_dict() if simp.simplified else None,
             **{k: v for k, v in entry.extra.items() if k.startswith(("rescale_", "size_before"))},
+            **({"gripper": entry.extra["gripper"]} if entry.extra.get("gripper") else {}),
         },
     }
     rows = [core]
@@ -245,7 +247,8 @@ def _prepare(entry: Any, task: dict) -> list[dict]:
                 "core_object": entry.name,
                 "augmentation_index": k,
                 "augmentation": aug.linear,
-                "extra": {"kind": "augmented", "category": entry.category, "source_uid": entry.uid, "augmentation": aug.to_dict()},
+                "extra": {"kind": "augmented", "category": entry.category, "source_uid": entry.uid, "augmentation": aug.to_dict(),
+                          **({"gripper": entry.extra["gripper"]} if entry.extra.get("gripper") else {})},
             }
         )
     return rows
@@ -271,7 +274,7 @@ def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
             quality_trials=cfg.quality_trials,
             settings_hash=cfg.settings_hash(),
         )
-        if cfg.gripper != "panda":  # Panda rows stay as they were (docs/catalog.md)
+        if "gripper" not in extra and cfg.gripper != "panda":  # a source's own gripper wins; Panda rows stay as they were
             extra["gripper"] = cfg.gripper
         r.update(
             extra=extra,
