@@ -377,11 +377,12 @@ def _print_summary(summary: dict, default_method: str) -> None:
         print(f"\n=== at {int(b)} simulated trials ===")
         for obj, rows in part["per_object"].items():
             print(f"\n{obj}")
-            print(f"  {'method':20s} {'runs':>4s} {'trials':>12s} {'robust':>11s} {'judged':>11s} {'rob+judged':>11s} {'successful':>11s} {'s/robust':>9s}")
+            print(f"  {'method':20s} {'runs':>4s} {'trials':>12s} {'robust':>11s} {'per 1k':>7s} {'judged':>11s} {'rob+judged':>11s} {'successful':>11s} {'s/robust':>9s}")
             for m, r in sorted(rows.items(), key=lambda kv: -kv[1]["robust"][0]):
                 early = f" ({r['stopped_early']} stopped early)" if r["stopped_early"] else ""
                 wpr = r["wall_per_robust"]
-                print(f"  {m:20s} {r['runs']:4d} {_ms(r['trials']):>12s} {_ms(r['robust']):>11s} {_ms(r['judged']):>11s} {_ms(r['robust_judged']):>11s} "
+                per_k = 1000.0 * r["robust"][0] / r["trials"][0] if r["trials"][0] else 0.0  # robust voxels per 1,000 trials spent
+                print(f"  {m:20s} {r['runs']:4d} {_ms(r['trials']):>12s} {_ms(r['robust']):>11s} {per_k:7.1f} {_ms(r['judged']):>11s} {_ms(r['robust_judged']):>11s} "
                       f"{_ms(r['successful']):>11s} {wpr if wpr < 1e9 else float('inf'):9.2f}{early}")
         rat = part["ratios"]
         titles = {
