@@ -111,6 +111,8 @@ def test_generate_config_gripper_and_catalog_filter(tmp_path, toy_spec):
     assert rel.gripper == str(toy_spec.resolve())
     with pytest.raises(ConfigError, match="gripper"):
         parse_config({"gripper": "robotiq"})
+    assert parse_config({"gripper": "Franka"}).gripper == "panda"  # one spelling per gripper
+    assert "gripper" not in parse_config({"gripper": "franka"}).result_settings()
     with create_catalog(tmp_path / "ds") as cat:
         cat.add_object("a", "meshes/a.obj", "0" * 64)
         cat.add_object("b", "meshes/b.obj", "1" * 64, extra={"gripper": "wsg50"})
@@ -130,7 +132,7 @@ def test_a_dataset_mixes_grippers_per_source(tmp_path):
         "sources": [{"kind": "builtin", "options": {"names": "cube_5cm"}},
                     {"kind": "builtin", "options": {"names": "cylinder_can"}, "gripper": "wsg50"}],
     })
-    assert cfg.result_settings()["source_grippers"]["1"].startswith("wsg50@")
+    assert list(cfg.result_settings()["source_grippers"].values())[0].startswith("wsg50@")
     generate(cfg, tmp_path / "ds", workers=1, progress=False, quiet=True, report=False)
     with open_catalog(tmp_path / "ds") as cat:
         assert cat.names(gripper="wsg50") == ["cylinder_can", "cylinder_can_aug000"]

@@ -130,3 +130,48 @@ def test_mjcf_spec_reads_like_the_urdf_one(tmp_path, toy_spec):
     a, b = load_gripper(spec), load_gripper(toy_spec)
     for k in ("max_opening", "palm_z", "pad_z_min", "pad_z_max", "tcp_z", "fingertip_z", "hand_mass", "finger_mass"):
         assert getattr(a, k) == pytest.approx(getattr(b, k), abs=1e-9), k
+
+
+FLIPPED = """<mujoco model="flip"><compiler angle="radian"/><worldbody><body name="palm">
+  <geom type="box" size="0.05 0.02 0.01" pos="0 0 0.01" mass="0.5"/>
+  
+      <body name="l_crank" pos="0.02 0 0.08">
+        <joint name="l_drive" type="hinge" axis="0 1 0" range="-0.8 0"/>
+        <geom type="capsule" fromto="0 0 0 0.015465041154643925 0 -0.02570666260106842" size="0.003" mass="0.01"/>
+        <body name="l_pad" pos="0.015465041154643925 0 -0.02570666260106842">
+          <joint name="l_padj" type="hinge" axis="0 1 0"/>
+          <geom type="box" size="0.004 0.01 0.02" pos="-0.004 0 0.03" mass="0.02"/>
+        </body>
+      </body>
+      <body name="r_crank" pos="-0.02 0 0.08">
+        <joint name="r_drive" type="hinge" axis="0 -1 0" range="-0.8 0"/>
+        <geom type="capsule" fromto="0 0 0 -0.015465041154643925 0 -0.02570666260106842" size="0.003" mass="0.01"/>
+        <body name="r_pad" pos="-0.015465041154643925 0 -0.02570666260106842">
+          <joint name="r_padj" type="hinge" axis="0 -1 0"/>
+          <geom type="box" size="0.004 0.01 0.02" pos="0.004 0 0.03" mass="0.02"/>
+        </body>
+      </body>
+</body></worldbody></mujoco>
+"""
+
+
+def test_a_crank_hanging_below_its_pivot_is_refused(tmp_path):
+    # a linkage the engines would build the wrong way round (its pads open by turning downwards)
+    (tmp_path / "flip.xml").write_text(FLIPPED)
+    spec = tmp_path / "flip.yaml"
+    spec.write_text("name: flip\nmodel: flip.xml\npalm: palm\nfingers: [l_drive, r_drive]\npads: [l_padj, r_padj]\n"
+                    "grasp_force: 20\nclose_speed: 0.1\n")
+    with pytest.raises(ConfigError, match="cranks must point towards the fingertips"):
+        load_gripper(spec)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("closing: [1, 0, 0]", "closng: [1, 0, 0]"), "unknown field 'frame.closng'"),
+    (("name: toy", "name: panda"), "is a built-in gripper's name"),
+    (("grasp_force: 60", "grasp_force: true"), "'grasp_force' must be a number"),
+    (("name: toy", "name: [1, 2]"), "'name' must be a non-empty string"),
+])
+def test_spec_typos_are_refused(toy_spec, edit, message):
+    toy_spec.write_text(toy_spec.read_text().replace(*edit))
+    with pytest.raises(ConfigError, match=message):
+        load_gripper(toy_spec)

@@ -80,7 +80,7 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
         raise ConfigError(f"--bootstrap {path}: the file holds no successful grasp")
     target = load_gripper(gripper)
     source = file_gripper(g.run)
-    if source.name != target.name:
+    if source.digest != target.digest:
         if mode == "genomes":
             raise ConfigError(f"--bootstrap {path}: made with gripper {source.name!r}, not {target.name!r}: "
                               "its genomes do not carry over (use --bootstrap-as poses or auto)")

@@ -54,17 +54,36 @@ def load_gripper(spec: "str | os.PathLike | GripperSpec | None" = None) -> Gripp
         return panda_spec() if BUILTIN[key] is None else _builtin(key)
     p = Path(s)
     if p.suffix.lower() in (".yaml", ".yml") or p.exists():
-        return load_spec_file(p)
+        try:
+            st = p.resolve().stat()
+        except OSError:
+            return load_spec_file(p)  # raises the clear error
+        return _cached_spec_file(str(p.resolve()), st.st_mtime_ns, st.st_size)
     raise ConfigError(f"unknown gripper {s!r}: give a built-in ({', '.join(BUILTIN)}) or a spec file (.yaml)")
 
 
 @functools.lru_cache(maxsize=None)
 def _builtin(name: str) -> GripperSpec:
-    return load_spec_file(DATA_DIR / BUILTIN[name])
+    return load_spec_file(DATA_DIR / BUILTIN[name], builtin=True)
 
 
-def load_spec_file(path: str | os.PathLike) -> GripperSpec:
-    """Read a gripper spec file (YAML) and the model it names."""
+@functools.lru_cache(maxsize=32)
+def _cached_spec_file(path: str, mtime_ns: int, size: int) -> GripperSpec:
+    """A spec file read once per version of the file (its path, modification time and size)."""
+    return load_spec_file(path)
+
+
+def canonical_gripper(value: str) -> str:
+    """How a config records a gripper: a built-in's name (aliases resolved), or a spec file's
+    absolute path. Raises ConfigError for an unknown name or a bad spec."""
+    spec = load_gripper(value)
+    key = ALIASES.get(str(value).lower(), str(value).lower())
+    return spec.name if key in BUILTIN else str(Path(value).resolve())
+
+
+def load_spec_file(path: str | os.PathLike, *, builtin: bool = False) -> GripperSpec:
+    """Read a gripper spec file (YAML) and the model it names. A user's spec may not take a
+    built-in gripper's name (files and catalogs tell grippers apart by name)."""
     import yaml
 
     p = Path(path)
@@ -82,6 +101,13 @@ def load_spec_file(path: str | os.PathLike) -> GripperSpec:
     unknown = sorted(set(doc) - _KNOWN)
     if unknown:
         raise ConfigError(f"{p}: unknown gripper spec field {unknown[0]!r} (known: {', '.join(sorted(_KNOWN))})")
+    for key in ("name", "model", "palm", "type", "description"):
+        if key in doc and not (isinstance(doc[key], str) and doc[key]):
+            raise ConfigError(f"{p}: field {key!r} must be a non-empty string, got {doc[key]!r}")
+    if not builtin and (doc["name"].lower() in BUILTIN or doc["name"].lower() in ALIASES):
+        raise ConfigError(f"{p}: field 'name': {doc['name']!r} is a built-in gripper's name; give yours another")
+    if "sources" in doc and not isinstance(doc["sources"], dict):
+        raise ConfigError(f"{p}: field 'sources' must be a mapping (what: where it comes from), got {doc['sources']!r}")
     fingers = doc["fingers"]
     if not (isinstance(fingers, list) and len(fingers) == 2 and all(isinstance(f, str) for f in fingers)):
         raise ConfigError(f"{p}: field 'fingers' must list the two finger joints' names, got {fingers!r}")
@@ -91,6 +117,9 @@ def load_spec_file(path: str | os.PathLike) -> GripperSpec:
     frame = doc.get("frame") or {}
     if not isinstance(frame, dict):
         raise ConfigError(f"{p}: field 'frame' must be a mapping with origin, approach and closing")
+    bad = sorted(set(frame) - {"origin", "approach", "closing"})
+    if bad:
+        raise ConfigError(f"{p}: unknown field 'frame.{bad[0]}' (known: origin, approach, closing)")
     T_palm_G = _grasp_frame(frame, p)
     model = _compile(model_path)
     return _spec_from_model(model, doc, T_palm_G, p, model_path)
@@ -385,6 +414,8 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
 
 
 def _number(v, field: str, p: Path) -> float:
+    if isinstance(v, bool):
+        raise ConfigError(f"{p}: field {field!r} must be a number, got {v!r}")
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -464,7 +495,7 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
         knuckle = group_points(crank_body, config(v_shut))
         c = Q - P
         side = float(np.sign(opened.mean(0)[0] - shut.mean(0)[0]))
-        sides.append({"name": cname, "pad": pad_name, "P": P, "c": c, "side": side, "shut": shut,
+        sides.append({"name": cname, "pad": pad_name, "P": P, "c": c, "side": side, "shut": shut, "open_mean": opened.mean(0),
                       "range": abs(hi - lo), "knuckle": knuckle - P if len(knuckle) >= 4 else None,
                       "finger_mass": float(sum(model.body_mass[g] for g in _descendants(model, pad_body))),
                       "knuckle_mass": float(sum(model.body_mass[g] for g in _group(model, crank_body)))})
@@ -482,6 +513,16 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
         raise ConfigError(f"{p}: the two fingers' linkages are not mirror images about the approach axis "
                           "(pivots, crank lengths, angles and ranges must match)")
     qmax = 0.5 * (left["range"] + right["range"])
+    # The engines build a crank whose tip turns from +z towards +x (left) as it opens, with the
+    # opening growing over the whole range: check that the model's linkage is that one.
+    if not (np.cos(a0) > 0 and np.cos(a0 + qmax) > 0):
+        raise ConfigError(f"{p}: the cranks must point towards the fingertips (angle from the approach axis within ±90° "
+                          f"over the whole range; here {np.degrees(a0):.0f}° shut to {np.degrees(a0 + qmax):.0f}° open)")
+    predicted = crank * np.array([np.sin(a0 + qmax) - np.sin(a0), 0.0, np.cos(a0 + qmax) - np.cos(a0)])
+    actual = left["open_mean"] - left["shut"].mean(0)
+    if not np.allclose(predicted, actual, atol=2e-4):
+        raise ConfigError(f"{p}: the left pad moves by {np.round(actual * 1000, 1).tolist()} mm from shut to open, not along "
+                          f"the arc of its crank ({np.round(predicted * 1000, 1).tolist()} mm): not a parallel linkage the engines model")
     hand = _hull(group_points(palm, q0), f"palm {palm_name!r}", p)
     left_shut = _hull(left["shut"], f"pad link of {left['pad']!r}", p)
     right_shut = _hull(right["shut"], f"pad link of {right['pad']!r}", p)

@@ -169,7 +169,9 @@ class GenerateConfig:
         if self.gripper != "panda":
             g = load_gripper(self.gripper)
             out["gripper"] = f"{g.name}@{g.digest}"  # an edited spec file must not resume silently
-        per_source = {str(i): load_gripper(s.gripper) for i, s in enumerate(self.sources) if s.gripper}
+        # keyed by what the source is, not its position, so that sources may be added later
+        per_source = {json.dumps([s.kind, s.root, s.options], sort_keys=True, default=str): load_gripper(s.gripper)
+                      for s in self.sources if s.gripper}
         if per_source:
             out["source_grippers"] = {k: f"{g.name}@{g.digest}" for k, g in per_source.items()}
         if self.quality_trials:
@@ -212,11 +214,16 @@ _RESCALE_KEYS = {"reference", "measure"}
 
 def _gripper(value: Any, base: Path, where: str) -> str:
     """A gripper setting: a built-in name, or a spec file (resolved against the config's folder)."""
+    from qdgset.grippers.load import canonical_gripper
+
     if not isinstance(value, str) or not value:
         raise ConfigError(f"{where} must be a built-in name (panda, wsg50, xarm) or a spec file, got {value!r}")
     if value.lower().endswith((".yaml", ".yml")):
-        return str((base / os.path.expanduser(value)).resolve())
-    return value
+        value = str((base / os.path.expanduser(value)).resolve())
+    try:  # one spelling per gripper in the catalog and the settings hash (aliases resolved)
+        return canonical_gripper(value)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
 
 
 def load_config(path: str | os.PathLike) -> GenerateConfig:

@@ -257,6 +257,8 @@ class PyBulletEvaluator:
                 else:
                     self._right_com = 0.5 * (local.max(0) + local.min(0))
             self._knuckle_mass = max(gs.knuckle_mass, 1e-3)
+            ks = [k for k in (gs.knuckle_left, gs.knuckle_right) if k is not None]
+            self._knuckle_reach = max((float(np.linalg.norm(k, axis=1).max()) for k in ks), default=0.0)
             self._knuckle_I = box_inertia(self._knuckle_mass, np.array([0.01, 0.01, gs.crank]))
             # Links in depth-first order (PyBullet reorders them so otherwise): knuckle, finger, knuckle, finger.
             self._left, self._right, self._drive, self._distal = 3, 5, (2, 4), (3, 5)
@@ -465,7 +467,8 @@ class PyBulletEvaluator:
             b = self._build(friction_factor, mass_factor)
             self._query = None
         out = {}
-        for name, body, links in (("hand", b.hand, range(-1, 4)), ("object", b.obj, range(-1, b.n_obj_links))):
+        for name, body, links in (("hand", b.hand, range(-1, 6 if self.gripper.linkage else 4)),
+                                  ("object", b.obj, range(-1, b.n_obj_links))):
             for link in links:
                 d = c.getDynamicsInfo(body, link)
                 out[f"{name}/{link}"] = {
@@ -544,15 +547,31 @@ class PyBulletEvaluator:
             pts = []
             for link in (self._left, self._right):
                 pts += c.getClosestPoints(b.obj, b.hand, self.gripper.max_opening, linkIndexB=link)
+            if linkage:
+                # a turn of dq moves every pad point by at most crank·dq, a knuckle point by reach·dq
+                kpts = []
+                if self._knuckle_reach > 0:
+                    for link in self._drive:
+                        kpts += c.getClosestPoints(b.obj, b.hand, self._knuckle_reach * self.gripper.max_finger, linkIndexB=link)
+                if not (pts or kpts):
+                    break
+                dq = np.inf
+                if pts:
+                    dq = (min(pt[8] for pt in pts) - p.approach_gap) / self._crank
+                if kpts:
+                    dq = min(dq, (min(pt[8] for pt in kpts) - p.approach_gap) / self._knuckle_reach)
+                if dq * self._crank <= p.approach_gap:
+                    break
+                q = max(0.0, q - dq)
+                if q == 0.0:
+                    break
+                continue
             if not pts:
                 break
             dist = min(pt[8] for pt in pts)
             if dist <= 2.0 * p.approach_gap:
                 break
-            if linkage:  # a turn of dq moves every pad point by at most crank·dq
-                q = max(0.0, q - (dist - p.approach_gap) / self._crank)
-            else:
-                q = max(0.0, q - (dist - p.approach_gap))
+            q = max(0.0, q - (dist - p.approach_gap))
             if q == 0.0:
                 break
         v = 0.5 * self.gripper.speed(p) / self._crank

@@ -99,11 +99,18 @@ class Evaluator:
         self._distal_qpos = tuple(int(m.jnt_qposadr[j]) for j in dids if j >= 0)
         self._distal_qvel = tuple(int(m.jnt_dofadr[j]) for j in dids if j >= 0)
         self._crank = self.gripper.crank if self.gripper.linkage else 1.0
+        # A linkage's knuckles turn with the cranks: their points move at most reach·dq.
+        kb = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("knuckle_left", "knuckle_right")]
+        self._knuckle_geom = np.isin(m.geom_bodyid, [b for b in kb if b >= 0])
+        ks = [k for k in (self.gripper.knuckle_left, self.gripper.knuckle_right) if k is not None]
+        self._knuckle_reach = max((float(np.linalg.norm(k, axis=1).max()) for k in ks), default=0.0)
         self._finger_geom = np.zeros(m.ngeom, dtype=bool)
         self._finger_geom[np.concatenate([self.scene.left_geoms, self.scene.right_geoms])] = True
         self._advance_model = copy.copy(self.scene.check_model)
         self._advance_model.geom_margin[:] = 0.0
         self._advance_model.geom_margin[self._finger_geom] = self.gripper.max_opening
+        if self._knuckle_geom.any():
+            self._advance_model.geom_margin[self._knuckle_geom] = self._knuckle_reach * self.gripper.max_finger
         self._advance_data = mujoco.MjData(self._advance_model)
         # The query model's sweep volumes alone (the hand's own geoms collide with nothing there):
         # the reach half of the collision query; the penetration half runs on the trial's model.
@@ -410,15 +417,28 @@ class Evaluator:
                     break
                 g = d.contact.geom[:k]
                 fing = self._finger_geom[g[:, 0]] | self._finger_geom[g[:, 1]]
+                if linkage:
+                    # a turn of dq moves every pad point by at most crank·dq, a knuckle point by reach·dq
+                    knk = self._knuckle_geom[g[:, 0]] | self._knuckle_geom[g[:, 1]]
+                    if not (fing.any() or knk.any()):
+                        break
+                    dq = np.inf
+                    if fing.any():
+                        dq = (float(d.contact.dist[:k][fing].min()) - gap) / self._crank
+                    if knk.any():
+                        dq = min(dq, (float(d.contact.dist[:k][knk].min()) - gap) / self._knuckle_reach)
+                    if dq * self._crank <= gap:
+                        break
+                    q = max(0.0, q - dq)
+                    if q == 0.0:
+                        break
+                    continue
                 if not fing.any():
                     break
                 dist = float(d.contact.dist[:k][fing].min())
                 if dist <= 2.0 * gap:
                     break
-                if linkage:  # a turn of dq moves every pad point by at most crank·dq
-                    q = max(0.0, q - (dist - gap) / self._crank)
-                else:
-                    q = max(0.0, q - (dist - gap))
+                q = max(0.0, q - (dist - gap))
                 if q == 0.0:
                     break
             st[1 + jl] = st[1 + jr] = q
