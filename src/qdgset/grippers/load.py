@@ -370,46 +370,52 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
     left_closed = _hull(left["closed"], f"finger {left['name']!r}", p)
     right_closed = _hull(right["closed"], f"finger {right['name']!r}", p)
     gap = float(left_closed[:, 0].min() - right_closed[:, 0].max())
-    if gap < -5e-4:
-        raise ConfigError(f"{p}: the fingers overlap by {-gap * 1000:.1f} mm when closed: check the joint ranges")
-    if gap + 2 * travel <= 1e-4:
+    if gap + 2 * travel <= 1e-4 and gap >= -5e-4:
         raise ConfigError(f"{p}: zero opening: the fingers open to {1000 * (gap + 2 * travel):.2f} mm")
-    # Finger bodies: origin on the approach axis at the height of the finger joints.
-    jz = float(min(left_closed[:, 2].min(), right_closed[:, 2].min()))
+    return _assemble(doc, p, model, palm, hand, left_closed, right_closed, model_path, max_finger=travel, dz=0.0,
+                     finger_mass=0.5 * (left["mass"] + right["mass"]))
+
+
+def _assemble(doc: dict, p: Path, model, palm: int, hand: np.ndarray, left_shut: np.ndarray, right_shut: np.ndarray,
+              model_path: Path, *, max_finger: float, dz: float, finger_mass: float, **linkage) -> GripperSpec:
+    """The spec from the hulls (grasp frame, fingers shut): the gap, the finger frames, the heights
+    (moved by ``dz`` along z: a linkage's are at half opening), the masses and the drive."""
+    gap = float(left_shut[:, 0].min() - right_shut[:, 0].max())
+    if gap < -5e-4:
+        raise ConfigError(f"{p}: the fingers overlap by {-gap * 1000:.1f} mm when shut: check the joint ranges")
+    # Finger bodies: origin on the approach axis at the height of the fingers' lowest point.
+    jz = float(min(left_shut[:, 2].min(), right_shut[:, 2].min()))
     origin = np.array([0.0, 0.0, jz])
-    inner = left_closed[left_closed[:, 0] <= left_closed[:, 0].min() + 1e-3]
-    pad_lo, pad_hi = float(inner[:, 2].min()), float(inner[:, 2].max())
+    inner = left_shut[left_shut[:, 0] <= left_shut[:, 0].min() + 1e-3]
+    pad_lo, pad_hi = float(inner[:, 2].min() + dz), float(inner[:, 2].max() + dz)
     tcp = doc.get("tcp_z")
     tcp_z = 0.5 * (pad_lo + pad_hi) if tcp is None else _number(tcp, "tcp_z", p)
-    fingertip = float(max(left_closed[:, 2].max(), right_closed[:, 2].max()))
+    fingertip = float(max(left_shut[:, 2].max(), right_shut[:, 2].max()) + dz)
     palm_z = _top_at_centre(hand)
     if not palm_z < tcp_z <= fingertip + 1e-9:
         raise ConfigError(f"{p}: the pad centre (z {tcp_z:.4f} m) must lie between the palm top ({palm_z:.4f}) "
                           f"and the fingertips ({fingertip:.4f}): check frame.approach")
-    force = _number(doc["grasp_force"], "grasp_force", p)
-    speed = _number(doc["close_speed"], "close_speed", p)
-    hand_mass = _number(doc.get("hand_mass", float(sum(model.body_mass[b] for b in _group(model, palm)))), "hand_mass", p)
-    finger_mass = _number(doc.get("finger_mass", 0.5 * (left["mass"] + right["mass"])), "finger_mass", p)
-    geo = HandGeometry(hand, left_closed - origin, right_closed - origin, _faces(hand), _faces(left_closed), _faces(right_closed))
+    geo = HandGeometry(hand, left_shut - origin, right_shut - origin, _faces(hand), _faces(left_shut), _faces(right_shut))
     return GripperSpec(
         name=str(doc["name"]),
         acronym_type=str(doc.get("type", doc["name"])),
         geometry=geo,
         finger_joint_z=jz,
-        max_finger=travel,
+        max_finger=max_finger,
         closed_gap=max(gap, 0.0),
         palm_z=palm_z,
         pad_z_min=pad_lo,
         pad_z_max=pad_hi,
         tcp_z=float(tcp_z),
         fingertip_z=fingertip,
-        hand_mass=hand_mass,
-        finger_mass=finger_mass,
-        grasp_force=force,
-        close_speed=speed,
+        hand_mass=_number(doc.get("hand_mass", float(sum(model.body_mass[b] for b in _group(model, palm)))), "hand_mass", p),
+        finger_mass=_number(doc.get("finger_mass", finger_mass), "finger_mass", p),
+        grasp_force=_number(doc["grasp_force"], "grasp_force", p),
+        close_speed=_number(doc["close_speed"], "close_speed", p),
         description=str(doc.get("description", "")),
         source=str(model_path.name),
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
+        **linkage,
     )
 
 
@@ -526,51 +532,15 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
     hand = _hull(group_points(palm, q0), f"palm {palm_name!r}", p)
     left_shut = _hull(left["shut"], f"pad link of {left['pad']!r}", p)
     right_shut = _hull(right["shut"], f"pad link of {right['pad']!r}", p)
-    gap = float(left_shut[:, 0].min() - right_shut[:, 0].max())
-    if gap < -5e-4:
-        raise ConfigError(f"{p}: the fingers overlap by {-gap * 1000:.1f} mm when shut: check the joint ranges")
-    jz = float(min(left_shut[:, 2].min(), right_shut[:, 2].min()))
-    origin = np.array([0.0, 0.0, jz])
-    # Heights at half opening (the pads move along z on their arc): docs/grippers.md.
-    dz = crank * (np.cos(a0 + 0.5 * qmax) - np.cos(a0))
-    inner = left_shut[left_shut[:, 0] <= left_shut[:, 0].min() + 1e-3]
-    pad_lo, pad_hi = float(inner[:, 2].min() + dz), float(inner[:, 2].max() + dz)
-    tcp = doc.get("tcp_z")
-    tcp_z = 0.5 * (pad_lo + pad_hi) if tcp is None else _number(tcp, "tcp_z", p)
-    fingertip = float(max(left_shut[:, 2].max(), right_shut[:, 2].max()) + dz)
-    palm_z = _top_at_centre(hand)
-    if not palm_z < tcp_z <= fingertip + 1e-9:
-        raise ConfigError(f"{p}: the pad centre (z {tcp_z:.4f} m) must lie between the palm top ({palm_z:.4f}) "
-                          f"and the fingertips ({fingertip:.4f}): check frame.approach")
     kl = _hull(left["knuckle"], "left crank", p) if left["knuckle"] is not None else None
     kr = _hull(right["knuckle"], "right crank", p) if right["knuckle"] is not None else None
-    geo = HandGeometry(hand, left_shut - origin, right_shut - origin, _faces(hand), _faces(left_shut), _faces(right_shut))
-    return GripperSpec(
-        name=str(doc["name"]),
-        acronym_type=str(doc.get("type", doc["name"])),
-        geometry=geo,
-        finger_joint_z=jz,
-        max_finger=qmax,
-        closed_gap=max(gap, 0.0),
-        palm_z=palm_z,
-        pad_z_min=pad_lo,
-        pad_z_max=pad_hi,
-        tcp_z=float(tcp_z),
-        fingertip_z=fingertip,
-        hand_mass=_number(doc.get("hand_mass", float(sum(model.body_mass[b] for b in _group(model, palm)))), "hand_mass", p),
-        finger_mass=_number(doc.get("finger_mass", 0.5 * (left["finger_mass"] + right["finger_mass"])), "finger_mass", p),
-        grasp_force=_number(doc["grasp_force"], "grasp_force", p),
-        close_speed=_number(doc["close_speed"], "close_speed", p),
-        kinematics="parallel-linkage",
-        crank=crank,
-        pivot_x=float(0.5 * (left["P"][0] - right["P"][0])),
-        pivot_z=float(0.5 * (left["P"][2] + right["P"][2])),
-        crank_angle=a0,
-        knuckle_left=kl,
-        knuckle_right=kr,
+    # Heights at half opening (the pads move along z on their arc): docs/grippers.md.
+    dz = crank * (np.cos(a0 + 0.5 * qmax) - np.cos(a0))
+    return _assemble(
+        doc, p, model, palm, hand, left_shut, right_shut, model_path, max_finger=qmax, dz=dz,
+        finger_mass=0.5 * (left["finger_mass"] + right["finger_mass"]),
+        kinematics="parallel-linkage", crank=crank, pivot_x=float(0.5 * (left["P"][0] - right["P"][0])),
+        pivot_z=float(0.5 * (left["P"][2] + right["P"][2])), crank_angle=a0, knuckle_left=kl, knuckle_right=kr,
         knuckle_mass=_number(doc.get("knuckle_mass", max(0.5 * (left["knuckle_mass"] + right["knuckle_mass"]), 1e-3)),
                              "knuckle_mass", p),
-        description=str(doc.get("description", "")),
-        source=str(model_path.name),
-        sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
     )
