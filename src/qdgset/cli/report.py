@@ -47,6 +47,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--min-quality", type=float, default=None, metavar="Q",
                    help="show only grasps whose measured quality is at least Q (0-1)")
     p.add_argument("--failures", action="store_true", help="also show grasps that did not succeed (grey)")
+    p.add_argument("--gripper", default=None, help="draw this gripper (default: the one the file records; the Panda where none)")
     p.add_argument("--screenshot-dir", type=Path, default=None, metavar="DIR",
                    help="where the screenshot button saves PNGs (default: the current folder)")
     p.set_defaults(func=cmd_view)
@@ -63,6 +64,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--index", type=int, nargs="+", metavar="I", help="grasp rows to draw (negative: from the end)")
     p.add_argument("--best", type=int, metavar="K", help="draw the K best grasps instead")
     p.add_argument("--out", type=Path, metavar="PNG", help="output file (default ./<object>_grasp<I>.png)")
+    p.add_argument("--gripper", default=None, help="draw this gripper (default: the one the file records; the Panda where none)")
     p.set_defaults(func=cmd_show_grasp)
 
 
@@ -91,7 +93,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     v = start_viewer(args.dataset, args.object, host=args.host, port=args.port, max_grasps=args.max_grasps,
                      robust_only=args.robust_only, min_quality=args.min_quality, include_failures=args.failures,
-                     screenshot_dir=args.screenshot_dir, verbose=False)
+                     screenshot_dir=args.screenshot_dir, verbose=False, gripper=args.gripper)
     serve_forever(v)
     return 0
 
@@ -103,6 +105,10 @@ def cmd_show_grasp(args: argparse.Namespace) -> int:
     if args.index and args.best:
         raise ConfigError("give either --index or --best, not both")
     g = load_object(args.grasps, args.object)
+    if args.gripper is not None:
+        from qdgset.grippers.load import load_gripper
+
+        g.gripper = load_gripper(args.gripper)  # overrides the file's record
     if args.best is not None:
         if args.best < 1:
             raise ConfigError(f"--best must be at least 1, got {args.best}")

@@ -215,6 +215,7 @@ def start_viewer(
     include_failures: bool = False,
     screenshot_dir: str | os.PathLike | None = None,
     verbose: bool = False,
+    gripper=None,
     seed: int = 0,
 ) -> Viewer:
     """Start the viewer server for an object (a dataset folder and name, or a grasp file) without
@@ -228,6 +229,10 @@ def start_viewer(
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise QdgsetError("the viewer needs viser: pip install 'qdgset[viewer]'") from exc
     obj = load_object(target, name)
+    if gripper is not None:  # a name, a spec file or a GripperSpec: overrides the file's record
+        from qdgset.grippers.load import load_gripper
+
+        obj.gripper = load_gripper(gripper)
     try:
         server = viser.ViserServer(host=host, port=port, label=f"qdgset: {obj.name}", verbose=verbose)
     except OSError as exc:
