@@ -175,3 +175,18 @@ def test_spec_typos_are_refused(toy_spec, edit, message):
     toy_spec.write_text(toy_spec.read_text().replace(*edit))
     with pytest.raises(ConfigError, match=message):
         load_gripper(toy_spec)
+
+
+def test_the_built_in_spec_files_ship_with_the_package():
+    # a non-editable install carries only the package data pyproject.toml lists
+    import fnmatch
+    import tomllib
+    from pathlib import Path
+
+    from qdgset.grippers.load import DATA_DIR
+
+    root = Path(__file__).resolve().parents[2]
+    patterns = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["qdgset"]
+    for f in DATA_DIR.iterdir():
+        rel = f"grippers/data/{f.name}"
+        assert any(fnmatch.fnmatch(rel, p) for p in patterns), f"{rel} is not in pyproject's package-data"
