@@ -17,6 +17,7 @@ Quick use::
 Modules: :mod:`~qdgset.report.build` (the page), :mod:`~qdgset.report.figures` (the figures),
 :mod:`~qdgset.report.data` (what is read from a dataset), :mod:`~qdgset.report.history`
 (per-generation search history), :mod:`~qdgset.report.glyph` (gripper line glyphs),
+:mod:`~qdgset.report.gripper_figure` (a gripper spec open and shut, for ``qdgset gripper check``),
 :mod:`~qdgset.report.viewer` and :mod:`~qdgset.report.render`.
 
 Layer: above dataset (docs/api.md, "Layers"); it reads datasets and does not import search or
