@@ -410,7 +410,7 @@ def _job(args_tuple):
 
 
 def run(args: argparse.Namespace) -> int:
-    from qdgset.grippers.load import load_gripper
+    from qdgset.grippers.load import canonical_gripper, load_gripper
     from qdgset.search.methods import DEFAULT_METHOD, get_method
     from qdgset.sim.protocol import get_protocol
 
@@ -444,9 +444,8 @@ def run(args: argparse.Namespace) -> int:
         elif log.exists():
             log.unlink()
     proto = get_protocol(args.protocol)
-    # A built-in by its name, a spec file by its absolute path (as records store it).
     spec = load_gripper(args.gripper)
-    gripper = str(Path(args.gripper).resolve()) if Path(str(args.gripper)).is_file() else spec.name
+    gripper = canonical_gripper(args.gripper)  # a built-in by its name, a spec file by its path, as records store it
     done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
             and r.get("judge") == args.judge and r.get("gripper", "panda") == gripper
             and (args.report_only or r.get("protocol_json") == proto.to_json())]

@@ -24,7 +24,7 @@ import numpy as np
 
 from qdgset.errors import ConfigError, MeshError
 from qdgset.grippers.panda import HandGeometry
-from qdgset.grippers.spec import GripperSpec, panda_spec
+from qdgset.grippers.spec import GripperSpec, pad_vertices, panda_spec
 
 DATA_DIR = Path(__file__).parent / "data"
 #: Built-in grippers: name → spec file in ``qdgset/grippers/data`` (the Panda is built in code).
@@ -386,7 +386,7 @@ def _assemble(doc: dict, p: Path, model, palm: int, hand: np.ndarray, left_shut:
     # Finger bodies: origin on the approach axis at the height of the fingers' lowest point.
     jz = float(min(left_shut[:, 2].min(), right_shut[:, 2].min()))
     origin = np.array([0.0, 0.0, jz])
-    inner = left_shut[left_shut[:, 0] <= left_shut[:, 0].min() + 1e-3]
+    inner = pad_vertices(left_shut)
     pad_lo, pad_hi = float(inner[:, 2].min() + dz), float(inner[:, 2].max() + dz)
     tcp = doc.get("tcp_z")
     tcp_z = 0.5 * (pad_lo + pad_hi) if tcp is None else _number(tcp, "tcp_z", p)

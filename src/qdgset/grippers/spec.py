@@ -120,6 +120,39 @@ class GripperSpec:
         off = self.finger_offset(q)
         return g.finger_left + z + off, g.finger_right + z + off * [-1.0, 1.0, 1.0]
 
+    def linkage_sides(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]:
+        """Per side (left, right) of a linkage: the crank's pivot and its vector to the finger body's
+        origin when shut (m, ``G``), the finger hull in that body's frame, and the knuckle hull
+        (knuckle frame: origin at the pivot, axes of ``G`` when shut; None when the model has none)."""
+        jz = np.array([0.0, 0.0, self.finger_joint_z])
+        out = []
+        for sx, finger, knuckle in ((1.0, self.geometry.finger_left, self.knuckle_left),
+                                    (-1.0, self.geometry.finger_right, self.knuckle_right)):
+            pivot = np.array([sx * self.pivot_x, 0.0, self.pivot_z])
+            c0 = self.crank * np.array([sx * np.sin(self.crank_angle), 0.0, np.cos(self.crank_angle)])
+            out.append((pivot, c0, finger + jz - pivot - c0, knuckle))
+        return out
+
+    @functools.cached_property
+    def knuckle_reach(self) -> float:
+        """The farthest a knuckle point lies from its pivot (m; 0 without knuckles)."""
+        ks = [k for k in (self.knuckle_left, self.knuckle_right) if k is not None]
+        return max((float(np.linalg.norm(k, axis=1).max()) for k in ks), default=0.0)
+
+    def crank_step(self, finger_dist: float | None, knuckle_dist: float | None, gap: float) -> float | None:
+        """Conservative advancement of a linkage: the crank turn (rad) that brings the nearest pad or
+        knuckle point to ``gap`` (m) from the object, given their distances (None: nothing near);
+        a turn of dq moves a pad point by at most ``crank``·dq and a knuckle point by at most
+        ``knuckle_reach``·dq. None where nothing is near or the pads are already within ``2·gap``."""
+        if finger_dist is None and knuckle_dist is None:
+            return None
+        dq = np.inf
+        if finger_dist is not None:
+            dq = (finger_dist - gap) / self.crank
+        if knuckle_dist is not None:
+            dq = min(dq, (knuckle_dist - gap) / self.knuckle_reach)
+        return None if dq * self.crank <= gap else float(dq)
+
     def knuckles_at(self, q: float) -> list[np.ndarray]:
         """The crank (knuckle) hulls in ``G`` at finger position ``q`` (empty for prismatic jaws)."""
         if not self.linkage or self.knuckle_left is None:
@@ -168,7 +201,7 @@ class GripperSpec:
             "fingertip_z_m": round(self.fingertip_z, 6),
             "finger_depth_m": round(self.finger_depth, 6),
             "hand_extent_m": np.round(g.hand.max(0) - g.hand.min(0), 6).tolist(),
-            "pad_size_m": np.round(_pad_size(g.finger_left), 6).tolist(),
+            "pad_size_m": np.round(_pad_size(pad_vertices(g.finger_left)), 6).tolist(),
             "hand_mass_kg": self.hand_mass,
             "finger_mass_kg": self.finger_mass,
             "grasp_force_n": self.grasp_force,
@@ -206,10 +239,14 @@ class GripperSpec:
         return f"GripperSpec({self.name!r}, opening {self.max_opening * 1000:.1f} mm, tcp z {self.tcp_z * 1000:.1f} mm)"
 
 
-def _pad_size(finger: np.ndarray) -> np.ndarray:
-    """(y, z) extent of a left finger's inner face: the hull vertices within 1 mm of its innermost x."""
-    inner = finger[finger[:, 0] <= finger[:, 0].min() + 1e-3]
-    return inner[:, 1:].max(0) - inner[:, 1:].min(0)
+def pad_vertices(finger: np.ndarray) -> np.ndarray:
+    """A left finger's inner face (its pad): the hull vertices within 1 mm of its innermost x."""
+    return finger[finger[:, 0] <= finger[:, 0].min() + 1e-3]
+
+
+def _pad_size(pad: np.ndarray) -> np.ndarray:
+    """(y, z) extent of a pad's vertices."""
+    return pad[:, 1:].max(0) - pad[:, 1:].min(0)
 
 
 @functools.lru_cache(maxsize=1)

@@ -241,24 +241,13 @@ class PyBulletEvaluator:
         if gs.linkage:
             # Per side: the knuckle link at the pivot (hinge about ±y) and the finger link at the
             # crank's end (hinge tied to the knuckle's, counter-rotating): docs/grippers.md.
-            jz = np.array([0.0, 0.0, gs.finger_joint_z])
-            self._pivots, self._c0, self._knuckle_v = [], [], []
-            for sx, finger, knuckle, key in ((1.0, g.finger_left, gs.knuckle_left, "_left_v"),
-                                             (-1.0, g.finger_right, gs.knuckle_right, "_right_v")):
-                pivot = np.array([sx * gs.pivot_x, 0.0, gs.pivot_z])
-                c0 = gs.crank * np.array([sx * np.sin(gs.crank_angle), 0.0, np.cos(gs.crank_angle)])
-                local = finger + jz - pivot - c0
-                setattr(self, key, self._erode(local, "unshrunk_hand"))
-                self._pivots.append(pivot - piv)
-                self._c0.append(c0)
-                self._knuckle_v.append(None if knuckle is None else self._erode(knuckle, "unshrunk_hand"))
-                if sx > 0:
-                    self._left_com = 0.5 * (local.max(0) + local.min(0))
-                else:
-                    self._right_com = 0.5 * (local.max(0) + local.min(0))
+            sides = gs.linkage_sides()
+            self._left_v, self._right_v = (self._erode(local, "unshrunk_hand") for _, _, local, _ in sides)
+            self._left_com, self._right_com = (0.5 * (local.max(0) + local.min(0)) for _, _, local, _ in sides)
+            self._pivots = [pivot - piv for pivot, _, _, _ in sides]
+            self._c0 = [c0 for _, c0, _, _ in sides]
+            self._knuckle_v = [None if k is None else self._erode(k, "unshrunk_hand") for _, _, _, k in sides]
             self._knuckle_mass = max(gs.knuckle_mass, 1e-3)
-            ks = [k for k in (gs.knuckle_left, gs.knuckle_right) if k is not None]
-            self._knuckle_reach = max((float(np.linalg.norm(k, axis=1).max()) for k in ks), default=0.0)
             self._knuckle_I = box_inertia(self._knuckle_mass, np.array([0.01, 0.01, gs.crank]))
             # Links in depth-first order (PyBullet reorders them so otherwise): knuckle, finger, knuckle, finger.
             self._left, self._right, self._drive, self._distal = 3, 5, (2, 4), (3, 5)
@@ -548,19 +537,14 @@ class PyBulletEvaluator:
             for link in (self._left, self._right):
                 pts += c.getClosestPoints(b.obj, b.hand, self.gripper.max_opening, linkIndexB=link)
             if linkage:
-                # a turn of dq moves every pad point by at most crank·dq, a knuckle point by reach·dq
+                gs = self.gripper
                 kpts = []
-                if self._knuckle_reach > 0:
+                if gs.knuckle_reach > 0:
                     for link in self._drive:
-                        kpts += c.getClosestPoints(b.obj, b.hand, self._knuckle_reach * self.gripper.max_finger, linkIndexB=link)
-                if not (pts or kpts):
-                    break
-                dq = np.inf
-                if pts:
-                    dq = (min(pt[8] for pt in pts) - p.approach_gap) / self._crank
-                if kpts:
-                    dq = min(dq, (min(pt[8] for pt in kpts) - p.approach_gap) / self._knuckle_reach)
-                if dq * self._crank <= p.approach_gap:
+                        kpts += c.getClosestPoints(b.obj, b.hand, gs.knuckle_reach * gs.max_finger, linkIndexB=link)
+                dq = gs.crank_step(min(pt[8] for pt in pts) if pts else None,
+                                   min(pt[8] for pt in kpts) if kpts else None, p.approach_gap)
+                if dq is None:
                     break
                 q = max(0.0, q - dq)
                 if q == 0.0:

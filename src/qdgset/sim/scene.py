@@ -83,14 +83,7 @@ def _linkage_bodies(gs: GripperSpec, p: Protocol, force: float, fing_i: np.ndarr
     arm = p.finger_armature * c * c
     ki = box_inertia(max(gs.knuckle_mass, 1e-3), np.array([0.01, 0.01, c]))
     assets, bodies = [], []
-    jz = np.array([0.0, 0.0, gs.finger_joint_z])
-    for name, sx, axis, finger, knuckle in (
-        ("left", 1.0, "0 1 0", gs.geometry.finger_left, gs.knuckle_left),
-        ("right", -1.0, "0 -1 0", gs.geometry.finger_right, gs.knuckle_right),
-    ):
-        pivot = np.array([sx * gs.pivot_x, 0.0, gs.pivot_z])
-        c0 = c * np.array([sx * np.sin(gs.crank_angle), 0.0, np.cos(gs.crank_angle)])
-        local = finger + jz - pivot - c0  # the finger hull in its body frame at the crank's end
+    for (name, axis), (pivot, c0, local, knuckle) in zip((("left", "0 1 0"), ("right", "0 -1 0")), gs.linkage_sides()):
         assets.append(f'<mesh name="finger_{name}" vertex="{_fmt(local)}"/>')
         kgeom = ""
         if knuckle is not None:

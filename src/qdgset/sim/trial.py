@@ -102,15 +102,13 @@ class Evaluator:
         # A linkage's knuckles turn with the cranks: their points move at most reach·dq.
         kb = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in ("knuckle_left", "knuckle_right")]
         self._knuckle_geom = np.isin(m.geom_bodyid, [b for b in kb if b >= 0])
-        ks = [k for k in (self.gripper.knuckle_left, self.gripper.knuckle_right) if k is not None]
-        self._knuckle_reach = max((float(np.linalg.norm(k, axis=1).max()) for k in ks), default=0.0)
         self._finger_geom = np.zeros(m.ngeom, dtype=bool)
         self._finger_geom[np.concatenate([self.scene.left_geoms, self.scene.right_geoms])] = True
         self._advance_model = copy.copy(self.scene.check_model)
         self._advance_model.geom_margin[:] = 0.0
         self._advance_model.geom_margin[self._finger_geom] = self.gripper.max_opening
         if self._knuckle_geom.any():
-            self._advance_model.geom_margin[self._knuckle_geom] = self._knuckle_reach * self.gripper.max_finger
+            self._advance_model.geom_margin[self._knuckle_geom] = self.gripper.knuckle_reach * self.gripper.max_finger
         self._advance_data = mujoco.MjData(self._advance_model)
         # The query model's sweep volumes alone (the hand's own geoms collide with nothing there):
         # the reach half of the collision query; the penetration half runs on the trial's model.
@@ -418,16 +416,11 @@ class Evaluator:
                 g = d.contact.geom[:k]
                 fing = self._finger_geom[g[:, 0]] | self._finger_geom[g[:, 1]]
                 if linkage:
-                    # a turn of dq moves every pad point by at most crank·dq, a knuckle point by reach·dq
                     knk = self._knuckle_geom[g[:, 0]] | self._knuckle_geom[g[:, 1]]
-                    if not (fing.any() or knk.any()):
-                        break
-                    dq = np.inf
-                    if fing.any():
-                        dq = (float(d.contact.dist[:k][fing].min()) - gap) / self._crank
-                    if knk.any():
-                        dq = min(dq, (float(d.contact.dist[:k][knk].min()) - gap) / self._knuckle_reach)
-                    if dq * self._crank <= gap:
+                    dist = d.contact.dist[:k]
+                    dq = self.gripper.crank_step(float(dist[fing].min()) if fing.any() else None,
+                                                 float(dist[knk].min()) if knk.any() else None, gap)
+                    if dq is None:
                         break
                     q = max(0.0, q - dq)
                     if q == 0.0:
