@@ -40,3 +40,23 @@ def test_unreachable_poses_really_close_on_air():
     assert len(skipped) > 20
     touched, *_ = ev._run_stages(ev._states_for(q[skipped]))
     assert not touched.any()
+
+
+def test_screen_agrees_on_a_finely_tessellated_sphere():
+    """A round scan's hull has thousands of faces; the screen bounds it by the hull of a subset of
+    its vertices (inside the part), which must stay exact and still decide poses."""
+    from qdgset.sim.collision import _inner_vertices
+
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=0.033)
+    sub = _inner_vertices(mesh.vertices, 128)
+    assert len(sub) == 128
+    inside = trimesh.convex.convex_hull(sub).vertices
+    assert np.all(mesh.nearest.signed_distance(inside) >= -1e-9)  # the subset's hull lies inside the sphere
+    ev = Evaluator(prepare_object(mesh, mass=0.06))
+    rng = np.random.default_rng(5)
+    poses = demo_poses(mesh, 800, rng)
+    exact = ev._penetrates(object_qpos(poses))
+    free, pen = ev.screen.screen(poses)
+    assert not np.any(pen & ~exact) and not np.any(free & exact)
+    assert pen.sum() > 0.2 * exact.sum()
+    np.testing.assert_array_equal(ev.collides(poses), exact)

@@ -9,10 +9,14 @@ for a whole batch with numpy, and only the rest goes to MuJoCo:
 - **certainly penetrating**: a probe point lying at least ``probe_depth`` inside one of the hand's
   convex hulls also lies, according to a depth grid of the object's convex parts, at least
   ``probe_depth`` inside one part. Those two convex shapes then share a ball of that radius, so their
-  penetration depth (what MuJoCo reports for the pair) is at least ``probe_depth`` > the protocol's
-  tolerance. The grid stores, at each cell centre, the depth inside the deepest part (the max of its
-  face-plane distances, exact inside a convex polytope); a point at distance ≤ ``h·√3/2`` from the
-  centre differs by at most that much (1-Lipschitz), which the test subtracts.
+  penetration depth (what MuJoCo reports for the pair: the shortest translation that separates
+  them, which must separate the ball's two copies) is at least ``2·probe_depth``; the evaluator
+  uses ``probe_depth = max(1 mm, 2 × tolerance)``, four times the tolerance or more. The grid
+  stores, at each cell centre, the depth inside the deepest part (the max of its face-plane distances, exact inside a convex
+  polytope); a point at distance ≤ ``h·√3/2`` from the centre differs by at most that much
+  (1-Lipschitz), which the test subtracts. A part with many vertices (a finely tessellated round
+  scan) is bounded by the hull of 128 of its vertices, which lies inside it: the depths are
+  then smaller, never larger, and the grid builds in a fraction of a second.
 
 Everything undecided is answered by MuJoCo, so labels are exactly those of the exact query.
 """
@@ -32,6 +36,22 @@ def _halfspaces(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     normals = np.asarray(hull.face_normals)
     offsets = np.einsum("ij,ij->i", normals, np.asarray(hull.vertices)[hull.faces[:, 0]])
     return normals, offsets
+
+
+def _inner_vertices(vertices: np.ndarray, k: int = 128) -> np.ndarray:
+    """At most ``k`` of ``vertices``, spread out (farthest-point order from the first). Their hull
+    lies inside the hull of all of them, so its depth function is a safe bound for the screen, with
+    far fewer faces on a finely tessellated round part."""
+    v = np.unique(np.asarray(vertices, dtype=float), axis=0)
+    if len(v) <= k:
+        return v
+    pick = [0]
+    d = np.linalg.norm(v - v[0], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        pick.append(i)
+        d = np.minimum(d, np.linalg.norm(v - v[i], axis=1))
+    return v[pick]
 
 
 def _inner_points(vertices: np.ndarray, spacing: float, depth: float) -> np.ndarray:
@@ -60,12 +80,20 @@ class PenetrationScreen:
     obj_center: np.ndarray
     obj_radius: float
     reach: float = 1e-3  # the protocol's contact distance: nearer than this counts as touching
+    group: int = 32  # probes tested together (see screen)
+
+    def __post_init__(self) -> None:
+        order = np.argsort(-self.probes[:, 2], kind="stable") if len(self.probes) else np.zeros(0, int)
+        p = self.probes[order].astype(np.float32)
+        self._probe_groups = [p[a : a + self.group] for a in range(0, len(p), self.group)]
 
     @classmethod
-    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.002, cells: int = 48,
-              reach: float = 1e-3, gripper: GripperSpec | None = None) -> "PenetrationScreen":
+    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.001, cells: int = 48,
+              reach: float = 1e-3, gripper: GripperSpec | None = None, hand_spacing: float = 0.016,
+              finger_spacing: float = 0.006) -> "PenetrationScreen":
         """Screen for an object's convex parts and ``gripper`` (default the Panda); ``reach`` (m) is
-        the protocol's contact distance."""
+        the protocol's contact distance; probes lie on grids of ``hand_spacing`` (palm) and
+        ``finger_spacing`` (fingers, knuckles at 4 mm), in metres."""
         allv = np.concatenate(parts)
         lo, hi = allv.min(0), allv.max(0)
         cell = float((hi - lo).max() / cells)
@@ -74,7 +102,7 @@ class PenetrationScreen:
         centres = [origin[i] + (np.arange(shape[i]) + 0.5) * cell for i in range(3)]
         grid = np.full(tuple(shape), np.inf)
         for part in parts:
-            A, b = _halfspaces(part)
+            A, b = _halfspaces(_inner_vertices(part))
             plo, phi = part.min(0), part.max(0)
             sl = []
             for i in range(3):
@@ -102,9 +130,9 @@ class PenetrationScreen:
             shut_left, shut_right = g.finger_left + closed, g.finger_right + closed
             knuckles_open, knuckles = [], []
         probes = np.concatenate([
-            _inner_points(g.hand, 0.016, probe_depth),
-            _inner_points(open_left, 0.006, probe_depth),
-            _inner_points(open_right, 0.006, probe_depth),
+            _inner_points(g.hand, hand_spacing, probe_depth),
+            _inner_points(open_left, finger_spacing, probe_depth),
+            _inner_points(open_right, finger_spacing, probe_depth),
             *[_inner_points(k, 0.004, probe_depth) for k in knuckles_open],
         ])
         hand_all = np.concatenate([g.hand, open_left, open_right, shut_left, shut_right, *knuckles])
@@ -136,14 +164,26 @@ class PenetrationScreen:
         if len(todo) == 0 or len(self.probes) == 0:
             return free, pen
         shape = np.array(self.depth_grid.shape)
-        slack = self.cell * np.sqrt(3.0) / 2.0
-        for a in range(0, len(todo), 256):
-            idx = todo[a : a + 256]
-            pts = np.einsum("nij,mj->nmi", R[idx], self.probes) + t[idx, None, :]
-            ijk = np.floor((pts - self.origin) / self.cell).astype(np.int64)
-            inside = np.all((ijk >= 0) & (ijk < shape), axis=2)
-            ijk = np.clip(ijk, 0, shape - 1)
-            depth = self.depth_grid[ijk[..., 0], ijk[..., 1], ijk[..., 2]]
-            deep = inside & (depth + slack <= -self.probe_depth)
-            pen[idx] = deep.any(axis=1)
+        # A probe certifies a pose when the grid says it lies this deep inside a part (see module doc).
+        # (1 µm covers float32 rounding of the probe positions.)
+        need = -self.probe_depth - self.cell * np.sqrt(3.0) / 2.0 - 1e-6
+        flat = self.depth_grid.ravel()
+        s0, s1 = int(shape[1] * shape[2]), int(shape[2])
+        hi = (shape - 1).astype(np.float32)[None, :, None]
+        Rt = (R.astype(np.float32) / np.float32(self.cell))  # probes to grid units, per pose
+        off = ((t - self.origin) / self.cell).astype(np.float32)[:, :, None]
+        # Probes in groups, the ones nearest the fingertips first (they enter the object first on an
+        # approach); a certified pose leaves the batch, so most poses see only the first groups. The
+        # result does not depend on the order: a pose is certified when any probe certifies it.
+        for g in self._probe_groups:
+            if len(todo) == 0:
+                break
+            u = np.floor(Rt[todo] @ g.T + off[todo])  # (n, 3, m) cell indices, as floats
+            inside = ((u >= 0) & (u <= hi)).all(axis=1)
+            np.clip(u, 0, hi, out=u)
+            ijk = u.astype(np.int32)
+            lin = ijk[:, 0] * s0 + ijk[:, 1] * s1 + ijk[:, 2]
+            hit = (inside & (flat[lin] <= need)).any(axis=1)
+            pen[todo[hit]] = True
+            todo = todo[~hit]
         return free, pen

@@ -132,7 +132,7 @@ class Evaluator:
         self._side[self.scene.right_geoms] = 2
         self._side[self.scene.hand_geoms] = 3
         self.screen = PenetrationScreen.build(
-            obj.parts, probe_depth=max(0.002, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist,
+            obj.parts, probe_depth=max(0.001, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist,
             gripper=self.gripper,
         )
 
