@@ -12,9 +12,9 @@ for a whole batch with numpy, and only the rest goes to MuJoCo:
   penetration depth (what MuJoCo reports for the pair: the shortest translation that separates
   them, which must separate the ball's two copies) is at least ``2·probe_depth``; the evaluator
   uses ``probe_depth = max(1 mm, 2 × tolerance)``, four times the tolerance or more. The grid
-  stores, at each cell centre, the depth inside the deepest part (the max of its face-plane distances, exact inside a convex
-  polytope); a point at distance ≤ ``h·√3/2`` from the centre differs by at most that much
-  (1-Lipschitz), which the test subtracts. A part with many vertices (a finely tessellated round
+  stores, at each cell centre, the depth inside the deepest part (the max of its face-plane
+  distances, exact inside a convex polytope); a point at distance ≤ ``h·√3/2`` from the centre
+  differs by at most that much (1-Lipschitz), which the test subtracts. A part with many vertices (a finely tessellated round
   scan) is bounded by the hull of 128 of its vertices, which lies inside it: the depths are
   then smaller, never larger, and the grid builds in a fraction of a second.
 
