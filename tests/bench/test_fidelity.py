@@ -65,6 +65,10 @@ def test_bench_on_a_synthetic_acronym_folder(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "kappa" in printed and "qdg-shake@2/mujoco" in printed
     assert json.loads(out.read_text())["runs"]["qdg-shake@2/mujoco"]["pooled"]["success"]["n"] == 8
+    # FleX's and our positive rates by the nearer open finger's start distance (valid poses only)
+    rows = fig["by_clearance"]["qdg-shake@2/mujoco"]
+    assert 0 < sum(r["grasps"] for r in rows) <= 8
+    assert "start distance" in printed
 
 
 def test_bench_user_errors(tmp_path, capsys):

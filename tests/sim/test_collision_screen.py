@@ -60,3 +60,17 @@ def test_screen_agrees_on_a_finely_tessellated_sphere():
     assert not np.any(pen & ~exact) and not np.any(free & exact)
     assert pen.sum() > 0.2 * exact.sum()
     np.testing.assert_array_equal(ev.collides(poses), exact)
+
+
+def test_finger_clearance_measures_the_open_fingers_gap_to_the_object():
+    from qdgset.grippers.spec import panda_spec
+
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    ev = Evaluator(prepare_object(box, mass=0.1))
+    gs = panda_spec()
+    centred = gs.grasp_pose(np.zeros(3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+    shifted = gs.grasp_pose(np.array([0.01, 0.0, 0.0]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+    c = ev.finger_clearance(np.stack([centred, shifted]))
+    half_gap = 0.5 * gs.max_opening - 0.025
+    assert abs(c[0, 0] - c[0, 1]) < 1e-6 and abs(c[0, 0] - half_gap) < 5e-4  # pads' hull, not a plane
+    np.testing.assert_allclose(np.sort(c[1]), [c[0, 0] - 0.01, c[0, 0] + 0.01], atol=1e-4)

@@ -131,8 +131,9 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
     from qdgset.sim.metrics import confusion, pool
     from qdgset.sim.protocol import get_protocol
 
-    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}}
+    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "by_clearance": {}}
     results: dict = {}
+    nearer: dict = {}  # per object: the nearer open finger's distance to the object (m)
     for p in protocols:
         p = get_protocol(p)
         runs = [(p, e) for e in engines] + ([(half_dt(p), "mujoco")] if half else [])
@@ -153,6 +154,9 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
                 }
                 if progress:
                     progress(f"{key} {c.name}: robust kappa {per[c.name]['robust']['kappa']:.2f} ({dt:.0f} s)")
+            if eng == "mujoco" and pp.id == p.id:
+                out["by_clearance"][key] = _by_clearance(cases, {c.name: results[(key, c.name)]["robust"] for c in cases},
+                                                         nearer, p)
             out["runs"][key] = {
                 "per_object": per,
                 "pooled": {k: pool([v[k] for v in per.values()]) for k in ("success", "robust")},
@@ -171,6 +175,33 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
                 for k in ("valid", "success", "robust")
             }
     return out
+
+
+#: Bins (m) of the nearer open finger's start distance for ``by_clearance``.
+CLEARANCE_BINS = (0.0, 0.002, 0.005, 0.01, 0.02, np.inf)
+
+
+def _by_clearance(cases, robust: dict, nearer: dict, protocol) -> list[dict]:
+    """FleX's positive rate and ours (robust) by how near the nearer open finger starts to the
+    object, over the poses that do not cut into it (docs/protocols.md, where FleX disagrees)."""
+    from qdgset.sim.trial import Evaluator
+
+    flex, ours, dist = [], [], []
+    for c in cases:
+        if c.name not in nearer:
+            nearer[c.name] = Evaluator(c.obj, protocol).finger_clearance(c.transforms).min(axis=1)
+        flex.append(c.flex)
+        ours.append(robust[c.name])
+        dist.append(nearer[c.name])
+    flex, ours, dist = np.concatenate(flex), np.concatenate(ours), np.concatenate(dist)
+    rows = []
+    for lo, hi in zip(CLEARANCE_BINS[:-1], CLEARANCE_BINS[1:]):
+        sel = (dist > lo) & (dist <= hi)
+        n = int(sel.sum())
+        rows.append({"from_m": lo, "to_m": None if np.isinf(hi) else hi, "grasps": n,
+                     "flex_rate": float(flex[sel].mean()) if n else float("nan"),
+                     "robust_rate": float(ours[sel].mean()) if n else float("nan")})
+    return rows
 
 
 def _c(d: dict) -> str:
@@ -204,6 +235,14 @@ def print_tables(fig: dict, console, per_object: bool) -> None:
                 t.add_row(name[:48], _c(d), _f(d["agreement"]), _f(d["kappa"]), _f(d["precision"]), _f(d["recall"]),
                           _f(d["pred_rate"]), _f(d["ref_rate"]))
             console.print(t)
+    for key, rows in fig.get("by_clearance", {}).items():
+        t = Table(title=f"{key}: positive rates by the nearer open finger's start distance (poses that do not cut in)")
+        for col in ("start distance", "grasps", "FleX rate", "our robust rate"):
+            t.add_column(col)
+        for r in rows:
+            span = f"{r['from_m'] * 1000:.0f}–{r['to_m'] * 1000:.0f} mm" if r["to_m"] is not None else f"over {r['from_m'] * 1000:.0f} mm"
+            t.add_row(span, str(r["grasps"]), _f(r["flex_rate"]), _f(r["robust_rate"]))
+        console.print(t)
     for title, sect in (("PyBullet vs MuJoCo (reference = MuJoCo)", "engines"), ("half timestep vs protocol (reference = protocol)", "half_dt")):
         if not fig[sect]:
             continue

@@ -261,6 +261,28 @@ class Evaluator:
         poses = check_poses(poses)
         return self._penetrates(object_qpos(poses), poses)
 
+    def finger_clearance(self, poses: np.ndarray, cap: float = 0.03) -> np.ndarray:
+        """(n,2) distance (m) from the open left and right finger to the object at the start of a
+        trial for each ``T_object_gripper``, capped at ``cap``; negative where a finger cuts in."""
+        poses = check_poses(poses)
+        m = copy.copy(self.scene.check_model)
+        m.geom_margin[:] = 0.0
+        m.geom_margin[self._side > 0] = cap
+        d = mujoco.MjData(m)
+        out = np.full((len(poses), 2), float(cap))
+        for i, st in enumerate(self._states_for(object_qpos(poses))):
+            mujoco.mj_setState(m, d, st, _STATE_SPEC)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            for k in range(d.ncon):
+                g1, g2 = d.contact.geom1[k], d.contact.geom2[k]
+                if self._is_obj[g1] == self._is_obj[g2]:
+                    continue
+                side = self._side[g2 if self._is_obj[g1] else g1]
+                if side in (1, 2):
+                    out[i, side - 1] = min(out[i, side - 1], float(d.contact.dist[k]))
+        return out
+
     def _contacts(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Touch of each finger and the object's pose in the hand frame, per state.
 
