@@ -72,7 +72,7 @@ class PenetrationScreen:
 
     origin: np.ndarray
     cell: float
-    depth_grid: np.ndarray  # signed depth at cell centres: negative inside a part (m)
+    depth_grid: np.ndarray  # signed depth at cell centres: negative inside a part (m, float32)
     probes: np.ndarray  # (M,3) points deep inside the open hand, gripper frame
     probe_depth: float
     hand_center: np.ndarray
@@ -88,7 +88,7 @@ class PenetrationScreen:
         self._probe_groups = [p[a : a + self.group] for a in range(0, len(p), self.group)]
 
     @classmethod
-    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.001, cells: int = 48,
+    def build(cls, parts: list[np.ndarray], *, probe_depth: float = 0.001, cells: int = 96,
               reach: float = 1e-3, gripper: GripperSpec | None = None, hand_spacing: float = 0.016,
               finger_spacing: float = 0.006) -> "PenetrationScreen":
         """Screen for an object's convex parts and ``gripper`` (default the Panda); ``reach`` (m) is
@@ -141,7 +141,7 @@ class PenetrationScreen:
         return cls(
             origin=origin,
             cell=cell,
-            depth_grid=grid,
+            depth_grid=grid.astype(np.float32),  # float32 rounding (< 1 nm here) is inside the 1 µm slack
             probes=probes,
             probe_depth=probe_depth,
             hand_center=hc,
