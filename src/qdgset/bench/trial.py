@@ -12,7 +12,10 @@ for the protocol asked (default: the default protocol) and a baseline protocol (
   spent on the batch divided by the grasps held), for both protocols and their ratio;
 - the same trials at half the timestep, and on the PyBullet engine (when installed): agreement as
   confusion counts and Cohen's kappa (:mod:`qdgset.sim.metrics`), never plain accuracy, which
-  mostly counts the easy negatives.
+  mostly counts the easy negatives. These runs pay ``--dr`` randomised re-trials per success
+  (default 3, the protocol's k), so that ``robust`` is the label a dataset carries (both shakes
+  survived and the first min(k, ``--dr``) re-trials held); ``held`` is the nominal trial's own verdict (both
+  shakes survived), the only one ``--dr 0`` has.
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ def register(sub) -> None:
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
     p.add_argument("--baseline", default="qdg-shake@1", help="protocol to compare speed and labels with ('' = none; default qdg-shake@1)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dr", type=int, default=3,
+                   help="randomised re-trials per success in the half-timestep and PyBullet runs (default 3: the "
+                        "robust label of a dataset; 0 = the nominal trial alone)")
     p.add_argument("--gripper", default="panda", help="gripper: panda, wsg50 or a spec file (default panda)")
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.set_defaults(func=run)
@@ -60,10 +66,13 @@ def _objects(names: list[str]):
 
 
 def _agree(a, b) -> dict:
-    """Confusion and kappa of ``a``'s labels against the reference ``b`` (valid, success, robust)."""
+    """Confusion and kappa of ``a``'s labels against the reference ``b``: valid, success, held (the
+    nominal trial survived both shakes) and robust (held, and the first k re-trials too)."""
     from qdgset.sim.metrics import confusion
 
-    return {key: confusion(getattr(a, key), getattr(b, key)) for key in ("valid", "success", "robust")}
+    out = {key: confusion(getattr(a, key), getattr(b, key)) for key in ("valid", "success", "robust")}
+    out["held"] = confusion(np.asarray(a.fitness) == 2, np.asarray(b.fitness) == 2)
+    return out
 
 
 def _held_costs(res) -> dict:
@@ -82,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
     from qdgset.errors import ConfigError
     from qdgset.sim.protocol import get_protocol
 
-    if args.poses < 1 or args.pybullet < 0:
-        raise ConfigError("--poses must be at least 1 and --pybullet at least 0")
+    if args.poses < 1 or args.pybullet < 0 or args.dr < 0:
+        raise ConfigError("--poses must be at least 1, and --pybullet and --dr at least 0")
     protocol = get_protocol(args.protocol)
     baseline = get_protocol(args.baseline) if args.baseline else None
     fine = protocol.with_(name=f"{protocol.name}-halfdt", timestep=protocol.timestep / 2)
@@ -149,9 +158,12 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                 **_held_costs(bres),
                 "agreement": _agree(res, bres),
             }
+        dr = int(getattr(args, "dr", 0))
+        f["dr"] = dr
         log(f"{name}: half timestep")
-        res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=0)
-        f["agreement_half_dt"] = _agree(res, res_fine)
+        res_dr = ev.evaluate(valid_poses, seed=args.seed, dr_trials=dr) if dr else res
+        res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
+        f["agreement_half_dt"] = _agree(res_dr, res_fine)
         if args.pybullet > 0:
             try:
                 from qdgset.sim.pybullet_engine import PyBulletEvaluator
@@ -162,10 +174,10 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                 sub = valid_poses[: args.pybullet]
                 with PyBulletEvaluator(obj, protocol, gripper=gripper) as pb:
                     t0 = time.perf_counter()
-                    res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=0)
+                    res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=dr)
                     t_pb = time.perf_counter() - t0
                 t0 = time.perf_counter()
-                res_mj = ev.evaluate(sub, seed=args.seed, dr_trials=0)
+                res_mj = ev.evaluate(sub, seed=args.seed, dr_trials=dr)
                 t_mj = time.perf_counter() - t0
                 f["pybullet"] = {
                     "trials": len(sub),
@@ -187,9 +199,11 @@ def _print(args, figures, protocol, baseline, console) -> None:
     def cm(d: dict) -> str:
         return f"{d['tp']}/{d['fp']}/{d['fn']}/{d['tn']}"
 
-    table = Table(title=f"qdgset bench trial: {protocol.id} (one thread; this machine); kappa and confusion tp/fp/fn/tn against the reference")
+    dr = int(getattr(args, "dr", 0))
+    table = Table(title=f"qdgset bench trial: {protocol.id} (one thread; this machine); kappa and confusion tp/fp/fn/tn "
+                        f"against the reference; agreement runs with {dr} re-trials per success")
     for col in ("object", "parts", "coll q/s", "valid trials/s", "steps/held trial", "steps/held grasp",
-                "½dt: robust κ (conf.)", "PyBullet: success κ / robust κ (conf.)", "MuJoCo÷PyBullet"):
+                "½dt: held κ / robust κ (conf.)", "PyBullet: success κ / held κ / robust κ (conf.)", "MuJoCo÷PyBullet"):
         table.add_column(col)
     for name, f in figures.items():
         pb = f.get("pybullet")
@@ -197,11 +211,14 @@ def _print(args, figures, protocol, baseline, console) -> None:
         table.add_row(
             name, str(f["parts"]), f"{f['collision_queries_per_s']:,.0f}", f"{f['valid_trials_per_s']:.1f}",
             f"{f['steps_per_held_trial']:.0f}", f"{f['steps_per_held_grasp']:.0f}",
-            f"{k(a['robust'])} ({cm(a['robust'])})",
-            f"{k(pb['agreement']['success'])} / {k(pb['agreement']['robust'])} ({cm(pb['agreement']['robust'])})" if pb else "-",
+            f"{k(a['held'])} / {k(a['robust'])} ({cm(a['robust'])})",
+            f"{k(pb['agreement']['success'])} / {k(pb['agreement']['held'])} / {k(pb['agreement']['robust'])} "
+            f"({cm(pb['agreement']['robust'])})" if pb else "-",
             f"{pb['speed_ratio_mujoco_over_pybullet']:.1f}x" if pb else "-",
         )
     console.print(table)
+    console.print("held = the nominal trial survived both shakes; robust = held, and its first min(3, --dr) re-trials too "
+                  "(the label a dataset carries; = held with --dr 0)")
     if baseline is not None:
         t2 = Table(title=f"{protocol.id} against {baseline.id} on the same poses")
         for col in ("object", f"{baseline.id} trials/s", f"{protocol.id} trials/s", f"steps/held trial {baseline.id}",
