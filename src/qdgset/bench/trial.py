@@ -14,8 +14,8 @@ for the protocol asked (default: the default protocol) and a baseline protocol (
   confusion counts and Cohen's kappa (:mod:`qdgset.sim.metrics`), never plain accuracy, which
   mostly counts the easy negatives. These runs pay ``--dr`` randomised re-trials per success
   (default 3, the protocol's k), so that ``robust`` is the label a dataset carries (both shakes
-  survived and the first min(k, ``--dr``) re-trials held); ``held`` is the nominal trial's own verdict (both
-  shakes survived), the only one ``--dr 0`` has.
+  survived and the first min(k, ``--dr``) re-trials held); ``held`` is the nominal trial's own
+  verdict (both shakes survived), the only one ``--dr 0`` has.
 """
 
 from __future__ import annotations
