@@ -24,3 +24,11 @@ def test_agreement_runs_carry_held_and_robust_labels(tmp_path, capsys):
 def test_negative_retrials_are_refused(capsys):
     assert main(["bench", "trial", "--objects", "box", "--poses", "10", "--dr", "-1"]) == 2
     assert "--dr" in capsys.readouterr().err
+
+
+def test_progress_counts_the_objects_done(capsys):
+    """The progress line advanced only at the very end (0/4 objects for a whole run)."""
+    assert main(["bench", "trial", "--objects", "box,box", "--poses", "60", "--pybullet", "0",
+                 "--baseline", "", "--dr", "0"]) == 0
+    captured = capsys.readouterr()
+    assert "box: done 1/2 objects" in captured.out + captured.err

@@ -103,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     names = [s.strip() for s in args.objects.split(",") if s.strip()]
     prog = Progress("qdgset bench trial", total=len(names), unit="objects")
 
-    def log(msg: str) -> None:
-        prog.update(stage=msg)
+    def log(msg: str, done: int | None = None) -> None:
+        prog.update(stage=msg, completed=done)
 
     with prog:
         _run_objects(args, names, protocol, baseline, fine, figures, log, console)
@@ -187,6 +187,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                     "agreement": _agree(res_pb, res_mj),
                 }
         figures[name] = f
+        log(f"{name}: done", done=len(figures))
 
 
 def _print(args, figures, protocol, baseline, console) -> None:
