@@ -190,3 +190,21 @@ def test_the_built_in_spec_files_ship_with_the_package():
     for f in DATA_DIR.iterdir():
         rel = f"grippers/data/{f.name}"
         assert any(fnmatch.fnmatch(rel, p) for p in patterns), f"{rel} is not in pyproject's package-data"
+
+
+def test_advance_stops_the_open_fingers_just_before_contact():
+    """The conservative advancement both engines use: it never passes the gap, and stops within 2·gap."""
+    from qdgset.grippers.spec import panda_spec
+
+    gs = panda_spec()
+    wall = 0.012  # the object's face: a pad at finger position q lies q - wall from it
+    seen = []
+
+    def nearest(q):
+        seen.append(q)
+        return q - wall, None
+
+    q = gs.advance(nearest, 0.001)
+    assert seen[0] == gs.max_finger and all(x - wall >= 0.001 - 1e-12 for x in seen)
+    assert 0.001 - 1e-12 <= q - wall <= 0.002
+    assert gs.advance(lambda q: (None, None), 0.001) == gs.max_finger  # nothing near: stays open

@@ -153,6 +153,31 @@ class GripperSpec:
             dq = min(dq, (knuckle_dist - gap) / self.knuckle_reach)
         return None if dq * self.crank <= gap else float(dq)
 
+    def advance(self, nearest, gap: float, iterations: int = 12) -> float:
+        """Conservative advancement of the open fingers, for an engine to skip their free travel:
+        the finger position (m, or rad for a linkage) from which they reach ``gap`` (m) from the
+        object, starting fully open. ``nearest(q)`` puts the fingers at ``q`` and returns the
+        nearest pad and knuckle distances to the object (m; None where nothing is in range).
+
+        A prismatic finger moves along its own axis, so moving both by the nearest pad distance
+        less the gap cannot make them touch; a linkage turns by :meth:`crank_step`. It repeats
+        until the pads are within ``2·gap``, nothing is near, or the fingers are shut."""
+        q = self.max_finger
+        for _ in range(iterations):
+            finger, knuckle = nearest(q)
+            if self.linkage:
+                dq = self.crank_step(finger, knuckle, gap)
+                if dq is None:
+                    break
+                q = max(0.0, q - dq)
+            else:
+                if finger is None or finger <= 2.0 * gap:
+                    break
+                q = max(0.0, q - (finger - gap))
+            if q == 0.0:
+                break
+        return q
+
     def knuckles_at(self, q: float) -> list[np.ndarray]:
         """The crank (knuckle) hulls in ``G`` at finger position ``q`` (empty for prismatic jaws)."""
         if not self.linkage or self.knuckle_left is None:

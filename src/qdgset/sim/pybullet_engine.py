@@ -526,38 +526,23 @@ class PyBulletEvaluator:
         """Skip the fingers' free travel (as ``Evaluator._approach``): conservative advancement on
         exact distances to ``approach_gap`` before first contact, then terminal closing speed."""
         c, p = self._c, self.protocol
-        q = self.gripper.max_finger
-        linkage = self.gripper.linkage
-        for _ in range(12):
+        gs = self.gripper
+
+        def nearest(q: float) -> tuple[float | None, float | None]:
             for link in self._drive:
                 c.resetJointState(b.hand, link, q, 0.0)
             for link in self._distal:
                 c.resetJointState(b.hand, link, -q, 0.0)
             pts = []
             for link in (self._left, self._right):
-                pts += c.getClosestPoints(b.obj, b.hand, self.gripper.max_opening, linkIndexB=link)
-            if linkage:
-                gs = self.gripper
-                kpts = []
-                if gs.knuckle_reach > 0:
-                    for link in self._drive:
-                        kpts += c.getClosestPoints(b.obj, b.hand, gs.knuckle_reach * gs.max_finger, linkIndexB=link)
-                dq = gs.crank_step(min(pt[8] for pt in pts) if pts else None,
-                                   min(pt[8] for pt in kpts) if kpts else None, p.approach_gap)
-                if dq is None:
-                    break
-                q = max(0.0, q - dq)
-                if q == 0.0:
-                    break
-                continue
-            if not pts:
-                break
-            dist = min(pt[8] for pt in pts)
-            if dist <= 2.0 * p.approach_gap:
-                break
-            q = max(0.0, q - (dist - p.approach_gap))
-            if q == 0.0:
-                break
+                pts += c.getClosestPoints(b.obj, b.hand, gs.max_opening, linkIndexB=link)
+            kpts = []
+            if gs.linkage and gs.knuckle_reach > 0:
+                for link in self._drive:
+                    kpts += c.getClosestPoints(b.obj, b.hand, gs.knuckle_reach * gs.max_finger, linkIndexB=link)
+            return (min(pt[8] for pt in pts) if pts else None, min(pt[8] for pt in kpts) if kpts else None)
+
+        q = gs.advance(nearest, p.approach_gap)
         v = 0.5 * self.gripper.speed(p) / self._crank
         for link in self._drive:
             c.resetJointState(b.hand, link, q, -v)

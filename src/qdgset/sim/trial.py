@@ -411,9 +411,9 @@ class Evaluator:
     def _approach(self, states: np.ndarray) -> np.ndarray:
         """The states with the open fingers advanced to ``approach_gap`` before their first contact.
 
-        Conservative advancement: each finger moves along its own axis, so moving both by the
-        smallest finger–object distance cannot make them touch; repeat until that distance is under
-        twice the gap. The fingers then get their terminal closing speed (``close_speed / 2`` each).
+        Conservative advancement (:meth:`GripperSpec.advance`) on the distances of the advance
+        model, which sees the fingers' and knuckles' distances up to their full travel. The fingers
+        then get their terminal closing speed (``close_speed / 2`` each).
         """
         p = self.protocol
         m, d = self._advance_model, self._advance_data
@@ -422,40 +422,24 @@ class Evaluator:
         vl, vr = self._finger_qvel
         nq = m.nq
         gap = p.approach_gap
-        linkage = self.gripper.linkage
         for i, st in enumerate(out):
-            q = self.gripper.max_finger
             mujoco.mj_setState(m, d, st, _STATE_SPEC)
-            for _ in range(12):
+
+            def nearest(q: float) -> tuple[float | None, float | None]:
                 d.qpos[jl] = d.qpos[jr] = q
                 for a in self._distal_qpos:
                     d.qpos[a] = -q
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_collision(m, d)
                 k = d.ncon
-                if not k:
-                    break
                 g = d.contact.geom[:k]
+                dist = d.contact.dist[:k]
                 fing = self._finger_geom[g[:, 0]] | self._finger_geom[g[:, 1]]
-                if linkage:
-                    knk = self._knuckle_geom[g[:, 0]] | self._knuckle_geom[g[:, 1]]
-                    dist = d.contact.dist[:k]
-                    dq = self.gripper.crank_step(float(dist[fing].min()) if fing.any() else None,
-                                                 float(dist[knk].min()) if knk.any() else None, gap)
-                    if dq is None:
-                        break
-                    q = max(0.0, q - dq)
-                    if q == 0.0:
-                        break
-                    continue
-                if not fing.any():
-                    break
-                dist = float(d.contact.dist[:k][fing].min())
-                if dist <= 2.0 * gap:
-                    break
-                q = max(0.0, q - (dist - gap))
-                if q == 0.0:
-                    break
+                knk = self._knuckle_geom[g[:, 0]] | self._knuckle_geom[g[:, 1]]
+                return (float(dist[fing].min()) if fing.any() else None,
+                        float(dist[knk].min()) if knk.any() else None)
+
+            q = self.gripper.advance(nearest, gap)
             st[1 + jl] = st[1 + jr] = q
             st[1 + nq + vl] = st[1 + nq + vr] = -0.5 * self.gripper.speed(p) / self._crank
             for a, v in zip(self._distal_qpos, self._distal_qvel):
