@@ -239,16 +239,19 @@ def _parse_ints(text: str, what: str) -> list[int]:
 
 
 def _parse_seeds(text: str) -> list[int]:
+    """``--seeds``: a count N (seeds 0..N-1) or a comma-separated list of seeds (``0,`` = seed 0)."""
     text = text.strip()
     try:
-        if "," not in text:
-            n = int(text)
-            if n < 1:
-                raise ConfigError("--seeds must be a positive count or a list")
-            return list(range(n))
-        return [int(s) for s in text.split(",") if s.strip()]
+        vals = [int(s) for s in text.split(",") if s.strip()]
     except ValueError as exc:
         raise ConfigError(f"--seeds {text!r}: expected a count or a comma-separated list of integers") from exc
+    if "," in text:
+        if not vals or min(vals) < 0:
+            raise ConfigError(f"--seeds {text!r}: expected a list of seeds ≥ 0")
+        return vals
+    if not vals or vals[0] < 1:
+        raise ConfigError(f"--seeds {text!r}: a count must be at least 1 (seed 0 alone is the list '0,')")
+    return list(range(vals[0]))
 
 
 def _mean_std(vals: list) -> tuple[float, float]:
