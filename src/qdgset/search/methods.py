@@ -20,9 +20,10 @@ Names (``qdgset search --method NAME``):
   search`` (docs/method.md has the figures and why each part is there).
 - ``approach-robust-polar``: ``approach-robust`` and the polar sampler as a second emitter (its
   poses given approach-space genomes through :meth:`GenomeSpace.from_poses`, so its finds can be
-  parents), a UCB bandit sharing each generation. Measured at 8,000 trials: 609 robust voxels on
-  the YCB Rubik's cube (``approach-robust`` 418, polar 335), 805 on the tennis ball (823 ± 24,
-  polar 854); not yet on the whole bench, so not the default.
+  parents), a UCB bandit sharing each generation. On the whole bench at 8,000 trials (seed 0):
+  1.45× ``approach-robust`` on the YCB Rubik's cube, 1.3× on the cracker box, 0.84–0.88× on the
+  bottle, knife and scissors, 2× the best sampler on the same objects; not the default
+  (docs/method.md).
 - ``contact-lazy``: ``contact-me-scs`` that spends no simulation where it cannot change the archive:
   re-trials only for grasps that survived both shakes and whose voxel is not robust yet
   (``dr_policy="lazy"``), and no trial at all for proposals whose wrist voxel already holds a
