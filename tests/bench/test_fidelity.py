@@ -83,3 +83,35 @@ def test_bench_user_errors(tmp_path, capsys):
 def test_bench_on_the_calibration_set_runs(capsys):
     assert main(["bench", "fidelity", "--objects", "Bottle_3ae3", "--sample", "10", "--protocols", "qdg-shake@2"]) == 0
     assert "robust" in capsys.readouterr().out
+
+
+def test_width_table(tmp_path):
+    """The 5 cm box sits 5 cm wide between the open fingers; poses off the object have no width."""
+    write_acronym_folder(tmp_path / "acr")
+    cases = load_cases(tmp_path / "acr", sample=0)
+    fig = run_bench(cases, ["qdg-shake@2"], ["mujoco"], half=False, dr=0, seed=0, threads=1)
+    at = {r["from_m"]: r["grasps"] for r in fig["by_width"]["qdg-shake@2/mujoco"]}
+    # the four grasps on the box (5.0 cm wide: on the 5 cm bin edge to within 0.1 mm)
+    assert at[0.04] + at[0.05] == 4 and sum(at.values()) == 4
+    assert [r["mm"] for r in fig["flex_self"]] == [2.0, 3.0, 5.0, 10.0]
+
+
+def test_flex_self_agreement_pairs_neighbours():
+    """Neighbours: pad centres within d mm, orientations within d degrees, the half-turn about the
+    approach axis being the same grasp; a quarter turn or 5 cm away is not a neighbour."""
+    from types import SimpleNamespace
+
+    from qdgset.bench.fidelity import flex_self_agreement
+
+    def pose(x_mm, y_mm, z_mm, yaw):
+        t = np.eye(4)
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        t[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+        t[:3, 3] = np.array([x_mm, y_mm, z_mm]) / 1000.0
+        return t
+
+    T = np.stack([pose(0, 0, 0, 0), pose(1, 0, 0, 0), pose(0, 1, 0, np.pi), pose(0, 0, 1, np.pi / 2), pose(50, 0, 0, 0)])
+    case = SimpleNamespace(all_transforms=T, all_flex=np.array([1, 1, 0, 0, 0], bool))
+    rows = {r["mm"]: r for r in flex_self_agreement([case])}
+    assert rows[2.0]["pairs"] == 3  # A–B agree, A–C and B–C do not
+    assert abs(rows[2.0]["agreement"] - 1 / 3) < 1e-12

@@ -8,7 +8,10 @@ object and pooled over objects (counts added):
 - ``success`` and ``robust`` against ACRONYM's ``object_in_gripper``: confusion counts (tp, fp, fn,
   tn), agreement, Cohen's kappa, precision, recall (:mod:`qdgset.sim.metrics`);
 - MuJoCo against PyBullet on the same poses (``--engines mujoco,pybullet``);
-- each protocol against itself at half the timestep (``--half-dt``).
+- each protocol against itself at half the timestep (``--half-dt``);
+- FleX's positive rate and ours by the nearer open finger's start distance and by the object's
+  width across the pads, and how well FleX's labels agree with those of neighbouring grasps of
+  the same file (:func:`flex_self_agreement`).
 
 The FleX trial is a single nominal trial, so the comparison uses our nominal trial too (``--dr 0``:
 ``robust`` = the trial's hold criterion on the unperturbed pose); ``--dr K`` adds re-trials.
@@ -62,6 +65,8 @@ class AcronymCase:
     transforms: np.ndarray
     flex: np.ndarray  # bool, object_in_gripper
     index: np.ndarray  # rows of the file that were kept
+    all_transforms: np.ndarray  # every grasp of the file
+    all_flex: np.ndarray
 
 
 def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only: list[str] | None = None,
@@ -92,7 +97,8 @@ def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only:
         if sample and sample < n:
             rng = np.random.default_rng([seed, len(cases)])
             idx = np.sort(rng.choice(n, sample, replace=False))
-        cases.append(AcronymCase(f.stem, f.stem.split("_")[0], obj, a.transforms[idx], a.object_in_gripper[idx] > 0.5, idx))
+        flex = a.object_in_gripper > 0.5
+        cases.append(AcronymCase(f.stem, f.stem.split("_")[0], obj, a.transforms[idx], flex[idx], idx, a.transforms, flex))
     return cases
 
 
@@ -131,9 +137,10 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
     from qdgset.sim.metrics import confusion, pool
     from qdgset.sim.protocol import get_protocol
 
-    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "by_clearance": {}}
+    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "by_clearance": {},
+                 "by_width": {}, "flex_self": flex_self_agreement(cases)}
     results: dict = {}
-    nearer: dict = {}  # per object: the nearer open finger's distance to the object (m)
+    gaps: dict = {}  # per object: the nearer open finger's distance and the width across the pads (m)
     for p in protocols:
         p = get_protocol(p)
         runs = [(p, e) for e in engines] + ([(half_dt(p), "mujoco")] if half else [])
@@ -155,8 +162,8 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
                 if progress:
                     progress(f"{key} {c.name}: robust kappa {per[c.name]['robust']['kappa']:.2f} ({dt:.0f} s)")
             if eng == "mujoco" and pp.id == p.id:
-                out["by_clearance"][key] = _by_clearance(cases, {c.name: results[(key, c.name)]["robust"] for c in cases},
-                                                         nearer, p)
+                robust = {c.name: results[(key, c.name)]["robust"] for c in cases}
+                out["by_clearance"][key], out["by_width"][key] = _by_start_gaps(cases, robust, gaps, p)
             out["runs"][key] = {
                 "per_object": per,
                 "pooled": {k: pool([v[k] for v in per.values()]) for k in ("success", "robust")},
@@ -179,28 +186,102 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
 
 #: Bins (m) of the nearer open finger's start distance for ``by_clearance``.
 CLEARANCE_BINS = (0.0, 0.002, 0.005, 0.01, 0.02, np.inf)
+#: Bins (m) of the object's width between the open fingers for ``by_width``.
+WIDTH_BINS = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, np.inf)
 
 
-def _by_clearance(cases, robust: dict, nearer: dict, protocol) -> list[dict]:
-    """FleX's positive rate and ours (robust) by how near the nearer open finger starts to the
-    object, over the poses that do not cut into it (docs/protocols.md, where FleX disagrees)."""
+def _by_start_gaps(cases, robust: dict, gaps: dict, protocol) -> tuple[list[dict], list[dict]]:
+    """FleX's positive rate and ours (robust), over the poses that do not cut into the object, by
+    how near the nearer open finger starts to it and by the object's width across the pads
+    (docs/protocols.md, where FleX disagrees). ``gaps`` caches (clearances, widths) per object."""
     from qdgset.sim.trial import Evaluator
 
-    flex, ours, dist = [], [], []
+    flex, ours, near, width = [], [], [], []
     for c in cases:
-        if c.name not in nearer:
-            nearer[c.name] = Evaluator(c.obj, protocol).finger_clearance(c.transforms).min(axis=1)
+        if c.name not in gaps:
+            ev = Evaluator(c.obj, protocol)
+            gaps[c.name] = (ev.finger_clearance(c.transforms).min(axis=1), width_across_pads(c.obj.mesh, c.transforms))
         flex.append(c.flex)
         ours.append(robust[c.name])
-        dist.append(nearer[c.name])
-    flex, ours, dist = np.concatenate(flex), np.concatenate(ours), np.concatenate(dist)
+        near.append(gaps[c.name][0])
+        width.append(gaps[c.name][1])
+    flex, ours, near, width = (np.concatenate(a) for a in (flex, ours, near, width))
+    width = np.where(near > 0, width, np.nan)
+    return _rates(flex, ours, near, CLEARANCE_BINS), _rates(flex, ours, width, WIDTH_BINS)
+
+
+def width_across_pads(mesh, poses: np.ndarray) -> np.ndarray:
+    """(n,) the object's width (m) along the closing axis through the pad centre of the open Panda
+    at each ``T_object_gripper``: the open pads' gap less the distance from each pad's inner face
+    to the surface it faces; NaN where a ray from either pad meets nothing within the gap."""
+    from qdgset.grippers.load import load_gripper
+
+    hand = load_gripper(None)  # ACRONYM's grasps are the Panda's
+    left, right = hand.fingers_at(hand.max_finger)
+    gap = float(left[:, 0].min() - right[:, 0].max())  # between the open pads' inner faces
+    tcp = poses[:, :3, 3] + poses[:, :3, 2] * hand.tcp_z
+    x = poses[:, :3, 0]
+    n = len(poses)
+    hit = np.full((n, 2), np.nan)
+    for k, sign in enumerate((1.0, -1.0)):  # left pad (+x) looks along -x, right pad along +x
+        origins = tcp + sign * 0.5 * gap * x
+        locs, ray, _ = mesh.ray.intersects_location(origins, -sign * x, multiple_hits=True)
+        if len(ray):
+            d = np.linalg.norm(locs - origins[ray], axis=1)
+            best = np.full(n, np.inf)
+            np.minimum.at(best, ray, d)
+            hit[:, k] = np.where(best <= gap, best, np.nan)
+    return gap - hit.sum(axis=1)
+
+
+def _rates(flex: np.ndarray, ours: np.ndarray, value: np.ndarray, bins) -> list[dict]:
     rows = []
-    for lo, hi in zip(CLEARANCE_BINS[:-1], CLEARANCE_BINS[1:]):
-        sel = (dist > lo) & (dist <= hi)
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        sel = (value > lo) & (value <= hi)
         n = int(sel.sum())
         rows.append({"from_m": lo, "to_m": None if np.isinf(hi) else hi, "grasps": n,
                      "flex_rate": float(flex[sel].mean()) if n else float("nan"),
                      "robust_rate": float(ours[sel].mean()) if n else float("nan")})
+    return rows
+
+
+#: (mm, degrees): how near two grasps must be for :func:`flex_self_agreement`.
+NEIGHBOURS = ((2.0, 2.0), (3.0, 3.0), (5.0, 5.0), (10.0, 10.0))
+
+
+def flex_self_agreement(cases) -> list[dict]:
+    """How well FleX's labels agree with themselves: over every pair of grasps of one file whose pad
+    centres lie within d mm and whose orientations within d degrees (the hand's half-turn about its
+    approach axis counts as the same grasp), pooled, the pairs' agreement and Cohen's kappa of one
+    label against the other (both orders). A judge as smooth as that cannot do better than FleX
+    agrees with its own neighbours; FleX's labels are all the file's, not only the sample's."""
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from qdgset.grippers.load import load_gripper
+    from qdgset.sim.metrics import confusion
+
+    tcp_z = load_gripper(None).tcp_z
+    flip = np.diag([-1.0, -1.0, 1.0])
+    rows = []
+    for mm, deg in NEIGHBOURS:
+        a, b = [], []
+        for c in cases:
+            T, lab = c.all_transforms, c.all_flex
+            tcp = T[:, :3, 3] + T[:, :3, 2] * tcp_z
+            pairs = cKDTree(tcp).query_pairs(mm / 1000.0, output_type="ndarray")
+            if not len(pairs):
+                continue
+            rel = np.einsum("nji,njk->nik", T[pairs[:, 0], :3, :3], T[pairs[:, 1], :3, :3])
+            ang = np.minimum(Rotation.from_matrix(rel).magnitude(), Rotation.from_matrix(rel @ flip).magnitude())
+            p = pairs[np.degrees(ang) <= deg]
+            a += [lab[p[:, 0]], lab[p[:, 1]]]
+            b += [lab[p[:, 1]], lab[p[:, 0]]]
+        if a:
+            d = confusion(np.concatenate(a), np.concatenate(b))
+            rows.append({"mm": mm, "deg": deg, "pairs": d["n"] // 2, "agreement": d["agreement"], "kappa": d["kappa"]})
+        else:
+            rows.append({"mm": mm, "deg": deg, "pairs": 0, "agreement": float("nan"), "kappa": float("nan")})
     return rows
 
 
@@ -235,13 +316,22 @@ def print_tables(fig: dict, console, per_object: bool) -> None:
                 t.add_row(name[:48], _c(d), _f(d["agreement"]), _f(d["kappa"]), _f(d["precision"]), _f(d["recall"]),
                           _f(d["pred_rate"]), _f(d["ref_rate"]))
             console.print(t)
-    for key, rows in fig.get("by_clearance", {}).items():
-        t = Table(title=f"{key}: positive rates by the nearer open finger's start distance (poses that do not cut in)")
-        for col in ("start distance", "grasps", "FleX rate", "our robust rate"):
+    for sect, what, head in (("by_clearance", "the nearer open finger's start distance", "start distance"),
+                             ("by_width", "the object's width across the pads (along the closing axis through the pad centre)", "width")):
+        for key, rows in fig.get(sect, {}).items():
+            t = Table(title=f"{key}: positive rates by {what} (poses that do not cut in)")
+            for col in (head, "grasps", "FleX rate", "our robust rate"):
+                t.add_column(col)
+            for r in rows:
+                span = f"{r['from_m'] * 1000:.0f}–{r['to_m'] * 1000:.0f} mm" if r["to_m"] is not None else f"over {r['from_m'] * 1000:.0f} mm"
+                t.add_row(span, str(r["grasps"]), _f(r["flex_rate"]), _f(r["robust_rate"]))
+            console.print(t)
+    if fig.get("flex_self"):
+        t = Table(title="FleX against itself: pairs of a file's grasps within d mm (pad centre) and d degrees, all grasps of each file")
+        for col in ("within", "pairs", "agreement", "kappa"):
             t.add_column(col)
-        for r in rows:
-            span = f"{r['from_m'] * 1000:.0f}–{r['to_m'] * 1000:.0f} mm" if r["to_m"] is not None else f"over {r['from_m'] * 1000:.0f} mm"
-            t.add_row(span, str(r["grasps"]), _f(r["flex_rate"]), _f(r["robust_rate"]))
+        for r in fig["flex_self"]:
+            t.add_row(f"{r['mm']:.0f} mm, {r['deg']:.0f}°", str(r["pairs"]), _f(r["agreement"]), _f(r["kappa"]))
         console.print(t)
     for title, sect in (("PyBullet vs MuJoCo (reference = MuJoCo)", "engines"), ("half timestep vs protocol (reference = protocol)", "half_dt")):
         if not fig[sect]:
