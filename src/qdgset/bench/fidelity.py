@@ -186,7 +186,7 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
 
 #: Bins (m) of the nearer open finger's start distance for ``by_clearance``.
 CLEARANCE_BINS = (0.0, 0.002, 0.005, 0.01, 0.02, np.inf)
-#: Bins (m) of the object's width between the open fingers for ``by_width``.
+#: Bins (m) of the object's width across the pads for ``by_width``.
 WIDTH_BINS = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, np.inf)
 
 
@@ -253,8 +253,9 @@ def flex_self_agreement(cases) -> list[dict]:
     """How well FleX's labels agree with themselves: over every pair of grasps of one file whose pad
     centres lie within d mm and whose orientations within d degrees (the hand's half-turn about its
     approach axis counts as the same grasp), pooled, the pairs' agreement and Cohen's kappa of one
-    label against the other (both orders). A judge as smooth as that cannot do better than FleX
-    agrees with its own neighbours; FleX's labels are all the file's, not only the sample's."""
+    label against the other (both orders), over all of each file's grasps, not only the sample's.
+    It says how much FleX's label changes between near-identical grasps, i.e. whether a
+    disagreement with it is systematic or FleX's own scatter (docs/protocols.md)."""
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
