@@ -115,20 +115,23 @@ def _labels(res) -> dict:
 
 
 def evaluate_case(case: AcronymCase, protocol, engine: str, *, dr: int, seed: int, threads: int):
-    """TrialResults of ``case``'s grasps under ``protocol`` on ``engine`` and the seconds it took."""
+    """TrialResults of ``case``'s grasps under ``protocol`` on ``engine``, the seconds it took, and
+    the MuJoCo Evaluator that ran them (None for PyBullet, whose evaluator is closed)."""
     t0 = time.perf_counter()
     if engine == "mujoco":
         from qdgset.sim.trial import Evaluator
 
-        res = Evaluator(case.obj, protocol, threads=threads).evaluate(case.transforms, seed=seed, dr_trials=dr)
+        ev = Evaluator(case.obj, protocol, threads=threads)
+        res = ev.evaluate(case.transforms, seed=seed, dr_trials=dr)
     elif engine == "pybullet":
         from qdgset.sim.pybullet_engine import PyBulletEvaluator
 
-        with PyBulletEvaluator(case.obj, protocol) as ev:
-            res = ev.evaluate(case.transforms, seed=seed, dr_trials=dr)
+        with PyBulletEvaluator(case.obj, protocol) as pb:
+            res = pb.evaluate(case.transforms, seed=seed, dr_trials=dr)
+        ev = None
     else:
         raise ConfigError(f"unknown engine {engine!r}; known: mujoco, pybullet")
-    return res, time.perf_counter() - t0
+    return res, time.perf_counter() - t0, ev
 
 
 def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, half: bool, dr: int, seed: int,
@@ -148,7 +151,9 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
             key = f"{pp.id}/{eng}"
             per = {}
             for c in cases:
-                res, dt = evaluate_case(c, pp, eng, dr=dr, seed=seed, threads=threads)
+                res, dt, ev = evaluate_case(c, pp, eng, dr=dr, seed=seed, threads=threads)
+                if eng == "mujoco" and pp.id == p.id and c.name not in gaps:
+                    gaps[c.name] = (ev.finger_clearance(c.transforms).min(axis=1), width_across_pads(c.obj.mesh, c.transforms))
                 lab = _labels(res)
                 results[(key, c.name)] = lab
                 per[c.name] = {
@@ -163,7 +168,7 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
                     progress(f"{key} {c.name}: robust kappa {per[c.name]['robust']['kappa']:.2f} ({dt:.0f} s)")
             if eng == "mujoco" and pp.id == p.id:
                 robust = {c.name: results[(key, c.name)]["robust"] for c in cases}
-                out["by_clearance"][key], out["by_width"][key] = _by_start_gaps(cases, robust, gaps, p)
+                out["by_clearance"][key], out["by_width"][key] = _by_start_gaps(cases, robust, gaps)
             out["runs"][key] = {
                 "per_object": per,
                 "pooled": {k: pool([v[k] for v in per.values()]) for k in ("success", "robust")},
@@ -190,17 +195,13 @@ CLEARANCE_BINS = (0.0, 0.002, 0.005, 0.01, 0.02, np.inf)
 WIDTH_BINS = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, np.inf)
 
 
-def _by_start_gaps(cases, robust: dict, gaps: dict, protocol) -> tuple[list[dict], list[dict]]:
+def _by_start_gaps(cases, robust: dict, gaps: dict) -> tuple[list[dict], list[dict]]:
     """FleX's positive rate and ours (robust), over the poses that do not cut into the object, by
     how near the nearer open finger starts to it and by the object's width across the pads
-    (docs/protocols.md, where FleX disagrees). ``gaps`` caches (clearances, widths) per object."""
-    from qdgset.sim.trial import Evaluator
-
+    (docs/protocols.md, where FleX disagrees). ``gaps``: per object, (nearer finger's distance,
+    width), measured with the evaluator of the protocol's own MuJoCo run."""
     flex, ours, near, width = [], [], [], []
     for c in cases:
-        if c.name not in gaps:
-            ev = Evaluator(c.obj, protocol)
-            gaps[c.name] = (ev.finger_clearance(c.transforms).min(axis=1), width_across_pads(c.obj.mesh, c.transforms))
         flex.append(c.flex)
         ours.append(robust[c.name])
         near.append(gaps[c.name][0])
