@@ -267,7 +267,7 @@ class Evaluator:
         poses = check_poses(poses)
         m = copy.copy(self.scene.check_model)
         m.geom_margin[:] = 0.0
-        m.geom_margin[self._side > 0] = cap
+        m.geom_margin[self._finger_geom] = cap  # the palm's distances are not asked for
         d = mujoco.MjData(m)
         out = np.full((len(poses), 2), float(cap))
         for i, st in enumerate(self._states_for(object_qpos(poses))):
