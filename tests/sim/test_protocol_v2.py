@@ -1,8 +1,9 @@
-"""qdg-shake@2's physics fixes, each with the case that would have caught the defect (docs/protocols.md)."""
+"""qdg-shake@2's physics fixes (and @3's cheaper timeline), each with the case that would have caught the defect (docs/protocols.md)."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 
 import mujoco
 import numpy as np
@@ -13,7 +14,7 @@ from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.objects.prepare import prepare_object
 from qdgset.sim.collision import PenetrationScreen
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, PROTOCOLS, QDG_SHAKE_1, QDG_SHAKE_2, Protocol, get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, PROTOCOLS, QDG_SHAKE_1, QDG_SHAKE_2, QDG_SHAKE_3, Protocol, get_protocol
 from qdgset.sim.scene import build_scene
 from qdgset.sim.trial import Evaluator, object_qpos
 
@@ -46,9 +47,10 @@ def _closed(ev: Evaluator, T: np.ndarray) -> tuple[mujoco.MjModel, mujoco.MjData
 
 
 def test_versions_and_names():
-    assert get_protocol("qdg-shake") is QDG_SHAKE_2 and DEFAULT_PROTOCOL == "qdg-shake@2"
+    assert get_protocol("qdg-shake") is QDG_SHAKE_3 and DEFAULT_PROTOCOL == "qdg-shake@3"
     assert get_protocol("qdg-shake@1") is QDG_SHAKE_1
     assert get_protocol("qdg-shake@2") is QDG_SHAKE_2
+    assert get_protocol("qdg-shake-fine") == QDG_SHAKE_3.with_(name="qdg-shake-fine", timestep=0.0005)
     with pytest.raises(ConfigError):
         get_protocol("qdg-shake@9")
     with pytest.raises(ConfigError):
@@ -159,6 +161,23 @@ def test_skipping_the_free_closing_travel_keeps_the_labels(cube):
     assert np.mean(fast.robust == full.robust) >= 0.95
     held = fast.robust & full.robust
     assert fast.steps[held].mean() < full.steps[held].mean()
+
+
+def test_v3_is_v2_without_the_lift_for_fewer_steps(cube):
+    """@3 changes only when the trial looks (no static lift, 10 ms settling, rest checks every
+    10 ms): the same labels as @2 on the cube's poses, each held trial shorter by at least the lift."""
+    changed = {k for k, v in asdict(QDG_SHAKE_3).items() if asdict(QDG_SHAKE_2)[k] != v}
+    assert changed == {"version", "hold_time", "settle_time", "close_check"}
+    assert QDG_SHAKE_3.hold_steps == 0 and QDG_SHAKE_2.hold_steps == 50
+    P = _poses()
+    v2 = Evaluator(cube, QDG_SHAKE_2).evaluate(P, dr_trials=0)
+    v3 = Evaluator(cube, QDG_SHAKE_3).evaluate(P, dr_trials=0)
+    assert v3.success.sum() >= 10
+    np.testing.assert_array_equal(v3.success, v2.success)
+    np.testing.assert_array_equal(v3.fitness, v2.fitness)
+    held = v3.fitness == 2
+    assert np.all(v3.steps[held] <= v2.steps[held] - 50 - 10)
+    assert np.all(v3.steps[held] >= 2 * QDG_SHAKE_3.shake_steps)
 
 
 def test_gravity_pulls_a_slippery_heavy_object_out():

@@ -20,7 +20,7 @@ def box(extents, mass=0.1, friction=1.0):
     return prepare_object(trimesh.creation.box(extents=extents), mass=mass, friction=friction, name="box")
 
 
-PROTOCOLS = ["qdg-shake@1", "qdg-shake@2"]
+PROTOCOLS = ["qdg-shake@1", "qdg-shake@2", "qdg-shake@3"]
 
 
 @pytest.fixture(scope="module", params=PROTOCOLS)

@@ -24,11 +24,12 @@ class Protocol:
     1. collision query with the hand open (``penetration_tol``): penetration → invalid, no stepping;
        an object outside the volume the fingers sweep → closes on air, no stepping either;
     2. closing: a constant force ``grasp_force`` per finger, joint damping bounding the free closing
-       speed to ``close_speed`` (opening-width rate). @1: for ``close_time + settle_time``. @2
+       speed to ``close_speed`` (opening-width rate). @1: for ``close_time + settle_time``. @2, @3
        (``close_check`` > 0): from just before first contact until both fingers touch and rest,
        then ``settle_time``; no gravity while closing (the object rests on its support);
        touch/success are read from the contacts afterwards;
-    3. shake 1: the lift (``hold_time``, gravity on when ``gravity`` > 0), then the hand moves
+    3. shake 1: gravity on when ``gravity`` > 0; the lift, a static hold of ``hold_time`` (@2 only;
+       @3 has none, its gravity acts from the start of the shake), then the hand moves
        ``+shake_distance`` along its approach axis and back, then ``-shake_distance`` and back in
        ``shake_time`` (cosine profile, zero velocity at the ends);
     4. shake 2, ``shake_time``: the same with a rotation of ``±shake_angle`` about the hand's x axis
@@ -207,6 +208,13 @@ QDG_SHAKE_2 = Protocol(
     shake_angle=0.2727,
 )
 
+#: qdg-shake@3: @2's physics for fewer steps (docs/protocols.md, "@3"): no separate static lift
+#: (gravity acts from the start of shake 1, whose first check comes 62.5 ms in), 10 ms of settling
+#: and a rest check every 10 ms while closing. Robust labels agree with @2's at kappa 0.997-1.000
+#: on the five YCB objects (2,000 poses each, k = 3); a held trial takes 904 instead of 980 steps
+#: on the YCB mug.
+QDG_SHAKE_3 = QDG_SHAKE_2.with_(version=3, hold_time=0.0, settle_time=0.01, close_check=0.01)
+
 #: Every protocol by ``name@version``; a bare name means its latest version.
 PROTOCOLS: dict[str, Protocol] = {}
 for _p in (
@@ -221,6 +229,9 @@ for _p in (
     # @2 at 2 ms: its held grasps slip out more often than at 1 ms (robust kappa against 1 ms
     # measured at 0.2-0.8 on the YCB tennis ball and mug): quick exploration only.
     QDG_SHAKE_2.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_2.timestep),
+    QDG_SHAKE_3,
+    QDG_SHAKE_3.with_(name="qdg-shake-fine", timestep=QDG_SHAKE_3.timestep / 2),
+    QDG_SHAKE_3.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_3.timestep),
 ):
     PROTOCOLS[_p.id] = _p
 LATEST: dict[str, Protocol] = {}
@@ -230,7 +241,7 @@ for _p in PROTOCOLS.values():
 
 #: The protocol every command uses unless told otherwise (``name@version``, so that a later
 #: version never silently changes what a stored configuration means).
-DEFAULT_PROTOCOL = QDG_SHAKE_2.id
+DEFAULT_PROTOCOL = QDG_SHAKE_3.id
 
 
 def get_protocol(name: str | Protocol) -> Protocol:
