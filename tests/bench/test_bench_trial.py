@@ -32,3 +32,19 @@ def test_progress_counts_the_objects_done(capsys):
                  "--baseline", "", "--dr", "0"]) == 0
     captured = capsys.readouterr()
     assert "box: done 1/2 objects" in captured.out + captured.err
+
+
+def test_baseline_is_compared_on_the_robust_label_too(tmp_path, capsys):
+    """@3 against @2 on the dataset's label: with re-trials, the baseline comparison carries the
+    robust (k re-trials) agreement besides the nominal one; a protocol against itself agrees fully."""
+    out = tmp_path / "trial.json"
+    assert main(["bench", "trial", "--objects", "box", "--poses", "120", "--pybullet", "0", "--protocol", "qdg-shake@3",
+                 "--baseline", "qdg-shake@3", "--dr", "1", "--json", str(out)]) == 0
+    assert "robust κ between them (1 re-trials" in capsys.readouterr().out
+    b = json.loads(out.read_text())["box"]["baseline"]
+    assert b["agreement"]["held"]["fp"] == b["agreement"]["held"]["fn"] == 0
+    r = b["agreement_dr"]["robust"]
+    assert r["fp"] == r["fn"] == 0 and r["tp"] > 0
+    assert main(["bench", "trial", "--objects", "box", "--poses", "60", "--pybullet", "0", "--dr", "0",
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["box"]["baseline"]["agreement_dr"] is None

@@ -115,3 +115,23 @@ def test_flex_self_agreement_pairs_neighbours():
     rows = {r["mm"]: r for r in flex_self_agreement([case])}
     assert rows[2.0]["pairs"] == 3  # A–B agree, A–C and B–C do not
     assert abs(rows[2.0]["agreement"] - 1 / 3) < 1e-12
+
+
+def test_default_protocols_are_two_and_later_ones_meet_the_first(tmp_path, capsys):
+    """The default list was {default, "qdg-shake"}: the bare name is the latest version, i.e. the
+    default itself, so the default protocol ran twice and @1 never. Later protocols are compared
+    with the first asked."""
+    from qdgset.sim.protocol import DEFAULT_PROTOCOL
+
+    write_acronym_folder(tmp_path / "acr")
+    out = tmp_path / "fid.json"
+    assert main(["bench", "fidelity", "--acronym", str(tmp_path / "acr"), "--sample", "0", "--json", str(out)]) == 0
+    fig = json.loads(out.read_text())
+    assert list(fig["runs"]) == [f"{DEFAULT_PROTOCOL}/mujoco", "qdg-shake@1/mujoco"]
+    between = fig["between"][f"qdg-shake@1 vs {DEFAULT_PROTOCOL}"]
+    assert between["success"]["n"] == 8 and between["robust"]["kappa"] == 1.0  # the cube: both hold the same 4
+    assert "protocols against the first one asked" in capsys.readouterr().out
+    assert main(["bench", "fidelity", "--acronym", str(tmp_path / "acr"), "--sample", "0", "--protocols",
+                 "qdg-shake@3,qdg-shake,qdg-shake@3", "--json", str(out)]) == 0
+    fig = json.loads(out.read_text())
+    assert list(fig["runs"]) == ["qdg-shake@3/mujoco"] and fig["between"] == {}

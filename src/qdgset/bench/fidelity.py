@@ -9,6 +9,7 @@ object and pooled over objects (counts added):
   tn), agreement, Cohen's kappa, precision, recall (:mod:`qdgset.sim.metrics`);
 - MuJoCo against PyBullet on the same poses (``--engines mujoco,pybullet``);
 - each protocol against itself at half the timestep (``--half-dt``);
+- each protocol after the first against the first, on MuJoCo (whether a new version moves labels);
 - FleX's positive rate and ours by the nearer open finger's start distance and by the object's
   width across the pads, and how well FleX's labels agree with those of neighbouring grasps of
   the same file (:func:`flex_self_agreement`).
@@ -35,7 +36,8 @@ from qdgset.errors import ConfigError
 def register(sub) -> None:
     p = sub.add_parser("fidelity", help="labels against ACRONYM's FleX labels, MuJoCo vs PyBullet, and against half the timestep")
     p.add_argument("--acronym", default=None, help="ACRONYM folder (grasps/*.h5 + meshes/); default ../shared/acronym")
-    p.add_argument("--protocols", default=None, help="comma-separated protocols (default: the default protocol and qdg-shake@1)")
+    p.add_argument("--protocols", default=None, help="comma-separated protocols (default: the default protocol and qdg-shake@1); "
+                   "each after the first is also compared with the first")
     p.add_argument("--engines", default="mujoco", help="comma-separated: mujoco, pybullet (default mujoco)")
     p.add_argument("--sample", type=int, default=200, help="grasps per object, 0 = all (default 200)")
     p.add_argument("--objects", default=None, help="comma-separated substrings of file names to keep")
@@ -140,8 +142,8 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
     from qdgset.sim.metrics import confusion, pool
     from qdgset.sim.protocol import get_protocol
 
-    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "by_clearance": {},
-                 "by_width": {}, "flex_self": flex_self_agreement(cases)}
+    out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "between": {},
+                 "by_clearance": {}, "by_width": {}, "flex_self": flex_self_agreement(cases)}
     results: dict = {}
     gaps: dict = {}  # per object: the nearer open finger's distance and the width across the pads (m)
     for p in protocols:
@@ -183,6 +185,15 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
         if half:
             a, b = f"{p.id}/mujoco", f"{half_dt(p).id}/mujoco"
             out["half_dt"][p.id] = {
+                k: pool([confusion(results[(b, c.name)][k], results[(a, c.name)][k]) for c in cases])
+                for k in ("valid", "success", "robust")
+            }
+    # Each later protocol's MuJoCo labels against the first one's: do the labels stay in place?
+    ids = [get_protocol(p).id for p in protocols]
+    if "mujoco" in engines:
+        for pid in ids[1:]:
+            a, b = f"{ids[0]}/mujoco", f"{pid}/mujoco"
+            out["between"][f"{pid} vs {ids[0]}"] = {
                 k: pool([confusion(results[(b, c.name)][k], results[(a, c.name)][k]) for c in cases])
                 for k in ("valid", "success", "robust")
             }
@@ -335,8 +346,9 @@ def print_tables(fig: dict, console, per_object: bool) -> None:
         for r in fig["flex_self"]:
             t.add_row(f"{r['mm']:.0f} mm, {r['deg']:.0f}°", str(r["pairs"]), _f(r["agreement"]), _f(r["kappa"]))
         console.print(t)
-    for title, sect in (("PyBullet vs MuJoCo (reference = MuJoCo)", "engines"), ("half timestep vs protocol (reference = protocol)", "half_dt")):
-        if not fig[sect]:
+    for title, sect in (("PyBullet vs MuJoCo (reference = MuJoCo)", "engines"), ("half timestep vs protocol (reference = protocol)", "half_dt"),
+                        ("protocols against the first one asked (reference = the first; MuJoCo)", "between")):
+        if not fig.get(sect):
             continue
         t = Table(title=title)
         for col in ("protocol", "label", "confusion", "agreement", "kappa"):
@@ -358,8 +370,8 @@ def run(args: argparse.Namespace) -> int:
     for e in engines:
         if e not in ("mujoco", "pybullet"):
             raise ConfigError(f"--engines: unknown engine {e!r}; known: mujoco, pybullet")
-    names = args.protocols.split(",") if args.protocols else sorted({DEFAULT_PROTOCOL, "qdg-shake"})
-    protocols = [get_protocol(n.strip()) for n in names if n.strip()]
+    names = args.protocols.split(",") if args.protocols else [DEFAULT_PROTOCOL, "qdg-shake@1"]
+    protocols = list({p.id: p for p in (get_protocol(n.strip()) for n in names if n.strip())}.values())  # once each
     root = Path(args.acronym) if args.acronym else default_acronym_dir()
     if not root.is_dir():
         raise ConfigError(f"--acronym: no such folder {root}")

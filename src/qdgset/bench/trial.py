@@ -146,6 +146,9 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
             "stage_s": {k: round(v, 3) for k, v in res.timings.items()},
             **_held_costs(res),
         }
+        dr = int(getattr(args, "dr", 0))
+        f["dr"] = dr
+        res_dr = ev.evaluate(valid_poses, seed=args.seed, dr_trials=dr) if dr else res
         if baseline is not None:
             log(f"{name}: baseline {baseline.id}")
             bev = Evaluator(obj, baseline, threads=1, gripper=gripper)
@@ -157,11 +160,10 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                 "valid_trials_per_s": len(valid_poses) / t_base if t_base > 0 else float("nan"),
                 **_held_costs(bres),
                 "agreement": _agree(res, bres),
+                # the dataset's label (robust with the first min(3, dr) re-trials), untimed
+                "agreement_dr": _agree(res_dr, bev.evaluate(valid_poses, seed=args.seed, dr_trials=dr)) if dr else None,
             }
-        dr = int(getattr(args, "dr", 0))
-        f["dr"] = dr
         log(f"{name}: half timestep")
-        res_dr = ev.evaluate(valid_poses, seed=args.seed, dr_trials=dr) if dr else res
         res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
         f["agreement_half_dt"] = _agree(res_dr, res_fine)
         if args.pybullet > 0:
@@ -223,14 +225,16 @@ def _print(args, figures, protocol, baseline, console) -> None:
     if baseline is not None:
         t2 = Table(title=f"{protocol.id} against {baseline.id} on the same poses")
         for col in ("object", f"{baseline.id} trials/s", f"{protocol.id} trials/s", f"steps/held trial {baseline.id}",
-                    f"steps/held trial {protocol.id}", "ratio", "steps/held grasp ratio", "robust κ between them"):
+                    f"steps/held trial {protocol.id}", "ratio", "steps/held grasp ratio", "held κ between them",
+                    f"robust κ between them ({dr} re-trials; conf.)"):
             t2.add_column(col)
         for name, f in figures.items():
             b = f["baseline"]
             t2.add_row(
                 name, f"{b['valid_trials_per_s']:.1f}", f"{f['valid_trials_per_s']:.1f}", f"{b['steps_per_held_trial']:.0f}",
                 f"{f['steps_per_held_trial']:.0f}", f"{b['steps_per_held_trial'] / f['steps_per_held_trial']:.2f}x",
-                f"{b['steps_per_held_grasp'] / f['steps_per_held_grasp']:.2f}x", k(b["agreement"]["robust"]),
+                f"{b['steps_per_held_grasp'] / f['steps_per_held_grasp']:.2f}x", k(b["agreement"]["held"]),
+                f"{k(b['agreement_dr']['robust'])} ({cm(b['agreement_dr']['robust'])})" if b.get("agreement_dr") else "-",
             )
         console.print(t2)
     for name, f in figures.items():
