@@ -1,4 +1,5 @@
-"""qdg-shake@2's physics fixes (and @3's cheaper timeline), each with the case that would have caught the defect (docs/protocols.md)."""
+"""qdg-shake@2's physics fixes, each with the case that would have caught the defect, and @3's
+shorter timeline (docs/protocols.md)."""
 
 from __future__ import annotations
 
@@ -164,8 +165,9 @@ def test_skipping_the_free_closing_travel_keeps_the_labels(cube):
 
 
 def test_v3_is_v2_without_the_lift_for_fewer_steps(cube):
-    """@3 changes only when the trial looks (no static lift, 10 ms settling, rest checks every
-    10 ms): the same labels as @2 on the cube's poses, each held trial shorter by at least the lift."""
+    """@3 changes only the trial's timeline (no static lift, 10 ms settling, rest checks every
+    10 ms): the same labels as @2 on the cube's poses, each held trial shorter by at least the
+    lift and the settling saved."""
     changed = {k for k, v in asdict(QDG_SHAKE_3).items() if asdict(QDG_SHAKE_2)[k] != v}
     assert changed == {"version", "hold_time", "settle_time", "close_check"}
     assert QDG_SHAKE_3.hold_steps == 0 and QDG_SHAKE_2.hold_steps == 50
