@@ -177,27 +177,24 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
                 "seconds": sum(v["seconds"] for v in per.values()),
             }
         if "pybullet" in engines and "mujoco" in engines:
-            a, b = f"{p.id}/mujoco", f"{p.id}/pybullet"
-            out["engines"][p.id] = {
-                k: pool([confusion(results[(b, c.name)][k], results[(a, c.name)][k]) for c in cases])
-                for k in ("valid", "success", "robust")
-            }
+            out["engines"][p.id] = _against(results, cases, f"{p.id}/pybullet", f"{p.id}/mujoco")
         if half:
-            a, b = f"{p.id}/mujoco", f"{half_dt(p).id}/mujoco"
-            out["half_dt"][p.id] = {
-                k: pool([confusion(results[(b, c.name)][k], results[(a, c.name)][k]) for c in cases])
-                for k in ("valid", "success", "robust")
-            }
+            out["half_dt"][p.id] = _against(results, cases, f"{half_dt(p).id}/mujoco", f"{p.id}/mujoco")
     # Each later protocol's MuJoCo labels against the first one's: do the labels stay in place?
     ids = [get_protocol(p).id for p in protocols]
     if "mujoco" in engines:
         for pid in ids[1:]:
-            a, b = f"{ids[0]}/mujoco", f"{pid}/mujoco"
-            out["between"][f"{pid} vs {ids[0]}"] = {
-                k: pool([confusion(results[(b, c.name)][k], results[(a, c.name)][k]) for c in cases])
-                for k in ("valid", "success", "robust")
-            }
+            out["between"][f"{pid} vs {ids[0]}"] = _against(results, cases, f"{pid}/mujoco", f"{ids[0]}/mujoco")
     return out
+
+
+def _against(results: dict, cases, run: str, ref: str) -> dict:
+    """Pooled agreement of run ``run``'s labels with run ``ref``'s over the same grasps (keys of
+    ``results``: (run, object name))."""
+    from qdgset.sim.metrics import confusion, pool
+
+    return {k: pool([confusion(results[(run, c.name)][k], results[(ref, c.name)][k]) for c in cases])
+            for k in ("valid", "success", "robust")}
 
 
 #: Bins (m) of the nearer open finger's start distance for ``by_clearance``.
