@@ -152,15 +152,6 @@ def test_retrial_labels_match_evaluate(box_evaluator):
     for key in ("robust", "quality", "dr_holds", "dr_trials"):
         assert np.array_equal(np.asarray(fast[key], float), np.asarray(ref[key], float)), key
 
-    class Plain:  # an engine without a re-trial stage: the evaluate() fallback
-        robust_k = 3
-
-        def evaluate(self, poses, *, seed, dr_trials):
-            return box_evaluator.evaluate(poses, seed=seed, dr_trials=dr_trials)
-
-    slow = retrial_labels(Plain(), poses, 0, 3)
-    for key in fast:
-        assert np.array_equal(np.asarray(fast[key], float), np.asarray(slow[key], float)), key
 
 
 def test_evaluation_slices_do_not_change_results(box_evaluator):
@@ -188,8 +179,8 @@ def test_early_exit_retrials_keep_the_robust_labels(box_evaluator):
     assert np.all(lean["dr_trials"][lean["robust"] == 1] == 3)
     assert lean["dr_trials"].sum() <= full["dr_trials"].sum()
     # re-trial j is the same whichever range asks for it
-    one = box_evaluator._domain_randomised(poses[:5], 0, 1, 2)[0][:, 0]
-    assert np.array_equal(one, box_evaluator._domain_randomised(poses[:5], 0, 3)[0][:, 2])
+    one = box_evaluator.retrials(poses[:5], 0, 1, 2)[0][:, 0]
+    assert np.array_equal(one, box_evaluator.retrials(poses[:5], 0, 3)[0][:, 2])
 
 
 def test_lean_accounting_simulates_one_robust_grasp_per_voxel(box_evaluator):

@@ -49,12 +49,14 @@ from qdgset.search.archive import OUTSIDE, REJECTED, AddResult, GridArchive
 from qdgset.search.emitters import Proposal, Scheduler
 from qdgset.search.records import DR_POLICIES, Counters, GenerationReport, LoopSettings, SearchLog, SearchResult
 from qdgset.search.spaces import GenomeSpace
+from qdgset.sim.engine import TrialEngine
+from qdgset.sim.poses import check_poses
 
 # re-exported: the loop's settings and records live in qdgset.search.records
 __all__ = ["DR_POLICIES", "Counters", "GenerationReport", "LoopSettings", "Search", "SearchLog", "SearchResult", "retrial_labels"]
 
 
-def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
+def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
     """``robust``, ``quality``, ``dr_holds``, ``dr_trials`` of poses known to have survived both
     shakes, from ``k`` randomised re-trials each — the same values ``evaluate(poses, seed=seed,
     dr_trials=k)`` gives them.
@@ -64,14 +66,13 @@ def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exi
     because re-trial ``j``'s noise depends only on (seed, pose, j); ``dr_trials`` is then the number
     of re-trials actually run and ``quality`` = held / run.
 
-    Uses the evaluator's re-trial stage directly when it has one (``retrials(poses, seed, k)``
-    public, else the engine's ``_domain_randomised``), which skips re-running the nominal trial;
-    otherwise falls back to ``evaluate`` (which cannot stop early).
+    Runs the engine's re-trial stage (``retrials`` of :class:`qdgset.sim.engine.TrialEngine`)
+    directly, which skips re-running the nominal trial.
     """
     n = len(poses)
-    fn = getattr(evaluator, "retrials", None) or getattr(evaluator, "_domain_randomised", None)
+    fn = evaluator.retrials
     kk = min(evaluator.robust_k, k)
-    if fn is not None and n:
+    if n:
         if early_exit:
             holds = np.zeros((n, k), bool)
             ran = np.zeros(n, np.int16)
@@ -93,11 +94,8 @@ def retrial_labels(evaluator, poses: np.ndarray, seed: int, k: int, *, early_exi
             "dr_holds": held.astype(np.int16),
             "dr_trials": ran,
         }
-    r = evaluator.evaluate(poses, seed=seed, dr_trials=k)
-    if not np.all(r.fitness == 2):  # pragma: no cover - determinism guard
-        raise RuntimeError("trial outcomes changed between two evaluations of the same poses")
-    lab = r.labels()
-    return {key: lab[key] for key in ("robust", "quality", "dr_holds", "dr_trials")}
+    return {"robust": np.zeros(0, np.int8), "quality": np.zeros(0), "dr_holds": np.zeros(0, np.int16),
+            "dr_trials": np.zeros(0, np.int16)}
 
 
 class Search:
@@ -112,7 +110,7 @@ class Search:
 
     def __init__(
         self,
-        evaluator,
+        evaluator: TrialEngine,
         archive: GridArchive,
         scheduler: Scheduler,
         settings: LoopSettings,
@@ -144,6 +142,7 @@ class Search:
         self._stall = 0
         self._done = False
         self._cell_dr = np.zeros(archive.cells, np.int64)  # re-trials already run for each cell's elite
+        self._unstable0 = int(evaluator.unstable_rollouts)  # the engine's count when this search began
 
     # ------------------------------------------------------------------ budget
     @property
@@ -208,6 +207,7 @@ class Search:
                 pending = rest[~np.isin(cells[rest], done)]
         self.counters.evaluations_total += int(trials.sum())
         self.counters.evaluations_valid_first += int(np.asarray(labels["valid"], bool).sum())
+        self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
         return labels, trials
 
     def _process(self, prop: Proposal, generation: int, scheduler: Scheduler | None) -> int:
@@ -287,8 +287,6 @@ class Search:
             poses, ok = self.space.to_poses(g)
             parts.append(Proposal(poses=poses, ok=ok, genomes=g))
         if self.initial_poses is not None:
-            from qdgset.sim.trial import check_poses
-
             poses = check_poses(self.initial_poses)
             g = self.space.from_poses(poses) if self.space is not None else None
             parts.append(Proposal(poses=poses, ok=np.ones(len(poses), bool), genomes=g))
@@ -359,6 +357,7 @@ class Search:
         self.archive.quality[cells] = lab["quality"]
         self.archive.robust[cells] = lab["robust"].astype(bool)
         self._cell_dr[cells] = lab["dr_trials"]
+        self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
 
     def run(self, progress: Callable[[GenerationReport], None] | None = None) -> SearchResult:
         if self._t0 is None:

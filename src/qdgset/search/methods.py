@@ -44,7 +44,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.spec import panda_spec
 from qdgset.search.archive import GridArchive
 from qdgset.search.baselines import SAMPLERS, make_sampler
 from qdgset.search.emitters import GaussianEmitter, ParentSelector, RandomEmitter, SamplerEmitter, Scheduler
@@ -176,7 +175,7 @@ def build_search(
         dr_early_exit=spec.dr_early_exit,
         insert_chunk=spec.insert_chunk,
     )
-    gripper = getattr(evaluator, "gripper", None) or panda_spec()
+    gripper = evaluator.gripper
     space = make_space(spec.space, obj, gripper=gripper) if spec.space else None
     archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin,
                                      reach=gripper.fingertip_z)

@@ -59,6 +59,8 @@ class Counters:
     dropped_robust_cell: int = 0
     collision_queries: int = 0
     generations: int = 0
+    #: trials whose simulation went unstable (MuJoCo reset it; counted as failed where it happened)
+    unstable_rollouts: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)

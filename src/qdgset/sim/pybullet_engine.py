@@ -175,6 +175,7 @@ class PyBulletEvaluator:
         self._pb = pybullet
         self._c = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.info: dict = {"unshrunk_parts": 0, "unshrunk_hand": 0}
+        self.unstable_rollouts = 0  # the engine contract (qdgset.sim.engine); PyBullet resets nothing
         self._prepare_geometry()
         self._prepare_references()
         self._query: _Built | None = None
@@ -644,7 +645,8 @@ class PyBulletEvaluator:
             fitness += 1
         return touched, success, fitness, steps, tim
 
-    def _weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
+    def weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
+        """The object's weight (N) in the trial's world frame for each ``T_object_gripper``; None without gravity."""
         return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
     # ------------------------------------------------------------------ public
@@ -664,11 +666,11 @@ class PyBulletEvaluator:
             for k, v in tim.items():
                 timings[k] = timings.get(k, 0.0) + v
 
-        w = self._weights(poses)
+        w = self.weights(poses)
         for i in np.flatnonzero(valid):
             touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i], weight=None if w is None else w[i])
             add(tim)
-        return with_retrials(self._domain_randomised, poses, valid, touched, success, fitness, steps,
+        return with_retrials(self.retrials, poses, valid, touched, success, fitness, steps,
                              seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
 
     def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -676,7 +678,7 @@ class PyBulletEvaluator:
         of re-trials ``first .. first+ndr-1``.
 
         The object is turned about its centre of mass and shifted, in the gripper frame, exactly as
-        ``Evaluator._domain_randomised`` does, with the same noise streams.
+        ``Evaluator.retrials`` does, with the same noise streams.
         """
         n = len(poses)
         pert = dr_perturbations(pose_keys(poses), seed, ndr, self.protocol, first)
@@ -694,7 +696,7 @@ class PyBulletEvaluator:
                 out[i, j] = np.linalg.inv(T2)
         return out, pert.friction, pert.mass
 
-    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def retrials(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
         pose (re-trials ``first .. first+ndr-1``)."""
         n = len(poses)
@@ -706,7 +708,7 @@ class PyBulletEvaluator:
         steps = np.zeros(n * ndr, np.int64)
         for k in np.flatnonzero(~pen):
             i, j = divmod(int(k), ndr)
-            w = self._weights(poses[i : i + 1], ma[i, j])
+            w = self.weights(poses[i : i + 1], ma[i, j])
             _, _, fit, stp, _ = self._trial(flat[k], fr[i, j], ma[i, j], None if w is None else w[0])
             holds[k] = fit == 2
             steps[k] = stp

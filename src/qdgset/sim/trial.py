@@ -38,6 +38,7 @@ from qdgset.grippers.load import load_gripper
 from qdgset.grippers.spec import GripperSpec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
+from qdgset.sim.engine import route_mujoco_warnings
 from qdgset.sim.protocol import Protocol, get_protocol
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
@@ -131,6 +132,8 @@ class Evaluator:
         self._side[self.scene.left_geoms] = 1
         self._side[self.scene.right_geoms] = 2
         self._side[self.scene.hand_geoms] = 3
+        self.unstable_rollouts = 0  # the engine contract (qdgset.sim.engine)
+        route_mujoco_warnings()
         self.screen = PenetrationScreen.build(
             obj.parts, probe_depth=max(0.001, 2 * self.protocol.penetration_tol), reach=self.protocol.contact_dist,
             gripper=self.gripper,
@@ -406,6 +409,7 @@ class Evaluator:
                 alive = alive[held]
             fitness[alive] += 1
         timings["unstable"] = timings.get("unstable", 0.0) + float((~stable).sum())
+        self.unstable_rollouts += int((~stable).sum())
         return touched, success, fitness, steps, timings
 
     def _approach(self, states: np.ndarray) -> np.ndarray:
@@ -507,11 +511,11 @@ class Evaluator:
         touched[vidx], success[vidx], fitness[vidx], steps[vidx] = tch, suc, fit, stp
         for k, v in tim.items():
             timings[k] = timings.get(k, 0.0) + v
-        return with_retrials(self._domain_randomised, poses, valid, touched, success, fitness, steps,
+        return with_retrials(self.retrials, poses, valid, touched, success, fitness, steps,
                              seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
 
-    def _domain_randomised(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """(n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
+    def retrials(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The engine contract's re-trials (:class:`qdgset.sim.engine.TrialEngine`): (n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
         pose: re-trials ``first .. first+ndr-1`` (each one's noise depends only on seed, pose and index).
 
         The object is moved about its centre of mass by each re-trial's rotation and translation
