@@ -4,6 +4,27 @@ consistent and outward, fill small (triangle and quad) holes.
 Nothing here moves a vertex: the mesh frame and the shape stay what the file says. Repairs that would
 change the shape (closing large holes, removing non-manifold parts) are not attempted; they are
 counted in the record instead, so the caller can decide.
+
+The winding, hole and inversion steps are trimesh's own (:func:`trimesh.repair.fix_winding`,
+:func:`~trimesh.repair.fill_holes` and :func:`~trimesh.repair.fix_inversion`, which need networkx),
+run on a private copy, with three adjustments so that the result and the record do not depend on
+networkx's iteration order or on trimesh's looser hole search:
+
+- winding: each face-connected patch keeps the orientation of its lowest-numbered face (trimesh
+  keeps whichever face it starts from), so ``flipped_faces`` counts the faces that disagreed with
+  the first face of their patch; a patch that then turns out inside out is flipped whole by the
+  inversion step and recorded as ``inverted``, not in ``flipped_faces``;
+- holes: only loops of three or four boundary edges are closed (trimesh without fans), and only
+  where none of the loop's vertices lies on another boundary loop, and every new face runs the
+  hole's edges opposite to the faces already there; anything else stays open and is counted in
+  ``boundary_edges``;
+- inversion: every part (face-connected over manifold edges) that is closed and consistently wound
+  on its own is flipped when its signed volume is negative, so one inside-out body of several is
+  fixed without touching the others.
+
+Winding repair is the slow step: trimesh walks the face graph in Python (roughly 0.1-0.2 ms a
+face on one core, so seconds for a 20,000-face scan), but only on meshes whose winding is
+inconsistent; a consistent mesh is recognised with array operations and left as it is.
 """
 
 from __future__ import annotations
@@ -12,8 +33,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import trimesh
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+import trimesh.repair
 
 
 @dataclass
@@ -26,7 +46,7 @@ class RepairRecord:
     removed_unreferenced_vertices: int = 0
     fixed_winding: bool = False  # faces re-oriented so that neighbours agree
     flipped_faces: int = 0  # faces flipped by the winding fix (not counting whole inverted parts)
-    inverted: bool = False  # the closed mesh was inside out and has been flipped
+    inverted: bool = False  # a closed part (or the whole mesh) was inside out and has been flipped
     filled_holes: bool = False
     added_faces: int = 0
     watertight_before: bool = False
@@ -81,13 +101,6 @@ def _row_keys(rows: np.ndarray) -> np.ndarray:
     return rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
 
 
-def _edge_multiplicity(faces: np.ndarray) -> np.ndarray:
-    """For each of the 3 n edges (faces' (0,1), (1,2), (2,0)), how many faces share it."""
-    und = np.sort(np.asarray(faces, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, inv, counts = np.unique(_row_keys(und), return_inverse=True, return_counts=True)
-    return counts[inv.ravel()]
-
-
 def edge_counts(mesh: trimesh.Trimesh) -> tuple[int, int]:
     """(number of boundary edges, number of non-manifold edges) of ``mesh``."""
     if len(mesh.faces) == 0:
@@ -108,8 +121,8 @@ def repair_mesh(
 
     Steps, in order: merge coincident vertices (trimesh's tolerance, ~1e-8 m); remove faces with zero
     area and faces that repeat another face; drop unreferenced vertices; make the winding consistent
-    across neighbouring faces; fill holes bounded by three or four edges; flip each closed part whose
-    volume is negative. The input is not modified.
+    across neighbouring faces; fill holes bounded by three or four edges (and meeting no other hole);
+    flip each closed part whose volume is negative. The input is not modified.
 
     Where the input is closed as indexed but merging would open it (a compound of closed bodies that
     touch, such as a V-HACD collision file: merging fuses their shared walls into non-manifold
@@ -153,148 +166,95 @@ def _repair(mesh: trimesh.Trimesh, *, merge: bool, fix_winding: bool, fill_holes
         return m, rec
 
     if fix_winding:
-        faces, n_flipped = orient_faces(np.asarray(m.faces))
-        if n_flipped:
-            m = trimesh.Trimesh(m.vertices, faces, process=False)
-            rec.fixed_winding = True
-            rec.flipped_faces = n_flipped
+        rec.flipped_faces = _fix_winding(m)
+        rec.fixed_winding = rec.flipped_faces > 0
 
     if fill_holes and not m.is_watertight:
-        new = small_hole_faces(np.asarray(m.faces))
-        if len(new):
-            m = trimesh.Trimesh(m.vertices, np.vstack([m.faces, new]), process=False)
-            rec.added_faces = len(new)
-            rec.filled_holes = True
+        rec.added_faces = _fill_small_holes(m)
+        rec.filled_holes = rec.added_faces > 0
 
     if fix_winding:
-        faces, n_inv = outward_faces(np.asarray(m.vertices), np.asarray(m.faces))
-        if n_inv:
-            m = trimesh.Trimesh(m.vertices, faces, process=False)
-            rec.inverted = True
+        rec.inverted = _fix_inversion(m) > 0
 
+    # trimesh's repairs work in place and keep some caches; hand back a fresh mesh without them
+    m = geometry_only(m)
     rec.watertight = bool(m.is_watertight)
     rec.boundary_edges, rec.non_manifold_edges = edge_counts(m)
     return m, rec
 
 
 # ----------------------------------------------------------------------------------------------
-# winding and holes with numpy/scipy (trimesh's own versions need networkx, which is not a dependency)
+# winding, holes and inversion: trimesh.repair (which needs networkx), with the changes counted by
+# comparing the face arrays before and after. None of the three moves or adds a vertex.
 
 
-def _directed(tri: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per row: does triangle ``tri`` traverse the edge a -> b (rather than b -> a)?"""
-    out = np.zeros(len(tri), dtype=bool)
-    for i in range(3):
-        out |= (tri[:, i] == a) & (tri[:, (i + 1) % 3] == b)
-    return out
+def _flipped_rows(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """Per face: does ``after`` differ from ``before`` (a flip, as faces keep their places)?"""
+    return (np.asarray(after) != before).any(axis=1)
 
 
-def _face_graph(faces: np.ndarray):
-    """Face adjacency over manifold edges: (pairs (k,2), 'inconsistent' flag per pair)."""
-    pairs, edges = trimesh.graph.face_adjacency(faces=faces, return_edges=True)
-    if len(pairs) == 0:
-        return pairs, np.zeros(0, dtype=bool)
-    a, b = edges[:, 0], edges[:, 1]
-    same = _directed(faces[pairs[:, 0]], a, b) == _directed(faces[pairs[:, 1]], a, b)
-    return pairs, same
-
-
-def orient_faces(faces: np.ndarray) -> tuple[np.ndarray, int]:
-    """Flip faces so that every pair of faces sharing a (manifold) edge traverses it in opposite
+def _fix_winding(m: trimesh.Trimesh) -> int:
+    """Make neighbouring faces of ``m`` (in place) traverse each shared manifold edge in opposite
     directions; in each connected patch the orientation of its lowest-numbered face is kept.
-    Returns the new faces and how many were flipped."""
-    faces = np.asarray(faces, dtype=np.int64)
-    n = len(faces)
-    pairs, inconsistent = _face_graph(faces)
-    if not inconsistent.any():
-        return faces, 0
-    # one breadth-first traversal from a virtual node n linked to the first face of each patch
-    ncomp, labels = connected_components(
-        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)), directed=False
-    )
-    roots = np.unique(labels, return_index=True)[1]
-    rows = np.concatenate([pairs[:, 0], np.full(len(roots), n)])
-    cols = np.concatenate([pairs[:, 1], roots])
-    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1)).tocsr()
-    order, pred = breadth_first_order(g, n, directed=False, return_predecessors=True)
-    # parity of each tree edge (node, pred[node])
-    key = np.minimum(pairs[:, 0], pairs[:, 1]) * (n + 1) + np.maximum(pairs[:, 0], pairs[:, 1])
-    sort = np.argsort(key)
-    key_sorted, incons_sorted = key[sort], inconsistent[sort]
-    flip = np.zeros(n + 1, dtype=bool)
-    nodes = order[1:]
-    parents = pred[nodes]
-    tree = parents != n
-    k = np.minimum(nodes, parents) * (n + 1) + np.maximum(nodes, parents)
-    edge_flag = np.zeros(len(nodes), dtype=bool)
-    idx = np.searchsorted(key_sorted, k[tree])
-    edge_flag[tree] = incons_sorted[idx]
-    flag = dict(zip(nodes.tolist(), edge_flag.tolist()))
-    par = dict(zip(nodes.tolist(), parents.tolist()))
-    flip_l = flip.tolist()
-    for node in nodes.tolist():  # breadth-first order: a parent is always settled first
-        flip_l[node] = flip_l[par[node]] ^ flag[node]
-    flip = np.array(flip_l[:n], dtype=bool)
-    out = faces.copy()
-    out[flip] = out[flip][:, ::-1]
-    return out, int(flip.sum())
-
-
-def outward_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
-    """Flip every closed connected part whose signed volume is negative (inside out).
-    Open parts are left alone (their inside is undefined). Returns new faces and faces flipped."""
-    faces = np.asarray(faces, dtype=np.int64)
-    n = len(faces)
-    if n == 0:
-        return faces, 0
-    pairs, _ = _face_graph(faces)
-    _, labels = connected_components(
-        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)), directed=False
-    )
-    # parts with a boundary (or non-manifold) edge are open
-    bad_face = (_edge_multiplicity(faces) != 2).reshape(-1, 3).any(axis=1)
-    open_part = np.zeros(labels.max() + 1, dtype=bool)
-    open_part[labels[bad_face]] = True
-    v = np.asarray(vertices, dtype=float)[faces]
-    vol = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])) / 6.0
-    part_vol = np.bincount(labels, weights=vol)
-    inside_out = (part_vol < 0) & ~open_part
-    flip = inside_out[labels]
+    Returns how many faces were flipped."""
+    before = np.array(m.faces, dtype=np.int64)
+    trimesh.repair.fix_winding(m)
+    flip = _flipped_rows(before, m.faces)
     if not flip.any():
-        return faces, 0
-    out = faces.copy()
-    out[flip] = out[flip][:, ::-1]
-    return out, int(flip.sum())
+        return 0
+    # trimesh starts each patch's traversal from whichever face networkx lists first, so the
+    # orientation it keeps is arbitrary (for an open patch it is the final one). Re-anchor each
+    # patch on its lowest-numbered face: flipping a whole patch keeps it consistent, and the
+    # count then means "faces that disagreed with the first face of their patch".
+    labels = trimesh.graph.connected_component_labels(m.face_adjacency, node_count=len(before))
+    first = np.unique(labels, return_index=True)[1]  # labels are 0..k-1
+    flip ^= flip[first][labels]
+    faces = before.copy()
+    faces[flip] = faces[flip][:, ::-1]
+    m.faces = faces
+    return int(flip.sum())
 
 
-def small_hole_faces(faces: np.ndarray, max_edges: int = 4) -> np.ndarray:
-    """Faces closing each hole bounded by at most ``max_edges`` (3 or 4) boundary edges, wound to
-    match their neighbours. Holes through vertices shared by several holes are left open."""
-    faces = np.asarray(faces, dtype=np.int64)
-    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    boundary = directed[_edge_multiplicity(faces) == 1]
-    if len(boundary) < 3:
-        return np.zeros((0, 3), dtype=np.int64)
-    out_deg = np.bincount(boundary[:, 0])
-    nxt = {int(a): int(b) for a, b in boundary if out_deg[a] == 1}
-    done: set[int] = set()
-    new: list[list[int]] = []
-    for start in list(nxt):
-        if start in done:
-            continue
-        loop = [start]
-        cur = nxt[start]
-        while cur != start and cur in nxt and cur not in done and len(loop) <= max_edges:
-            loop.append(cur)
-            cur = nxt[cur]
-        done.update(loop)
-        if cur != start or not (3 <= len(loop) <= max_edges):
-            continue
-        # the new faces run the boundary backwards: a->b in the mesh becomes b->a in the patch
-        if len(loop) == 3:
-            a, b, c = loop
-            new.append([a, c, b])
-        else:
-            a, b, c, d = loop
-            new += [[a, d, c], [a, c, b]]
-    return np.array(new, dtype=np.int64).reshape(-1, 3)
+def _fill_small_holes(m: trimesh.Trimesh) -> int:
+    """Close (in place) the holes of ``m`` bounded by three or four edges, wound to match their
+    neighbours; larger holes, and holes that meet another hole (or open edge) at a vertex, stay
+    open. Returns the number of faces added."""
+    n0 = len(m.faces)
+    directed = np.asarray(m.faces, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    und = np.sort(directed, axis=1)
+    _, inv, counts = np.unique(_row_keys(und), return_inverse=True, return_counts=True)
+    on_boundary = counts[inv.ravel()] == 1
+    boundary = directed[on_boundary]
+    # a vertex of a single hole lies on two boundary edges; more means boundary loops meet there
+    shared = np.bincount(boundary.ravel(), minlength=len(m.vertices)) > 2
+    # without use_fan, trimesh closes only the 3- and 4-edge cycles of the boundary graph (a fan
+    # over a larger, possibly non-convex hole could cross the surface); it drops zero-area faces
+    trimesh.repair.fill_holes(m, use_fan=False)
+    new = np.asarray(m.faces, dtype=np.int64)[n0:]
+    if len(new) == 0:
+        return 0
+    # trimesh finds holes as a cycle basis of the boundary edges, which, where loops share
+    # vertices, can mix edges of two holes and close more than there is (non-manifold edges).
+    # Keep only faces of holes whose vertices are on no other loop, and that run every boundary
+    # edge opposite to the face already there (i.e. agree with their neighbours).
+    new_directed = new[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    keys = _row_keys(np.vstack([boundary, new_directed, np.sort(new_directed, axis=1)]))
+    b_keys = keys[: len(boundary)]
+    n_keys = keys[len(boundary) : len(boundary) + len(new_directed)]
+    n_und = keys[len(boundary) + len(new_directed) :].reshape(-1, 3)
+    reject = shared[new].any(axis=1) | np.isin(n_keys, b_keys).reshape(-1, 3).any(axis=1)
+    if reject.any():
+        # a quad hole is closed by two triangles that share its diagonal: drop both or neither
+        reject |= np.isin(n_und, n_und[reject]).any(axis=1)
+        keep = np.ones(n0 + len(new), dtype=bool)
+        keep[n0:] = ~reject
+        m.update_faces(keep)
+    return len(m.faces) - n0
+
+
+def _fix_inversion(m: trimesh.Trimesh) -> int:
+    """Flip (in place) every closed, consistently wound part of ``m`` whose signed volume is
+    negative. Open parts are left alone (their inside is undefined). Returns faces flipped."""
+    before = np.array(m.faces, dtype=np.int64)
+    trimesh.repair.fix_inversion(m, multibody=True)
+    return int(_flipped_rows(before, m.faces).sum())
