@@ -5,11 +5,15 @@ is the 4x4 transform ``T_object_gripper`` of the gripper frame (ACRONYM's Franka
 origin at the hand base, +z approach, fingers closing along ±x) expressed in the object mesh frame.
 """
 
+import functools
+
 __version__ = "0.1.0"
 
 
+@functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """Version string stored with every result: package version plus the git commit when known."""
+    """Version string stored with every result: package version plus the git commit when known
+    (asked of git once per process)."""
     import subprocess
     from pathlib import Path
 

@@ -181,6 +181,6 @@ def test_import_acronym_sim_relabel(tmp_path):
     assert main(["import-acronym", str(root / "g.h5"), "--out", str(tmp_path / "ds"), "--relabel", "--dr", "2"]) == 0
     g = load_dataset_grasps(tmp_path / "ds")["g"]
     np.testing.assert_array_equal(g.labels["valid"], [0, 1, 1])
-    assert g.labels["success"][2] == 0 and g.run["protocol"].startswith("qdg-shake@") and "protocol_json" in g.run
+    assert g.labels["success"][2] == 0 and g.run["protocol"].startswith("qdg-shake@") and "protocol_settings" in g.run
     assert g.run["evaluations_total"] >= 2 and g.obj.mass == pytest.approx(0.1)
     np.testing.assert_array_equal(g.extra_qualities["acronym/object_in_gripper"], [1, 1, 1])

@@ -27,7 +27,7 @@ from ._helpers import make_grasps, write_box
 def test_round_trip(tmp_path, grasps):
     grasps.run["augmentation"] = np.diag([0.5, 1.0, 1.5])
     grasps.run["core_object"] = "mug"
-    grasps.run["protocol_json"] = {"name": "qdg-shake", "version": 1}
+    grasps.run["protocol_json"] = {"name": "qdg-shake", "version": 1}  # a file written before the run record
     grasps.extra_qualities["acronym/object_in_gripper"] = grasps.labels["success"]
     grasps.obj.name = "box"
     grasps.obj.sha256 = "ab" * 32
@@ -48,7 +48,7 @@ def test_round_trip(tmp_path, grasps):
     assert g.gripper_type == "panda" and g.gripper_configuration == 0.08
     assert g.run["method"] == "contact-me-scs" and g.run["seed"] == 0 and g.run["core_object"] == "mug"
     np.testing.assert_array_equal(g.run["augmentation"], np.diag([0.5, 1.0, 1.5]))
-    assert '"qdg-shake"' in g.run["protocol_json"]
+    assert '"qdg-shake"' in g.run["protocol_settings"] and "protocol_json" not in g.run  # read under the record's key
     assert g.mesh_path() == (tmp_path / "meshes" / "box.obj").resolve()
     assert read_run_attrs(p)["evaluations_total"] == 200
     with h5py.File(p) as f:

@@ -141,4 +141,6 @@ def test_a_dataset_mixes_grippers_per_source(tmp_path):
     with h5py.File(tmp_path / "ds" / "grasps" / "cylinder_can_aug000.h5") as f:
         assert f["gripper/type"][()].decode() == "wsg_50" and f["run"].attrs["gripper"] == "wsg50"
     with h5py.File(tmp_path / "ds" / "grasps" / "cube_5cm.h5") as f:
-        assert f["gripper/type"][()].decode() == "panda" and "gripper" not in f["run"].attrs
+        # every file records its gripper (the run record); only other grippers carry their whole spec
+        assert f["gripper/type"][()].decode() == "panda" and f["run"].attrs["gripper"] == "panda"
+        assert "gripper_json" not in f["run"].attrs

@@ -90,10 +90,10 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path, boxes, monkeypatch)
 
     real = tasks.prepare_for_task
 
-    def flaky(spec):
-        if spec["name"] == "box_b":
+    def flaky(task):
+        if task.name == "box_b":
             raise RuntimeError("simulated crash in the search of box_b")
-        return real(spec)
+        return real(task)
 
     monkeypatch.setattr(tasks, "prepare_for_task", flaky)
     cfg = write_toml(tmp_path / "job.toml", boxes, k=1)

@@ -26,26 +26,49 @@ def _box_dataset(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("friction", [0.0, 0.35])
 def test_configured_friction_reaches_the_object_even_zero(tmp_path, friction):
-    from qdgset.pipeline.tasks import object_task, prepare_for_task
-
-    root = _box_dataset(tmp_path)
-    rec = SimpleNamespace(
-        name="box", mesh_file="meshes/box.obj", mesh_sha256="", mass=0.1, source="folder", method="contact-me-scs",
-        budget=10, seed=0, protocol="qdg-shake", core_object=None, augmentation_index=None, augmentation=None,
-        extra={"friction": friction, "dr_trials": 3},
-    )
-    spec = object_task(rec, root)
-    assert spec["friction"] == friction
-    obj = prepare_for_task(spec)
-    assert obj.friction == friction  # 0 used to become 1.0 (`friction or 1.0`)
-
-
-def test_missing_friction_defaults_to_one(tmp_path):
+    from qdgset.pipeline.objecttask import TaskSettings, object_task
     from qdgset.pipeline.tasks import prepare_for_task
 
     root = _box_dataset(tmp_path)
-    obj = prepare_for_task({"root": str(root), "mesh_file": "meshes/box.obj", "name": "box", "mass": 0.1})
-    assert obj.friction == 1.0
+    settings = TaskSettings(method="contact-me-scs", protocol="qdg-shake", budget=10, seed=0, friction=friction)
+    common = dict(name="box", mesh_file="meshes/box.obj", mesh_sha256="", mass=0.1, source="folder", method="contact-me-scs",
+                  budget=10, seed=0, protocol="qdg-shake", core_object=None, augmentation_index=None, augmentation=None)
+    legacy = SimpleNamespace(**common, extra={"friction": friction, "dr_trials": 3}, task_json=None)  # a v1 catalog row
+    typed = SimpleNamespace(**common, extra={}, task_json=settings.to_json())
+    for rec in (legacy, typed):
+        task = object_task(rec, root)
+        assert task.settings.friction == friction and task.settings.robust_k == 3
+        obj = prepare_for_task(task)
+        assert obj.friction == friction  # 0 used to become 1.0 (`friction or 1.0`)
+
+
+def test_missing_friction_defaults_to_one(tmp_path):
+    from qdgset.pipeline.objecttask import ObjectTask, TaskSettings
+    from qdgset.pipeline.tasks import prepare_for_task
+
+    root = _box_dataset(tmp_path)
+    task = ObjectTask(name="box", root=str(root), mesh_file="meshes/box.obj", mesh_sha256="", mass=0.1, source="folder",
+                      settings=TaskSettings(method="contact-me-scs", protocol="qdg-shake", budget=10, seed=0))
+    assert prepare_for_task(task).friction == 1.0
+
+
+def test_task_settings_round_trip_through_the_catalog(tmp_path):
+    """The typed task is stored as a versioned JSON column and read back into the same type."""
+    from qdgset.dataset.catalog import create_catalog
+    from qdgset.pipeline.config import GenerateConfig
+    from qdgset.pipeline.objecttask import TASK_VERSION, TaskSettings, object_task
+
+    cfg = GenerateConfig(budget=123, dr_trials=2, quality_trials=4, friction=0.0, density=500.0)
+    settings = TaskSettings.from_config(cfg, method="contact-me-scs", seed=7, core=True)
+    assert settings.budget == 123 and settings.robust_k == 2 and settings.final_dr == 4 and settings.friction == 0.0
+    with create_catalog(tmp_path / "ds") as cat:
+        cat.add_object("box", "meshes/box.obj", "0" * 64, task_json=settings.to_json(), budget=123, seed=7)
+        rec = cat.get("box")
+    assert rec.task["task_version"] == TASK_VERSION
+    assert object_task(rec, tmp_path / "ds").settings == settings
+    newer = settings.to_json().replace(f'"task_version": {TASK_VERSION}', '"task_version": 99')
+    with pytest.raises(ValueError, match="newer than this qdgset"):
+        TaskSettings.from_json(newer)
 
 
 def test_a_missing_source_root_leaves_no_dataset_folder(tmp_path):

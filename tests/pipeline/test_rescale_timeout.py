@@ -97,11 +97,11 @@ def test_a_stuck_object_times_out_is_recorded_and_the_run_goes_on(tmp_path, boxe
 
     real = tasks.prepare_for_task
 
-    def stuck(spec):
-        if spec["name"] == "box_b":
+    def stuck(task):
+        if task.name == "box_b":
             while True:  # a pathological mesh that never finishes
                 time.sleep(0.01)
-        return real(spec)
+        return real(task)
 
     monkeypatch.setattr(tasks, "prepare_for_task", stuck)
     cfg = load_config(write_toml(tmp_path / "job.toml", boxes, k=0, budget=30, batch_size=30,
@@ -171,4 +171,4 @@ def test_quality_trials_relabel_the_archive(tmp_path, boxes):
     assert np.isfinite(q).all()  # every success-archive elite measured
     assert set(np.asarray(g.labels["dr_trials"])[succ].tolist()) == {5}
     assert set(np.round(q * 5, 6)) <= {0.0, 1.0, 2.0, 3.0, 4.0, 5.0}
-    assert g.run["quality_trials"] == 5
+    assert g.run["final_dr"] == 5

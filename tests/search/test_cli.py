@@ -27,7 +27,7 @@ def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
     run = g.run
     assert run["method"] == "contact-me-scs"
     assert run["protocol"].startswith("qdg-shake-fast@")
-    assert json.loads(run["protocol_json"])["name"] == "qdg-shake-fast"
+    assert json.loads(run["protocol_settings"])["name"] == "qdg-shake-fast"
     assert run["seed"] == 2
     assert run["evaluations_total"] >= 200
     assert 0 < run["evaluations_valid_first"] <= run["evaluations_total"]
@@ -38,7 +38,7 @@ def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
     # the success archive is exactly the elites; every other row is a negative
     assert np.array_equal(elite, g.success)
     assert g.mesh_path().name == "box.stl"
-    counters = json.loads(run["counters"])
+    counters = json.loads(run["search_counters"])
     assert counters["evaluations_total"] == run["evaluations_total"]
     assert "wrote" in capsys.readouterr().out
 
@@ -55,7 +55,7 @@ def test_search_cli_writes_grasp_file(box_mesh, tmp_path, capsys):
     assert rc == 0
     g3 = read_grasp_file(out3)
     assert g3.run["bootstrap_from"] == str(out)
-    assert json.loads(g3.run["counters"])["nominal_trials"] == int(g.success.sum())
+    assert json.loads(g3.run["search_counters"])["nominal_trials"] == int(g.success.sum())
     assert int(g3.success.sum()) == int(g.success.sum())
 
 
@@ -73,7 +73,7 @@ def test_bench_search_one_quick_run(tmp_path, capsys):
     args = ["bench", "search", "--objects", "box", "--methods", "antipodal", "--budget", "60", "--seeds", "1", "--protocol", "qdg-shake-fast", "--judge", "none", "--out", str(out)]
     assert main(args) == 0
     rec = json.loads((out / "results.jsonl").read_text())
-    assert rec["method"] == "antipodal" and rec["evaluations_total"] >= 60 and rec["protocol"].startswith("qdg-shake-fast@")
+    assert rec["method"] == "antipodal" and rec["run"]["evaluations_total"] >= 60 and rec["protocol"].startswith("qdg-shake-fast@")
     cp = rec["checkpoints"][0]
     assert cp["budget"] == 60 and cp["trials"] <= 60 and cp["judged"] is None
     assert main(args + ["--resume"]) == 0

@@ -178,6 +178,8 @@ def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoc
 def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: list[int], robust_k: int, threads: int,
             protocol: str = "qdg-shake", judge: str = "pybullet", gripper: str = "panda") -> dict:
     """One search of ``max(budgets)`` trials with ``gripper``, its successes re-judged; a JSON-able record."""
+    # lazy: every bench module loads when `qdgset` builds its parser (see the module docstring)
+    from qdgset.dataset.runrecord import search_record
     from qdgset.search.methods import build_search
 
     key = (obj_name, str(mesh) if not hasattr(mesh, "vertices") else obj_name, threads, protocol, robust_k, gripper)
@@ -211,20 +213,19 @@ def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: l
         "robust_k": robust_k,
         "gripper": gripper,
         "protocol": ev.protocol.id,
-        "protocol_json": ev.protocol.to_json(),
         "judge": judge,
         "checkpoints": checkpoint_figures(res, budgets, judged, robust_judged),
         "successful": st.successful,
         "robust": st.robust,
-        "evaluations_total": c.evaluations_total,
-        "evaluations_valid_first": c.evaluations_valid_first,
         "dr_retrials": c.dr_retrials,
         "dropped": c.dropped_no_pose + c.dropped_outside + c.dropped_robust_cell,
         "wall_s": wall,
         "judge_s": judge_s,
         "judge_trials": judge_trials if judge != "none" else 0,
         "curve": [[h.evaluations_total, h.robust, h.successful] for h in res.history],
-        "emitters": dict(zip(res.emitter_names, res.emitter_pulls)),
+        # the search's run record, as a grasp file of it would carry (docs/file-format.md)
+        "run": search_record(res, ev.gripper, elapsed_s=wall, budget=max(budgets), keep="all",
+                             decomposition=ev.obj.decomposition).attrs(),
     }
 
 
@@ -451,7 +452,7 @@ def run(args: argparse.Namespace) -> int:
     gripper = canonical_gripper(args.gripper)  # a built-in by its name, a spec file by its path, as records store it
     done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
             and r.get("judge") == args.judge and r.get("gripper", "panda") == gripper
-            and (args.report_only or r.get("protocol_json") == proto.to_json())]
+            and (args.report_only or r.get("run", {}).get("protocol_settings") == proto.to_json())]
     done = list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [
@@ -476,7 +477,7 @@ def run(args: argparse.Namespace) -> int:
     def record(r: dict) -> None:
         records.append(r)
         new_runs.append(r)
-        prog.update(completed=len(new_runs), trials=sum(int(x["evaluations_total"]) for x in new_runs),
+        prog.update(completed=len(new_runs), trials=sum(int(x["run"]["evaluations_total"]) for x in new_runs),
                     robust=sum(int(x["robust"]) for x in new_runs))
         last = r["checkpoints"][-1]
         judged = "" if last["judged"] is None else f", {last['judged']:5d} judged"

@@ -1,6 +1,10 @@
 """``qdgset evaluate``: judge given grasp poses on one mesh and write a grasp file
 (layout: :mod:`qdgset.dataset.graspfile`);
-``qdgset demo``: evaluate a few hundred poses around a built-in object and print the outcomes."""
+``qdgset demo``: evaluate a few hundred poses around a built-in object and print the outcomes.
+
+Imports of the simulator, meshes and files are made inside the handlers: ``qdgset`` imports every
+CLI module to build its parser, and MuJoCo, trimesh and h5py would add seconds to ``qdgset --help``.
+"""
 
 from __future__ import annotations
 
@@ -11,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset import code_version
 from qdgset.errors import ConfigError
+from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER, load_gripper
 from qdgset.grippers.sampling import demo_poses
+from qdgset.paths import check_output_file
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +42,7 @@ def _physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mass", type=float, default=None, help="object mass in kg (default: density × volume)")
     p.add_argument("--density", type=float, default=None, help="density in kg/m³ when no mass is given")
     p.add_argument("--friction", type=float, default=1.0, help="friction coefficient of the object (default 1.0)")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol name (default qdg-shake)")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol name (default {DEFAULT_PROTOCOL})")
     p.add_argument("--dr", type=int, default=None, help="randomised re-trials per success (default: the protocol's; 0 = none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials")
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
@@ -45,29 +51,17 @@ def _physics_options(p: argparse.ArgumentParser) -> None:
 
 def add_gripper_option(p: argparse.ArgumentParser) -> None:
     """``--gripper``: a built-in name or a spec file (docs/grippers.md)."""
-    from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER
-
     p.add_argument("--gripper", default=DEFAULT_GRIPPER,
                    help=f"gripper: {', '.join(BUILTIN)} or a spec file (.yaml, docs/grippers.md); default {DEFAULT_GRIPPER}")
-
-
-def gripper_fields(spec) -> dict:
-    """``GraspSet`` keyword arguments recording ``spec`` (ACRONYM's gripper/type and configuration)."""
-    return {"gripper_type": spec.acronym_type, "gripper_configuration": round(spec.max_opening, 9)}
-
-
-def gripper_run(spec) -> dict:
-    """``run/`` attributes recording a gripper other than the default Panda (whose files stay as they were)."""
-    return {} if spec.name == "panda" else {"gripper": spec.name, "gripper_json": spec.to_json()}
 
 
 def make_evaluator(obj, protocol: str, engine: str, threads: int, gripper=None):
     """The trial engine for ``engine`` ('mujoco' or 'pybullet') with ``gripper`` (default the Panda)."""
     if engine == "mujoco":
-        from qdgset.sim.trial import Evaluator
+        from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
 
         return Evaluator(obj, protocol, threads=threads, gripper=gripper)
-    try:
+    try:  # here: PyBullet is an optional extra
         from qdgset.sim.pybullet_engine import PyBulletEvaluator
     except ImportError as exc:  # pragma: no cover - depends on the optional extra
         raise ConfigError(f"the pybullet engine needs the 'pybullet' extra: pip install 'qdgset[pybullet]' ({exc})") from exc
@@ -88,10 +82,10 @@ def load_poses(path: str) -> np.ndarray:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    # lazy (see the module docstring): the grasp file, its run record, the object
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
+    from qdgset.dataset.runrecord import evaluation_record, gripper_fields
     from qdgset.objects.prepare import prepare_object
-
-    from qdgset.paths import check_output_file
 
     poses = load_poses(args.poses)
     if not Path(args.mesh).exists():
@@ -99,37 +93,23 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
-    from qdgset.grippers.load import load_gripper
-
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
     ev = make_evaluator(obj, args.protocol, args.engine, args.threads, gripper)
     t0 = time.perf_counter()
     res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
     elapsed = time.perf_counter() - t0
-    grasps = GraspSet.from_result(
-        poses,
-        res.labels(),
-        obj=ObjectInfo(
-            file=Path(args.mesh).name, mass=obj.mass, com=obj.com, density=obj.density,
-            friction=obj.friction, name=obj.name, sha256=file_sha256(args.mesh),
-        ),
-        run={
-            "method": f"evaluate:{args.engine}",
-            "protocol": ev.protocol.id,
-            "protocol_json": ev.protocol.to_json(),
-            "seed": args.seed,
-            "code_version": code_version(),
-            "evaluations_total": int(res.trials.sum()),
-            "evaluations_valid_first": int(res.valid.sum()),
-            "elapsed_s": elapsed,
-            "simulated_steps": int(res.steps.sum()),
-            **gripper_run(gripper),
-        },
-        **gripper_fields(gripper),
+    record = evaluation_record(
+        res, ev.protocol, ev.gripper, engine=args.engine, seed=args.seed,
+        dr_trials=ev.protocol.dr_trials if args.dr is None else args.dr, robust_k=ev.robust_k, elapsed_s=elapsed,
+        unstable_rollouts=ev.unstable_rollouts, decomposition=obj.decomposition,
     )
+    grasps = GraspSet.from_result(poses, res.labels(), obj=ObjectInfo.from_prepared(obj, Path(args.mesh).name, sha256=file_sha256(args.mesh)), run=record.attrs(),
+                                  **gripper_fields(ev.gripper))
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     print(_summary(res, elapsed))
+    if ev.unstable_rollouts:
+        print(f"{ev.unstable_rollouts} trials went unstable in the simulator (counted as failed; in run/search_counters)")
     print(f"wrote {out}")
     return 0
 
@@ -149,7 +129,7 @@ def _summary(res, elapsed: float) -> str:
 def run_demo(args: argparse.Namespace) -> int:
     import trimesh
 
-    from qdgset.objects.prepare import prepare_object
+    from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
     from qdgset.sim.trial import Evaluator
 
     if args.n < 1:

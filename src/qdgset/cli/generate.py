@@ -77,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         f"({run_['objects_per_hour']:.0f} objects/h, {run_['robust_per_core_hour']:.0f} robust grasps/core-hour); "
         f"summary: {args.out}/{SUMMARY_NAME}"
     )
+    if run_.get("unstable_rollouts"):
+        print(f"{run_['unstable_rollouts']} trials went unstable in the simulator (thin or degenerate contacts; "
+              "counted as failed; per object in run/search_counters)")
     print(label_note(summary["settings"]))
     tr = summary["transfer"]
     if tr["augmented"]:

@@ -13,6 +13,10 @@ elapsed time.
 transfer): with their genomes when the file has genomes of the method's space
 (``--bootstrap-as genomes``, re-decoded on this object), else with their poses in this object's
 frame; ``--stop-after-bootstrap`` ends the search right after evaluating them.
+
+Imports of the simulator, the search and files are made inside the handlers: ``qdgset`` imports
+every CLI module to build its parser, and MuJoCo, trimesh and h5py would add seconds to
+``qdgset --help``.
 """
 
 from __future__ import annotations
@@ -23,15 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset import code_version
-from qdgset.cli.evaluate import add_gripper_option, gripper_fields, gripper_run
+from qdgset.cli.evaluate import add_gripper_option
 from qdgset.errors import ConfigError
+from qdgset.paths import check_output_file
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 KEEP = ("archive+negatives", "archive", "all")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from qdgset.search.methods import DEFAULT_METHOD, METHODS
+    from qdgset.search.methods import DEFAULT_METHOD, METHODS  # lazy: see the module docstring
 
     p = sub.add_parser(
         "search",
@@ -48,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robust-k", type=int, default=3, help="re-trials a grasp must all hold to count as robust during the search (default 3)")
     p.add_argument("--dr", type=int, default=0, help="re-trials for the final quality label of every success-archive elite (0 = keep the search's k; e.g. 10)")
     p.add_argument("--dr-policy", choices=["success", "fit2", "lazy"], default=None, help="which successes get re-trials during the search (default: the method's)")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake)")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
     p.add_argument("--batch", type=int, default=500, help="offspring per generation (default 500)")
     p.add_argument("--keep", choices=KEEP, default="archive+negatives", help="rows written (default archive+negatives)")
@@ -70,6 +75,7 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
     object's ``mesh``, widths beyond its opening dropped; with ``collides``, the gripper's collision
     query, poses cutting into the object backed off); genomes are only reused for the same gripper.
     """
+    # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file
     from qdgset.grippers.load import load_gripper
     from qdgset.grippers.transfer import file_gripper, map_poses
@@ -97,40 +103,49 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
     return None, s.transforms, f"{len(s)} poses"
 
 
+def _check_args(args: argparse.Namespace) -> Path:
+    """Refuse bad arguments before minutes of preparation and search; the grasp file to write.
+
+    The loop's own checks (budget, re-trial counts, batch size) run here by building its
+    :class:`~qdgset.search.records.LoopSettings`, so they are stated once, in the search layer.
+    """
+    from qdgset.search.records import LoopSettings  # lazy: see the module docstring
+
+    try:
+        LoopSettings(budget=args.budget, batch_size=args.batch, robust_k=args.robust_k, final_dr=args.dr)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc} (--budget, --batch, --robust-k, --dr)") from exc
+    if args.threads < 1:
+        raise ConfigError("--threads must be at least 1")
+    if args.stop_after_bootstrap and not args.bootstrap:
+        raise ConfigError("--stop-after-bootstrap needs --bootstrap GRASPS.h5")
+    if not Path(args.mesh).exists():
+        raise ConfigError(f"{args.mesh}: no such mesh file")
+    if args.bootstrap and not Path(args.bootstrap).is_file():
+        raise ConfigError(f"--bootstrap {args.bootstrap}: no such grasp file")
+    return check_output_file(args.out, suffixes=(".h5", ".hdf5"))
+
+
 def run_search_cmd(args: argparse.Namespace) -> int:
+    # lazy (see the module docstring): the object, the engine, the search, the grasp file
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
+    from qdgset.dataset.runrecord import gripper_fields, search_record
+    from qdgset.grippers.load import load_gripper
     from qdgset.objects.prepare import prepare_object
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
 
-    from qdgset.grippers.load import load_gripper
-    from qdgset.paths import check_output_file
-
-    if args.budget < 1:
-        raise ConfigError("--budget must be at least 1 simulated trial")
-    if args.threads < 1:
-        raise ConfigError("--threads must be at least 1")
-    if args.dr < 0 or args.robust_k < 0:
-        raise ConfigError("--dr and --robust-k must be ≥ 0")
-    if args.dr and args.dr < args.robust_k:
-        raise ConfigError(f"--dr ({args.dr}) must be 0 or at least --robust-k ({args.robust_k})")
-    if args.stop_after_bootstrap and not args.bootstrap:
-        raise ConfigError("--stop-after-bootstrap needs --bootstrap GRASPS.h5")
     spec = get_method(args.method)
-    if not Path(args.mesh).exists():
-        raise ConfigError(f"{args.mesh}: no such mesh file")
-    out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))  # before minutes of search
-    init_g = init_p = None
-    boot_desc = None
-    if args.bootstrap and not Path(args.bootstrap).is_file():
-        raise ConfigError(f"--bootstrap {args.bootstrap}: no such grasp file")
+    out = _check_args(args)
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
     ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
+    init_g = init_p = None
+    boot: dict = {}
     if args.bootstrap:
-        init_g, init_p, boot_desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh,
-                                                         ev.collides)
-
+        init_g, init_p, desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh,
+                                                    ev.collides)
+        boot = {"bootstrap_from": str(args.bootstrap), "bootstrap_population": desc}
     overrides = {} if args.dr_policy is None else {"dr_policy": args.dr_policy}
     search = build_search(
         spec, ev, budget=args.budget, seed=args.seed, robust_k=args.robust_k, final_dr=args.dr,
@@ -143,62 +158,41 @@ def run_search_cmd(args: argparse.Namespace) -> int:
 
     rows = result.output_rows(args.keep)
     smp = result.samples
-    labels = {k: smp["labels"][k][rows] for k in ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials")}
-    c = result.counters
-    st = result.archive.stats()
-    run = {
-        "method": result.method,
-        "protocol": result.protocol_id,
-        "protocol_json": result.protocol_json,
-        "seed": args.seed,
-        "code_version": code_version(),
-        "evaluations_total": c.evaluations_total,
-        "evaluations_valid_first": c.evaluations_valid_first,
-        "elapsed_s": elapsed,
-        "budget": args.budget,
-        "space": result.space or "",
-        "robust_k": args.robust_k,
-        "final_dr": args.dr,
-        "dr_policy": result.settings.dr_policy,
-        "keep": args.keep,
-        "counters": c.as_dict(),
-        "archive": {"cell_size": result.archive.cell_size, "side": result.archive.side, "center": result.archive.center.tolist(),
-                    "filled": st.filled, "successful": st.successful, "robust": st.robust, "qd_score": st.qd_score},
-        "emitters": dict(zip(result.emitter_names, result.emitter_pulls)),
-        "elite": np.isin(rows, result.elite_rows()).astype(np.int8),
-        **gripper_run(gripper),
-    }
-    if args.bootstrap:
-        run["bootstrap_from"] = str(args.bootstrap)
-        run["bootstrap_population"] = boot_desc
-    elite = run.pop("elite")
+    record = search_record(result, ev.gripper, elapsed_s=elapsed, budget=args.budget, keep=args.keep,
+                           decomposition=obj.decomposition, extra=boot)
     grasps = GraspSet(
         transforms=smp["poses"][rows],
-        labels=labels,
-        obj=ObjectInfo(
-            file=Path(args.mesh).name, mass=obj.mass, com=obj.com, density=obj.density,
-            friction=obj.friction, name=obj.name, sha256=file_sha256(args.mesh),
-        ),
-        run=run,
+        labels={k: v[rows] for k, v in smp["labels"].items()},
+        obj=ObjectInfo.from_prepared(obj, Path(args.mesh).name, sha256=file_sha256(args.mesh)),
+        run=record.attrs(),
         genomes=smp["genomes"][rows] if result.space else None,
-        extra_qualities={"search/elite": elite, "search/generation": smp["generation"][rows]},
-        **gripper_fields(gripper),
+        extra_qualities={"search/elite": np.isin(rows, result.elite_rows()).astype(np.int8),
+                         "search/generation": smp["generation"][rows]},
+        **gripper_fields(ev.gripper),
     )
     write_grasp_file(out, grasps, mesh_path=args.mesh)
+    _print_summary(result, obj.name, elapsed)
+    print(f"wrote {out} ({len(rows)} grasps: {int(grasps.labels['success'].sum())} in the success archive)")
+    return 0
+
+
+def _print_summary(result, name: str, elapsed: float) -> None:
+    c = result.counters
+    st = result.archive.stats()
     print(
-        f"{result.method} on {obj.name}: {st.successful} successful voxels, {st.robust} robust, "
+        f"{result.method} on {name}: {st.successful} successful voxels, {st.robust} robust, "
         f"{c.evaluations_total} simulated trials ({c.evaluations_valid_first} valid first evaluations, "
         f"{c.dr_retrials + c.final_dr_retrials} re-trials), {elapsed:.1f} s"
     )
-    print(f"wrote {out} ({len(rows)} grasps: {int(labels['success'].sum())} in the success archive)")
-    return 0
+    if c.unstable_rollouts:
+        print(f"{c.unstable_rollouts} trials went unstable in the simulator (counted as failed; in run/search_counters)")
 
 
 def _run_with_progress(search, budget: int, *, quiet: bool, label: str):
     """Run the search with a progress bar on a terminal, or a line on stderr every 10 s in a log:
     trials spent (read live from the search's counters, which move every evaluated slice of
     poses), successful and robust voxels (at each generation), ETA from the budget."""
-    from qdgset.progress import Progress
+    from qdgset.progress import Progress  # lazy: see the module docstring
 
     state: dict = {"successful": 0, "robust": 0}
 

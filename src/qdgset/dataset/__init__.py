@@ -1,8 +1,8 @@
 """Datasets: the per-object grasp file, the folder and its SQLite catalog, subset, merge, export and
 ACRONYM import. File layout: docs/file-format.md; catalog schema: docs/catalog.md.
 
-This layer imports objects, grippers and sim (only to re-label ACRONYM grasps), never search,
-report or pipeline (docs/api.md, "Layers").
+This layer imports objects, grippers, sim (to re-label ACRONYM grasps) and the search's result type
+(for the run record), never report or pipeline (docs/api.md, "Layers").
 
 Quick use::
 
@@ -18,6 +18,7 @@ Modules:
 
 - :mod:`~qdgset.dataset.grasps` :class:`GraspSet`, grasps in memory (poses, labels, object, run);
 - :mod:`~qdgset.dataset.graspfile` reading and (atomically) writing grasp files;
+- :mod:`~qdgset.dataset.runrecord` :class:`RunRecord`, the ``run/`` attributes every producer writes;
 - :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed, queries;
 - :mod:`~qdgset.dataset.schema` the catalog's tables, :class:`ObjectRecord` rows, object-name rules;
 - :mod:`~qdgset.dataset.loaders` a whole dataset for training, as GraspSets or flat arrays;
@@ -40,6 +41,8 @@ _EXPORTS = {
     "read_grasp_file": "graspfile",
     "write_grasp_file": "graspfile",
     "read_run_attrs": "graspfile",
+    "RunRecord": "runrecord",
+    "RUN_KEYS": "runrecord",
     "empty_grasp_set": "grasps",
     "labels_from": "grasps",
     "file_sha256": "graspfile",

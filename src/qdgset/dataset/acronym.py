@@ -12,8 +12,10 @@ FleX gravity shake): valid = 1 (ACRONYM's grasps are collision-free samples), to
 robust = object_in_gripper, fitness = 2·robust, quality = NaN. With a ``relabel`` callable
 ``relabel(mesh_path, transforms, mass) -> dict`` the labels come from our simulator; the dict holds
 the label arrays (``valid, touched, success, fitness, robust, quality`` and optionally ``dr_holds,
-dr_trials``) and may add run attributes (``protocol``, ``protocol_json``, ``evaluations_total``,
-``evaluations_valid_first``, ``seed``, ...).
+dr_trials``) and may add fields of the run record (:class:`qdgset.dataset.runrecord.RunRecord`:
+``protocol``, ``protocol_settings``, ``seed``, ``engine``, ``robust_k``, ``final_dr``,
+``evaluations_total``, ``evaluations_valid_first``, ``search_counters``, ``decomposition``); other
+keys are not recorded.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from qdgset.dataset.graspfile import (
     read_str,
 )
 from qdgset.dataset.ops import Report
+from qdgset.dataset.runrecord import RunRecord
 from qdgset.dataset.schema import safe_name
 
 #: Protocol name of labels derived from ACRONYM's own ``object_in_gripper``.
@@ -196,12 +199,13 @@ def import_acronym(
                     mesh = src_mesh
                 rec = ds.add_mesh(name, mesh, source=source, source_path=str(f.resolve()), mass=mass, extra=extra)
                 t0 = time.perf_counter()
-                run: dict[str, Any] = {"source": source, "acronym_file": str(f.resolve()), "acronym_scale": a.scale}
+                extra_run = {"acronym_file": str(f.resolve()), "acronym_scale": a.scale}
                 obj_updates: dict[str, Any] = {}
                 if relabel is None:
                     labels = labels_from_acronym(a.object_in_gripper)
-                    run.update(method="acronym-import", protocol=ACRONYM_PROTOCOL, seed=-1,
-                               evaluations_total=0, evaluations_valid_first=0)
+                    record = RunRecord(method="acronym-import", protocol=ACRONYM_PROTOCOL, protocol_settings="{}", seed=-1,
+                                       evaluations_total=0, evaluations_valid_first=0, elapsed_s=0.0, engine="flex",
+                                       source=source, extra=extra_run)
                 else:
                     res = dict(relabel(ds.mesh_path(name), a.transforms.copy(), mass))
                     obj_updates = {k[len("object_"):]: res.pop(k) for k in list(res) if k.startswith("object_")}
@@ -209,14 +213,21 @@ def import_acronym(
                     missing = [k for k in LABEL_KEYS if k not in labels]
                     if missing:
                         raise DatasetError(f"relabel returned no {missing} for {f}")
-                    n_dr = int(np.sum(labels.get("dr_trials", 0)))
-                    run.update(method="acronym-relabel", protocol=protocol, seed=-1,
-                               evaluations_total=len(a.transforms) + n_dr,
-                               evaluations_valid_first=int(np.sum(np.asarray(labels["valid"]) > 0)))
-                    run.update({k: v for k, v in res.items() if v is not None})
-                    if run.get("protocol") is None:
+                    if (res.get("protocol") or protocol) is None:
                         raise DatasetError("relabel needs a protocol name (pass protocol= or return 'protocol')")
-                run["elapsed_s"] = time.perf_counter() - t0
+                    n_dr = int(np.sum(labels.get("dr_trials", 0)))
+                    record = RunRecord(
+                        method="acronym-relabel", protocol=str(res.get("protocol") or protocol),
+                        protocol_settings=str(res.get("protocol_settings") or "{}"), seed=int(res.get("seed", -1)),
+                        evaluations_total=int(res.get("evaluations_total", len(a.transforms) + n_dr)),
+                        evaluations_valid_first=int(res.get("evaluations_valid_first",
+                                                            np.sum(np.asarray(labels["valid"]) > 0))),
+                        elapsed_s=0.0, engine=str(res.get("engine", "mujoco")), robust_k=int(res.get("robust_k", 0)),
+                        final_dr=int(res.get("final_dr", 0)), search_counters=dict(res.get("search_counters") or {}),
+                        decomposition=str(res.get("decomposition", "")), source=source, extra=extra_run,
+                    )
+                record.elapsed_s = time.perf_counter() - t0
+                run = record.attrs()
                 g = GraspSet(
                     transforms=a.transforms,
                     labels=labels,
@@ -286,10 +297,13 @@ def sim_relabeler(
             if all(v is not None for v in vals):
                 out[k] = np.concatenate([np.asarray(v).reshape(len(np.asarray(v)), *np.shape(v)[1:]) for v in vals])
         trials = out.pop("trials", None)
-        out.update(protocol=proto.id, protocol_json=proto.to_json(), seed=int(seed),
-                   dr_trials_per_success=int(proto.dr_trials if dr is None else dr))
+        out.update(protocol=proto.id, protocol_settings=proto.to_json(), seed=int(seed), engine="mujoco",
+                   robust_k=ev.robust_k, final_dr=int(proto.dr_trials if dr is None else dr),
+                   decomposition=obj.decomposition,
+                   search_counters={"unstable_rollouts": ev.unstable_rollouts, "nominal_trials": n})
         if trials is not None:
             out["evaluations_total"] = int(np.sum(trials))
+            out["search_counters"]["evaluations_total"] = out["evaluations_total"]
         out["evaluations_valid_first"] = int(np.sum(np.asarray(out["valid"]) > 0))
         out.update(object_mass=obj.mass, object_com=obj.com, object_density=obj.density, object_friction=obj.friction)
         return out

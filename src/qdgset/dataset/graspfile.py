@@ -22,9 +22,9 @@ Layout (fixed; extend, never rename)::
     object/name, object/sha256                 str              optional; sha256 = of the mesh FILE's bytes
     gripper/type                               str              "panda"
     gripper/configuration                      str or float     e.g. opening width 0.08 or a JSON string
-    run/ (attributes)                          method, protocol, seed, code_version, evaluations_total,
-                                               evaluations_valid_first, elapsed_s; optional lineage source,
-                                               core_object, augmentation (3x3), bootstrap_from; any extras.
+    run/ (attributes)                          the run record (:mod:`qdgset.dataset.runrecord`): method,
+                                               protocol, protocol_settings, seed, code_version, counts, ...;
+                                               optional lineage core_object, augmentation (3x3), ...
 
 ACRONYM loaders read ``grasps/transforms``, ``grasps/qualities/flex/object_in_gripper``,
 ``object/file`` and ``object/scale`` and find the mesh as ``os.path.join(mesh_root_dir, object/file)``:
@@ -46,8 +46,10 @@ from typing import Any
 
 import numpy as np
 
+from qdgset import code_version
 from qdgset.atomic import TEMP_SUFFIX, atomic_path
 from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.runrecord import normalize_run
 from qdgset.dataset.grasps import (
     LABEL_KEYS,
     OBJECT_FLOATS,
@@ -78,18 +80,6 @@ _OURS = "grasps/qualities/qdgset"
 # --------------------------------------------------------------------------------------------
 # Writing
 # --------------------------------------------------------------------------------------------
-_CODE_VERSION: str | None = None
-
-
-def _code_version() -> str:
-    global _CODE_VERSION
-    if _CODE_VERSION is None:
-        from qdgset import code_version
-
-        _CODE_VERSION = code_version()
-    return _CODE_VERSION
-
-
 def _attr_value(key: str, value: Any) -> Any:
     if isinstance(value, (str, bytes, bool, int, float, np.generic, np.ndarray)):
         return value
@@ -185,7 +175,7 @@ def write_grasp_file(
     if mesh_path is not None:
         g = replace(g, obj=replace(g.obj, file=relative_mesh_file(mesh_path, path)))
     run = dict(g.run)
-    run.setdefault("code_version", _code_version())
+    run.setdefault("code_version", code_version())
     missing = [k for k in REQUIRED_RUN_KEYS if run.get(k) is None]
     if missing:
         raise ValueError(f"{path}: run attributes {missing} are missing (needed: {list(REQUIRED_RUN_KEYS)})")
@@ -330,7 +320,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
                 cfg = float(cfg_a) if cfg_a.ndim == 0 else cfg_a
             if "run" not in f:
                 raise DatasetError(f"{p}: missing group 'run'")
-            run = {k: _py(v) for k, v in f["run"].attrs.items()}
+            run = normalize_run({k: _py(v) for k, v in f["run"].attrs.items()})
             missing = [k for k in REQUIRED_RUN_KEYS if k not in run]
             if missing:
                 raise DatasetError(f"{p}: run attributes {missing} are missing")
@@ -368,7 +358,7 @@ def read_run_attrs(path: str | os.PathLike) -> dict[str, Any]:
         with f:
             if "run" not in f:
                 raise DatasetError(f"{p}: missing group 'run'")
-            return {k: _py(v) for k, v in f["run"].attrs.items()}
+            return normalize_run({k: _py(v) for k, v in f["run"].attrs.items()})
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError) as exc:

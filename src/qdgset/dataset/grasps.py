@@ -65,6 +65,13 @@ class ObjectInfo:
             raise ValueError(f"object com must have 3 components, got shape {com.shape}")
         self.com = com
 
+    @classmethod
+    def from_prepared(cls, obj: Any, file: str, *, sha256: str | None = None, name: str | None = None) -> "ObjectInfo":
+        """The ``object/`` group of a :class:`qdgset.objects.prepare.PreparedObject` (kg, kg/m³, its
+        centre of mass in the mesh frame) whose mesh is ``file``; ``sha256`` of that file's bytes."""
+        return cls(file=file, mass=obj.mass, com=obj.com, density=obj.density, friction=obj.friction,
+                   name=obj.name if name is None else name, sha256=sha256)
+
 
 def _as_label(key: str, value: Any, n: int) -> np.ndarray:
     a = np.asarray(value)

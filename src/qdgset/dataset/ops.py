@@ -17,6 +17,7 @@ import numpy as np
 from qdgset.atomic import copy_atomic
 from qdgset.dataset.catalog import CATALOG_NAME, Catalog, ObjectRecord, now_iso, open_catalog
 from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.runrecord import protocol_settings_key
 from qdgset.dataset.folder import GRASPS_DIR, MESHES_DIR, Dataset, mesh_size
 from qdgset.dataset.graspfile import (
     GraspSet,
@@ -265,7 +266,7 @@ class _Entry:
     cat: Catalog
     rec: ObjectRecord
     grasps: GraspSet | None
-    protocol_json: str | None
+    protocol_settings: str | None  # canonical JSON of the protocol's settings (run record)
 
 
 def _validate(cat: Catalog, rec: ObjectRecord) -> _Entry:
@@ -273,7 +274,7 @@ def _validate(cat: Catalog, rec: ObjectRecord) -> _Entry:
     _verify_files(cat, rec)
     where = f"object {rec.name!r} in {cat.root}"
     g = None
-    pj = None
+    settings = None
     if rec.status == "done":
         g = read_grasp_file(cat.absolute(rec.grasp_file))
         run = g.run
@@ -284,18 +285,86 @@ def _validate(cat: Catalog, rec: ObjectRecord) -> _Entry:
                 )
         if g.mesh_path() != cat.absolute(rec.mesh_file):
             raise DatasetError(f"{where}: grasp file names mesh {g.obj.file!r}, not the catalog's {rec.mesh_file}")
-        pj = run.get("protocol_json")
-    return _Entry(cat, rec, g, pj if isinstance(pj, str) else None)
+        settings = protocol_settings_key(run)  # every producer's files: the run record (old keys read as aliases)
+    return _Entry(cat, rec, g, settings)
 
 
 def _protocol_key(e: _Entry) -> tuple[str | None, str | None]:
-    pj = None
-    if e.protocol_json:
-        try:
-            pj = json.dumps(json.loads(e.protocol_json), sort_keys=True)
-        except ValueError:
-            pj = e.protocol_json
-    return (e.rec.protocol, pj)
+    return (e.rec.protocol, e.protocol_settings)
+
+
+def _describe_protocols(protocols: dict[tuple, list[str]]) -> str:
+    names = {k[0] for k in protocols}
+    if len(names) == 1:  # one name, different settings (an edited or differently versioned protocol)
+        return "; ".join(f"{k[0]!r} with settings #{i + 1}: e.g. {v[0]}" for i, (k, v) in enumerate(protocols.items()))
+    return "; ".join(f"{k[0]!r}: e.g. {v[0]}" for k, v in protocols.items())
+
+
+def _check_lineage(name: str, entries: list[_Entry]) -> None:
+    """The same object in several inputs must be the same mesh with the same lineage and protocol."""
+    first = entries[0]
+    for e in entries[1:]:
+        where = f"object {name!r} ({first.cat.root} and {e.cat.root})"
+        if e.rec.mesh_sha256 != first.rec.mesh_sha256:
+            raise DatasetError(f"conflict: {where} has different meshes (mesh sha256 differs)")
+        if e.rec.core_object != first.rec.core_object:
+            raise DatasetError(f"conflict: {where} has different core objects "
+                               f"({first.rec.core_object!r} vs {e.rec.core_object!r})")
+        if e.rec.augmentation_json != first.rec.augmentation_json and e.rec.augmentation is not None \
+                and first.rec.augmentation is not None \
+                and not np.allclose(e.rec.augmentation, first.rec.augmentation):
+            raise DatasetError(f"conflict: {where} has different augmentation matrices")
+    done = [e for e in entries if e.rec.status == "done"]
+    for e in done[1:]:
+        if _protocol_key(e) != _protocol_key(done[0]):
+            same = e.rec.protocol == done[0].rec.protocol
+            raise DatasetError(
+                f"conflict: object {name!r} was labelled under protocol {done[0].rec.protocol!r} in "
+                f"{done[0].cat.root} and {e.rec.protocol!r}{' with other settings' if same else ''} in {e.cat.root}"
+            )
+
+
+def _choose(name: str, entries: list[_Entry], on_duplicate: str,
+            notes: list[str]) -> tuple[_Entry, GraspSet | None, dict[str, Any]]:
+    """Which input's row (and, for ``concat``, which stacked grasps) the merged dataset keeps."""
+    done = [e for e in entries if e.rec.status == "done"]
+    if not done:
+        return entries[0], None, {}
+    distinct = {e.rec.grasp_sha256: e for e in done}
+    if len(distinct) == 1:
+        return done[0], None, {}
+    if on_duplicate == "error":
+        raise DatasetError(
+            f"conflict: object {name!r} has different grasp files in {done[0].cat.root} and "
+            f"{done[1].cat.root}; pass --on-duplicate first (keep the first) or concat (stack them)"
+        )
+    if on_duplicate == "first":
+        notes.append(f"{name}: kept the grasps of {done[0].cat.root}")
+        return done[0], None, {}
+    uniq = list(distinct.values())
+    g = GraspSet.concatenate([e.grasps for e in uniq])
+    g.run["merged_from"] = json.dumps([str(e.cat.root.resolve()) for e in uniq])
+    if len({e.rec.code_version for e in uniq}) > 1:
+        g.run["code_version"] = ",".join(sorted({str(e.rec.code_version) for e in uniq}))
+    notes.append(f"{name}: stacked the grasps of {len(uniq)} datasets")
+    return done[0], g, {"code_version": g.run["code_version"],
+                        "seed": None if len({e.rec.seed for e in uniq}) > 1 else done[0].rec.seed}
+
+
+def _merge_sources(cats: list[Catalog]) -> list[dict[str, Any]]:
+    """The ``merged_from`` meta entry: each input dataset and what it held."""
+    sources = []
+    for cat in cats:
+        prior = cat.get_meta("merged_from")
+        sources.append({
+            "dataset": str(cat.root.resolve()),
+            "created_at": cat.get_meta("created_at"),
+            "objects": len(cat),
+            "code_versions": cat.distinct("code_version"),
+            "protocols": cat.distinct("protocol"),
+            "merged_from": json.loads(prior) if prior else None,
+        })
+    return sources
 
 
 def merge_datasets(
@@ -339,75 +408,22 @@ def merge_datasets(
                 by_name.setdefault(rec.name, []).append(e)
                 if rec.status == "done":
                     protocols.setdefault(_protocol_key(e), []).append(f"{rec.name} ({cat.root})")
-        chosen: list[tuple[_Entry, GraspSet | None, dict[str, Any]]] = []
-        rep_notes: list[str] = []
+        notes: list[str] = []
+        chosen = []
         for name, entries in by_name.items():
-            first = entries[0]
-            for e in entries[1:]:
-                where = f"object {name!r} ({first.cat.root} and {e.cat.root})"
-                if e.rec.mesh_sha256 != first.rec.mesh_sha256:
-                    raise DatasetError(f"conflict: {where} has different meshes (mesh sha256 differs)")
-                if e.rec.core_object != first.rec.core_object:
-                    raise DatasetError(f"conflict: {where} has different core objects "
-                                       f"({first.rec.core_object!r} vs {e.rec.core_object!r})")
-                if e.rec.augmentation_json != first.rec.augmentation_json and e.rec.augmentation is not None \
-                        and first.rec.augmentation is not None \
-                        and not np.allclose(e.rec.augmentation, first.rec.augmentation):
-                    raise DatasetError(f"conflict: {where} has different augmentation matrices")
-            done = [e for e in entries if e.rec.status == "done"]
-            for e in done[1:]:
-                if _protocol_key(e) != _protocol_key(done[0]):
-                    raise DatasetError(
-                        f"conflict: object {name!r} was labelled under protocol {done[0].rec.protocol!r} in "
-                        f"{done[0].cat.root} and {e.rec.protocol!r} in {e.cat.root}"
-                    )
-            if not done:
-                chosen.append((first, None, {}))
-                continue
-            distinct = {e.rec.grasp_sha256: e for e in done}
-            if len(distinct) == 1:
-                chosen.append((done[0], None, {}))
-                continue
-            if on_duplicate == "error":
-                raise DatasetError(
-                    f"conflict: object {name!r} has different grasp files in {done[0].cat.root} and "
-                    f"{done[1].cat.root}; pass --on-duplicate first (keep the first) or concat (stack them)"
-                )
-            if on_duplicate == "first":
-                chosen.append((done[0], None, {}))
-                rep_notes.append(f"{name}: kept the grasps of {done[0].cat.root}")
-            else:
-                uniq = list(distinct.values())
-                g = GraspSet.concatenate([e.grasps for e in uniq])
-                g.run["merged_from"] = json.dumps([str(e.cat.root.resolve()) for e in uniq])
-                if len({e.rec.code_version for e in uniq}) > 1:
-                    g.run["code_version"] = ",".join(sorted({str(e.rec.code_version) for e in uniq}))
-                chosen.append((done[0], g, {"code_version": g.run["code_version"],
-                                            "seed": None if len({e.rec.seed for e in uniq}) > 1 else done[0].rec.seed}))
-                rep_notes.append(f"{name}: stacked the grasps of {len(uniq)} datasets")
+            _check_lineage(name, entries)
+            chosen.append(_choose(name, entries, on_duplicate, notes))
         if len(protocols) > 1 and not allow_mixed_protocols:
-            desc = "; ".join(f"{k[0]!r}: e.g. {v[0]}" for k, v in protocols.items())
-            raise DatasetError(f"the datasets were labelled under different protocols ({desc}); "
+            raise DatasetError(f"the datasets were labelled under different protocols ({_describe_protocols(protocols)}); "
                                "pass --allow-mixed-protocols to merge them anyway")
         with staged_dataset(out) as dst:
-            rep = Report(out=Path(out), notes=rep_notes)
+            rep = Report(out=Path(out), notes=notes)
             writer = _Writer(dst)
             for e, g, changes in chosen:
                 new = writer.add(e.cat, e.rec, grasps=g, changes=changes)
                 rep.objects += 1
                 rep.grasps += new.grasps or 0
-            sources = []
-            for cat in cats:
-                prior = cat.get_meta("merged_from")
-                sources.append({
-                    "dataset": str(cat.root.resolve()),
-                    "created_at": cat.get_meta("created_at"),
-                    "objects": len(cat),
-                    "code_versions": cat.distinct("code_version"),
-                    "protocols": cat.distinct("protocol"),
-                    "merged_from": json.loads(prior) if prior else None,
-                })
-            dst.catalog.set_meta("merged_from", json.dumps(sources))
+            dst.catalog.set_meta("merged_from", json.dumps(_merge_sources(cats)))
             dst.catalog.set_meta("merged_at", now_iso())
         return rep
     finally:

@@ -20,7 +20,7 @@ from qdgset.dataset.errors import DatasetError
 #: File name of the catalog inside a dataset folder.
 CATALOG_NAME = "catalog.sqlite"
 #: Version of the catalog schema (``meta.schema_version``).
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: Object statuses.
 STATUSES = ("pending", "running", "done", "failed")
 DEFAULT_BUSY_TIMEOUT_S = 60.0
@@ -74,7 +74,9 @@ CREATE INDEX IF NOT EXISTS objects_source ON objects (source);
 CREATE INDEX IF NOT EXISTS objects_core ON objects (core_object);
 """
 #: Forward migrations: version -> SQL taking the schema from version-1 to version.
-MIGRATIONS: dict[int, str] = {1: SCHEMA_V1}
+#: Version 2: ``task_json``, one object's task settings (qdgset.pipeline.objecttask.TaskSettings).
+SCHEMA_V2 = "ALTER TABLE objects ADD COLUMN task_json TEXT"
+MIGRATIONS: dict[int, str] = {1: SCHEMA_V1, 2: SCHEMA_V2}
 
 
 def now_iso() -> str:
@@ -122,6 +124,7 @@ class ObjectRecord:
     finished_at: str | None
     heartbeat_at: str | None
     extra_json: str | None
+    task_json: str | None = None  # schema 2: the object's task settings, versioned JSON
 
     @property
     def is_augmented(self) -> bool:
@@ -137,6 +140,11 @@ class ObjectRecord:
     @property
     def extra(self) -> dict[str, Any]:
         return json.loads(self.extra_json) if self.extra_json else {}
+
+    @property
+    def task(self) -> dict[str, Any]:
+        """The object's task settings as stored (``task_json``; {} for rows of older catalogs)."""
+        return json.loads(self.task_json) if self.task_json else {}
 
     def as_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -157,6 +165,7 @@ ADD_COLUMNS = (
     "protocol",
     "seed",
     "bootstrap_from",
+    "task_json",
 )
 #: Columns copied when an object row moves to another catalog (subset, merge).
 COPY_COLUMNS = tuple(c for c in COLUMNS if c not in ("id",))
@@ -181,7 +190,8 @@ def where_clause(
     gripper: str | Sequence[str] | None = None,
 ) -> tuple[list[str], list[Any]]:
     """SQL conditions and their parameters for :meth:`Catalog.objects` filters. ``gripper``: the
-    gripper a row was searched with (``extra_json``'s ``gripper``; rows without one are the Panda's)."""
+    gripper a row was searched with (``task_json``'s ``gripper``, in older rows ``extra_json``'s; rows
+    without one are the Panda's)."""
     where: list[str] = []
     params: list[Any] = []
     for col, val in (("status", status), ("source", source)):
@@ -206,7 +216,9 @@ def where_clause(
         params.append(core_object)
     if gripper is not None:
         vals = [gripper] if isinstance(gripper, str) else list(gripper)
-        where.append(f"COALESCE(json_extract(extra_json, '$.gripper'), 'panda') IN ({', '.join('?' * len(vals))})")
+        # the task's gripper (schema 2), else extra_json's (older rows), else the Panda
+        where.append("COALESCE(json_extract(task_json, '$.gripper'), json_extract(extra_json, '$.gripper'), 'panda') "
+                     f"IN ({', '.join('?' * len(vals))})")
         params.extend(vals)
     if names is not None:
         names = list(names)

@@ -26,6 +26,8 @@ import numpy as np
 from qdgset.atomic import write_bytes_atomic
 from qdgset.errors import ConfigError
 from qdgset.pipeline.config import GenerateConfig
+from qdgset.pipeline.objecttask import TaskSettings
+from qdgset.pipeline.searching import check_method
 from qdgset.pipeline.seeds import object_seed
 
 MESHES_DIR = "meshes"
@@ -255,33 +257,24 @@ def _prepare(entry: Any, task: dict) -> list[dict]:
 
 
 def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
-    """Add the run settings (method, budget, protocol, per-object seed, DR trials, ...) to prepared rows."""
-    from qdgset.pipeline.searching import check_method
-
+    """Prepared rows with the object's task settings (``task_json``: method, budget, protocol, its
+    own seed, re-trials, ...; :class:`qdgset.pipeline.objecttask.TaskSettings`) and the columns the
+    catalog indexes."""
     method = check_method(cfg.method)
     out = []
     for r in prepared:
         r = dict(r)
         extra = dict(r.pop("extra", {}) or {})
         is_core = r.get("core_object") is None
-        extra.update(
-            dr_trials=cfg.dr_trials,
-            batch_size=cfg.batch_size,
-            keep=cfg.keep,
-            density=cfg.density,
-            friction=cfg.friction,
-            transfer_threshold=cfg.threshold,
-            quality_trials=cfg.quality_trials,
-            settings_hash=cfg.settings_hash(),
-        )
-        if "gripper" not in extra and cfg.gripper != "panda":  # a source's own gripper wins; Panda rows stay as they were
-            extra["gripper"] = cfg.gripper
+        seed = object_seed(cfg.seed, r["name"])
+        settings = TaskSettings.from_config(cfg, method=method, seed=seed, core=is_core, gripper=extra.pop("gripper", None))
         r.update(
             extra=extra,
-            budget=cfg.budget if is_core else cfg.continue_budget,
+            task_json=settings.to_json(),
+            budget=settings.budget,
             method=method,
             protocol=cfg.protocol,
-            seed=object_seed(cfg.seed, r["name"]),
+            seed=seed,
             bootstrap_from=None if is_core else r["core_object"],
         )
         out.append(r)

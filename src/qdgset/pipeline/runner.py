@@ -246,7 +246,8 @@ def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error
 
 
 def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.0) -> None:
-    from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, object_task, run_object, timeout_message, worker_id
+    from qdgset.pipeline.objecttask import object_task
+    from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, run_object, timeout_message, worker_id
     from qdgset.sim.protocol import get_protocol
 
     cat = ds.catalog
@@ -321,19 +322,18 @@ def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.
                 break
             core = cat.get(rec.core_object) if rec.core_object is not None else None
             try:
-                spec = object_task(rec, ds.root, core)
-                spec["timeout_s"] = float(timeout_s or 0.0)
+                task = object_task(rec, ds.root, core, timeout_s=timeout_s)
             except Exception as exc:  # noqa: BLE001 - a row the task cannot be built from
                 cat.mark_failed(rec.name, f"{type(exc).__name__}: {exc}", worker=me)
                 stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
                 continue
             final = ds.root / grasp_rel(rec.name)
-            if final.is_file() and grasp_file_matches(final, spec, get_protocol(spec["protocol"]).id):
+            if final.is_file() and grasp_file_matches(final, task, get_protocol(task.settings.protocol).id):
                 # published by an earlier run that died before recording it
                 _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": me}, stats, prog)
                 show()
                 continue
-            loop.submit(rec.name, spec)
+            loop.submit(rec.name, task)
 
     def on_empty() -> bool:
         if _fail_orphans(cat, stats, prog):
@@ -378,6 +378,7 @@ def _done(cat: Any, name: str, res: dict, stats: RunStats, prog: Any) -> None:
         stats.duplicates += 1
         return
     stats.busy_s += float(res.get("task_s") or 0.0)
+    stats.unstable_rollouts += int(res.get("unstable_rollouts") or 0)
     if res.get("ok"):
         try:
             rec = cat.mark_done(name, res["grasp_file"])

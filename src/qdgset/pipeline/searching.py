@@ -8,57 +8,36 @@ means in a later version.
 
 from __future__ import annotations
 
-import json
-
 from typing import Any
 
 import numpy as np
 
-from qdgset.errors import ConfigError
+from qdgset.search.methods import build_search, get_method
+from qdgset.search.records import SearchResult
+from qdgset.sim.engine import TrialEngine
 
 
 def check_method(name: str) -> str:
     """The resolved method name (``default`` → the search layer's default); ConfigError if unknown."""
-    try:
-        from qdgset.search.methods import get_method
-    except ImportError as exc:  # pragma: no cover - the search layer ships with the package
-        raise ConfigError(f"the search layer is not available ({exc})") from exc
     return get_method(name).name
 
 
-def search_result_grasps(result: Any, *, keep: str = "archive+negatives") -> dict[str, Any]:
-    """Rows of a :class:`qdgset.search.loop.SearchResult` for a grasp file.
-
-    Returns ``transforms`` (N,4,4), ``labels`` {key: (N,)}, ``genomes`` (N,G) or None, and the
-    cost counters. ``keep``: ``archive`` (the success archive: one elite per successful voxel),
-    ``archive+negatives`` (plus every simulated non-success, ACRONYM-style labelled negatives) or
-    ``all`` (every simulated sample).
+def search_result_grasps(result: SearchResult, *, keep: str = "archive+negatives") -> dict[str, Any]:
+    """Rows of a search's result for a grasp file: ``transforms`` (N,4,4), ``labels`` {key: (N,)},
+    ``genomes`` (N,G) or None. ``keep``: ``archive`` (the success archive: one elite per successful
+    voxel), ``archive+negatives`` (plus every simulated non-success, ACRONYM-style labelled
+    negatives) or ``all`` (every simulated sample). The run record is
+    :func:`qdgset.dataset.runrecord.search_record`.
     """
     rows = result.output_rows(keep)
     s = result.samples
     labels = {k: np.asarray(v)[rows] for k, v in s["labels"].items()}
     genomes = s["genomes"][rows] if s["genomes"].shape[1] else None
-    return {
-        "transforms": np.asarray(s["poses"])[rows],
-        "labels": labels,
-        "genomes": genomes,
-        "evaluations_total": int(result.counters.evaluations_total),
-        "evaluations_valid_first": int(result.counters.evaluations_valid_first),
-        "counters": result.counters.as_dict(),
-        "stats": result.archive.stats().as_dict(),
-        "elapsed_s": float(result.elapsed_s),
-        "method": result.method,
-        "protocol": result.protocol_id,
-        "protocol_json": result.protocol_json,
-        # Per-generation counts (no wall times: a resumed run must write the same file).
-        "history": json.dumps(
-            [{k: v for k, v in g.as_dict().items() if k != "elapsed_s"} for g in result.history], default=float
-        ),
-    }
+    return {"transforms": np.asarray(s["poses"])[rows], "labels": labels, "genomes": genomes}
 
 
 def run_object_search(
-    evaluator: Any,
+    evaluator: TrialEngine,
     method: str,
     *,
     budget: int,
@@ -70,7 +49,7 @@ def run_object_search(
     continue_budget: int = 0,
     final_dr: int = 0,
     progress: Any = None,
-) -> Any:
+) -> SearchResult:
     """Run one search (a bootstrapped one with ``initial_poses``) and return the SearchResult.
 
     With ``initial_poses`` and ``stop_after_initial``, the search evaluates exactly those poses as
@@ -80,8 +59,6 @@ def run_object_search(
     the fraction of ``final_dr`` re-trials held). ``progress`` is called with each generation's
     report (:class:`qdgset.search.loop.GenerationReport`).
     """
-    from qdgset.search.methods import build_search
-
     if initial_poses is None:
         extra = {"final_dr": int(final_dr)} if final_dr else {}
         return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k,

@@ -35,6 +35,7 @@ class RunStats:
         self.resubmitted = 0
         self.reused = 0
         self.busy_s = 0.0
+        self.unstable_rollouts = 0  # trials whose simulation went unstable (counted as failed)
 
 
 def run_summary(cfg: GenerateConfig, ds: Any, stats: RunStats, executor: dict, started: str, t_start: float,
@@ -78,6 +79,7 @@ def run_summary(cfg: GenerateConfig, ds: Any, stats: RunStats, executor: dict, s
             "robust_grasps": robust_run,
             "robust_per_core_hour": round(robust_run / (wall * workers) * 3600.0, 1) if wall > 0 else 0.0,
             "robust_per_busy_hour": round(robust_run / busy * 3600.0, 1) if busy > 0 else 0.0,
+            "unstable_rollouts": stats.unstable_rollouts,
         },
         "dataset": {
             "core_done": len(core_done),

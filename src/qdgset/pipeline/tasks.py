@@ -1,9 +1,11 @@
 """Worker-side tasks: search a core object, or bootstrap an augmented one from its core's grasps.
 
-A task gets a plain dict (:func:`object_task`, built by the driver from the catalog row, so a task
-depends on nothing but the catalog and the files it names) and returns a plain dict; it never
-touches the catalog (the driver is its only writer) and never raises: a failure comes back as
-``{"ok": False, "error": ...}``.
+A task gets an :class:`~qdgset.pipeline.objecttask.ObjectTask` (built by the driver from the
+catalog row with :func:`~qdgset.pipeline.objecttask.object_task`, so a task depends on nothing but
+the catalog and the files it names) and returns a plain dict; it never touches the catalog (the
+driver is its only writer) and never raises: a failure comes back as ``{"ok": False, "error": ...}``.
+Its grasp file's ``run/`` is the run record (:func:`qdgset.dataset.runrecord.search_record`) with
+the task itself as ``run/task``.
 
 Output: ``grasps/<name>.h5`` — a deterministic name. The file is written to a temporary file in the
 same folder (fsynced) and *published* with ``os.link`` (create-if-absent, atomic): the first
@@ -30,7 +32,21 @@ from typing import Any
 import numpy as np
 
 from qdgset.atomic import fsync_dir, temp_path
-from qdgset.pipeline.objects import GRASPS_DIR, load_dataset_mesh
+from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.graspfile import GraspSet, ObjectInfo, read_grasp_file, write_grasp_file
+from qdgset.dataset.runrecord import gripper_fields, search_record
+from qdgset.objects.decompose import convex_parts
+from qdgset.objects.prepare import PreparedObject, prepare_augmented, prepare_object
+from qdgset.pipeline.objects import GRASPS_DIR, error_text, load_dataset_mesh
+from qdgset.pipeline.objecttask import ObjectTask, object_task
+from qdgset.pipeline.progress import task_progress_path, write_task_progress
+from qdgset.pipeline.searching import run_object_search, search_result_grasps
+from qdgset.pipeline.transfer import transfer_poses, transfer_summary
+from qdgset.search.records import SearchResult
+from qdgset.sim.protocol import get_protocol
+from qdgset.sim.trial import Evaluator
+
+__all__ = ["ObjectTask", "object_task", "run_object", "prepare_for_task", "grasp_file_matches", "publish", "grasp_rel"]
 
 
 def worker_id() -> str:
@@ -41,53 +57,8 @@ def grasp_rel(name: str) -> str:
     return f"{GRASPS_DIR}/{name}.h5"
 
 
-def object_task(rec: Any, root: Path, core: Any | None = None) -> dict:
-    """The task dict of catalog record ``rec`` (``core``: the record of its core object, done)."""
-    extra = rec.extra
-    spec = {
-        "name": rec.name,
-        "root": str(Path(root).resolve()),
-        "mesh_file": rec.mesh_file,
-        "mesh_sha256": rec.mesh_sha256,
-        "mass": rec.mass,
-        "source": rec.source,
-        "method": rec.method,
-        "budget": rec.budget,
-        "seed": rec.seed,
-        "protocol": rec.protocol,
-        "dr_trials": int(extra.get("dr_trials", 3)),
-        "batch_size": int(extra.get("batch_size", 500)),
-        "keep": extra.get("keep", "archive+negatives"),
-        "density": extra.get("density"),
-        "friction": float(extra.get("friction", 1.0) if extra.get("friction") is not None else 1.0),
-        "transfer_threshold": int(extra.get("transfer_threshold", 500)),
-        "quality_trials": int(extra.get("quality_trials") or 0),
-        "settings_hash": extra.get("settings_hash", ""),
-        "gripper": extra.get("gripper"),
-        "core": None,
-    }
-    if rec.core_object is not None:
-        if core is None or core.grasp_file is None:
-            raise ValueError(f"{rec.name}: its core object {rec.core_object!r} has no grasp file")
-        aug = extra.get("augmentation") or {}
-        spec["core"] = {
-            "name": core.name,
-            "mesh_file": core.mesh_file,
-            "grasp_file": core.grasp_file,
-            "mass": core.mass,
-        }
-        spec["augmentation"] = {
-            "index": rec.augmentation_index,
-            "factors": aug.get("factors") or np.diag(rec.augmentation).tolist(),
-            "center": aug.get("center"),
-            "linear": rec.augmentation.tolist(),
-        }
-        spec["continue_budget"] = int(rec.budget or 0)
-    return spec
-
-
 class ObjectTimeout(Exception):
-    """Raised inside a task that ran past ``spec["timeout_s"]`` (``[limits] object_timeout_s``)."""
+    """Raised inside a task that ran past its ``timeout_s`` (``[limits] object_timeout_s``)."""
 
 
 def timeout_message(timeout_s: float) -> str:
@@ -115,215 +86,154 @@ def _alarm(timeout_s: float):
         signal.signal(signal.SIGALRM, old)
 
 
-def run_object(spec: dict) -> dict:
+def run_object(task: ObjectTask) -> dict:
     """Search (core) or bootstrap (augmented) one object and publish its grasp file (see module doc)."""
-    from qdgset.pipeline.progress import task_progress_path
-
     t0 = time.perf_counter()
-    name = spec["name"]
-    timeout = float(spec.get("timeout_s") or 0.0)
-    ppath = task_progress_path(Path(spec["root"]) / GRASPS_DIR, name)
+    ppath = task_progress_path(task.root_path / GRASPS_DIR, task.name)
     try:
-        with _alarm(timeout):
-            out = _run(spec, t0, ppath)
+        with _alarm(task.timeout_s):
+            out = _ObjectRun(task, t0, ppath).run()
     except ObjectTimeout:
-        out = {"ok": False, "name": name, "error": timeout_message(timeout), "timed_out": True}
+        out = {"ok": False, "name": task.name, "error": timeout_message(task.timeout_s), "timed_out": True}
     except Exception as exc:  # one object's failure is a result, never an exception
-        from qdgset.pipeline.objects import error_text
-
-        out = {"ok": False, "name": name, "error": error_text(exc), "traceback": traceback.format_exc(limit=8)}
+        out = {"ok": False, "name": task.name, "error": error_text(exc), "traceback": traceback.format_exc(limit=8)}
     finally:
         try:
             ppath.unlink()
         except OSError:
             pass
-    out.update(name=name, worker=worker_id(), task_s=time.perf_counter() - t0)
+    out.update(name=task.name, worker=worker_id(), task_s=time.perf_counter() - t0)
     return out
 
 
-def _run(spec: dict, t0: float, progress_path: Path | None = None) -> dict:
-    from qdgset.dataset.graspfile import GraspSet, ObjectInfo, write_grasp_file
-    from qdgset.pipeline.searching import run_object_search, search_result_grasps
-    from qdgset.pipeline.transfer import transfer_poses, transfer_summary
-    from qdgset.sim.protocol import get_protocol
-    from qdgset.sim.trial import Evaluator
+class _ObjectRun:
+    """One task's steps: reuse a published file, or prepare the object, search it (a core object) or
+    bootstrap it from its core's grasps (an augmentation), and publish the grasp file."""
 
-    root = Path(spec["root"])
-    name = spec["name"]
-    final = root / grasp_rel(name)
-    protocol = get_protocol(spec["protocol"])
-    if _reusable(final, spec, protocol.id):
-        return {"ok": True, "grasp_file": grasp_rel(name), "reused": True, "published": False}
+    def __init__(self, task: ObjectTask, t0: float, progress_path: Path | None) -> None:
+        self.task = task
+        self.t0 = t0
+        self.progress_path = progress_path
+        self.deadline = t0 + task.timeout_s if task.timeout_s > 0 else None
+        self.protocol = get_protocol(task.settings.protocol)
+        self.final = task.root_path / grasp_rel(task.name)
 
-    timeout = float(spec.get("timeout_s") or 0.0)
-    deadline = t0 + timeout if timeout > 0 else None
+    def run(self) -> dict:
+        task = self.task
+        if self.final.is_file() and grasp_file_matches(self.final, task, self.protocol.id):
+            return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": True, "published": False}
+        obj = prepare_for_task(task)
+        ev = Evaluator(obj, protocol=self.protocol, threads=1, robust_k=task.settings.robust_k,
+                       gripper=task.settings.gripper)
+        self.final.parent.mkdir(parents=True, exist_ok=True)
+        if task.core is None:
+            result, transfer = self._search(ev), None
+        else:
+            result, transfer = self._bootstrap(ev)
+        grasps = self._grasp_set(obj, ev, result, transfer)
+        published = self._publish(grasps)
+        return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": False, "published": published,
+                "counts": grasps.counts(), "evaluations_total": int(result.counters.evaluations_total),
+                "transfer": transfer, "unstable_rollouts": int(result.counters.unstable_rollouts)}
 
-    def on_generation(rep: Any) -> None:
-        if deadline is not None and time.perf_counter() > deadline:
+    def on_generation(self, rep: Any) -> None:
+        """Per generation: stop past the time limit; write the live counts the driver shows."""
+        if self.deadline is not None and time.perf_counter() > self.deadline:
             raise ObjectTimeout()
-        if progress_path is not None:
-            from qdgset.pipeline.progress import write_task_progress
-
-            write_task_progress(progress_path, trials=int(rep.evaluations_total), robust=int(rep.robust),
+        if self.progress_path is not None:
+            write_task_progress(self.progress_path, trials=int(rep.evaluations_total), robust=int(rep.robust),
                                 successful=int(rep.successful))
 
-    obj = prepare_for_task(spec)
-    k = int(spec["dr_trials"])
-    qk = int(spec.get("quality_trials") or 0)
-    ev = Evaluator(obj, protocol=protocol, threads=1, robust_k=k, gripper=spec.get("gripper"))
-    core = spec.get("core")
-    transfer = None
-    final.parent.mkdir(parents=True, exist_ok=True)
-    if core is None:
-        result = run_object_search(
-            ev, spec["method"], budget=int(spec["budget"]), seed=int(spec["seed"]), batch_size=int(spec["batch_size"]),
-            robust_k=k, final_dr=qk, progress=on_generation,
-        )
-    else:
-        from qdgset.dataset.graspfile import read_grasp_file
+    def _search(self, ev: Evaluator) -> SearchResult:
+        s = self.task.settings
+        return run_object_search(ev, s.method, budget=s.budget, seed=s.seed, batch_size=s.batch_size,
+                                 robust_k=s.robust_k, final_dr=s.final_dr, progress=self.on_generation)
 
-        cg = read_grasp_file(root / core["grasp_file"]).success_archive()
-        aug = spec["augmentation"]
-        center = aug["center"]
-        if center is None:  # older rows: the centre of the core's bounding box
-            center = 0.5 * np.sum(load_dataset_mesh(root / core["mesh_file"]).bounds, axis=0)
-        poses = transfer_poses(cg.transforms, aug["factors"], center)
+    def _bootstrap(self, ev: Evaluator) -> tuple[SearchResult, dict]:
+        """The core's success archive moved onto this augmentation (:func:`transfer_poses`), evaluated
+        once as generation 0, then ``budget`` more trials of search (0: stop there, as the paper)."""
+        task, s = self.task, self.task.settings
+        root = task.root_path
+        cg = read_grasp_file(root / task.core.grasp_file).success_archive()
+        d = task.deformation
+        bounds = load_dataset_mesh(root / task.core.mesh_file).bounds if d.center is None else None  # older rows
+        center = d.center_for(bounds)
+        poses = transfer_poses(cg.transforms, d.factors, center, tcp_z=ev.gripper.tcp_z)
         result = run_object_search(
-            ev,
-            spec["method"],
-            budget=max(1, len(poses) * (1 + max(k, qk))),
-            seed=int(spec["seed"]),
-            batch_size=int(spec["batch_size"]),
-            robust_k=k,
-            initial_poses=poses if len(poses) else np.zeros((0, 4, 4)),
-            continue_budget=int(spec.get("continue_budget", 0)),
-            final_dr=qk,
-            progress=on_generation,
+            ev, s.method, budget=max(1, len(poses) * (1 + max(s.robust_k, s.final_dr))), seed=s.seed,
+            batch_size=s.batch_size, robust_k=s.robust_k, initial_poses=poses if len(poses) else np.zeros((0, 4, 4)),
+            continue_budget=s.budget, final_dr=s.final_dr, progress=self.on_generation,
         )
         gen0 = result.samples["generation"] == 0
-        transfer = transfer_summary(result.samples["labels"]["success"][gen0], len(poses), spec["transfer_threshold"])
-    rows = search_result_grasps(result, keep=spec["keep"])
-    run = {
-        "method": rows["method"],
-        "protocol": rows["protocol"],
-        "seed": int(spec["seed"]),
-        "evaluations_total": rows["evaluations_total"],
-        "evaluations_valid_first": rows["evaluations_valid_first"],
-        "elapsed_s": time.perf_counter() - t0,
-        "source": spec.get("source") or "",
-        "budget": int(spec["budget"] or 0),
-        "dr_trials": k,
-        "quality_trials": qk if qk else k,
-        "keep": spec["keep"],
-        "settings_hash": spec.get("settings_hash", ""),
-        "protocol_settings": rows["protocol_json"],
-        "search_counters": json.dumps(rows["counters"], sort_keys=True),
-        "archive_stats": json.dumps(rows["stats"], sort_keys=True, default=float),
-        "history": rows["history"],  # per-generation counts: the report's sample-efficiency curves
-        "decomposition": obj.decomposition,
-    }
-    if ev.gripper.name != "panda":  # Panda files stay as they were
-        run.update(gripper=ev.gripper.name, gripper_json=ev.gripper.to_json())
-    if core is not None:
-        run.update(
-            core_object=core["name"],
-            augmentation=np.asarray(spec["augmentation"]["linear"], dtype=float),
-            bootstrap_from=core["name"],
-            transfer=json.dumps(transfer, sort_keys=True),
+        return result, transfer_summary(result.samples["labels"]["success"][gen0], len(poses), s.transfer_threshold)
+
+    def _grasp_set(self, obj: Any, ev: Evaluator, result: SearchResult, transfer: dict | None) -> GraspSet:
+        task, s = self.task, self.task.settings
+        extra: dict[str, Any] = {"task": task.to_json()}
+        if task.core is not None:
+            extra.update(core_object=task.core.name, augmentation=np.asarray(task.deformation.linear, dtype=float),
+                         bootstrap_from=task.core.name, transfer=json.dumps(transfer, sort_keys=True))
+        record = search_record(result, ev.gripper, elapsed_s=time.perf_counter() - self.t0, budget=s.budget,
+                               keep=s.keep, decomposition=obj.decomposition, source=task.source,
+                               settings_hash=s.settings_hash, extra=extra)
+        rows = search_result_grasps(result, keep=s.keep)
+        return GraspSet(
+            transforms=rows["transforms"], labels=rows["labels"],
+            obj=ObjectInfo.from_prepared(obj, task.mesh_file, sha256=task.mesh_sha256, name=task.name),
+            run=record.attrs(), genomes=rows["genomes"], **gripper_fields(ev.gripper),
         )
-    mesh_path = root / spec["mesh_file"]
-    gs = GraspSet(
-        transforms=rows["transforms"],
-        labels=rows["labels"],
-        obj=ObjectInfo(
-            file=spec["mesh_file"],
-            scale=1.0,
-            mass=obj.mass,
-            com=obj.com,
-            density=obj.density,
-            friction=obj.friction,
-            name=name,
-            sha256=spec.get("mesh_sha256"),
-        ),
-        run=run,
-        genomes=rows["genomes"],
-        gripper_type=ev.gripper.acronym_type,
-        gripper_configuration=round(ev.gripper.max_opening, 9),
-    )
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(final, tag=".part")
-    try:
-        write_grasp_file(tmp, gs, mesh_path=mesh_path)
-        published = publish(tmp, final, spec, protocol.id)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    c = gs.counts()
-    return {
-        "ok": True,
-        "grasp_file": grasp_rel(name),
-        "reused": False,
-        "published": published,
-        "counts": c,
-        "evaluations_total": rows["evaluations_total"],
-        "transfer": transfer,
-    }
+
+    def _publish(self, grasps: GraspSet) -> bool:
+        tmp = temp_path(self.final, tag=".part")
+        try:
+            write_grasp_file(tmp, grasps, mesh_path=self.task.root_path / self.task.mesh_file)
+            return publish(tmp, self.final, self.task, self.protocol.id)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
 
 
-def prepare_for_task(spec: dict) -> Any:
+def prepare_for_task(task: ObjectTask) -> PreparedObject:
     """The PreparedObject of a task: the stored mesh; an augmentation's convex parts are its core's
     parts mapped through ``D`` about the centre (an affine map keeps parts convex, and no second
     convex decomposition is needed)."""
-    from qdgset.objects.prepare import prepare_object
-
-    root = Path(spec["root"])
-    mesh = load_dataset_mesh(root / spec["mesh_file"])
-    friction = spec.get("friction")
-    kw = {"friction": 1.0 if friction is None else float(friction)}  # 0 (frictionless) is a setting, not "unset"
-    if spec.get("mass") is None and spec.get("density") is not None:
-        kw["density"] = float(spec["density"])
-    core = spec.get("core")
-    if core is None:
-        obj = prepare_object(mesh, mass=spec.get("mass"), name=spec["name"], **kw)
-        obj.mesh_path = str(root / spec["mesh_file"])
+    root = task.root_path
+    s = task.settings
+    mesh_path = root / task.mesh_file
+    mesh = load_dataset_mesh(mesh_path)
+    friction = 1.0 if s.friction is None else float(s.friction)  # 0 (frictionless) is a setting, not "unset"
+    density = float(s.density) if task.mass is None and s.density is not None else None
+    if task.core is None:
+        kw = {} if density is None else {"density": density}
+        obj = prepare_object(mesh, mass=task.mass, name=task.name, friction=friction, **kw)
+        obj.mesh_path = str(mesh_path)
         return obj
-    from qdgset.objects.decompose import convex_parts
-    from qdgset.objects.prepare import prepare_augmented
-
-    core_mesh = load_dataset_mesh(root / core["mesh_file"])
+    core_mesh = load_dataset_mesh(root / task.core.mesh_file)
     parts, method = convex_parts(core_mesh, method="auto")
-    aug = spec["augmentation"]
-    center = aug["center"] if aug.get("center") is not None else 0.5 * np.sum(core_mesh.bounds, axis=0)
+    d = task.deformation
     return prepare_augmented(
-        mesh, parts, aug["factors"], center, mass=spec.get("mass"), density=kw.get("density"),
-        friction=kw["friction"], name=spec["name"], core_decomposition=method, mesh_path=str(root / spec["mesh_file"]),
+        mesh, parts, d.factors, d.center_for(core_mesh.bounds), mass=task.mass, density=density,
+        friction=friction, name=task.name, core_decomposition=method, mesh_path=str(mesh_path),
     )
 
 
-def grasp_file_matches(path: Path, spec: dict, protocol_id: str) -> bool:
+def grasp_file_matches(path: Path, task: ObjectTask, protocol_id: str) -> bool:
     """True where ``path`` is a readable grasp file made for this task (same seed, method, settings)."""
-    from qdgset.dataset.errors import DatasetError
-    from qdgset.dataset.graspfile import read_grasp_file
-
     try:
         g = read_grasp_file(path)
     except (DatasetError, OSError, ValueError):
         return False
-    run = g.run
+    run, s = g.run, task.settings
     return (
-        int(run.get("seed", -1)) == int(spec["seed"])
-        and run.get("method") == spec["method"]
+        int(run.get("seed", -1)) == int(s.seed)
+        and run.get("method") == s.method
         and run.get("protocol") == protocol_id
-        and str(run.get("settings_hash", "")) == str(spec.get("settings_hash", ""))
-        and g.obj.sha256 in (None, spec.get("mesh_sha256"))
+        and str(run.get("settings_hash", "")) == str(s.settings_hash)
+        and g.obj.sha256 in (None, task.mesh_sha256)
     )
 
 
-def _reusable(final: Path, spec: dict, protocol_id: str) -> bool:
-    return final.is_file() and grasp_file_matches(final, spec, protocol_id)
-
-
-def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
+def publish(tmp: Path, final: Path, task: ObjectTask, protocol_id: str) -> bool:
     """Give ``tmp`` the name ``final`` unless a good copy is there already; True if this one won.
 
     ``os.link`` fails when ``final`` exists, so two completions of one task cannot both publish;
@@ -335,14 +245,14 @@ def publish(tmp: Path, final: Path, spec: dict, protocol_id: str) -> bool:
             fsync_dir(final.parent)
             return True
         except FileExistsError:
-            if grasp_file_matches(final, spec, protocol_id):
+            if grasp_file_matches(final, task, protocol_id):
                 return False
             try:
                 final.unlink()  # stale or corrupt: not a result of this task
             except FileNotFoundError:
                 pass
         except OSError:  # a file system without hard links: atomic replace instead
-            if final.exists() and grasp_file_matches(final, spec, protocol_id):
+            if final.exists() and grasp_file_matches(final, task, protocol_id):
                 return False
             os.replace(tmp, final)
             fsync_dir(final.parent)

@@ -210,16 +210,18 @@ def transfer_carried_over(info: Any) -> int | None:
 
 
 def recorded_transfer_threshold(s: "DatasetSummary") -> int | None:
-    """The transfer threshold the generating run used (catalog extra), when one is recorded."""
+    """The transfer threshold the generating run used (the catalog's task settings), when one is recorded."""
     from collections import Counter
 
     seen: Counter = Counter()
     for o in s.objects:
         try:
             extra = o.record.extra
+            t = o.record.task.get("transfer_threshold")
         except ValueError:
             continue
-        t = extra.get("transfer_threshold")
+        if t is None:
+            t = extra.get("transfer_threshold")  # catalogs written before the task column
         if t is None and isinstance(extra.get("transfer"), dict):
             t = extra["transfer"].get("threshold")
         if isinstance(t, (int, float)) and t >= 1:

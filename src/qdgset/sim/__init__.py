@@ -20,6 +20,8 @@ Modules:
 - :mod:`~qdgset.sim.collision` a vectorised, conservative pre-screen of the penetration query;
 - :mod:`~qdgset.sim.poses` pose checks, grasp keys, the object's state for a pose, slip at the pads;
 - :mod:`~qdgset.sim.results` :class:`TrialResults` and how labels combine nominal trials and re-trials;
+- :mod:`~qdgset.sim.engine` :class:`TrialEngine`, the contract both engines implement (what the search
+  and the pipeline may call), and the routing of MuJoCo's warnings;
 - :mod:`~qdgset.sim.trial` :class:`Evaluator`: batched, deterministic trials with ``mujoco.rollout``;
 - :mod:`~qdgset.sim.randomise` re-trial noise drawn per (seed, grasp, re-trial);
 - :mod:`~qdgset.sim.pybullet_engine` :class:`PyBulletEvaluator`, the same trial on PyBullet;
@@ -41,6 +43,7 @@ _EXPORTS = {
     "build_scene": "scene",
     "PenetrationScreen": "collision",
     "Evaluator": "trial",
+    "TrialEngine": "engine",
     "TrialResults": "results",
     "combine_results": "results",
     "check_poses": "poses",
