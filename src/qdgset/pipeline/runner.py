@@ -28,9 +28,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.folder import Dataset
+from qdgset.dataset.graspfile import read_run_attrs, remove_stale_temp_files
 from qdgset.errors import ConfigError
+from qdgset.paths import check_output_dir
 from qdgset.pipeline.config import GenerateConfig
+from qdgset.pipeline.executors import make_executor
 from qdgset.pipeline.lock import Held, dataset_lock
+from qdgset.pipeline.objects import apply_rescaling, catalog_rows, entry_task, enumerate_objects, prepare_entry
+from qdgset.pipeline.objecttask import object_task
+from qdgset.pipeline.progress import RunProgress, read_task_progress, task_progress_path
 from qdgset.pipeline.summary import (
     SUMMARY_NAME,
     RunStats,
@@ -40,6 +48,8 @@ from qdgset.pipeline.summary import (
     write_summary,
 )
 from qdgset.pipeline.taskloop import Task, TaskLoop
+from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, run_object, timeout_message, worker_id
+from qdgset.sim.protocol import get_protocol
 
 META_SETTINGS = "generate_settings"
 #: Seconds between two refreshes of the progress counters while objects are running.
@@ -69,17 +79,11 @@ def generate(
 ) -> dict:
     """Generate (or resume) the dataset ``out`` for ``cfg``; return the run summary (also written
     to ``out/run_summary.json``). See the module docstring for the steps."""
-    from qdgset.dataset.folder import Dataset
-    from qdgset.dataset.graspfile import remove_stale_temp_files
-    from qdgset.pipeline.executors import make_executor
-    from qdgset.pipeline.progress import RunProgress
 
     # absolute: workers run elsewhere, and catalog paths are made relative to the folder
     root = Path(out).expanduser().resolve()
     if root.exists() and not root.is_dir():
         raise ConfigError(f"{root}: exists and is not a folder")
-    from qdgset.paths import check_output_dir
-    from qdgset.pipeline.objects import enumerate_objects
 
     t_start = time.time()
     started = utc_now()
@@ -112,31 +116,9 @@ def generate(
                 ex.close()
             raise
         with ds:
-            # Temporary files of a dead run: local workers die with their driver, so with local
-            # processes every one is stale; tasks of a dead driver may still finish on a cluster.
-            stale_after = 600.0 if ex.name == "dask" else 0.0
-            for sub in ("grasps", "meshes"):
-                if (root / sub).is_dir():
-                    remove_stale_temp_files(root / sub, older_than_s=stale_after)
-            reclaimed = cat.requeue(statuses=("running",))
-            retried = cat.requeue(statuses=("failed",)) if retry_failed else 0
-            with RunProgress(progress, quiet=quiet) as prog:
-                if reclaimed:
-                    prog.log(f"reclaimed {reclaimed} object(s) left running by an earlier run")
-                if retried:
-                    prog.log(f"retrying {retried} failed object(s)")
-                try:
-                    entries = _register(cfg, ds, ex, prog, stats, source_entries)
-                    _work(ds, ex, prog, stats, timeout_s=cfg.object_timeout_s)
-                finally:
-                    # tasks still in flight after an interruption: back to pending (a kill skips this;
-                    # the next run reclaims them instead)
-                    cat.requeue(statuses=("running",))
-                    desc = ex.describe()
-                    if executor is None:
-                        ex.close()
-            summary = run_summary(cfg, ds, stats, desc, started, t_start, reclaimed, entries)
-            write_summary(root / SUMMARY_NAME, summary)
+            summary = _run_steps(cfg, ds, ex, close_executor=executor is None, progress=progress, quiet=quiet,
+                                 retry_failed=retry_failed, stats=stats, source_entries=source_entries,
+                                 started=started, t_start=t_start)
     want_report = cfg.report if report is None else report
     if want_report:
         summary["report"] = build_report_if_available(root, quiet)
@@ -146,6 +128,39 @@ def generate(
 
 # --------------------------------------------------------------------------------------------
 # steps
+
+
+def _run_steps(cfg: GenerateConfig, ds: Dataset, ex: Any, *, close_executor: bool, progress: bool, quiet: bool,
+               retry_failed: bool, stats: RunStats, source_entries: list, started: str, t_start: float) -> dict:
+    """Steps 1 (the rest) to 4 in the locked, open dataset: clean up after a dead run, register,
+    work, and write the run summary; returns it."""
+    root, cat = ds.root, ds.catalog
+    # Temporary files of a dead run: local workers die with their driver, so with local
+    # processes every one is stale; tasks of a dead driver may still finish on a cluster.
+    stale_after = 600.0 if ex.name == "dask" else 0.0
+    for sub in ("grasps", "meshes"):
+        if (root / sub).is_dir():
+            remove_stale_temp_files(root / sub, older_than_s=stale_after)
+    reclaimed = cat.requeue(statuses=("running",))
+    retried = cat.requeue(statuses=("failed",)) if retry_failed else 0
+    with RunProgress(progress, quiet=quiet) as prog:
+        if reclaimed:
+            prog.log(f"reclaimed {reclaimed} object(s) left running by an earlier run")
+        if retried:
+            prog.log(f"retrying {retried} failed object(s)")
+        try:
+            entries = _register(cfg, ds, ex, prog, stats, source_entries)
+            _work(ds, ex, prog, stats, timeout_s=cfg.object_timeout_s)
+        finally:
+            # tasks still in flight after an interruption: back to pending (a kill skips this;
+            # the next run reclaims them instead)
+            cat.requeue(statuses=("running",))
+            desc = ex.describe()
+            if close_executor:
+                ex.close()
+    summary = run_summary(cfg, ds, stats, desc, started, t_start, reclaimed, entries)
+    write_summary(root / SUMMARY_NAME, summary)
+    return summary
 
 
 def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
@@ -170,9 +185,7 @@ def _check_settings(cat: Any, cfg: GenerateConfig, root: Path) -> None:
 
 
 def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: RunStats, entries: list) -> int:
-    from qdgset.pipeline.objects import catalog_rows, entry_task, prepare_entry
 
-    from qdgset.pipeline.objects import apply_rescaling
 
     cat = ds.catalog
     entries = apply_rescaling(cfg, entries, {e.name for e in entries if e.name in cat}, prog.log)
@@ -231,7 +244,6 @@ def _register(cfg: GenerateConfig, ds: Any, ex: Any, prog: Any, stats: RunStats,
 
 def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error: str) -> None:
     """A source object whose mesh cannot be prepared: a failed row with no mesh, and the error."""
-    from qdgset.pipeline.objects import catalog_rows
 
     entry = task["entry"]
     if name not in cat:
@@ -246,27 +258,42 @@ def _record_unusable(cat: Any, cfg: GenerateConfig, name: str, task: dict, error
 
 
 def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.0) -> None:
-    from qdgset.pipeline.objecttask import object_task
-    from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, run_object, timeout_message, worker_id
-    from qdgset.sim.protocol import get_protocol
+    """Step 3 of the module docstring: claim, run and record objects until none is left."""
+    _WorkLoop(ds, ex, prog, stats, timeout_s).run()
 
-    cat = ds.catalog
-    me = f"driver:{worker_id()}"
-    loop = TaskLoop(ex, run_object, key=lambda name, attempt: f"qdgset-object-{name}-{attempt}")
 
-    from qdgset.pipeline.progress import read_task_progress, task_progress_path
+class _WorkLoop:
+    """The driver's work step: the callbacks of one :class:`TaskLoop` run, sharing the catalog, the
+    progress display and the run's counters."""
 
-    t_work = time.monotonic()
-    trials_at_start = sum(int(r.evaluations or 0) for r in cat.objects(status="done"))
+    def __init__(self, ds: Any, ex: Any, prog: Any, stats: RunStats, timeout_s: float) -> None:
+        self.ds, self.ex, self.prog, self.stats = ds, ex, prog, stats
+        self.cat = ds.catalog
+        self.timeout_s = float(timeout_s or 0.0)
+        self.me = f"driver:{worker_id()}"
+        self.loop = TaskLoop(ex, run_object, key=lambda name, attempt: f"qdgset-object-{name}-{attempt}")
+        self.t_work = time.monotonic()
+        self.trials_at_start = sum(int(r.evaluations or 0) for r in self.cat.objects(status="done"))
+        self.grasps_dir = ds.root / "grasps"
+        self.timed_out: set[str] = set()
+        self.last_show = time.monotonic()
 
-    def _eta(cat: Any, trials: int) -> float | None:
+    def run(self) -> None:
+        _backfill(self.cat)
+        self.show()
+        self.last_show = time.monotonic()
+        self.loop.run(fill=self.fill, on_result=lambda task, res: _done(self.cat, task.name, res, self.stats, self.prog),
+                      on_error=self.on_error, give_up=self.give_up, on_resubmit=self.on_resubmit,
+                      on_empty=self.on_empty, before_wait=self.kill_stuck, on_idle=self.on_idle, after_round=self.show)
+
+    def eta(self, trials: int) -> float | None:
         """Seconds left from the trial rate of this run: pending core objects cost their budget,
         augmented ones what the finished augmentations cost on average (a third of the budget
         before any is done)."""
-        spent = trials - trials_at_start
+        spent = trials - self.trials_at_start
         if spent <= 0:
             return None
-        rows = cat.objects()
+        rows = self.cat.objects()
         augs = [int(r.evaluations or 0) for r in rows if r.core_object is not None and r.status == "done"]
         cores = [r for r in rows if r.core_object is None]
         budget = max((int(r.budget or 0) for r in cores), default=0)
@@ -277,101 +304,92 @@ def _work(ds: Any, ex: Any, prog: Any, stats: RunStats, *, timeout_s: float = 0.
                 left += int(r.budget or 0) if r.core_object is None else per_aug
         live = trials - sum(int(r.evaluations or 0) for r in rows if r.status == "done")
         left = max(0.0, left - live)
-        return (time.monotonic() - t_work) * left / spent
+        return (time.monotonic() - self.t_work) * left / spent
 
-    grasps_dir = ds.root / "grasps"
-
-    def show() -> None:
-        counts = cat.count_by_status()
+    def show(self) -> None:
+        counts = self.cat.count_by_status()
         total = sum(counts.values())
-        rows = [r for r in cat.summary() if r["status"] == "done"]
+        rows = [r for r in self.cat.summary() if r["status"] == "done"]
         trials = sum(int(r["evaluations"] or 0) for r in rows)
         robust = sum(int(r["robust"] or 0) for r in rows)
-        for task in loop.inflight.values():  # what the running searches reported so far
-            live = read_task_progress(task_progress_path(grasps_dir, task.name))
+        for task in self.loop.inflight.values():  # what the running searches reported so far
+            live = read_task_progress(task_progress_path(self.grasps_dir, task.name))
             trials += int(live.get("trials", 0))
             robust += int(live.get("robust", 0))
-        prog.update(done=counts["done"] + counts["failed"], total=total, trials=trials, robust=robust,
-                    failed=counts["failed"], running=len(loop.inflight), stage="objects", eta_s=_eta(cat, trials))
+        self.prog.update(done=counts["done"] + counts["failed"], total=total, trials=trials, robust=robust,
+                         failed=counts["failed"], running=len(self.loop.inflight), stage="objects",
+                         eta_s=self.eta(trials))
 
-    timed_out: set[str] = set()
-
-    def kill_stuck() -> None:
+    def kill_stuck(self) -> None:
         """A task past its time limit plus a grace period did not stop itself (stuck in one long
         native call): stop its worker, record it failed; the others are resubmitted as lost."""
-        if timeout_s <= 0:
+        if self.timeout_s <= 0:
             return
         now = time.monotonic()
-        for fut, task in loop.inflight.items():
-            if task.started is None and (fut.running() or ex.name != "local"):
+        for fut, task in self.loop.inflight.items():
+            if task.started is None and (fut.running() or self.ex.name != "local"):
                 task.started = now
-        hard = timeout_s * 1.5 + HARD_TIMEOUT_GRACE_S
-        stuck = [f for f, t in loop.inflight.items() if t.started is not None and not f.done()
-                 and now - t.started > hard and t.name not in timed_out]
-        if stuck and ex.kill(stuck):
+        hard = self.timeout_s * 1.5 + HARD_TIMEOUT_GRACE_S
+        stuck = [f for f, t in self.loop.inflight.items() if t.started is not None and not f.done()
+                 and now - t.started > hard and t.name not in self.timed_out]
+        if stuck and self.ex.kill(stuck):
             for f in stuck:
-                task = loop.inflight[f]
-                timed_out.add(task.name)
-                prog.log(f"{task.name}: still running {now - task.started:.0f} s after its start "
-                         f"(limits.object_timeout_s = {timeout_s:g}); its worker was stopped")
+                task = self.loop.inflight[f]
+                self.timed_out.add(task.name)
+                self.prog.log(f"{task.name}: still running {now - task.started:.0f} s after its start "
+                              f"(limits.object_timeout_s = {self.timeout_s:g}); its worker was stopped")
 
-    def fill() -> None:
-        while loop.has_room():
-            rec = cat.claim(me, wait_for_core=True)
+    def fill(self) -> None:
+        cat = self.cat
+        while self.loop.has_room():
+            rec = cat.claim(self.me, wait_for_core=True)
             if rec is None:
                 break
             core = cat.get(rec.core_object) if rec.core_object is not None else None
             try:
-                task = object_task(rec, ds.root, core, timeout_s=timeout_s)
+                task = object_task(rec, self.ds.root, core, timeout_s=self.timeout_s)
             except Exception as exc:  # noqa: BLE001 - a row the task cannot be built from
-                cat.mark_failed(rec.name, f"{type(exc).__name__}: {exc}", worker=me)
-                stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
+                cat.mark_failed(rec.name, f"{type(exc).__name__}: {exc}", worker=self.me)
+                self.stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
                 continue
-            final = ds.root / grasp_rel(rec.name)
+            final = self.ds.root / grasp_rel(rec.name)
             if final.is_file() and grasp_file_matches(final, task, get_protocol(task.settings.protocol).id):
                 # published by an earlier run that died before recording it
-                _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": me}, stats, prog)
-                show()
+                _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": self.me},
+                      self.stats, self.prog)
+                self.show()
                 continue
-            loop.submit(rec.name, task)
+            self.loop.submit(rec.name, task)
 
-    def on_empty() -> bool:
-        if _fail_orphans(cat, stats, prog):
-            show()
+    def on_empty(self) -> bool:
+        if _fail_orphans(self.cat, self.stats, self.prog):
+            self.show()
             return True
         return False
 
-    def on_error(task: Task, exc: BaseException) -> dict | None:
-        if task.name in timed_out:
-            return {"ok": False, "name": task.name, "worker": None, "error": timeout_message(timeout_s) + " (worker killed)"}
-        if ex.is_lost(exc):
+    def on_error(self, task: Task, exc: BaseException) -> dict | None:
+        if task.name in self.timed_out:
+            return {"ok": False, "name": task.name, "worker": None,
+                    "error": timeout_message(self.timeout_s) + " (worker killed)"}
+        if self.ex.is_lost(exc):
             return None
         return {"ok": False, "name": task.name, "error": f"{type(exc).__name__}: {exc}", "worker": None}
 
-    def on_resubmit(task: Task, exc: BaseException) -> None:
-        stats.resubmitted += 1
-        prog.log(f"{task.name}: its worker was lost ({type(exc).__name__}); resubmitting (attempt {task.attempt + 1})")
+    def on_resubmit(self, task: Task, exc: BaseException) -> None:
+        self.stats.resubmitted += 1
+        self.prog.log(f"{task.name}: its worker was lost ({type(exc).__name__}); resubmitting (attempt {task.attempt + 1})")
 
-    def give_up(task: Task, exc: BaseException) -> dict:
+    def give_up(self, task: Task, exc: BaseException) -> dict:
         return {"ok": False, "name": task.name, "worker": None,
                 "error": f"worker lost {task.attempt} times while working on it ({type(exc).__name__}: {exc})"}
 
-    def on_idle() -> None:
-        nonlocal last_show
-        if time.monotonic() - last_show >= SHOW_EVERY_S:
-            show()
-            last_show = time.monotonic()
-
-    _backfill(cat)
-    show()
-    last_show = time.monotonic()
-    loop.run(fill=fill, on_result=lambda task, res: _done(cat, task.name, res, stats, prog), on_error=on_error,
-             give_up=give_up, on_resubmit=on_resubmit, on_empty=on_empty, before_wait=kill_stuck, on_idle=on_idle,
-             after_round=show)
+    def on_idle(self) -> None:
+        if time.monotonic() - self.last_show >= SHOW_EVERY_S:
+            self.show()
+            self.last_show = time.monotonic()
 
 
 def _done(cat: Any, name: str, res: dict, stats: RunStats, prog: Any) -> None:
-    from qdgset.dataset.errors import DatasetError
 
     rec = cat.get(name)
     if rec.status == "done":  # a duplicate completion: the object is recorded once
@@ -418,7 +436,6 @@ def _backfill(cat: Any) -> None:
 
 
 def _transfer_from_file(cat: Any, rec: Any) -> dict | None:
-    from qdgset.dataset.graspfile import read_run_attrs
 
     try:
         t = read_run_attrs(cat.absolute(rec.grasp_file)).get("transfer")
