@@ -43,6 +43,7 @@ from qdgset.dataset.graspfile import (
 from qdgset.dataset.ops import Report
 from qdgset.dataset.runrecord import RunRecord
 from qdgset.dataset.schema import safe_name
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 #: Protocol name of labels derived from ACRONYM's own ``object_in_gripper``.
 ACRONYM_PROTOCOL = "acronym-flex"
@@ -147,6 +148,71 @@ def _check_rigid(p: Path, t: np.ndarray) -> None:
         raise DatasetError(f"{p}: grasps/transforms are not rigid transforms")
 
 
+def _import_one(ds: Dataset, f: Path, name: str, mesh_root: str | os.PathLike | None, relabel: Relabel | None,
+                protocol: str | None, source: str, rep: Report, progress: Callable[[str], None] | None) -> None:
+    """Import one ACRONYM file as object ``name`` of ``ds`` (its mesh copied, scale baked in)."""
+    import trimesh
+
+    a = read_acronym_file(f)
+    _check_rigid(f, a.transforms)
+    src_mesh = resolve_acronym_mesh(a, mesh_root)
+    extra = {"acronym_file": str(f.resolve()), "acronym_mesh": a.mesh_file, "acronym_scale": a.scale}
+    mass = None if math.isnan(a.mass) else a.mass
+    if a.scale != 1.0:
+        try:
+            m = trimesh.load(str(src_mesh), force="mesh", process=False)
+        except Exception as exc:  # trimesh raises many kinds
+            raise DatasetError(f"{src_mesh}: not a readable mesh ({exc})") from exc
+        m.apply_scale(a.scale)
+        mesh: Any = m
+    else:
+        mesh = src_mesh
+    rec = ds.add_mesh(name, mesh, source=source, source_path=str(f.resolve()), mass=mass, extra=extra)
+    t0 = time.perf_counter()
+    extra_run = {"acronym_file": str(f.resolve()), "acronym_scale": a.scale}
+    obj_updates: dict[str, Any] = {}
+    if relabel is None:
+        labels = labels_from_acronym(a.object_in_gripper)
+        record = RunRecord(method="acronym-import", protocol=ACRONYM_PROTOCOL, protocol_settings="{}", seed=-1,
+                           evaluations_total=0, evaluations_valid_first=0, elapsed_s=0.0, engine="flex",
+                           source=source, extra=extra_run)
+    else:
+        res = dict(relabel(ds.mesh_path(name), a.transforms.copy(), mass))
+        obj_updates = {k[len("object_"):]: res.pop(k) for k in list(res) if k.startswith("object_")}
+        labels = {k: res.pop(k) for k in LABEL_KEYS + OPTIONAL_LABEL_KEYS if k in res}
+        missing = [k for k in LABEL_KEYS if k not in labels]
+        if missing:
+            raise DatasetError(f"relabel returned no {missing} for {f}")
+        if (res.get("protocol") or protocol) is None:
+            raise DatasetError("relabel needs a protocol name (pass protocol= or return 'protocol')")
+        n_dr = int(np.sum(labels.get("dr_trials", 0)))
+        record = RunRecord(
+            method="acronym-relabel", protocol=str(res.get("protocol") or protocol),
+            protocol_settings=str(res.get("protocol_settings") or "{}"), seed=int(res.get("seed", -1)),
+            evaluations_total=int(res.get("evaluations_total", len(a.transforms) + n_dr)),
+            evaluations_valid_first=int(res.get("evaluations_valid_first",
+                                                np.sum(np.asarray(labels["valid"]) > 0))),
+            elapsed_s=0.0, engine=str(res.get("engine", "mujoco")), robust_k=int(res.get("robust_k", 0)),
+            final_dr=int(res.get("final_dr", 0)), search_counters=dict(res.get("search_counters") or {}),
+            decomposition=str(res.get("decomposition", "")), source=source, extra=extra_run,
+        )
+    record.elapsed_s = time.perf_counter() - t0
+    run = record.attrs()
+    g = GraspSet(
+        transforms=a.transforms,
+        labels=labels,
+        obj=ObjectInfo(**{**dict(file=".", scale=1.0, mass=a.mass, com=a.com, density=a.density,
+                                     friction=a.friction), **obj_updates}),
+        run=run,
+        extra_qualities={"acronym/object_in_gripper": a.object_in_gripper},
+    )
+    rec = ds.write_grasps(name, g)
+    rep.objects += 1
+    rep.grasps += rec.grasps or 0
+    if progress:
+        progress(f"{name}: {rec.grasps} grasps, {rec.robust} robust")
+
+
 def import_acronym(
     files: Sequence[str | os.PathLike],
     out: str | os.PathLike,
@@ -183,64 +249,7 @@ def import_acronym(
                 rep.skipped.append((name, "already imported"))
                 continue
             try:
-                a = read_acronym_file(f)
-                _check_rigid(f, a.transforms)
-                src_mesh = resolve_acronym_mesh(a, mesh_root)
-                extra = {"acronym_file": str(f.resolve()), "acronym_mesh": a.mesh_file, "acronym_scale": a.scale}
-                mass = None if math.isnan(a.mass) else a.mass
-                if a.scale != 1.0:
-                    try:
-                        m = trimesh.load(str(src_mesh), force="mesh", process=False)
-                    except Exception as exc:  # trimesh raises many kinds
-                        raise DatasetError(f"{src_mesh}: not a readable mesh ({exc})") from exc
-                    m.apply_scale(a.scale)
-                    mesh: Any = m
-                else:
-                    mesh = src_mesh
-                rec = ds.add_mesh(name, mesh, source=source, source_path=str(f.resolve()), mass=mass, extra=extra)
-                t0 = time.perf_counter()
-                extra_run = {"acronym_file": str(f.resolve()), "acronym_scale": a.scale}
-                obj_updates: dict[str, Any] = {}
-                if relabel is None:
-                    labels = labels_from_acronym(a.object_in_gripper)
-                    record = RunRecord(method="acronym-import", protocol=ACRONYM_PROTOCOL, protocol_settings="{}", seed=-1,
-                                       evaluations_total=0, evaluations_valid_first=0, elapsed_s=0.0, engine="flex",
-                                       source=source, extra=extra_run)
-                else:
-                    res = dict(relabel(ds.mesh_path(name), a.transforms.copy(), mass))
-                    obj_updates = {k[len("object_"):]: res.pop(k) for k in list(res) if k.startswith("object_")}
-                    labels = {k: res.pop(k) for k in LABEL_KEYS + OPTIONAL_LABEL_KEYS if k in res}
-                    missing = [k for k in LABEL_KEYS if k not in labels]
-                    if missing:
-                        raise DatasetError(f"relabel returned no {missing} for {f}")
-                    if (res.get("protocol") or protocol) is None:
-                        raise DatasetError("relabel needs a protocol name (pass protocol= or return 'protocol')")
-                    n_dr = int(np.sum(labels.get("dr_trials", 0)))
-                    record = RunRecord(
-                        method="acronym-relabel", protocol=str(res.get("protocol") or protocol),
-                        protocol_settings=str(res.get("protocol_settings") or "{}"), seed=int(res.get("seed", -1)),
-                        evaluations_total=int(res.get("evaluations_total", len(a.transforms) + n_dr)),
-                        evaluations_valid_first=int(res.get("evaluations_valid_first",
-                                                            np.sum(np.asarray(labels["valid"]) > 0))),
-                        elapsed_s=0.0, engine=str(res.get("engine", "mujoco")), robust_k=int(res.get("robust_k", 0)),
-                        final_dr=int(res.get("final_dr", 0)), search_counters=dict(res.get("search_counters") or {}),
-                        decomposition=str(res.get("decomposition", "")), source=source, extra=extra_run,
-                    )
-                record.elapsed_s = time.perf_counter() - t0
-                run = record.attrs()
-                g = GraspSet(
-                    transforms=a.transforms,
-                    labels=labels,
-                    obj=ObjectInfo(**{**dict(file=".", scale=1.0, mass=a.mass, com=a.com, density=a.density,
-                                                 friction=a.friction), **obj_updates}),
-                    run=run,
-                    extra_qualities={"acronym/object_in_gripper": a.object_in_gripper},
-                )
-                rec = ds.write_grasps(name, g)
-                rep.objects += 1
-                rep.grasps += rec.grasps or 0
-                if progress:
-                    progress(f"{name}: {rec.grasps} grasps, {rec.robust} robust")
+                _import_one(ds, f, name, mesh_root, relabel, protocol, source, rep, progress)
             except DatasetError as exc:
                 if not keep_going:
                     raise
@@ -252,7 +261,7 @@ def import_acronym(
 
 
 def sim_relabeler(
-    protocol: str = "qdg-shake",
+    protocol: str = DEFAULT_PROTOCOL,
     *,
     threads: int | None = None,
     seed: int = 0,
@@ -269,7 +278,7 @@ def sim_relabeler(
     """
 
     def relabel(mesh_path: Path, transforms: np.ndarray, mass: float | None) -> dict[str, Any]:
-        try:
+        try:  # here: the simulator loads only when a dataset is re-labelled
             from qdgset.objects.prepare import prepare_object
             from qdgset.sim.protocol import get_protocol
             from qdgset.sim.trial import Evaluator

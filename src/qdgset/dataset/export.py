@@ -32,6 +32,7 @@ from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import MESHES_DIR
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
+from qdgset.dataset.grasps import LABEL_DTYPES, LABEL_KEYS
 from qdgset.util import jsonable
 
 FORMATS = ("acronym", "json", "zarr")
@@ -148,7 +149,6 @@ def export_dataset(
 
 
 def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) -> None:
-    from qdgset.dataset.grasps import LABEL_DTYPES, LABEL_KEYS
 
     sets = [g for _, g, _ in flat]
     label_keys = [k for k in (sets[0].labels if sets else LABEL_KEYS) if all(k in g.labels for g in sets)]

@@ -244,103 +244,128 @@ def open_h5(path: str | os.PathLike) -> Any:
         raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
+class _Reader:
+    """Checked access to one open grasp file: every missing key or wrong shape is a DatasetError
+    naming the file and the key."""
+
+    def __init__(self, f: Any, path: Path) -> None:
+        self.f, self.p = f, path
+        self.n = 0
+
+    def need(self, key: str) -> Any:
+        import h5py
+
+        f = self.f
+        if key not in f:
+            hint = ""
+            if key.startswith(_OURS) and _FLEX in f:
+                hint = " (an ACRONYM file? import it with `qdgset import-acronym`)"
+            raise DatasetError(f"{self.p}: missing {key!r}{hint}")
+        obj = f[key]
+        if not isinstance(obj, h5py.Dataset):
+            raise DatasetError(f"{self.p}: {key!r} is not a dataset")
+        return obj
+
+    def rows(self, key: str, ndim: int = 1) -> np.ndarray:
+        a = np.asarray(self.need(key)[()])
+        if a.ndim != ndim or a.shape[0] != self.n:
+            raise DatasetError(f"{self.p}: {key!r} has shape {a.shape}, expected {self.n} rows")
+        return a
+
+    def transforms(self) -> np.ndarray:
+        t = np.asarray(self.need("grasps/transforms")[()], dtype=np.float64)
+        if t.ndim != 3 or t.shape[1:] != (4, 4):
+            raise DatasetError(f"{self.p}: grasps/transforms has shape {t.shape}, expected (N,4,4)")
+        self.n = t.shape[0]
+        return t
+
+    def labels(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(qdgset labels, extra label sets) by key."""
+        import h5py
+
+        labels = {k: self.rows(f"{_OURS}/{k}") for k in LABEL_KEYS}
+        for k in OPTIONAL_LABEL_KEYS:
+            if f"{_OURS}/{k}" in self.f:
+                labels[k] = self.rows(f"{_OURS}/{k}")
+        extra_q: dict[str, np.ndarray] = {}
+
+        def visit(name: str, obj: Any) -> None:
+            if isinstance(obj, h5py.Dataset) and not name.startswith("qdgset/") and name != "flex/object_in_gripper":
+                extra_q[name] = self.rows(f"{_QUAL}/{name}")
+
+        self.f[_QUAL].visititems(visit)
+        return labels, extra_q
+
+    def object_info(self) -> ObjectInfo:
+        import h5py
+
+        f = self.f
+        kw: dict[str, Any] = {"file": read_str(self.need("object/file"))}
+        for key in OBJECT_FLOATS:
+            kw[key] = float(np.asarray(self.need(f"object/{key}")[()]).reshape(-1)[0])
+        com = np.asarray(self.need("object/com")[()], dtype=np.float64).reshape(-1)
+        if com.shape != (3,):
+            raise DatasetError(f"{self.p}: object/com has {com.size} components, expected 3")
+        kw["com"] = com
+        extra: dict[str, Any] = {}
+        for key, ds in f["object"].items():
+            if key in ("file", "com", "name", "sha256") + OBJECT_FLOATS or not isinstance(ds, h5py.Dataset):
+                continue
+            v = ds[()]
+            extra[key] = read_str(ds) if isinstance(v, (bytes, str)) else np.asarray(v)
+        for key in ("name", "sha256"):
+            if f"object/{key}" in f:
+                kw[key] = read_str(f[f"object/{key}"])
+        return ObjectInfo(**kw, extra=extra)
+
+    def gripper(self) -> tuple[str, Any]:
+        """(gripper/type, gripper/configuration: a width in m, an array or a JSON string)."""
+        gripper_type = read_str(self.need("gripper/type"))
+        cfg_ds = self.need("gripper/configuration")
+        cfg_v = cfg_ds[()]
+        if isinstance(cfg_v, (bytes, str)):
+            return gripper_type, read_str(cfg_ds)
+        cfg_a = np.asarray(cfg_v, dtype=np.float64)
+        return gripper_type, float(cfg_a) if cfg_a.ndim == 0 else cfg_a
+
+    def run(self) -> dict[str, Any]:
+        if "run" not in self.f:
+            raise DatasetError(f"{self.p}: missing group 'run'")
+        run = normalize_run({k: _py(v) for k, v in self.f["run"].attrs.items()})
+        missing = [k for k in REQUIRED_RUN_KEYS if k not in run]
+        if missing:
+            raise DatasetError(f"{self.p}: run attributes {missing} are missing")
+        return run
+
+
 def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
     """Read and validate a qdgset grasp file; raise DatasetError naming the file and the problem.
 
     Checks that every fixed key is present with consistent shapes; with ``check`` also the values
     (:meth:`GraspSet.check`). ACRONYM files without qdgset labels are refused (use
-    :func:`qdgset.dataset.acronym.read_acronym_file` or ``qdgset import-acronym``).
+    :func:`qdgset.dataset.acronym.read_acronym_file` or ``qdgset import-acronym``). ``run`` holds
+    the run record's keys (older files' keys read as aliases, :func:`normalize_run`).
     """
-    import h5py
-
     p = Path(path)
     f = open_h5(p)
     try:
         with f:
-            def need(key: str) -> Any:
-                if key not in f:
-                    hint = ""
-                    if key.startswith(_OURS) and _FLEX in f:
-                        hint = " (an ACRONYM file? import it with `qdgset import-acronym`)"
-                    raise DatasetError(f"{p}: missing {key!r}{hint}")
-                obj = f[key]
-                if not isinstance(obj, h5py.Dataset):
-                    raise DatasetError(f"{p}: {key!r} is not a dataset")
-                return obj
-
-            transforms = np.asarray(need("grasps/transforms")[()], dtype=np.float64)
-            if transforms.ndim != 3 or transforms.shape[1:] != (4, 4):
-                raise DatasetError(f"{p}: grasps/transforms has shape {transforms.shape}, expected (N,4,4)")
-            n = transforms.shape[0]
-
-            def rows(key: str, ndim: int = 1) -> np.ndarray:
-                a = np.asarray(need(key)[()])
-                if a.ndim != ndim or a.shape[0] != n:
-                    raise DatasetError(f"{p}: {key!r} has shape {a.shape}, expected {n} rows")
-                return a
-
-            flex = rows(_FLEX)
-            labels = {k: rows(f"{_OURS}/{k}") for k in LABEL_KEYS}
-            for k in OPTIONAL_LABEL_KEYS:
-                if f"{_OURS}/{k}" in f:
-                    labels[k] = rows(f"{_OURS}/{k}")
-            extra_q: dict[str, np.ndarray] = {}
-
-            def visit(name: str, obj: Any) -> None:
-                if isinstance(obj, h5py.Dataset) and not name.startswith("qdgset/") and name != "flex/object_in_gripper":
-                    extra_q[name] = rows(f"{_QUAL}/{name}")
-
-            f[_QUAL].visititems(visit)
-            descriptors = rows("grasps/descriptors", 2)
-            genomes = rows("grasps/genomes", 2) if "grasps/genomes" in f else None
-            obj_kwargs: dict[str, Any] = {"file": read_str(need("object/file"))}
-            for key in OBJECT_FLOATS:
-                obj_kwargs[key] = float(np.asarray(need(f"object/{key}")[()]).reshape(-1)[0])
-            com = np.asarray(need("object/com")[()], dtype=np.float64).reshape(-1)
-            if com.shape != (3,):
-                raise DatasetError(f"{p}: object/com has {com.size} components, expected 3")
-            obj_kwargs["com"] = com
-            extra_obj: dict[str, Any] = {}
-            for key, ds in f["object"].items():
-                if key in ("file", "com", "name", "sha256") + OBJECT_FLOATS or not isinstance(ds, h5py.Dataset):
-                    continue
-                v = ds[()]
-                extra_obj[key] = read_str(ds) if isinstance(v, (bytes, str)) else np.asarray(v)
-            if "object/name" in f:
-                obj_kwargs["name"] = read_str(f["object/name"])
-            if "object/sha256" in f:
-                obj_kwargs["sha256"] = read_str(f["object/sha256"])
-            gripper_type = read_str(need("gripper/type"))
-            cfg_ds = need("gripper/configuration")
-            cfg_v = cfg_ds[()]
-            if isinstance(cfg_v, (bytes, str)):
-                cfg: Any = read_str(cfg_ds)
-            else:
-                cfg_a = np.asarray(cfg_v, dtype=np.float64)
-                cfg = float(cfg_a) if cfg_a.ndim == 0 else cfg_a
-            if "run" not in f:
-                raise DatasetError(f"{p}: missing group 'run'")
-            run = normalize_run({k: _py(v) for k, v in f["run"].attrs.items()})
-            missing = [k for k in REQUIRED_RUN_KEYS if k not in run]
-            if missing:
-                raise DatasetError(f"{p}: run attributes {missing} are missing")
+            r = _Reader(f, p)
+            transforms = r.transforms()
+            flex = r.rows(_FLEX)
+            labels, extra_q = r.labels()
+            descriptors = r.rows("grasps/descriptors", 2)
+            genomes = r.rows("grasps/genomes", 2) if "grasps/genomes" in f else None
+            obj = r.object_info()
+            gripper_type, cfg = r.gripper()
+            run = r.run()
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
     try:
-        g = GraspSet(
-            transforms=transforms,
-            labels=labels,
-            obj=ObjectInfo(**obj_kwargs, extra=extra_obj),
-            run=run,
-            descriptors=descriptors,
-            genomes=genomes,
-            gripper_type=gripper_type,
-            gripper_configuration=cfg,
-            extra_qualities=extra_q,
-            path=p,
-        )
+        g = GraspSet(transforms=transforms, labels=labels, obj=obj, run=run, descriptors=descriptors, genomes=genomes,
+                     gripper_type=gripper_type, gripper_configuration=cfg, extra_qualities=extra_q, path=p)
     except ValueError as exc:
         raise DatasetError(f"{p}: {exc}") from exc
     if not np.array_equal(flex.astype(np.int64), g.labels["robust"].astype(np.int64)):

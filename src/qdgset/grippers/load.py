@@ -25,6 +25,8 @@ import numpy as np
 from qdgset.errors import ConfigError, MeshError
 from qdgset.grippers.panda import HandGeometry
 from qdgset.grippers.spec import GripperSpec, pad_vertices, panda_spec
+from qdgset.objects.formats import read_mesh_file
+from qdgset.objects.urdf import resolve_urdf_path
 
 DATA_DIR = Path(__file__).parent / "data"
 #: Built-in grippers: name → spec file in ``qdgset/grippers/data`` (the Panda is built in code).
@@ -161,8 +163,6 @@ def _urdf_with_assets(path: Path) -> tuple[str, dict[str, bytes]]:
     """The URDF's text with every mesh replaced by an STL asset MuJoCo can read, and those assets."""
     import trimesh
 
-    from qdgset.objects.formats import read_mesh_file
-    from qdgset.objects.urdf import resolve_urdf_path
 
     try:
         root = ET.parse(path).getroot()

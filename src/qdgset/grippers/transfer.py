@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from qdgset.grippers.spec import GripperSpec
+from qdgset.grippers.load import BUILTIN, load_gripper
+from qdgset.grippers.spec import spec_from_json
 
 
 def file_gripper(run: dict) -> GripperSpec:
     """The gripper a grasp file was made with, from its ``run/`` attributes (no record: the Panda)."""
-    from qdgset.grippers.load import BUILTIN, load_gripper
-    from qdgset.grippers.spec import spec_from_json
 
     name = run.get("gripper")
     if not name:

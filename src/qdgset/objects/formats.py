@@ -25,6 +25,7 @@ import trimesh
 
 from qdgset.errors import MeshError
 from qdgset.objects.repair import geometry_only
+from qdgset.objects.vrml import load_vrml
 
 #: Meshes with more faces than this are refused before any expensive processing (override per call).
 DEFAULT_MAX_FACES = 1_000_000
@@ -69,8 +70,6 @@ def read_mesh_file(
             f"(simplify it first, or raise max_faces)"
         )
     if ext == ".wrl":  # trimesh has no VRML reader
-        from qdgset.objects.vrml import load_vrml
-
         return load_vrml(p)
     kwargs = {"skip_materials": True} if ext == ".obj" else {}
     source: str | io.BytesIO = str(p)

@@ -45,10 +45,12 @@ from pathlib import Path
 
 import trimesh
 
-from qdgset.errors import ConfigError
+from qdgset.errors import ConfigError, MeshError
+from qdgset.objects.builtin import builtin_objects
 from qdgset.objects.entry import ObjectEntry
 from qdgset.objects.formats import SUPPORTED_FORMATS
 from qdgset.objects.load import MeshReport
+from qdgset.objects.urdf import resolve_urdf_path
 
 
 def load_entry(entry: ObjectEntry, **kwargs) -> tuple[trimesh.Trimesh, MeshReport]:
@@ -393,8 +395,6 @@ def iter_folder(root: Path, *, recursive: bool = True, units: str = "m") -> Iter
 
 
 def _urdf_mesh_files(urdf: Path) -> set[Path]:
-    from qdgset.errors import MeshError
-    from qdgset.objects.urdf import resolve_urdf_path
 
     out: set[Path] = set()
     try:
@@ -412,7 +412,6 @@ def _urdf_mesh_files(urdf: Path) -> set[Path]:
 
 
 def _iter_builtin(root: Path | None = None, *, names=None, cache_dir=None) -> Iterator[ObjectEntry]:
-    from qdgset.objects.builtin import builtin_objects
 
     yield from builtin_objects(names, cache_dir=cache_dir if cache_dir is not None else root)
 

@@ -62,7 +62,12 @@ from pathlib import Path
 from typing import Any
 
 from qdgset.errors import ConfigError
+from qdgset.grippers.load import canonical_gripper, load_gripper
+from qdgset.objects.rescale import MEASURES
+from qdgset.objects.sources import ALIASES, SOURCES
+from qdgset.pipeline.searching import check_method
 from qdgset.search.methods import DEFAULT_METHOD
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 DEFAULT_BUDGET = 5000
 
@@ -111,7 +116,7 @@ class GenerateConfig:
 
     sources: tuple[SourceSpec, ...] = (SourceSpec("builtin", options={"names": "default"}),)
     seed: int = 0
-    protocol: str = "qdg-shake"
+    protocol: str = DEFAULT_PROTOCOL
     gripper: str = "panda"  # a built-in name or a spec file's absolute path (docs/grippers.md)
     method: str = DEFAULT_METHOD
     budget: int = DEFAULT_BUDGET
@@ -146,8 +151,6 @@ class GenerateConfig:
         The protocol is stored as ``NAME@VERSION``: a bare name means the latest version, so a
         dataset begun under an older version must not silently resume under a newer one.
         """
-        from qdgset.sim.protocol import get_protocol
-
         out = {
             "seed": self.seed,
             "protocol": get_protocol(self.protocol).id,
@@ -164,8 +167,6 @@ class GenerateConfig:
             "continue_budget": self.continue_budget,
         }
         # only where used, so that datasets made before these settings existed resume unchanged
-        from qdgset.grippers.load import load_gripper
-
         if self.gripper != "panda":
             g = load_gripper(self.gripper)
             out["gripper"] = f"{g.name}@{g.digest}"  # an edited spec file must not resume silently
@@ -214,8 +215,6 @@ _RESCALE_KEYS = {"reference", "measure"}
 
 def _gripper(value: Any, base: Path, where: str) -> str:
     """A gripper setting: a built-in name, or a spec file (resolved against the config's folder)."""
-    from qdgset.grippers.load import canonical_gripper
-
     if not isinstance(value, str) or not value:
         raise ConfigError(f"{where} must be a built-in name (panda, wsg50, xarm) or a spec file, got {value!r}")
     if value.lower().endswith((".yaml", ".yml")):
@@ -340,9 +339,6 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
 
 def validate(cfg: GenerateConfig, name: str = "config") -> None:
     """Check names that need other layers (protocol, method, keep, source kinds)."""
-    from qdgset.objects.sources import ALIASES, SOURCES
-    from qdgset.pipeline.searching import check_method
-    from qdgset.sim.protocol import get_protocol
 
     try:
         get_protocol(cfg.protocol)
@@ -352,7 +348,6 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
         check_method(cfg.method)
     except ConfigError as exc:
         raise ConfigError(f"{name}: method: {exc}") from exc
-    from qdgset.grippers.load import load_gripper
 
     for where, g in [("gripper", cfg.gripper)] + [(f"sources[{i}]: gripper", s.gripper) for i, s in enumerate(cfg.sources) if s.gripper]:
         try:
@@ -415,7 +410,6 @@ def _sources(value: Any, base: Path, name: str) -> tuple[SourceSpec, ...]:
 def _rescale(value: Any, base: Path, where: str, index: int) -> dict:
     """``{reference, measure}``: reference a JSON file of sizes (made absolute), a list of sizes in
     metres, or ``source:N``."""
-    from qdgset.objects.rescale import MEASURES
 
     if isinstance(value, (str, list)):
         value = {"reference": value}

@@ -24,7 +24,13 @@ from typing import Any
 import numpy as np
 
 from qdgset.atomic import write_bytes_atomic
-from qdgset.errors import ConfigError
+from qdgset.dataset.schema import safe_name
+from qdgset.errors import ConfigError, QdgsetError
+from qdgset.objects.augment import augment_mesh
+from qdgset.objects.load import load_object_mesh
+from qdgset.objects.rescale import entry_sizes, rescale_to_reference
+from qdgset.objects.simplify import simplify_to_size
+from qdgset.objects.sources import ObjectEntry, iter_source, mass_table
 from qdgset.pipeline.config import GenerateConfig
 from qdgset.pipeline.objecttask import TaskSettings
 from qdgset.pipeline.searching import check_method
@@ -45,8 +51,6 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
     Names are made file-safe; a name given by several sources is prefixed by its source
     (``ycb-025_mug``). ConfigError for an unreadable source.
     """
-    from qdgset.dataset.schema import safe_name
-    from qdgset.objects.sources import iter_source, mass_table
 
     global_masses = mass_table(None, cfg.masses) if cfg.masses is not None else {}
     entries = []
@@ -85,7 +89,6 @@ def enumerate_objects(cfg: GenerateConfig) -> list[Any]:
 def _reference_sizes(ref: Any, measure: str, entries: list, where: str) -> list[float]:
     import json
 
-    from qdgset.objects.rescale import entry_sizes
 
     if isinstance(ref, list):
         return [float(x) for x in ref]
@@ -117,7 +120,6 @@ def apply_rescaling(cfg: GenerateConfig, entries: list, registered: set[str] | f
     folded into the entry's ``scale``; ``extra`` records ``rescale_factor``, ``size_before``,
     ``rescale_measure`` and ``rescale_reference`` (copied into the catalog). Sources whose objects are
     all ``registered`` already are left alone (their factors are in the catalog)."""
-    from qdgset.objects.rescale import entry_sizes, rescale_to_reference
 
     out = list(entries)
     for index, spec in enumerate(cfg.sources):
@@ -178,7 +180,6 @@ def write_mesh_obj(mesh: Any, path: Path, *, header: str = "") -> str:
 
 def load_dataset_mesh(path: str | os.PathLike) -> Any:
     """A mesh as stored in a dataset (already repaired: read as is, checked)."""
-    from qdgset.objects.load import load_object_mesh
 
     mesh, _ = load_object_mesh(path, repair=False)
     return mesh
@@ -189,7 +190,6 @@ def prepare_entry(task: dict) -> dict:
 
     Returns ``{"ok": True, "objects": [row, ...]}`` (core first) or ``{"ok": False, "error": msg}``.
     """
-    from qdgset.objects.sources import ObjectEntry
 
     d = dict(task["entry"])
     d["path"] = Path(d["path"])
@@ -201,8 +201,6 @@ def prepare_entry(task: dict) -> dict:
 
 
 def _prepare(entry: Any, task: dict) -> list[dict]:
-    from qdgset.objects.augment import augment_mesh
-    from qdgset.objects.simplify import simplify_to_size
 
     root = Path(task["root"])
     mesh, report = entry.load()
@@ -283,7 +281,6 @@ def catalog_rows(prepared: list[dict], cfg: GenerateConfig) -> list[dict]:
 
 def error_text(exc: BaseException) -> str:
     """One line for a task's failure: a qdgset error's message, else type, message and where it was raised."""
-    from qdgset.errors import QdgsetError
 
     msg = str(exc).strip() or type(exc).__name__
     if isinstance(exc, QdgsetError):

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 
+from qdgset import __version__
 from qdgset.dataset.errors import DatasetError
 from qdgset.report import figures as F
 from qdgset.report.data import (
@@ -255,7 +256,6 @@ def _table(headers: list[str], rows: list[list[Any]], left: int = 1) -> str:
 
 def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEntry], threshold: int,
           elapsed: float) -> str:
-    from qdgset import __version__
 
     esc = html.escape
     tot = _totals(s)

@@ -21,7 +21,9 @@ import numpy as np
 
 from qdgset.dataset.catalog import ObjectRecord, open_catalog
 from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.folder import mesh_size
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
+from qdgset.grippers.transfer import file_gripper
 from qdgset.report.history import SEARCHED, History, LogIndex, find_history
 
 _OURS = "grasps/qualities/qdgset"
@@ -261,8 +263,6 @@ def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> Datas
         o.size_after = _finite(rec.size)
         if o.size_after is None and mesh_paths[rec.name].exists():
             try:
-                from qdgset.dataset.folder import mesh_size
-
                 o.size_after = mesh_size(mesh_paths[rec.name], rec.scale or 1.0)
             except DatasetError as exc:
                 out.warnings.append(f"{rec.name}: {exc}")
@@ -305,7 +305,6 @@ class ObjectGrasps:
     @functools.cached_property
     def gripper(self):
         """The gripper the grasps were made with (``run/gripper``; none recorded: the Panda)."""
-        from qdgset.grippers.transfer import file_gripper
 
         return file_gripper(self.grasps.run)
 

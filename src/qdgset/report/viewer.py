@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from qdgset.errors import ConfigError, QdgsetError
+from qdgset.grippers.load import load_gripper
 from qdgset.report.data import ObjectGrasps, load_object
 from qdgset.report.glyph import colormap, placed_segments, quality_colors
 
@@ -230,7 +231,6 @@ def start_viewer(
         raise QdgsetError("the viewer needs viser: pip install 'qdgset[viewer]'") from exc
     obj = load_object(target, name)
     if gripper is not None:  # a name, a spec file or a GripperSpec: overrides the file's record
-        from qdgset.grippers.load import load_gripper
 
         obj.gripper = load_gripper(gripper)
     try:

@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
+from qdgset.errors import ConfigError
 from qdgset.grippers.spec import GripperSpec, panda_spec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.search import geometry as geo
@@ -175,6 +176,5 @@ def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: fl
         return antipodal_sampler(obj, gripper=gripper)
     if name == "polar":
         return polar_sampler(obj, gripper)
-    from qdgset.errors import ConfigError
 
     raise ConfigError(f"unknown sampler {name!r}; known: {', '.join(SAMPLERS)}")

@@ -49,6 +49,8 @@ from qdgset.search.baselines import SAMPLERS, make_sampler
 from qdgset.search.emitters import GaussianEmitter, ParentSelector, RandomEmitter, SamplerEmitter, Scheduler
 from qdgset.search.loop import LoopSettings, Search
 from qdgset.search.spaces import SPACES, make_space
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
+from qdgset.sim.trial import Evaluator
 
 
 @dataclass(frozen=True)
@@ -216,9 +218,8 @@ def build_search(
     )
 
 
-def run_search(obj_or_evaluator, method: str = DEFAULT_METHOD, *, progress=None, threads: int = 1, protocol: str = "qdg-shake", **kwargs):
+def run_search(obj_or_evaluator, method: str = DEFAULT_METHOD, *, progress=None, threads: int = 1, protocol: str = DEFAULT_PROTOCOL, **kwargs):
     """Search one object (a PreparedObject or an Evaluator) and return the SearchResult."""
-    from qdgset.sim.trial import Evaluator
 
     ev = obj_or_evaluator if isinstance(obj_or_evaluator, Evaluator) else Evaluator(obj_or_evaluator, protocol=protocol, threads=threads)
     return build_search(method, ev, **kwargs).run(progress)

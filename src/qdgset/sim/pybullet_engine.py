@@ -2,7 +2,7 @@
 
 Usage::
 
-    ev = PyBulletEvaluator(prepare_object("mug.obj", mass=0.12), protocol="qdg-shake")
+    ev = PyBulletEvaluator(prepare_object("mug.obj", mass=0.12), protocol=DEFAULT_PROTOCOL)
     res = ev.evaluate(poses, seed=0)           # poses: (N,4,4) T_object_gripper -> TrialResults
     agreement(mujoco_evaluator.evaluate(poses), res)
 
@@ -81,7 +81,7 @@ from qdgset.grippers.spec import GripperSpec
 from qdgset.grippers.panda import box_inertia
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.metrics import confusion
-from qdgset.sim.protocol import Protocol, get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.poses import check_poses, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.results import TrialResults, blank_outcomes, with_retrials
@@ -148,7 +148,7 @@ class PyBulletEvaluator:
     def __init__(
         self,
         obj: PreparedObject,
-        protocol: str | Protocol = "qdg-shake",
+        protocol: str | Protocol = DEFAULT_PROTOCOL,
         *,
         robust_k: int = 3,
         substeps: int | None = None,

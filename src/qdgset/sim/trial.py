@@ -2,7 +2,7 @@
 
 Usage::
 
-    ev = Evaluator(prepare_object("mug.obj", mass=0.12), protocol="qdg-shake", threads=1)
+    ev = Evaluator(prepare_object("mug.obj", mass=0.12), protocol=DEFAULT_PROTOCOL, threads=1)
     res = ev.evaluate(poses, seed=0)          # poses: (N,4,4) T_object_gripper
     res.success, res.robust, res.quality      # (N,) arrays
 
@@ -39,7 +39,7 @@ from qdgset.grippers.spec import GripperSpec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.engine import route_mujoco_warnings
-from qdgset.sim.protocol import Protocol, get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, Protocol, get_protocol
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.results import TrialResults, blank_outcomes, combine_results, with_retrials
@@ -69,7 +69,7 @@ class Evaluator:
     def __init__(
         self,
         obj: PreparedObject,
-        protocol: str | Protocol = "qdg-shake",
+        protocol: str | Protocol = DEFAULT_PROTOCOL,
         *,
         threads: int = 1,
         chunk: int = 256,
