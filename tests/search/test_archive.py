@@ -5,6 +5,7 @@ import pytest
 
 from qdgset.errors import ConfigError
 from qdgset.grippers import panda
+from qdgset.grippers.spec import panda_spec
 from qdgset.search.archive import NEW, OUTSIDE, REJECTED, REPLACED, GridArchive
 
 
@@ -23,7 +24,7 @@ def _poses(points):
 
 
 def test_grid_size_from_object(box_obj):
-    a = GridArchive.for_object(box_obj, 7)
+    a = GridArchive.for_object(box_obj, 7, reach=panda_spec().fingertip_z)
     side = 0.10 + 2 * panda.FINGERTIP_Z + 0.02
     assert a.dims == int(np.ceil(side / 0.01 - 1e-9))
     assert a.side >= side

@@ -7,7 +7,10 @@ import pytest
 
 from qdgset.grippers import panda
 from qdgset.search.baselines import APPROACH_MAX_TILT, SAMPLERS, make_sampler, tilted_directions
-from qdgset.search.geometry import STANDOFF_MAX
+from qdgset.grippers.spec import panda_spec
+from qdgset.search.geometry import standoff_max
+
+STANDOFF_MAX = standoff_max(panda_spec())
 
 
 def test_tilted_directions_fill_the_cap_uniformly(rng):

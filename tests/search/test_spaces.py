@@ -6,7 +6,9 @@ import pytest
 from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.search import geometry as geo
-from qdgset.search.spaces import ANTIPODAL_DEPTH, make_space
+from qdgset.grippers.spec import panda_spec
+from qdgset.search.geometry import antipodal_depth
+from qdgset.search.spaces import make_space
 
 
 def _rigid(poses):
@@ -94,7 +96,8 @@ def test_antipodal_pairs(box_obj, rng):
     assert np.all(width[idx[ok]] <= 0.08 + 1e-12)
     mid = 0.5 * (p1 + q)
     depth = np.einsum("ij,ij->i", mid - poses[ok, :3, 3], poses[ok, :3, 2])
-    assert np.all((depth >= ANTIPODAL_DEPTH[0] - 1e-9) & (depth <= ANTIPODAL_DEPTH[1] + 1e-9))
+    lo, hi = antipodal_depth(panda_spec())
+    assert np.all((depth >= lo - 1e-9) & (depth <= hi + 1e-9))
 
 
 def test_raw_space_ball_and_inverse(box_obj, rng):

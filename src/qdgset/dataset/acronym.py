@@ -230,8 +230,6 @@ def import_acronym(
     with our simulator (``protocol`` names its protocol unless the callable returns one). With
     ``keep_going`` a file that fails is recorded as ``failed`` in the catalog instead of stopping.
     """
-    import trimesh
-
     files = [Path(f) for f in files]
     if not files:
         raise DatasetError("no ACRONYM files given")

@@ -7,9 +7,10 @@ mesh scales are read the way a simulator reads them. URDF mesh files may be rela
 format trimesh reads is accepted (converted to STL for MuJoCo). Each rigid group (the palm link and
 everything fixed to it; each finger link and everything fixed to it) becomes one convex hull.
 
-Fingers must be two prismatic joints moving along the grasp frame's closing axis with equal travel;
-the engines move them symmetrically, as one drive does (a URDF ``mimic`` is not needed). Linkage
-grippers (fingers on revolute joints) are refused with that reason: the engines do not model them.
+Fingers are two prismatic joints moving along the grasp frame's closing axis with equal travel (the
+engines move them symmetrically, as one drive does; a URDF ``mimic`` is not needed), or the two
+cranks of a parallel linkage (revolute finger joints whose pad links are named in the spec's
+``pads``, docs/grippers.md). Other linkages are refused with that reason.
 """
 
 from __future__ import annotations

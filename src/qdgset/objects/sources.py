@@ -43,19 +43,11 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import replace
 from pathlib import Path
 
-import trimesh
-
 from qdgset.errors import ConfigError, MeshError
 from qdgset.objects.builtin import builtin_objects
 from qdgset.objects.entry import ObjectEntry
 from qdgset.objects.formats import SUPPORTED_FORMATS
-from qdgset.objects.load import MeshReport
 from qdgset.objects.urdf import resolve_urdf_path
-
-
-def load_entry(entry: ObjectEntry, **kwargs) -> tuple[trimesh.Trimesh, MeshReport]:
-    """``entry.load(**kwargs)``."""
-    return entry.load(**kwargs)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -80,7 +80,6 @@ DEFAULT_JOB = {
     "budget": 2000,  # simulated trials per core object, re-trials included
     "augmentations": 2,  # K per core object
 }
-DEFAULT_JOB_BUDGET = DEFAULT_JOB["budget"]
 DEFAULT_JOB_AUGMENTATIONS = DEFAULT_JOB["augmentations"]
 
 #: The paper's transfer criterion (500 grasps carried over) and the budget it is scaled from:

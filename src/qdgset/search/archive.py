@@ -27,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers import panda
 from qdgset.objects.prepare import PreparedObject
 
 #: Status codes returned by :meth:`GridArchive.add`.
@@ -98,9 +97,9 @@ class GridArchive:
 
     @classmethod
     def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02,
-                   reach: float = panda.FINGERTIP_Z) -> "GridArchive":
+                   reach: float) -> "GridArchive":
         """The grid of docs/method.md: side = max extent + 2 × ``reach`` + ``margin`` (m); ``reach``
-        is the gripper's fingertip length (``fingertip_z``, the Panda's by default)."""
+        is the gripper's fingertip length (``GripperSpec.fingertip_z``, m)."""
         side = float(np.max(obj.extents)) + 2.0 * float(reach) + float(margin)
         return cls(obj.center, side, genome_dim, cell_size=cell_size)
 

@@ -24,14 +24,11 @@ SURFACE_SEED = 0
 ANTIPODAL_MAX_ANGLE = np.deg2rad(15.0)
 #: ... and a width the open hand can take (m; the Panda's, other grippers use their ``max_opening``).
 ANTIPODAL_MAX_WIDTH = panda.MAX_OPENING
-#: Standoff range of the contact and approach spaces (m): the contact point lies between the palm
-#: (``d = 0``: the point is at ``z = PALM_Z`` in the gripper frame) and the fingertips
-#: (``d = FINGERTIP_Z - PALM_Z`` ≈ 0.046 m for the Panda), i.e. somewhere along the fingers.
-STANDOFF_MAX = panda.FINGERTIP_Z - panda.PALM_Z
-
-
 def standoff_max(gripper) -> float:
-    """The standoff range (m) of ``gripper`` (a :class:`~qdgset.grippers.spec.GripperSpec`): its finger depth."""
+    """The standoff range (m) of the contact and approach spaces for ``gripper`` (a
+    :class:`~qdgset.grippers.spec.GripperSpec`): the contact point lies between the palm (``d = 0``:
+    at ``z = palm_z`` in the gripper frame) and the fingertips (``fingertip_z - palm_z``, 0.046 m
+    for the Panda), i.e. somewhere along the fingers."""
     return gripper.fingertip_z - gripper.palm_z
 
 

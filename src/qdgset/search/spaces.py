@@ -17,7 +17,8 @@ antipodal partner; rejected genomes are never simulated). Each gene maps linearl
   ray along ``-n`` leaves the object; accepted when the normals are within 15° of antiparallel and
   the width is ≤ 0.08 m. The fingers close along the line through both points, the hand is turned
   by ``theta ∈ [0, 2π]`` about it, and the midpoint sits at gripper depth
-  ``depth ∈ [ANTIPODAL_DEPTH]`` (from just above the palm to the fingertips).
+  ``depth`` in the gripper's :func:`~qdgset.search.geometry.antipodal_depth` range (from just above
+  the palm to the fingertips).
 - ``raw`` (6 genes ``x y z a b c``): the wrist in a ball around the object's centre (radius: half
   the bounding-box diagonal plus the fingertip length; the cube of genes is mapped radially onto
   the ball) and ZYX Euler angles ``a, c ∈ [-π, π]``, ``b ∈ [-π/2, π/2]``.
@@ -28,16 +29,10 @@ from __future__ import annotations
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers import panda
 from qdgset.grippers.spec import GripperSpec, panda_spec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.search import geometry as geo
 from qdgset.search.geometry import SurfaceSamples, antipodal_depth, standoff_max
-
-#: Gripper depth range of the antipodal midpoint for the Panda (m, gripper ``z``): just above the
-#: palm to the tips (other grippers: :func:`qdgset.search.geometry.antipodal_depth`).
-ANTIPODAL_DEPTH = (panda.PALM_Z + 0.010, panda.FINGERTIP_Z - 0.004)
-
 
 def _scale(g: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return lo + 0.5 * (np.clip(g, -1.0, 1.0) + 1.0) * (hi - lo)

@@ -12,7 +12,6 @@ import mujoco
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers import panda
 from qdgset.sim.protocol import Protocol
 
 
@@ -42,7 +41,7 @@ def check_poses(poses: np.ndarray) -> np.ndarray:
     return poses
 
 
-def slip(pose0: np.ndarray, pose: np.ndarray, tcp: float = panda.TCP_Z) -> np.ndarray:
+def slip(pose0: np.ndarray, pose: np.ndarray, tcp: float) -> np.ndarray:
     """How far (m) the object point that sat at the pad centre in ``pose0`` is from it in ``pose``.
 
     Poses are (n,3,4) ``[R | p]`` of the object in the hand frame. Sliding along the pads moves that
