@@ -17,6 +17,11 @@ object and pooled over objects (counts added):
 The FleX trial is a single nominal trial, so the comparison uses our nominal trial too (``--dr 0``:
 ``robust`` = the trial's hold criterion on the unperturbed pose); ``--dr K`` adds re-trials.
 Masses and friction are the files' own (ACRONYM: density 150 kg/m³, friction 1.0).
+
+Imports of the simulator, meshes and files are made inside the functions that need them: ``qdgset``
+imports every ``qdgset.bench`` module when it builds its parser (each registers its ``bench``
+section), and MuJoCo, trimesh and h5py would add seconds to ``qdgset --help``.
+PyBullet is an optional extra.
 """
 
 from __future__ import annotations
@@ -30,7 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
+from qdgset.bench.objects import acronym_dir, acronym_mesh
 from qdgset.errors import ConfigError
+from qdgset.progress import Progress
+from qdgset.sim.metrics import confusion, pool
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 
 def register(sub) -> None:
@@ -52,8 +61,6 @@ def register(sub) -> None:
 
 def default_acronym_dir() -> Path:
     """``$QDGSET_ACRONYM`` or ``shared/acronym`` beside the checkout (:func:`qdgset.bench.objects.acronym_dir`)."""
-    from qdgset.bench.objects import acronym_dir
-
     return acronym_dir()
 
 
@@ -74,7 +81,7 @@ class AcronymCase:
 def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only: list[str] | None = None,
                log=print) -> list[AcronymCase]:
     """Read every grasp file under ``root/grasps`` and prepare its object (CoACD results are cached)."""
-    from qdgset.bench.objects import acronym_mesh
+    # lazy: see the module docstring
     from qdgset.dataset.acronym import read_acronym_file
     from qdgset.objects.prepare import prepare_object
 
@@ -106,8 +113,6 @@ def load_cases(root: str | os.PathLike, *, sample: int = 0, seed: int = 0, only:
 
 def half_dt(protocol):
     """The same protocol at half its timestep (the reference for timestep dependence)."""
-    from qdgset.sim.protocol import get_protocol
-
     p = get_protocol(protocol)
     return p.with_(name=f"{p.name}-halfdt", timestep=p.timestep / 2)
 
@@ -121,12 +126,12 @@ def evaluate_case(case: AcronymCase, protocol, engine: str, *, dr: int, seed: in
     the MuJoCo Evaluator that ran them (None for PyBullet, whose evaluator is closed)."""
     t0 = time.perf_counter()
     if engine == "mujoco":
-        from qdgset.sim.trial import Evaluator
+        from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
 
         ev = Evaluator(case.obj, protocol, threads=threads)
         res = ev.evaluate(case.transforms, seed=seed, dr_trials=dr)
     elif engine == "pybullet":
-        from qdgset.sim.pybullet_engine import PyBulletEvaluator
+        from qdgset.sim.pybullet_engine import PyBulletEvaluator  # here: PyBullet is an optional extra
 
         with PyBulletEvaluator(case.obj, protocol) as pb:
             res = pb.evaluate(case.transforms, seed=seed, dr_trials=dr)
@@ -139,9 +144,6 @@ def evaluate_case(case: AcronymCase, protocol, engine: str, *, dr: int, seed: in
 def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, half: bool, dr: int, seed: int,
               threads: int, progress=None) -> dict:
     """Every figure of the bench (see the module docstring), as a JSON-ready dict."""
-    from qdgset.sim.metrics import confusion, pool
-    from qdgset.sim.protocol import get_protocol
-
     out: dict = {"objects": [c.name for c in cases], "runs": {}, "engines": {}, "half_dt": {}, "between": {},
                  "by_clearance": {}, "by_width": {}, "flex_self": flex_self_agreement(cases)}
     results: dict = {}
@@ -191,8 +193,6 @@ def run_bench(cases: list[AcronymCase], protocols: list, engines: list[str], *, 
 def _against(results: dict, cases, run: str, ref: str) -> dict:
     """Pooled agreement of run ``run``'s labels with run ``ref``'s over the same grasps (keys of
     ``results``: (run, object name))."""
-    from qdgset.sim.metrics import confusion, pool
-
     return {k: pool([confusion(results[(run, c.name)][k], results[(ref, c.name)][k]) for c in cases])
             for k in ("valid", "success", "robust")}
 
@@ -223,7 +223,7 @@ def width_across_pads(mesh, poses: np.ndarray) -> np.ndarray:
     """(n,) the object's width (m) along the closing axis through the pad centre of the open Panda
     at each ``T_object_gripper``: the open pads' gap less the distance from each pad's inner face
     to the surface it faces; NaN where a ray from either pad meets nothing within the gap."""
-    from qdgset.grippers.load import load_gripper
+    from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
 
     hand = load_gripper(None)  # ACRONYM's grasps are the Panda's
     left, right = hand.fingers_at(hand.max_finger)
@@ -268,8 +268,7 @@ def flex_self_agreement(cases) -> list[dict]:
     from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
-    from qdgset.grippers.load import load_gripper
-    from qdgset.sim.metrics import confusion
+    from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
 
     tcp_z = load_gripper(None).tcp_z
     flip = np.diag([-1.0, -1.0, 1.0])
@@ -359,8 +358,6 @@ def print_tables(fig: dict, console, per_object: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
-
     if args.sample < 0 or args.dr < 0 or args.threads < 1:
         raise ConfigError("--sample and --dr must be ≥ 0 and --threads ≥ 1")
     engines = [e.strip() for e in args.engines.split(",") if e.strip()]
@@ -377,9 +374,6 @@ def run(args: argparse.Namespace) -> int:
         if not parent.is_dir() or not os.access(parent, os.W_OK):
             raise ConfigError(f"--json: cannot write into {parent}")
     console = Console(width=160)
-
-    from qdgset.progress import Progress
-
     only = [s.strip() for s in args.objects.split(",")] if args.objects else None
     runs = len(protocols) * (len(engines) + (1 if args.half_dt else 0))
     with Progress("qdgset bench fidelity", unit="object runs") as prog:

@@ -9,6 +9,10 @@ The YCB set is ``$QDGSET_SHARED/objects/ycb`` (default: the project's ``shared/o
 ``--ycb DIR`` to point elsewhere), flat ``*.stl`` files with masses in ``objects.json``; it is
 skipped with a message where absent. Its scans are concave: the first run pays for their convex
 decompositions (CoACD, cached by mesh content in ``$QDGSET_CACHE``), later runs do not.
+
+Imports of the simulator, meshes and files are made inside the functions that need them: ``qdgset``
+imports every ``qdgset.bench`` module when it builds its parser (each registers its ``bench``
+section), and the pipeline (MuJoCo, trimesh, h5py) would add seconds to ``qdgset --help``.
 """
 
 from __future__ import annotations
@@ -19,6 +23,8 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+
+from qdgset.bench.objects import ycb_dir
 
 
 def register(sub) -> None:
@@ -34,13 +40,11 @@ def register(sub) -> None:
 
 
 def _ycb_dir(arg: str | None) -> Path:
-    from qdgset.bench.objects import ycb_dir
-
     return Path(arg) if arg else ycb_dir()
 
 
 def run(args: argparse.Namespace) -> int:
-    from qdgset.pipeline.config import SourceSpec, default_config
+    from qdgset.pipeline.config import SourceSpec, default_config  # lazy: see the module docstring
     from qdgset.pipeline.runner import generate
 
     base = default_config()

@@ -13,6 +13,10 @@ error, so a benchmark still runs on the objects every install has.
   folder (``$QDGSET_ACRONYM`` or ``shared/acronym``), their meshes scaled to metres;
 - :func:`bench_objects`: :func:`resolve_objects` plus the groups ``ycb``, ``builtin`` (the built-in
   default set), ``builtin:NAME``, ``acronym`` (:data:`ACRONYM_OBJECTS`) and ``acronym:PREFIX``.
+
+Imports of meshes and files are made inside the functions that need them: ``qdgset`` imports every
+``qdgset.bench`` module (this one with them) when it builds its parser, and trimesh and h5py would
+add seconds to ``qdgset --help``. pybullet (for pybullet_data's mug) is an optional extra.
 """
 
 from __future__ import annotations
@@ -59,7 +63,7 @@ def ycb_dir() -> Path:
 
 def ycb_masses(folder: str | os.PathLike | None = None) -> dict[str, float]:
     """``{key: mass_kg}`` from the YCB folder's ``objects.json``; empty where there is none."""
-    from qdgset.objects.sources import mass_table
+    from qdgset.objects.sources import mass_table  # lazy: see the module docstring
 
     f = Path(folder if folder is not None else ycb_dir()) / "objects.json"
     return mass_table(None, f) if f.exists() else {}
@@ -142,7 +146,7 @@ def acronym_mesh(grasps, root: str | os.PathLike) -> Any:
     under the mesh root ``root``, scaled by its ``object/scale`` to metres (the grasps' frame)."""
     import trimesh
 
-    from qdgset.dataset.acronym import resolve_acronym_mesh
+    from qdgset.dataset.acronym import resolve_acronym_mesh  # lazy: see the module docstring
 
     mesh = trimesh.load(str(resolve_acronym_mesh(grasps, Path(root))), force="mesh", process=True)
     mesh.apply_scale(grasps.scale)
@@ -154,7 +158,7 @@ def acronym_object(prefix: str, root: str | os.PathLike | None = None) -> tuple[
     file under ``root/grasps`` whose name starts with ``prefix``."""
     import math
 
-    from qdgset.dataset.acronym import read_acronym_file
+    from qdgset.dataset.acronym import read_acronym_file  # lazy: see the module docstring
 
     root = Path(root) if root is not None else acronym_dir()
     files = sorted((root / "grasps").glob(f"{prefix}*.h5"))
@@ -182,7 +186,7 @@ def bench_objects(
         if name == "ycb":
             out += resolve_objects(list(YCB_KEYS), log=log)
         elif name == "builtin" or name.startswith("builtin:"):
-            from qdgset.objects.builtin import DEFAULT_SET, builtin_objects
+            from qdgset.objects.builtin import DEFAULT_SET, builtin_objects  # lazy: see the module docstring
 
             for e in builtin_objects(list(DEFAULT_SET) if name == "builtin" else name.split(":", 1)[1]):
                 out.append((f"builtin_{e.name}", str(e.path), float("nan")))

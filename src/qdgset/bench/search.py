@@ -29,8 +29,13 @@ of the default method over the best sampler's; with the minimum and the geometri
 ``--out DIR`` gets ``results.jsonl`` (one line per run, appended as runs finish, reused by
 ``--resume``), ``summary.json`` and ``robust_vs_evaluations.png``.
 
-About 480 lines, one job: one bench (the runs, their figures at checkpoints, the second engine's
+About 520 lines, one job: one bench (the runs, their figures at checkpoints, the second engine's
 judgement, the summary, its table and its plot); the objects live in :mod:`qdgset.bench.objects`.
+
+Imports of the simulator, the search, meshes and files are made inside the functions that need
+them: ``qdgset`` imports every ``qdgset.bench`` module when it builds its parser (each registers its
+``bench`` section), and MuJoCo, trimesh, h5py and matplotlib would add seconds to ``qdgset --help``.
+PyBullet (the second engine) is an optional extra.
 """
 
 from __future__ import annotations
@@ -42,8 +47,11 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset.bench.objects import YCB_KEYS
+from qdgset.bench.objects import YCB_KEYS, bench_objects
 from qdgset.errors import ConfigError
+from qdgset.paths import check_output_dir
+from qdgset.progress import Progress
+from qdgset.sim.protocol import get_protocol
 
 DEFAULT_OBJECTS = "ycb,builtin,acronym"
 DEFAULT_BUDGETS = "8000,30000"
@@ -54,7 +62,7 @@ BOX_EXTENTS, BOX_MASS = (0.04, 0.06, 0.10), 0.15
 
 
 def _default_methods() -> str:
-    from qdgset.search.methods import DEFAULT_METHOD
+    from qdgset.search.methods import DEFAULT_METHOD  # lazy: see the module docstring
 
     return ",".join(dict.fromkeys([DEFAULT_METHOD, REFERENCE, *BASELINES]))
 
@@ -82,13 +90,11 @@ def register(sub) -> None:
 def resolve_objects(names: list[str], acronym: str | None = None, log=print) -> list[tuple[str, object, float]]:
     """(name, mesh path / trimesh / None for the box, mass; NaN where unknown) of each available
     object, groups expanded (:func:`qdgset.bench.objects.bench_objects`); prints what it skips."""
-    from qdgset.bench.objects import bench_objects
-
     return bench_objects(names, acronym=acronym, builtin=lambda n: (None, BOX_MASS) if n == "box" else None, log=log)
 
 
 def _prepare(mesh, mass: float, name: str):
-    from qdgset.objects.prepare import prepare_object
+    from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
 
     if mesh is None:
         import trimesh
@@ -165,11 +171,11 @@ def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoc
             del _EVALUATORS[k]
         obj = next((e.obj for k, e in _EVALUATORS.items() if k[:-1] == key), None) or _prepare(mesh, mass, name)
         if engine == "mujoco":
-            from qdgset.sim.trial import Evaluator
+            from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
 
             _EVALUATORS[key + (engine,)] = Evaluator(obj, protocol, threads=threads, robust_k=robust_k, gripper=gripper)
         else:
-            from qdgset.sim.pybullet_engine import PyBulletEvaluator
+            from qdgset.sim.pybullet_engine import PyBulletEvaluator  # here: PyBullet is an optional extra
 
             _EVALUATORS[key + (engine,)] = PyBulletEvaluator(obj, protocol, robust_k=robust_k, gripper=gripper)
     return _EVALUATORS[key + (engine,)]
@@ -414,46 +420,21 @@ def _job(args_tuple):
 
 
 def run(args: argparse.Namespace) -> int:
+    # lazy: see the module docstring
     from qdgset.grippers.load import canonical_gripper, load_gripper
-    from qdgset.search.methods import DEFAULT_METHOD, get_method
-    from qdgset.sim.protocol import get_protocol
+    from qdgset.search.methods import DEFAULT_METHOD
 
-    budgets = [args.budget] if args.budget is not None else _parse_ints(args.budgets, "--budgets")
-    if min(budgets) < 1:
-        raise ConfigError("--budget must be at least 1")
-    if args.jobs < 1 or args.threads < 1:
-        raise ConfigError("--jobs and --threads must be at least 1")
-    seeds = _parse_seeds(args.seeds)
-    methods = [get_method(m.strip()).name for m in (args.methods or _default_methods()).split(",") if m.strip()]
-    if args.judge == "pybullet":
-        import importlib.util
-
-        if importlib.util.find_spec("pybullet") is None:
-            raise ConfigError("--judge pybullet needs pybullet installed (pip install qdgset[pybullet]); or pass --judge none")
+    budgets, seeds, methods = _parse_settings(args)
     objects = resolve_objects([o.strip() for o in args.objects.split(",") if o.strip()], args.acronym)
     if not objects:
         print("no objects to benchmark")
         return 1
     out = Path(args.out) if args.out else None
-    done: list[dict] = []
-    if args.report_only and out is None:
-        raise ConfigError("--report-only needs --out DIR holding results.jsonl")
-    if out is not None:
-        from qdgset.paths import check_output_dir
-
-        check_output_dir(out)
-        log = out / "results.jsonl"
-        if (args.resume or args.report_only) and log.exists():
-            done = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-        elif log.exists():
-            log.unlink()
+    done = _load_results(args, out)
     proto = get_protocol(args.protocol)
     spec = load_gripper(args.gripper)
     gripper = canonical_gripper(args.gripper)  # a built-in by its name, a spec file by its path, as records store it
-    done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
-            and r.get("judge") == args.judge and r.get("gripper", "panda") == gripper
-            and (args.report_only or r.get("run", {}).get("protocol_settings") == proto.to_json())]
-    done = list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
+    done = _reusable(done, args, budgets, gripper, proto)
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [
         (name, mesh, mass, m, s, budgets, args.robust_k, args.threads, args.protocol, args.judge, gripper)
@@ -468,9 +449,66 @@ def run(args: argparse.Namespace) -> int:
         jobs = []
     print(f"bench search ({proto.id}, gripper {spec.name}, judge {args.judge}): {len(objects)} objects × {len(methods)} methods × {len(seeds)} seeds, "
           f"checkpoints {', '.join(map(str, budgets))} trials; {len(jobs)} runs to do")
+    _run_jobs(jobs, records, args.jobs, out)
+    summary = summarise(records, DEFAULT_METHOD)
+    _print_summary(summary, DEFAULT_METHOD)
+    summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else proto.id,
+                           "budgets": budgets, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "judge": args.judge,
+                           "gripper": gripper,
+                           "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
+    if out is not None:
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        plot(records, out / "robust_vs_evaluations.png")
+        print(f"\nwrote {out / 'summary.json'} and {out / 'robust_vs_evaluations.png'}")
+    return 0
 
-    from qdgset.progress import Progress
 
+def _parse_settings(args: argparse.Namespace) -> tuple[list[int], list[int], list[str]]:
+    """(budgets, seeds, method names) of the command line, checked before any run."""
+    from qdgset.search.methods import get_method  # lazy: see the module docstring
+
+    budgets = [args.budget] if args.budget is not None else _parse_ints(args.budgets, "--budgets")
+    if min(budgets) < 1:
+        raise ConfigError("--budget must be at least 1")
+    if args.jobs < 1 or args.threads < 1:
+        raise ConfigError("--jobs and --threads must be at least 1")
+    seeds = _parse_seeds(args.seeds)
+    methods = [get_method(m.strip()).name for m in (args.methods or _default_methods()).split(",") if m.strip()]
+    if args.judge == "pybullet":
+        import importlib.util
+
+        if importlib.util.find_spec("pybullet") is None:
+            raise ConfigError("--judge pybullet needs pybullet installed (pip install qdgset[pybullet]); or pass --judge none")
+    return budgets, seeds, methods
+
+
+def _load_results(args: argparse.Namespace, out: Path | None) -> list[dict]:
+    """The runs of ``OUT/results.jsonl`` to reuse (``--resume``, ``--report-only``); without them
+    an old log is removed, as this run writes a new one."""
+    if args.report_only and out is None:
+        raise ConfigError("--report-only needs --out DIR holding results.jsonl")
+    if out is None:
+        return []
+    check_output_dir(out)
+    log = out / "results.jsonl"
+    if (args.resume or args.report_only) and log.exists():
+        return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    if log.exists():
+        log.unlink()
+    return []
+
+
+def _reusable(done: list[dict], args: argparse.Namespace, budgets: list[int], gripper: str, proto) -> list[dict]:
+    """The logged runs made with this run's settings, the last of duplicates."""
+    done = [r for r in done if "checkpoints" in r and r["budgets"] == budgets and r["robust_k"] == args.robust_k
+            and r.get("judge") == args.judge and r.get("gripper", "panda") == gripper
+            and (args.report_only or r.get("run", {}).get("protocol_settings") == proto.to_json())]
+    return list({(r["object"], r["method"], r["seed"]): r for r in done}.values())  # the last of duplicates
+
+
+def _run_jobs(jobs: list[tuple], records: list[dict], workers: int, out: Path | None) -> None:
+    """Run ``jobs`` (in ``workers`` processes when more than one), appending each record to
+    ``records`` and to ``OUT/results.jsonl`` as it finishes, with a line and a progress display."""
     new_runs: list[dict] = []
     prog = Progress("qdgset bench search", total=len(jobs), unit="runs")
 
@@ -488,23 +526,12 @@ def run(args: argparse.Namespace) -> int:
                 fh.write(json.dumps(r) + "\n")
 
     with prog:
-        if args.jobs == 1:
+        if workers == 1:
             for j in jobs:
                 record(run_one(*j))
         else:
             from concurrent.futures import ProcessPoolExecutor
 
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
                 for r in pool.map(_job, jobs):
                     record(r)
-    summary = summarise(records, DEFAULT_METHOD)
-    _print_summary(summary, DEFAULT_METHOD)
-    summary["settings"] = {"protocol": sorted({r.get("protocol", "?") for r in records}) if args.report_only else proto.id,
-                           "budgets": budgets, "seeds": seeds, "robust_k": args.robust_k, "methods": methods, "judge": args.judge,
-                           "gripper": gripper,
-                           "objects": [o[0] for o in objects], "default_method": DEFAULT_METHOD}
-    if out is not None:
-        (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
-        plot(records, out / "robust_vs_evaluations.png")
-        print(f"\nwrote {out / 'summary.json'} and {out / 'robust_vs_evaluations.png'}")
-    return 0

@@ -41,6 +41,10 @@ by the re-trials of its last generation, so (b)'s actual trials are reported and
 
 Quick run (about a minute on one core): ``qdgset bench transfer --objects box_small --core-budget
 1000 --augmentations 2``. Every run on one thread, one after another (no parallel jobs).
+
+Imports of the simulator, the search and meshes are made inside the functions that need them:
+``qdgset`` imports every ``qdgset.bench`` module when it builds its parser (each registers its
+``bench`` section), and MuJoCo and trimesh would add seconds to ``qdgset --help``.
 """
 
 from __future__ import annotations
@@ -54,7 +58,10 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.bench.objects import YCB_KEYS
+from qdgset.bench.objects import resolve_objects as _resolve_bench_objects
+from qdgset.bench.transfer_grippers import parse_pairs, print_table, run_across
 from qdgset.errors import ConfigError
+from qdgset.progress import Progress
 from qdgset.util import jsonable
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_cracker_box,ycb_tennis_ball,ycb_rubiks_cube,pybullet_mug"
@@ -64,7 +71,7 @@ PIPELINE_MAPPING = "pad-centre"
 
 
 def register(sub) -> None:
-    from qdgset.search.methods import DEFAULT_METHOD
+    from qdgset.search.methods import DEFAULT_METHOD  # lazy: see the module docstring
 
     p = sub.add_parser(
         "transfer",
@@ -95,16 +102,15 @@ def register(sub) -> None:
 def resolve_objects(names: list[str], log=print) -> list[tuple[str, object, float | None]]:
     """(name, mesh path or trimesh, mass or None) for each available object; logs what it skips
     (:func:`qdgset.bench.objects.resolve_objects`; a procedural shape's mass comes from its density)."""
-    from qdgset.bench.objects import resolve_objects as resolve
-    from qdgset.objects.builtin import PROCEDURAL, procedural_mesh
+    from qdgset.objects.builtin import PROCEDURAL, procedural_mesh  # lazy: see the module docstring
 
-    return resolve(names, builtin=lambda n: (procedural_mesh(n), None) if n in PROCEDURAL else None, log=log)
+    return _resolve_bench_objects(names, builtin=lambda n: (procedural_mesh(n), None) if n in PROCEDURAL else None, log=log)
 
 
 def augmented_object(core, aug):
     """The PreparedObject of augmentation ``aug`` of ``core``: its mesh, the core's convex parts
     mapped through ``D`` (an affine map keeps them convex), the core's density (mass × a1 a2 a3)."""
-    from qdgset.objects.prepare import prepare_augmented
+    from qdgset.objects.prepare import prepare_augmented  # lazy: see the module docstring
 
     return prepare_augmented(
         aug.mesh, core.parts, aug.factors, aug.center, mass=float(core.mass * np.prod(np.asarray(aug.factors, float))),
@@ -136,6 +142,7 @@ def _run_record(result) -> dict:
 def run_object(name, mesh, mass, *, core_budget: int, augmentations: int, seed: int, method: str, mappings, threshold: int,
                robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1, low: float = 0.5, high: float = 1.5, log=print) -> dict:
     """Core search, then (a) bootstrapped-and-stopped and (b) scratch runs on each augmentation."""
+    # lazy: see the module docstring
     from qdgset.objects.augment import augment_mesh
     from qdgset.objects.prepare import prepare_object
     from qdgset.pipeline.transfer import transfer_poses, transfer_summary
@@ -263,7 +270,7 @@ def run_bench(objects: list[str], *, core_budget: int, augmentations: int, seed:
               mappings=MAPPINGS, robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1,
               low: float = 0.5, high: float = 1.5, log=print) -> dict:
     """Every figure of the bench as a JSON-able dict (``objects``, ``average``, ``settings``)."""
-    from qdgset.search.methods import get_method
+    from qdgset.search.methods import get_method  # lazy: see the module docstring
 
     spec = get_method(method)
     if core_budget < 1:
@@ -401,8 +408,6 @@ def best_mapping(fig: dict) -> str | None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from qdgset.progress import Progress
-
     console = Console(width=200)
     prog = Progress("qdgset bench transfer", unit="steps", quiet=args.quiet)
     steps = {"n": 0}
@@ -418,8 +423,6 @@ def run(args: argparse.Namespace) -> int:
             console.print(msg, highlight=False)
 
     if args.across_grippers:
-        from qdgset.bench.transfer_grippers import parse_pairs, print_table, run_across
-
         pairs = parse_pairs(args.across_grippers)
         if args.core_budget < 1:
             raise ConfigError("--core-budget must be at least 1 simulated trial")

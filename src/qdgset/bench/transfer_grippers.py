@@ -13,6 +13,10 @@ For each object and each pair ``A:B``:
 Figures: simulated trials per robust voxel of (a) and (b), their ratio (< 1: the transfer needs
 fewer trials per robust grasp), the grasps mapped and carried over, and the mean ratio over objects.
 A's search is not charged to (a): it is paid once for A's own grasps, as for object transfer.
+
+Imports of the simulator, meshes and files are made inside the functions that need them: ``qdgset``
+imports every ``qdgset.bench`` module when it builds its parser (each registers its ``bench``
+section), and MuJoCo, trimesh and h5py would add seconds to ``qdgset --help``.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from qdgset.errors import ConfigError
 
 def parse_pairs(text: str) -> list[tuple[str, str]]:
     """``"panda:wsg50,wsg50:panda"`` → [("panda", "wsg50"), ("wsg50", "panda")] (names checked)."""
-    from qdgset.grippers.load import load_gripper
+    from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
 
     pairs = []
     for item in (s.strip() for s in text.split(",") if s.strip()):
@@ -51,6 +55,7 @@ def _record(result) -> dict:
 def run_pair(name, mesh, mass, source: str, target: str, *, core_budget: int, seed: int, method: str,
              robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1, log=print) -> dict:
     """A's search, then (a) its archive mapped onto B and stopped, and (b) B from scratch."""
+    # lazy: see the module docstring
     from qdgset.grippers.load import load_gripper
     from qdgset.grippers.transfer import map_poses
     from qdgset.objects.prepare import prepare_object
@@ -107,7 +112,7 @@ def run_across(resolved, pairs, *, core_budget: int, seed: int, method: str, rob
 
 
 def _names(a: str, b: str) -> tuple[str, str]:
-    from qdgset.grippers.load import load_gripper
+    from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
 
     return load_gripper(a).name, load_gripper(b).name
 

@@ -16,6 +16,11 @@ for the protocol asked (default: the default protocol) and a baseline protocol (
   (default 3, the protocol's k), so that ``robust`` is the label a dataset carries (both shakes
   survived and the first min(k, ``--dr``) re-trials held); ``held`` is the nominal trial's own
   verdict (both shakes survived), the only one ``--dr 0`` has.
+
+Imports of the simulator, meshes and files are made inside the functions that need them: ``qdgset``
+imports every ``qdgset.bench`` module when it builds its parser (each registers its ``bench``
+section), and MuJoCo, trimesh and h5py would add seconds to ``qdgset --help``.
+PyBullet is an optional extra.
 """
 
 from __future__ import annotations
@@ -27,7 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset.sim.protocol import DEFAULT_PROTOCOL
+from qdgset.bench.objects import PYBULLET_MUG_MASS, YCB_KEYS, pybullet_mug_path, ycb_objects
+from qdgset.errors import ConfigError
+from qdgset.grippers.sampling import demo_poses
+from qdgset.progress import Progress
+from qdgset.sim.metrics import confusion
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 
 def register(sub) -> None:
@@ -49,8 +59,7 @@ def register(sub) -> None:
 def _objects(names: list[str]):
     import trimesh
 
-    from qdgset.bench.objects import PYBULLET_MUG_MASS, YCB_KEYS, pybullet_mug_path, ycb_objects
-    from qdgset.objects.prepare import prepare_object
+    from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
 
     ycb = {name: (path, mass) for name, path, mass in ycb_objects(names)}
     for name in names:
@@ -68,8 +77,6 @@ def _objects(names: list[str]):
 def _agree(a, b) -> dict:
     """Confusion and kappa of ``a``'s labels against the reference ``b``: valid, success, held (the
     nominal trial survived both shakes) and robust (held, and the first k re-trials too)."""
-    from qdgset.sim.metrics import confusion
-
     out = {key: confusion(getattr(a, key), getattr(b, key)) for key in ("valid", "success", "robust")}
     out["held"] = confusion(np.asarray(a.fitness) == 2, np.asarray(b.fitness) == 2)
     return out
@@ -88,16 +95,11 @@ def _held_costs(res) -> dict:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from qdgset.errors import ConfigError
-    from qdgset.sim.protocol import get_protocol
-
     if args.poses < 1 or args.pybullet < 0 or args.dr < 0:
         raise ConfigError("--poses must be at least 1, and --pybullet and --dr at least 0")
     protocol = get_protocol(args.protocol)
     baseline = get_protocol(args.baseline) if args.baseline else None
     fine = protocol.with_(name=f"{protocol.name}-halfdt", timestep=protocol.timestep / 2)
-    from qdgset.progress import Progress
-
     console = Console(width=220)
     figures = {}
     names = [s.strip() for s in args.objects.split(",") if s.strip()]
@@ -114,8 +116,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -> None:
+    # lazy: see the module docstring
     from qdgset.grippers.load import load_gripper
-    from qdgset.grippers.sampling import demo_poses
     from qdgset.sim.trial import Evaluator
 
     gripper = load_gripper(getattr(args, "gripper", None))
@@ -167,7 +169,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
         f["agreement_half_dt"] = _agree(res_dr, res_fine)
         if args.pybullet > 0:
-            try:
+            try:  # here: PyBullet is an optional extra
                 from qdgset.sim.pybullet_engine import PyBulletEvaluator
             except ImportError as exc:
                 console.print(f"[yellow]PyBullet engine unavailable: {exc}[/]")

@@ -1,5 +1,9 @@
 """``qdgset augment MESH --n K [--range LO HI] [--seed S] --out DIR``: write K anisotropically
-scaled copies of a mesh and the matrices used (``DIR/augmentations.json``)."""
+scaled copies of a mesh and the matrices used (``DIR/augmentations.json``).
+
+Imports of meshes are made inside the handler: ``qdgset`` imports every CLI module to build its
+parser, and trimesh would add a second to ``qdgset --help``.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from pathlib import Path
 
 from qdgset.atomic import write_text_atomic
 from qdgset.errors import ConfigError
+from qdgset.paths import check_output_dir
 
 
 def register(sub) -> None:
@@ -38,14 +43,13 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from qdgset.objects.augment import augment_object
+    from qdgset.objects.augment import augment_object  # lazy: see the module docstring
     from qdgset.objects.load import load_object_mesh
 
     if args.n < 1:
         raise ConfigError(f"--n must be at least 1, got {args.n}")
     if args.start < 0:
         raise ConfigError(f"--start must be >= 0, got {args.start}")
-    from qdgset.paths import check_output_dir
 
     lo, hi = args.range
     out = check_output_dir(args.out, create=False)

@@ -1,4 +1,9 @@
-"""Dataset commands: ``subset``, ``merge``, ``export``, ``import-acronym``, ``info``."""
+"""Dataset commands: ``subset``, ``merge``, ``export``, ``import-acronym``, ``info``.
+
+Imports of the dataset layer are made inside the handlers: ``qdgset`` imports every CLI module to
+build its parser, and the dataset modules pull in the simulator, trimesh and h5py, which would add
+seconds to ``qdgset --help``.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,9 @@ import json
 import sys
 from pathlib import Path
 from typing import Any
+
+from qdgset.paths import check_output_dir
+from qdgset.progress import Progress
 
 
 def register(subparsers: Any) -> None:
@@ -96,9 +104,7 @@ def _print_report(rep: Any) -> None:
 
 
 def cmd_subset(args: argparse.Namespace) -> int:
-    from qdgset.dataset.ops import subset_dataset
-
-    from qdgset.paths import check_output_dir
+    from qdgset.dataset.ops import subset_dataset  # lazy: see the module docstring
 
     check_output_dir(args.out, create=False)
     statuses = None if args.status.strip() == "any" else [s.strip() for s in args.status.split(",") if s.strip()]
@@ -115,8 +121,7 @@ def cmd_subset(args: argparse.Namespace) -> int:
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
-    from qdgset.dataset.ops import merge_datasets
-    from qdgset.paths import check_output_dir
+    from qdgset.dataset.ops import merge_datasets  # lazy: see the module docstring
 
     check_output_dir(args.out, create=False)
 
@@ -127,8 +132,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from qdgset.dataset.export import export_dataset
-    from qdgset.paths import check_output_dir
+    from qdgset.dataset.export import export_dataset  # lazy: see the module docstring
 
     check_output_dir(args.out, create=False)
 
@@ -139,10 +143,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_import_acronym(args: argparse.Namespace) -> int:
-    from qdgset.dataset.acronym import import_acronym, sim_relabeler
-    from qdgset.paths import check_output_dir
-
-    from qdgset.progress import Progress
+    from qdgset.dataset.acronym import import_acronym, sim_relabeler  # lazy: see the module docstring
 
     check_output_dir(args.out, create=False)
     prog = Progress("qdgset import-acronym", total=len(args.files), unit="files")
@@ -172,7 +173,7 @@ def cmd_import_acronym(args: argparse.Namespace) -> int:
 
 def dataset_info(dataset: Path) -> dict[str, Any]:
     """The numbers ``qdgset info`` prints."""
-    from qdgset.dataset.catalog import open_catalog
+    from qdgset.dataset.catalog import open_catalog  # lazy: see the module docstring
 
     with open_catalog(dataset) as cat:
         rows = cat.summary()
@@ -196,7 +197,7 @@ def grasp_file_info(path: Path) -> dict[str, Any]:
     """The numbers ``qdgset info FILE.h5`` prints for one grasp file."""
     import numpy as np
 
-    from qdgset.dataset.graspfile import read_grasp_file
+    from qdgset.dataset.graspfile import read_grasp_file  # lazy: see the module docstring
 
     g = read_grasp_file(path)
     q = np.asarray(g.labels["quality"], dtype=float)

@@ -1,8 +1,15 @@
-"""``qdgset generate [CONFIG] --out DATASET [--workers N] [--scheduler tcp://HOST:PORT] [--seed S]``."""
+"""``qdgset generate [CONFIG] --out DATASET [--workers N] [--scheduler tcp://HOST:PORT] [--seed S]``.
+
+Imports of the pipeline and the search are made inside the handlers: ``qdgset`` imports every CLI
+module to build its parser, and they pull in the simulator, trimesh, scipy and h5py, which would add
+seconds to ``qdgset --help``.
+"""
 
 from __future__ import annotations
 
 import argparse
+
+from qdgset.errors import ConfigError
 
 
 def register(sub) -> None:
@@ -38,8 +45,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from qdgset.errors import ConfigError
-    from qdgset.pipeline.config import default_config, load_config, validate
+    from qdgset.pipeline.config import default_config, load_config, validate  # lazy: see the module docstring
     from qdgset.pipeline.runner import SUMMARY_NAME, generate
 
     if args.workers is not None and args.scheduler:
@@ -93,8 +99,7 @@ def label_note(settings: dict) -> str:
     k = int(settings.get("dr_trials", 3))
     q = int(settings.get("quality_trials") or 0)
     early = False
-    from qdgset.errors import ConfigError
-    from qdgset.search.methods import get_method
+    from qdgset.search.methods import get_method  # lazy: see the module docstring
 
     try:
         early = get_method(str(settings.get("method", "default"))).dr_early_exit

@@ -1,4 +1,9 @@
-"""``qdgset gripper check SPEC`` and ``qdgset gripper list`` (docs/grippers.md)."""
+"""``qdgset gripper check SPEC`` and ``qdgset gripper list`` (docs/grippers.md).
+
+Imports of the gripper models and the figure are made inside the handlers: ``qdgset`` imports
+every CLI module to build its parser, and trimesh and matplotlib would add seconds to
+``qdgset --help``.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,8 @@ import argparse
 import json
 
 import numpy as np
+
+from qdgset.paths import check_output_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,8 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
+    # lazy: see the module docstring
     from qdgset.grippers.load import load_gripper
-    from qdgset.paths import check_output_file
     from qdgset.report.gripper_figure import gripper_figure
 
     spec = load_gripper(args.spec)
@@ -59,7 +66,7 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from qdgset.grippers.load import BUILTIN, load_gripper
+    from qdgset.grippers.load import BUILTIN, load_gripper  # lazy: see the module docstring
 
     for name in BUILTIN:
         g = load_gripper(name)

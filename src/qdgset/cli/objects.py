@@ -1,11 +1,17 @@
 """``qdgset check-mesh MESH...`` (load, check, repair and report) and ``qdgset objects KIND [ROOT]``
-(list the objects of a source)."""
+(list the objects of a source).
+
+Imports of the mesh modules are made inside the handlers: ``qdgset`` imports every CLI module to
+build its parser, and trimesh and scipy would add a second to ``qdgset --help``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+
+from qdgset.errors import MeshError
 
 
 def register(sub) -> None:
@@ -37,7 +43,7 @@ def register(sub) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from qdgset.errors import MeshError
+    # lazy: see the module docstring
     from qdgset.objects.load import DEFAULT_MAX_FACES, load_object_mesh
     from qdgset.objects.simplify import stl_size_bytes
 
@@ -85,7 +91,7 @@ def run_check(args: argparse.Namespace) -> int:
 def run_list(args: argparse.Namespace) -> int:
     from itertools import islice
 
-    from qdgset.objects.sources import iter_source
+    from qdgset.objects.sources import iter_source  # lazy: see the module docstring
 
     opts = {"names": args.names} if args.names is not None else {}
     entries = iter_source(args.kind, args.root, **opts)

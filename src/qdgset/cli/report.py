@@ -1,5 +1,10 @@
 """Inspection commands: ``report`` (figures + HTML page), ``view`` (interactive 3-D viewer),
-``show-grasp`` (a PNG of grasps on their object)."""
+``show-grasp`` (a PNG of grasps on their object).
+
+Imports of the report, the viewer and the files are made inside the handlers: ``qdgset`` imports
+every CLI module to build its parser, and matplotlib, viser, trimesh and h5py would add seconds to
+``qdgset --help``.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from qdgset.errors import ConfigError
+from qdgset.paths import check_output_dir, check_output_file
 
 
 def register(subparsers: Any) -> None:
@@ -69,13 +75,11 @@ def register(subparsers: Any) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from qdgset.report.build import build_report
+    from qdgset.report.build import build_report  # lazy: see the module docstring
 
     if args.max_archives < 0:
         raise ConfigError(f"--max-archives must be >= 0, got {args.max_archives}")
     if args.out is not None:
-        from qdgset.paths import check_output_dir
-
         check_output_dir(args.out, create=False)
     t0 = time.perf_counter()
     log = None if args.quiet else (lambda m: print(f"qdgset report: {m}", file=sys.stderr))
@@ -89,6 +93,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    # lazy (see the module docstring); viser is an optional extra, imported by the viewer
     from qdgset.report.viewer import serve_forever, start_viewer
 
     v = start_viewer(args.dataset, args.object, host=args.host, port=args.port, max_grasps=args.max_grasps,
@@ -99,6 +104,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_show_grasp(args: argparse.Namespace) -> int:
+    # lazy: see the module docstring
     from qdgset.report.data import load_object
     from qdgset.report.render import check_indices, default_indices, render_grasps
 
@@ -106,7 +112,7 @@ def cmd_show_grasp(args: argparse.Namespace) -> int:
         raise ConfigError("give either --index or --best, not both")
     g = load_object(args.grasps, args.object)
     if args.gripper is not None:
-        from qdgset.grippers.load import load_gripper
+        from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
 
         g.gripper = load_gripper(args.gripper)  # overrides the file's record
     if args.best is not None:
@@ -117,8 +123,6 @@ def cmd_show_grasp(args: argparse.Namespace) -> int:
         idx = check_indices(g, args.index)
     else:
         idx = default_indices(g)
-    from qdgset.paths import check_output_file
-
     out = args.out
     if out is None:
         tag = f"grasp{idx[0]}" if len(idx) == 1 else f"{len(idx)}grasps"

@@ -29,7 +29,9 @@ import numpy as np
 
 from qdgset.cli.evaluate import add_gripper_option
 from qdgset.errors import ConfigError
+from qdgset.grippers.load import load_gripper  # already loaded by qdgset.cli.evaluate
 from qdgset.paths import check_output_file
+from qdgset.progress import Progress
 from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 KEEP = ("archive+negatives", "archive", "all")
@@ -77,7 +79,6 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
     """
     # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file
-    from qdgset.grippers.load import load_gripper
     from qdgset.grippers.transfer import file_gripper, map_poses
 
     g = read_grasp_file(path)
@@ -130,7 +131,6 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     # lazy (see the module docstring): the object, the engine, the search, the grasp file
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
     from qdgset.dataset.runrecord import gripper_fields, search_record
-    from qdgset.grippers.load import load_gripper
     from qdgset.objects.prepare import prepare_object
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
@@ -192,8 +192,6 @@ def _run_with_progress(search, budget: int, *, quiet: bool, label: str):
     """Run the search with a progress bar on a terminal, or a line on stderr every 10 s in a log:
     trials spent (read live from the search's counters, which move every evaluated slice of
     poses), successful and robust voxels (at each generation), ETA from the budget."""
-    from qdgset.progress import Progress  # lazy: see the module docstring
-
     state: dict = {"successful": 0, "robust": 0}
 
     def poll() -> dict:
