@@ -10,7 +10,7 @@ import trimesh
 
 from qdgset.cli import main
 from qdgset.grippers.load import load_gripper
-from qdgset.grippers.transfer import file_gripper, map_poses
+from qdgset.grippers.retarget import file_gripper, map_poses
 
 DOWN = np.array([0.0, 0.0, -1.0])
 X = np.array([1.0, 0.0, 0.0])

@@ -84,7 +84,7 @@ def test_reference_from_another_source(tmp_path):
         {"kind": "folder", "root": str(small)},
         {"kind": "folder", "root": str(big), "rescale": {"reference": "source:0"}},
     ]})
-    from qdgset.pipeline.objects import apply_rescaling, enumerate_objects
+    from qdgset.pipeline.registration import apply_rescaling, enumerate_objects
 
     entries = apply_rescaling(cfg, enumerate_objects(cfg))
     b = next(e for e in entries if e.name == "b")

@@ -51,7 +51,7 @@ from qdgset.bench.objects import YCB_KEYS, bench_objects
 from qdgset.errors import ConfigError
 from qdgset.paths import check_output_dir
 from qdgset.progress import Progress
-from qdgset.sim.protocol import get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 DEFAULT_OBJECTS = "ycb,builtin,acronym"
 DEFAULT_BUDGETS = "8000,30000"
@@ -75,7 +75,7 @@ def register(sub) -> None:
     p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"comma-separated: ycb, builtin, acronym (groups), {', '.join(YCB_KEYS)}, builtin:NAME, acronym:PREFIX, pybullet_mug, box, or PATH[@MASS_KG] (default {DEFAULT_OBJECTS})")
     p.add_argument("--acronym", default=None, help="ACRONYM folder for acronym objects (default: $QDGSET_ACRONYM or the shared folder)")
     p.add_argument("--methods", default=None, help="comma-separated method names (default: the default method, contact-me-scs and the five baselines)")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake, its latest version; qdg-shake-fast for quick runs)")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL}; qdg-shake-fast for quick runs)")
     p.add_argument("--judge", choices=("pybullet", "none"), default="pybullet", help="re-judge every success with this engine (default pybullet)")
     p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust voxel (default 3)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads per run (default 1)")
@@ -182,7 +182,7 @@ def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoc
 
 
 def run_one(obj_name: str, mesh, mass: float, method: str, seed: int, budgets: list[int], robust_k: int, threads: int,
-            protocol: str = "qdg-shake", judge: str = "pybullet", gripper: str = "panda") -> dict:
+            protocol: str = DEFAULT_PROTOCOL, judge: str = "pybullet", gripper: str = "panda") -> dict:
     """One search of ``max(budgets)`` trials with ``gripper``, its successes re-judged; a JSON-able record."""
     # lazy: every bench module loads when `qdgset` builds its parser (see the module docstring)
     from qdgset.dataset.runrecord import search_record

@@ -28,7 +28,7 @@ give archives too small to ever reach it: read the fraction then).
 How a grasp follows the deformation (three mappings, each measured as (a) against its own scratch
 run of the same trial count):
 
-- ``pad-centre`` (what the pipeline uses, :func:`qdgset.pipeline.transfer.transfer_poses`): the pad
+- ``pad-centre`` (what the pipeline uses, :func:`qdgset.pipeline.bootstrap.transfer_poses`): the pad
   centre moves to ``c + D (p - c)``, the orientation is kept;
 - ``genome``: the core's genomes re-decoded on the augmented object (``qdgset search --bootstrap-as
   genomes``): the box genes pick the same relative point of the new bounding box, snapped to the new
@@ -63,10 +63,11 @@ from qdgset.bench.transfer_grippers import parse_pairs, print_table, run_across
 from qdgset.errors import ConfigError
 from qdgset.progress import Progress
 from qdgset.util import jsonable
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 DEFAULT_OBJECTS = "ycb_mug,ycb_cracker_box,ycb_tennis_ball,ycb_rubiks_cube,pybullet_mug"
 MAPPINGS = ("pad-centre", "genome", "unchanged")
-#: The mapping the generate pipeline uses (qdgset.pipeline.transfer.transfer_poses).
+#: The mapping the generate pipeline uses (qdgset.pipeline.bootstrap.transfer_poses).
 PIPELINE_MAPPING = "pad-centre"
 
 
@@ -88,7 +89,7 @@ def register(sub) -> None:
     p.add_argument("--mappings", default=",".join(MAPPINGS), help=f"comma-separated subset of {', '.join(MAPPINGS)} (default all)")
     p.add_argument("--threshold", type=int, default=500, help="carried-over grasps for a transfer to count as successful (default 500)")
     p.add_argument("--robust-k", type=int, default=3, help="re-trials that must all hold for a robust grasp (default 3)")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol (default qdg-shake)")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
     p.add_argument("--json", default=None, metavar="OUT", help="also write every figure to this JSON file")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
@@ -140,12 +141,12 @@ def _run_record(result) -> dict:
 
 
 def run_object(name, mesh, mass, *, core_budget: int, augmentations: int, seed: int, method: str, mappings, threshold: int,
-               robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1, low: float = 0.5, high: float = 1.5, log=print) -> dict:
+               robust_k: int = 3, protocol: str = DEFAULT_PROTOCOL, threads: int = 1, low: float = 0.5, high: float = 1.5, log=print) -> dict:
     """Core search, then (a) bootstrapped-and-stopped and (b) scratch runs on each augmentation."""
     # lazy: see the module docstring
     from qdgset.objects.augment import augment_mesh
     from qdgset.objects.prepare import prepare_object
-    from qdgset.pipeline.transfer import transfer_poses, transfer_summary
+    from qdgset.pipeline.bootstrap import transfer_poses, transfer_summary
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
 
@@ -267,7 +268,7 @@ def average_over_objects(objects: list[dict], mappings) -> dict:
 
 
 def run_bench(objects: list[str], *, core_budget: int, augmentations: int, seed: int, method: str, threshold: int,
-              mappings=MAPPINGS, robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1,
+              mappings=MAPPINGS, robust_k: int = 3, protocol: str = DEFAULT_PROTOCOL, threads: int = 1,
               low: float = 0.5, high: float = 1.5, log=print) -> dict:
     """Every figure of the bench as a JSON-able dict (``objects``, ``average``, ``settings``)."""
     from qdgset.search.methods import get_method  # lazy: see the module docstring
@@ -356,7 +357,7 @@ def print_tables(fig: dict, console) -> None:
                   "((n/N): only n of N objects had a finite value, e.g. no robust grasp at all).",
                   highlight=False)
 
-    t2 = Table(title="How a pose follows the deformation (each (a) against a scratch run of its own trial count; * = the pipeline's, pipeline.transfer.transfer_poses)")
+    t2 = Table(title="How a pose follows the deformation (each (a) against a scratch run of its own trial count; * = the pipeline's, pipeline.bootstrap.transfer_poses)")
     for c in ("object", "mapping", "carried frac", "carried over", "trials a", "robust a", "evals/robust a", "evals/robust b", "ratio a/b", "median ratio/aug"):
         t2.add_column(c, justify="left" if c in ("object", "mapping") else "right")
     groups = [(o["name"], o["summary"]) for o in fig["objects"]]

@@ -4,7 +4,7 @@ search, against searching from scratch (docs/grippers.md, "Transfer between grip
 For each object and each pair ``A:B``:
 
 1. a search with gripper A from scratch of ``--core-budget`` simulated trials;
-2. (a) A's success archive mapped onto B (:func:`qdgset.grippers.transfer.map_poses`: pad centres
+2. (a) A's success archive mapped onto B (:func:`qdgset.grippers.retarget.map_poses`: pad centres
    aligned, grasps wider than B's opening dropped, poses that cut into the object backed off along
    the approach axis by up to the finger depth B lacks), evaluated once by B's trial and stopped (every
    simulated trial counted, re-trials and invalid poses included);
@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from qdgset.errors import ConfigError
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 
 def parse_pairs(text: str) -> list[tuple[str, str]]:
@@ -53,11 +54,11 @@ def _record(result) -> dict:
 
 
 def run_pair(name, mesh, mass, source: str, target: str, *, core_budget: int, seed: int, method: str,
-             robust_k: int = 3, protocol: str = "qdg-shake", threads: int = 1, log=print) -> dict:
+             robust_k: int = 3, protocol: str = DEFAULT_PROTOCOL, threads: int = 1, log=print) -> dict:
     """A's search, then (a) its archive mapped onto B and stopped, and (b) B from scratch."""
     # lazy: see the module docstring
     from qdgset.grippers.load import load_gripper
-    from qdgset.grippers.transfer import map_poses
+    from qdgset.grippers.retarget import map_poses
     from qdgset.objects.prepare import prepare_object
     from qdgset.search.methods import build_search
     from qdgset.sim.trial import Evaluator
@@ -89,7 +90,7 @@ def run_pair(name, mesh, mass, source: str, target: str, *, core_budget: int, se
 
 
 def run_across(resolved, pairs, *, core_budget: int, seed: int, method: str, robust_k: int = 3,
-               protocol: str = "qdg-shake", threads: int = 1, log=print) -> dict:
+               protocol: str = DEFAULT_PROTOCOL, threads: int = 1, log=print) -> dict:
     """Every pair on every object of ``resolved`` ((name, mesh, mass) as
     :func:`qdgset.bench.transfer.resolve_objects` gives them), and per pair the mean ratio over
     objects (each weighted equally)."""

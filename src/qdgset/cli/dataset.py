@@ -15,6 +15,7 @@ from typing import Any
 
 from qdgset.paths import check_output_dir
 from qdgset.progress import Progress
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 
 def register(subparsers: Any) -> None:
@@ -84,7 +85,7 @@ def register(subparsers: Any) -> None:
                    help="folder that object/file is relative to (default: beside the file, then its parent)")
     p.add_argument("--source", default="acronym", help="source name recorded in the catalog (default: acronym)")
     p.add_argument("--relabel", action="store_true", help="re-label every grasp with qdgset's MuJoCo trial")
-    p.add_argument("--protocol", default="qdg-shake", help="trial protocol for --relabel (default: qdg-shake)")
+    p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol for --relabel (default: {DEFAULT_PROTOCOL})")
     p.add_argument("--dr", type=int, metavar="N", help="randomised re-trials per success for --relabel")
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials (default: 0)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads for --relabel")

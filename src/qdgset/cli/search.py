@@ -73,13 +73,13 @@ def bootstrap_population(path: str, space_name: str | None, mode: str = "auto", 
     """(genomes, poses, description) of the successes of a grasp file, for a search's generation 0.
 
     A file made with another gripper than ``gripper`` gives poses mapped onto it
-    (:func:`qdgset.grippers.transfer.map_poses`: grasp frames aligned at the pad centre; with the
+    (:func:`qdgset.grippers.retarget.map_poses`: grasp frames aligned at the pad centre; with the
     object's ``mesh``, widths beyond its opening dropped; with ``collides``, the gripper's collision
     query, poses cutting into the object backed off); genomes are only reused for the same gripper.
     """
     # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file
-    from qdgset.grippers.transfer import file_gripper, map_poses
+    from qdgset.grippers.retarget import file_gripper, map_poses
 
     g = read_grasp_file(path)
     s = g.success_archive()
@@ -135,7 +135,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
 
-    spec = get_method(args.method)
+    method = get_method(args.method)
     out = _check_args(args)
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
@@ -143,17 +143,17 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     init_g = init_p = None
     boot: dict = {}
     if args.bootstrap:
-        init_g, init_p, desc = bootstrap_population(args.bootstrap, spec.space, args.bootstrap_as, gripper, obj.mesh,
+        init_g, init_p, desc = bootstrap_population(args.bootstrap, method.space, args.bootstrap_as, gripper, obj.mesh,
                                                     ev.collides)
         boot = {"bootstrap_from": str(args.bootstrap), "bootstrap_population": desc}
     overrides = {} if args.dr_policy is None else {"dr_policy": args.dr_policy}
     search = build_search(
-        spec, ev, budget=args.budget, seed=args.seed, robust_k=args.robust_k, final_dr=args.dr,
+        method, ev, budget=args.budget, seed=args.seed, robust_k=args.robust_k, final_dr=args.dr,
         batch_size=args.batch, initial_genomes=init_g, initial_poses=init_p,
         stop_after_initial=args.stop_after_bootstrap, **overrides,
     )
     t0 = time.perf_counter()
-    result = _run_with_progress(search, args.budget, quiet=args.quiet, label=spec.name)
+    result = _run_with_progress(search, args.budget, quiet=args.quiet, label=method.name)
     elapsed = time.perf_counter() - t0
 
     rows = result.output_rows(args.keep)

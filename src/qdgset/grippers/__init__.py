@@ -20,7 +20,7 @@ Modules:
 
 - :mod:`~qdgset.grippers.spec` :class:`GripperSpec` and the Panda's spec, :func:`panda_spec`;
 - :mod:`~qdgset.grippers.load` :func:`load_gripper` (a built-in name or a spec file), the built-ins;
-- :mod:`~qdgset.grippers.transfer` :func:`map_poses`, one gripper's grasps as another's poses;
+- :mod:`~qdgset.grippers.retarget` :func:`map_poses`, one gripper's grasps as another's poses;
 - :mod:`~qdgset.grippers.panda` the Panda hand: offsets, masses, collision hulls, :func:`grasp_pose`;
 - :mod:`~qdgset.grippers.sampling` :func:`demo_poses`, poses scattered around a mesh for demos,
   benchmarks and tests (the search's samplers are in :mod:`qdgset.search.baselines`).
@@ -40,7 +40,7 @@ _EXPORTS = {
     "panda_spec": "spec",
     "load_gripper": "load",
     "gripper_names": "load",
-    "map_poses": "transfer",
+    "map_poses": "retarget",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -8,7 +8,7 @@ the mesh frame:
 
 The augmented mesh is expressed in the original mesh frame (the same origin and axes). ``T`` is not
 rigid, so a grasp pose cannot simply be multiplied by it: grasp transfer
-(:mod:`qdgset.pipeline.transfer`) moves each grasp's pad centre with ``T`` and keeps its
+(:mod:`qdgset.pipeline.bootstrap`) moves each grasp's pad centre with ``T`` and keeps its
 orientation.
 
 The factors of augmentation ``k`` come from ``numpy.random.default_rng(SeedSequence([seed, k]))``

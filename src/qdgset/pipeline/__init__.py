@@ -13,12 +13,12 @@ Quick use::
 Modules:
 
 - :mod:`~qdgset.pipeline.config`: the TOML/YAML job description and the built-in default job;
-- :mod:`~qdgset.pipeline.objects`: enumerate sources, prepare meshes and augmentations;
+- :mod:`~qdgset.pipeline.registration`: enumerate sources, prepare meshes and augmentations;
 - :mod:`~qdgset.pipeline.seeds`: per-object seeds from the master seed and the object's name;
 - :mod:`~qdgset.pipeline.searching`: the search layer as the pipeline uses it (one object, its rows);
 - :mod:`~qdgset.pipeline.objecttask`: one object's task, typed (:class:`ObjectTask`, :class:`TaskSettings`);
 - :mod:`~qdgset.pipeline.tasks`: the worker tasks (search a core object, bootstrap an augmentation);
-- :mod:`~qdgset.pipeline.transfer`: how a core grasp is carried onto an augmented object;
+- :mod:`~qdgset.pipeline.bootstrap`: how a core grasp is carried onto an augmented object;
 - :mod:`~qdgset.pipeline.executors`: in-process, local processes, Dask distributed;
 - :mod:`~qdgset.pipeline.taskloop`: the driver's one loop over an executor (submit, collect, resubmit lost tasks);
 - :mod:`~qdgset.pipeline.progress`: the one-line progress display;
@@ -43,8 +43,8 @@ _EXPORTS = {
     "load_config": "config",
     "parse_config": "config",
     "object_seed": "seeds",
-    "transfer_poses": "transfer",
-    "transfer_summary": "transfer",
+    "transfer_poses": "bootstrap",
+    "transfer_summary": "bootstrap",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -41,7 +41,7 @@ class TaskSettings:
     method: str  # resolved search method name (never "default")
     protocol: str  # as configured; the worker resolves it (the file records NAME@VERSION)
     budget: int  # simulated trials: the search budget of a core object, the continue budget of an augmentation
-    seed: int  # the object's own seed (qdgset.pipeline.objects.object_seed)
+    seed: int  # the object's own seed (qdgset.pipeline.registration.object_seed)
     robust_k: int = 3  # re-trials a success must all hold to be robust (config dr_trials)
     final_dr: int = 0  # re-trials of every success-archive elite at the end (config quality_trials)
     batch_size: int = 500

@@ -4,7 +4,7 @@
    made with the same result settings (:meth:`GenerateConfig.result_settings`), put ``running``
    rows left by a dead run back to ``pending``, drop stale temporary files.
 2. Register: every source object not yet in the catalog is prepared by a worker
-   (:func:`qdgset.pipeline.objects.prepare_entry`: mesh and K augmentations written atomically)
+   (:func:`qdgset.pipeline.registration.prepare_entry`: mesh and K augmentations written atomically)
    and added with its augmentations in one transaction (idempotent); an unusable mesh is recorded as
    a failed object with its error, and the run goes on.
 3. Work: claim objects (core objects first; an augmented object only once its core is done), hand
@@ -36,7 +36,7 @@ from qdgset.paths import check_output_dir
 from qdgset.pipeline.config import GenerateConfig
 from qdgset.pipeline.executors import make_executor
 from qdgset.pipeline.lock import Held, dataset_lock
-from qdgset.pipeline.objects import apply_rescaling, catalog_rows, entry_task, enumerate_objects, prepare_entry
+from qdgset.pipeline.registration import apply_rescaling, catalog_rows, entry_task, enumerate_objects, prepare_entry
 from qdgset.pipeline.objecttask import object_task
 from qdgset.pipeline.progress import RunProgress, read_task_progress, task_progress_path
 from qdgset.pipeline.summary import (

@@ -37,11 +37,11 @@ from qdgset.dataset.graspfile import GraspSet, ObjectInfo, read_grasp_file, writ
 from qdgset.dataset.runrecord import gripper_fields, search_record
 from qdgset.objects.decompose import convex_parts
 from qdgset.objects.prepare import PreparedObject, prepare_augmented, prepare_object
-from qdgset.pipeline.objects import GRASPS_DIR, error_text, load_dataset_mesh
+from qdgset.pipeline.registration import GRASPS_DIR, error_text, load_dataset_mesh
 from qdgset.pipeline.objecttask import ObjectTask, object_task
 from qdgset.pipeline.progress import task_progress_path, write_task_progress
 from qdgset.pipeline.searching import run_object_search, search_result_grasps
-from qdgset.pipeline.transfer import transfer_poses, transfer_summary
+from qdgset.pipeline.bootstrap import transfer_poses, transfer_summary
 from qdgset.search.records import SearchResult
 from qdgset.sim.protocol import get_protocol
 from qdgset.sim.trial import Evaluator

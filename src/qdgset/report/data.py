@@ -23,7 +23,7 @@ from qdgset.dataset.catalog import ObjectRecord, open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import mesh_size
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
-from qdgset.grippers.transfer import file_gripper
+from qdgset.grippers.retarget import file_gripper
 from qdgset.report.history import SEARCHED, History, LogIndex, find_history
 
 _OURS = "grasps/qualities/qdgset"

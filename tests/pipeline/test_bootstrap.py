@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from qdgset.grippers.panda import TCP_Z, grasp_pose
-from qdgset.pipeline.transfer import transfer_poses, transfer_summary
+from qdgset.pipeline.bootstrap import transfer_poses, transfer_summary
 
 
 def _random_poses(n, rng):
