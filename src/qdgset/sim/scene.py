@@ -8,6 +8,15 @@ grasped object then slides in its grip) along two joints, ``shake_z`` (slide alo
 ``shake_rx`` (hinge about ``x``); the object is a free body whose initial pose is
 ``inv(T_object_gripper)`` composed with the mesh-frame offsets. Per-trial state is only the object's
 free-joint ``qpos``: the model is compiled once and every trial, query and re-trial reuses it.
+
+Why an MJCF string and not ``mujoco.MjSpec``: a builder on MuJoCo's model-editing API was measured
+against this string on a box and the YCB mug, for the three grippers under qdg-shake@1 and @3 (36
+compiled models, every ``MjModel`` field). Passing the computed doubles straight to the API moves
+actuator gains, damping, inertias and mesh vertices by up to ~1e-8 relative (3.5e-6 for vertices),
+which changes the convex hulls MuJoCo builds and a few labels; only a builder that first rounds
+every value as this string prints it is bit-identical, and it is no shorter. ``MjSpec.to_xml()``
+also keeps 6 significant digits, so the string stays the one description of the simulated model
+(``tests/grippers/test_panda_unchanged.py`` pins it).
 """
 
 from __future__ import annotations
