@@ -1,6 +1,6 @@
 """The package's import graph: imports flow one way through the layers, and nothing imports in a circle.
 
-Layers, lowest first (docs/api.md, "Layers"): objects → grippers → sim → search → dataset → report →
+Layers, lowest first (docs/api.md, "Layers"): objects → grippers → sim (and observe) → search → dataset → report →
 pipeline, then bench and cli on top. A module may import its own package and any lower layer,
 never a higher one. ``qdgset`` itself (the version), the modules directly under ``qdgset/``
 (shared helpers such as ``qdgset.errors`` and ``qdgset.util``) and every ``errors`` module are at
@@ -27,6 +27,7 @@ LAYERS = {
     "objects": 1,
     "grippers": 2,
     "sim": 3,
+    "observe": 3,
     "search": 4,
     "dataset": 5,
     "report": 6,

@@ -74,8 +74,14 @@ CREATE INDEX IF NOT EXISTS objects_source ON objects (source);
 CREATE INDEX IF NOT EXISTS objects_core ON objects (core_object);
 """
 #: Forward migrations: version -> SQL taking the schema from version-1 to version.
-#: Version 2: ``task_json``, one object's task settings (qdgset.pipeline.objecttask.TaskSettings).
-SCHEMA_V2 = "ALTER TABLE objects ADD COLUMN task_json TEXT"
+#: Version 2: ``task_json``, one object's task settings (qdgset.pipeline.objecttask.TaskSettings), and
+#: its rendered camera views (``views_file``, ``views`` = how many, ``views_sha256``).
+SCHEMA_V2 = """
+ALTER TABLE objects ADD COLUMN task_json TEXT;
+ALTER TABLE objects ADD COLUMN views_file TEXT;
+ALTER TABLE objects ADD COLUMN views INTEGER;
+ALTER TABLE objects ADD COLUMN views_sha256 TEXT
+"""
 MIGRATIONS: dict[int, str] = {1: SCHEMA_V1, 2: SCHEMA_V2}
 
 
@@ -125,6 +131,9 @@ class ObjectRecord:
     heartbeat_at: str | None
     extra_json: str | None
     task_json: str | None = None  # schema 2: the object's task settings, versioned JSON
+    views_file: str | None = None  # schema 2: its camera views (views/<name>.h5), relative to the folder
+    views: int | None = None  # how many views that file holds
+    views_sha256: str | None = None
 
     @property
     def is_augmented(self) -> bool:
