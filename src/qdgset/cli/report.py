@@ -56,6 +56,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--gripper", default=None, help="draw this gripper (default: the one the file records; the Panda where none)")
     p.add_argument("--screenshot-dir", type=Path, default=None, metavar="DIR",
                    help="where the screenshot button saves PNGs (default: the current folder)")
+    p.add_argument("--camera-view", type=int, default=None, metavar="V",
+                   help="also show rendered camera view V: its point cloud (object frame) and camera (qdgset render)")
     p.set_defaults(func=cmd_view)
 
     p = subparsers.add_parser(
@@ -98,7 +100,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     v = start_viewer(args.dataset, args.object, host=args.host, port=args.port, max_grasps=args.max_grasps,
                      robust_only=args.robust_only, min_quality=args.min_quality, include_failures=args.failures,
-                     screenshot_dir=args.screenshot_dir, verbose=False, gripper=args.gripper)
+                     screenshot_dir=args.screenshot_dir, verbose=False, gripper=args.gripper,
+                     camera_view=args.camera_view)
     serve_forever(v)
     return 0
 

@@ -19,6 +19,7 @@ Modules:
 - :mod:`~qdgset.dataset.grasps` :class:`GraspSet`, grasps in memory (poses, labels, object, run);
 - :mod:`~qdgset.dataset.graspfile` reading and (atomically) writing grasp files;
 - :mod:`~qdgset.dataset.runrecord` :class:`RunRecord`, the ``run/`` attributes every producer writes;
+- :mod:`~qdgset.dataset.views` the camera views file of an object and :func:`load_view`, one training sample;
 - :mod:`~qdgset.dataset.catalog` :class:`Catalog` over ``catalog.sqlite``: claim/done/failed, queries;
 - :mod:`~qdgset.dataset.schema` the catalog's tables, :class:`ObjectRecord` rows, object-name rules;
 - :mod:`~qdgset.dataset.loaders` a whole dataset for training, as GraspSets or flat arrays;
@@ -42,6 +43,8 @@ _EXPORTS = {
     "write_grasp_file": "graspfile",
     "read_run_attrs": "graspfile",
     "RunRecord": "runrecord",
+    "load_view": "views",
+    "read_views": "views",
     "RUN_KEYS": "runrecord",
     "empty_grasp_set": "grasps",
     "labels_from": "grasps",

@@ -14,7 +14,11 @@ Every export copies the meshes to ``OUT/meshes/`` and names them relative to ``O
   ``object_index`` (M,), one array per label, ``descriptors``) and per-object metadata in the
   group attribute ``objects``; needs the optional ``zarr`` package.
 
-Each export also writes ``OUT/index.json`` (objects, files, counts, provenance).
+Each export also writes ``OUT/index.json`` (objects, files, counts, provenance). Camera views
+(docs/observations.md) travel too: ``acronym`` and ``json`` copy each object's views file to
+``OUT/views/<name>.h5``; ``zarr`` adds a ``views`` group of flat arrays over every view
+(``T_object_camera``, ``intrinsics``, ``object_index``, ``point_offsets``, ``points``, ``normals``,
+and ``depth`` where every image has the same size).
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import MESHES_DIR
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
 from qdgset.dataset.grasps import LABEL_DTYPES, LABEL_KEYS
+from qdgset.dataset.views import VIEWS_DIR, read_views
+from qdgset.observe.views import ViewSet
 from qdgset.util import jsonable
 
 FORMATS = ("acronym", "json", "zarr")
@@ -119,6 +125,7 @@ def export_dataset(
     out.mkdir(parents=True, exist_ok=True)
     index: dict[str, Any] = {"format": fmt, "source": str(Path(dataset).resolve()), "objects": []}
     flat: list[tuple[str, GraspSet, str]] = []
+    view_sets: list[tuple[int, ViewSet]] = []
     with open_catalog(dataset) as cat:
         index["protocols"] = cat.distinct("protocol")
         index["code_versions"] = cat.distinct("code_version")
@@ -132,6 +139,13 @@ def export_dataset(
             entry = {"name": rec.name, "mesh": mesh_file, "grasps": len(g), "robust": int(g.robust.sum()),
                      "successes": int(g.success.sum()), "source": rec.source, "core_object": rec.core_object,
                      "protocol": rec.protocol}
+            views_path = cat.absolute(rec.views_file) if rec.views_file else None
+            if views_path is not None and views_path.is_file():
+                if fmt == "zarr":
+                    entry["views"] = "grasps.zarr/views"
+                else:
+                    entry["views"] = f"{VIEWS_DIR}/{rec.name}.h5"
+                    copy_atomic(views_path, out / entry["views"])
             if fmt == "acronym":
                 entry["file"] = f"grasps/{rec.name}.h5"
                 write_acronym_file(out / entry["file"], g, mesh_file)
@@ -141,14 +155,37 @@ def export_dataset(
             else:
                 entry["file"] = "grasps.zarr"
                 flat.append((rec.name, g, mesh_file))
+                if "views" in entry:
+                    view_sets.append((len(flat) - 1, read_views(views_path)))
             index["objects"].append(entry)
     if fmt == "zarr":
-        _write_zarr(zarr, target, flat)
+        _write_zarr(zarr, target, flat, view_sets)
     write_text_atomic(out / "index.json", json.dumps(jsonable(index), indent=1))
     return index
 
 
-def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) -> None:
+def _view_arrays(view_sets: list[tuple[int, ViewSet]]) -> dict[str, np.ndarray]:
+    """Flat arrays over every view of every object (the zarr export's ``views`` group)."""
+    if not view_sets:
+        return {}
+    counts = [int(v.offsets[-1]) for _, v in view_sets]
+    starts = np.cumsum([0] + counts)[:-1]
+    out = {
+        "T_object_camera": np.concatenate([v.T_object_camera for _, v in view_sets]),
+        "intrinsics": np.concatenate([np.tile(v.intrinsics.as_array(), (len(v), 1)) for _, v in view_sets]),
+        "object_index": np.concatenate([np.full(len(v), i, np.int32) for i, v in view_sets]),
+        "point_offsets": np.concatenate([v.offsets[:-1] + s for (_, v), s in zip(view_sets, starts)]
+                                        + [np.array([sum(counts)])]).astype(np.int64),
+        "points": np.concatenate([v.points for _, v in view_sets]),
+        "normals": np.concatenate([v.normals for _, v in view_sets]),
+    }
+    if len({v.depth.shape[1:] for _, v in view_sets}) == 1:
+        out["depth"] = np.concatenate([v.depth for _, v in view_sets])
+    return out
+
+
+def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]],
+                view_sets: list[tuple[int, ViewSet]] | None = None) -> None:
 
     sets = [g for _, g, _ in flat]
     label_keys = [k for k in (sets[0].labels if sets else LABEL_KEYS) if all(k in g.labels for g in sets)]
@@ -174,6 +211,12 @@ def _write_zarr(zarr: Any, target: Path, flat: list[tuple[str, GraspSet, str]]) 
             else:
                 chunks = (min(a.shape[0], 65536),) + a.shape[1:]
                 root.create_array(key, data=a, chunks=chunks)
+        views = _view_arrays(view_sets or [])
+        if views:
+            group = root.create_group("views")
+            for key, a in views.items():
+                chunks = (1,) + a.shape[1:] if key == "depth" else (min(a.shape[0], 65536),) + a.shape[1:]
+                group.create_array(key, data=a, chunks=chunks)
         root.attrs.update(jsonable({
             "format": "qdgset-zarr", "version": 1, "objects": objects,
             "frames": "T_object_gripper (ACRONYM Franka gripper frame); object_index indexes 'objects'",

@@ -18,6 +18,7 @@ from qdgset.atomic import copy_atomic
 from qdgset.dataset.catalog import CATALOG_NAME, Catalog, ObjectRecord, now_iso, open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.runrecord import protocol_settings_key
+from qdgset.dataset.views import VIEWS_DIR
 from qdgset.dataset.folder import GRASPS_DIR, MESHES_DIR, Dataset, mesh_size
 from qdgset.dataset.graspfile import (
     GraspSet,
@@ -85,7 +86,7 @@ def staged_dataset(out: str | os.PathLike) -> Iterator[Dataset]:
 
 
 class _Writer:
-    """Copies objects (mesh, grasp file, catalog row) into a new dataset, keeping relative paths."""
+    """Copies objects (mesh, grasp file, views file, catalog row) into a new dataset, keeping relative paths."""
 
     def __init__(self, dst: Dataset) -> None:
         self.dst = dst
@@ -144,6 +145,12 @@ class _Writer:
                         values[col] = g.run[key]
         elif rec.status != "done":
             values.update(grasp_file=None, grasp_sha256=None)
+        if rec.views_file and src.absolute(rec.views_file).is_file():  # camera views travel with the object
+            views_rel = self._place(rec.views_file, f"{VIEWS_DIR}/{rec.name}.h5")
+            copy_atomic(src.absolute(rec.views_file), root / views_rel)
+            values.update(views_file=views_rel)
+        else:
+            values.update(views_file=None, views=None, views_sha256=None)
         if rec.status == "running":  # a copy is not being worked on
             values.update(status="pending", worker=None)
         values.update(changes or {})

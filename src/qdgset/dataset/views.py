@@ -124,12 +124,13 @@ def view_sample(grasps_transforms: np.ndarray, views: ViewSet, v: int) -> dict[s
     }
 
 
-def load_view(source: str | os.PathLike, k: int | str = 0, v: int = 0) -> dict[str, Any]:
-    """View ``v`` of object ``k`` (an index into the done objects in catalog order, or a name) of a
-    dataset folder, or of a grasp file with its views file (``views`` beside it or a sibling
-    ``views/`` folder): :func:`view_sample` plus ``labels`` (the grasp file's label columns) and
-    ``name``."""
+def find_views(source: str | os.PathLike, k: int | str = 0) -> tuple[Path, Path, str]:
+    """(grasp file, views file, object name) of object ``k`` (an index into the done objects in
+    catalog order, or a name) of a dataset folder, or of a grasp file (its views file is
+    ``GRASPS.views.h5`` beside it, or ``views/<name>.h5`` in the dataset that holds it)."""
     src = Path(source)
+    if not src.exists():
+        raise DatasetError(f"{src}: no such dataset folder or grasp file")
     if src.is_dir():
         with open_catalog(src) as cat:
             done = [r for r in cat.objects(status="done")]
@@ -144,6 +145,13 @@ def load_view(source: str | os.PathLike, k: int | str = 0, v: int = 0) -> dict[s
                            if c.is_file()), src.with_name(f"{src.stem}.views.h5"))
     if not views_path.is_file():
         raise DatasetError(f"{views_path}: no views for {name} (render them with `qdgset render`)")
+    return grasp_path, views_path, name
+
+
+def load_view(source: str | os.PathLike, k: int | str = 0, v: int = 0) -> dict[str, Any]:
+    """View ``v`` of object ``k`` of a dataset folder or a grasp file (:func:`find_views`):
+    :func:`view_sample` plus ``labels`` (the grasp file's label columns) and ``name``."""
+    grasp_path, views_path, name = find_views(source, k)
     views = read_views(views_path)
     if not 0 <= int(v) < len(views):
         raise DatasetError(f"{views_path}: no view {v} ({len(views)} views)")

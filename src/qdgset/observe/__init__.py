@@ -16,7 +16,8 @@ Modules:
 - :mod:`~qdgset.observe.camera` :class:`Intrinsics`, :func:`look_at`, viewpoint directions (OpenCV convention);
 - :mod:`~qdgset.observe.raycast` :class:`Raycaster`, one mesh's exact depth images;
 - :mod:`~qdgset.observe.noise` :class:`NoiseModel`, seeded depth noise, dropout and quantisation;
-- :mod:`~qdgset.observe.views` :class:`ViewSettings`, :func:`render_views`, point subsampling.
+- :mod:`~qdgset.observe.views` :class:`ViewSettings`, :func:`render_views`, point subsampling;
+- :mod:`~qdgset.observe.options` the command-line options of view settings.
 """
 
 from __future__ import annotations

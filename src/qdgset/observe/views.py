@@ -115,22 +115,26 @@ def object_key(mesh: trimesh.Trimesh) -> int:
     return int.from_bytes(h.digest()[:4], "little")
 
 
-def farthest_points(points: np.ndarray, k: int) -> np.ndarray:
+def farthest_points(points: np.ndarray, k: int, *, candidates: int | None = None) -> np.ndarray:
     """Indices of ``k`` farthest-point samples (the first is the point nearest the centroid; fewer
-    points than ``k``: all of them, then repeats in order)."""
+    points than ``k``: all of them, then repeats in order). ``candidates``: run on every j-th point
+    only, so that at most that many are considered (a view's points are in raster order, so the
+    stride keeps them spread over the image); None: ``8 k``."""
     n = len(points)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     if n <= k:
         return np.resize(np.arange(n), k).astype(np.int64)
-    p = np.asarray(points, dtype=np.float64)
+    stride = max(1, -(-n // max(k, candidates if candidates is not None else 8 * k)))
+    pool = np.arange(0, n, stride)
+    p = np.asarray(points, dtype=np.float32)[pool]
     idx = np.empty(k, dtype=np.int64)
     idx[0] = int(np.argmin(np.sum((p - p.mean(axis=0)) ** 2, axis=1)))
     dist = np.sum((p - p[idx[0]]) ** 2, axis=1)
     for i in range(1, k):
         idx[i] = int(np.argmax(dist))
-        dist = np.minimum(dist, np.sum((p - p[idx[i]]) ** 2, axis=1))
-    return idx
+        np.minimum(dist, np.sum((p - p[idx[i]]) ** 2, axis=1), out=dist)
+    return pool[idx]
 
 
 def voxel_points(points: np.ndarray, k: int, voxel: float) -> np.ndarray:

@@ -32,6 +32,17 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     object_timeout_s = 0          # >0: an object still running after this many seconds is stopped
                                   # (its worker killed where needed) and recorded as failed
 
+    [observations]                # camera views of every done object (docs/observations.md); absent: none
+    views = 8                     # views per object (the default job renders 8)
+    width = 640                   # image size (pixels) and horizontal field of view (degrees),
+    height = 480                  # or intrinsics = [fx, fy, cx, cy]
+    fov = 60
+    fill = 0.6                    # share of the image's smaller side the object spans (or distance = [lo, hi] m)
+    hemisphere = false            # cameras on the upper hemisphere (z >= 0 of the mesh frame) only
+    noise = "none"                # none, kinect or "kinect:sigma0=0.002,..."
+    points = 0                    # >0: a fixed-size subsample of each view's points too
+    sampler = "fps"               # fps (farthest point) or voxel
+
     [[sources]]                   # one table per source, in order
     kind = "ycb"                  # ycb, kit, 3dnet, egad, shapenetcore, shapenetsem, graspnet, folder, builtin
     root = "/data/ycb"            # relative paths are relative to the config file
@@ -47,7 +58,7 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     gripper = "wsg50"             # optional: this source's gripper (a dataset may mix grippers)
 
 The same keys in YAML. Settings that change results (seed, protocol, gripper, method, budget, dr_trials,
-quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling) are stored
+quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling, observations) are stored
 in the dataset's catalog; a later run on the same dataset must use the same ones (sources and
 limits may grow).
 """
@@ -65,6 +76,8 @@ from qdgset.errors import ConfigError
 from qdgset.grippers.load import canonical_gripper, load_gripper
 from qdgset.objects.rescale import MEASURES
 from qdgset.objects.sources import ALIASES, SOURCES
+from qdgset.observe.noise import NoiseModel
+from qdgset.observe.views import ViewSettings
 from qdgset.pipeline.searching import check_method
 from qdgset.search.methods import DEFAULT_METHOD
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
@@ -79,6 +92,7 @@ DEFAULT_BUDGET = 5000
 DEFAULT_JOB = {
     "budget": 2000,  # simulated trials per core object, re-trials included
     "augmentations": 2,  # K per core object
+    "observations": {"views": 8},  # camera views of every object (640x480, docs/observations.md)
 }
 DEFAULT_JOB_AUGMENTATIONS = DEFAULT_JOB["augmentations"]
 
@@ -132,6 +146,7 @@ class GenerateConfig:
     transfer_threshold: int | None = None  # None: auto_transfer_threshold(budget)
     continue_budget: int = 0
     object_timeout_s: float = 0.0
+    observations: dict | None = None  # [observations]: qdgset.observe.views.ViewSettings fields; None: no views
     report: bool = False
     path: str | None = None  # the config file, where there is one
     is_default: bool = False
@@ -176,10 +191,25 @@ class GenerateConfig:
             out["source_grippers"] = {k: f"{g.name}@{g.digest}" for k, g in per_source.items()}
         if self.quality_trials:
             out["quality_trials"] = self.quality_trials
+        if self.observations:
+            out["observations"] = self.view_settings().to_dict()
         rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
         if rescaled:
             out["rescale"] = rescaled
         return out
+
+    def view_settings(self) -> ViewSettings | None:
+        """The camera views to render for every object (None: none); the job's seed unless one is given."""
+        if not self.observations:
+            return None
+        d = dict(self.observations)
+        d.setdefault("seed", self.seed)
+        if isinstance(d.get("noise"), str):
+            d["noise"] = NoiseModel.parse(d["noise"])
+        for key in ("intrinsics", "distance"):
+            if d.get(key) is not None:
+                d[key] = tuple(float(x) for x in d[key])
+        return ViewSettings(**d)
 
     def settings_hash(self) -> str:
         text = json.dumps(self.result_settings(), sort_keys=True)
@@ -195,7 +225,7 @@ class GenerateConfig:
 def default_config() -> GenerateConfig:
     """The built-in default job: DEFAULT_SET (3 convex shapes + the pybullet mug), K = 2."""
     return GenerateConfig(budget=DEFAULT_JOB["budget"], augmentations=DEFAULT_JOB["augmentations"], report=True,
-                          is_default=True)
+                          observations=dict(DEFAULT_JOB["observations"]), is_default=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,12 +233,14 @@ def default_config() -> GenerateConfig:
 
 _TOP_KEYS = {
     "seed", "protocol", "gripper", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
-    "friction", "keep", "report", "augmentation", "transfer", "limits", "sources",
+    "friction", "keep", "report", "augmentation", "transfer", "limits", "sources", "observations",
 }
 _AUG_KEYS = {"count", "range"}
 _TRANSFER_KEYS = {"threshold", "continue_budget"}
 _SOURCE_KEYS = {"kind", "root", "options", "masses", "limit", "rescale", "gripper"}
 _LIMIT_KEYS = {"object_timeout_s"}
+_OBSERVATION_KEYS = {"views", "width", "height", "fov", "intrinsics", "distance", "fill", "hemisphere", "seed", "noise",
+                     "points", "sampler", "voxel"}
 _RESCALE_KEYS = {"reference", "measure"}
 
 
@@ -329,11 +361,21 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
         _unknown(lim, _LIMIT_KEYS, f"{name}: limits")
         if "object_timeout_s" in lim:
             kw["object_timeout_s"] = _float(lim["object_timeout_s"], f"{name}: limits.object_timeout_s", positive=False)
+    if "observations" in data:
+        kw["observations"] = _observations(data["observations"], name)
     if "sources" in data:
         kw["sources"] = _sources(data["sources"], base, name)
     cfg = replace(d, **kw, path=name)
     validate(cfg, name)
     return cfg
+
+
+def _observations(obs: Any, name: str) -> dict:
+    """The ``[observations]`` table (checked in full by :func:`validate`, through ViewSettings)."""
+    if not isinstance(obs, dict):
+        raise ConfigError(f"{name}: observations must be a table (views, width, height, fov, ...), got {obs!r}")
+    _unknown(obs, _OBSERVATION_KEYS, f"{name}: observations")
+    return dict(obs)
 
 
 def validate(cfg: GenerateConfig, name: str = "config") -> None:
@@ -343,6 +385,10 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
         get_protocol(cfg.protocol)
     except (ConfigError, ValueError) as exc:
         raise ConfigError(f"{name}: protocol: {exc}") from exc
+    try:
+        cfg.view_settings()
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{name}: observations: {exc}") from exc
     try:
         check_method(cfg.method)
     except ConfigError as exc:

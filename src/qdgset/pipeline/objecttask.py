@@ -51,6 +51,7 @@ class TaskSettings:
     transfer_threshold: int = 500  # successful transferred grasps an augmentation should keep
     settings_hash: str = ""  # GenerateConfig.settings_hash(): checked when a file is reused
     gripper: str | None = None  # None: the Panda
+    observations: dict | None = None  # camera views to render (ViewSettings.to_dict()); None: none
 
     @classmethod
     def from_config(cls, cfg: GenerateConfig, *, method: str, seed: int, core: bool,
@@ -60,7 +61,8 @@ class TaskSettings:
         return cls(method=method, protocol=cfg.protocol, budget=int(cfg.budget if core else cfg.continue_budget),
                    seed=int(seed), robust_k=int(cfg.dr_trials), final_dr=int(cfg.quality_trials),
                    batch_size=int(cfg.batch_size), keep=cfg.keep, density=cfg.density, friction=float(cfg.friction),
-                   transfer_threshold=int(cfg.threshold), settings_hash=cfg.settings_hash(), gripper=g)
+                   transfer_threshold=int(cfg.threshold), settings_hash=cfg.settings_hash(), gripper=g,
+                   observations=None if cfg.view_settings() is None else cfg.view_settings().to_dict())
 
     def to_json(self) -> str:
         return json.dumps({"task_version": TASK_VERSION, **asdict(self)}, sort_keys=True)

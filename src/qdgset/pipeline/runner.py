@@ -353,7 +353,9 @@ class _WorkLoop:
                 self.stats.failed.append({"name": rec.name, "stage": "task", "error": str(exc)})
                 continue
             final = self.ds.root / grasp_rel(rec.name)
-            if final.is_file() and grasp_file_matches(final, task, get_protocol(task.settings.protocol).id):
+            # (with [observations] the task itself reuses the file and renders any views it lacks)
+            if not task.settings.observations and final.is_file() \
+                    and grasp_file_matches(final, task, get_protocol(task.settings.protocol).id):
                 # published by an earlier run that died before recording it
                 _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": self.me},
                       self.stats, self.prog)
@@ -410,7 +412,8 @@ def _done(cat: Any, name: str, res: dict, stats: RunStats, prog: Any) -> None:
                 tr = _transfer_from_file(cat, rec)
                 if tr is not None:
                     extra["transfer"] = tr
-            cat.update(name, extra_json=json.dumps(extra, sort_keys=True, default=str), worker=res.get("worker"))
+            cat.update(name, extra_json=json.dumps(extra, sort_keys=True, default=str), worker=res.get("worker"),
+                       **(res.get("views") or {}))
             if res.get("reused"):
                 stats.reused += 1
             stats.completed.append({"name": name, "task_s": res.get("task_s"), "grasps": rec.grasps,

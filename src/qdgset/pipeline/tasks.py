@@ -33,10 +33,12 @@ import numpy as np
 
 from qdgset.atomic import fsync_dir, temp_path
 from qdgset.dataset.errors import DatasetError
-from qdgset.dataset.graspfile import GraspSet, ObjectInfo, read_grasp_file, write_grasp_file
+from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, read_grasp_file, write_grasp_file
 from qdgset.dataset.runrecord import gripper_fields, search_record
+from qdgset.dataset.views import VIEWS_DIR, render_object_views, views_match
 from qdgset.objects.decompose import convex_parts
 from qdgset.objects.prepare import PreparedObject, prepare_augmented, prepare_object
+from qdgset.observe.views import ViewSettings
 from qdgset.pipeline.registration import GRASPS_DIR, error_text, load_dataset_mesh
 from qdgset.pipeline.objecttask import ObjectTask, object_task
 from qdgset.pipeline.progress import task_progress_path, write_task_progress
@@ -121,7 +123,8 @@ class _ObjectRun:
     def run(self) -> dict:
         task = self.task
         if self.final.is_file() and grasp_file_matches(self.final, task, self.protocol.id):
-            return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": True, "published": False}
+            return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": True, "published": False,
+                    "views": self._views()}
         obj = prepare_for_task(task)
         ev = Evaluator(obj, protocol=self.protocol, threads=1, robust_k=task.settings.robust_k,
                        gripper=task.settings.gripper)
@@ -134,7 +137,23 @@ class _ObjectRun:
         published = self._publish(grasps)
         return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": False, "published": published,
                 "counts": grasps.counts(), "evaluations_total": int(result.counters.evaluations_total),
-                "transfer": transfer, "unstable_rollouts": int(result.counters.unstable_rollouts)}
+                "transfer": transfer, "unstable_rollouts": int(result.counters.unstable_rollouts),
+                "views": self._views()}
+
+    def _views(self) -> dict | None:
+        """The object's camera views (``[observations]``): reused where a file of the same settings
+        and mesh is there, else rendered and published atomically; the catalog columns recording them."""
+        obs = self.task.settings.observations
+        if not obs:
+            return None
+        settings = ViewSettings.from_dict(obs)
+        task = self.task
+        rel = f"{VIEWS_DIR}/{task.name}.h5"
+        path = task.root_path / rel
+        if path.is_file() and views_match(path, settings, task.mesh_sha256):
+            return {"views_file": rel, "views": settings.views, "views_sha256": file_sha256(path)}
+        return render_object_views(task.root_path, task.name, task.mesh_file, grasp_rel(task.name), settings,
+                                   task.mesh_sha256)
 
     def on_generation(self, rep: Any) -> None:
         """Per generation: stop past the time limit; write the live counts the driver shows."""

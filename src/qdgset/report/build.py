@@ -17,9 +17,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 
 from qdgset import __version__
 from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.graspfile import read_grasp_file
+from qdgset.dataset.views import read_views, view_sample
+from qdgset.grippers.retarget import file_gripper
 from qdgset.report import figures as F
 from qdgset.report.data import (
     DatasetSummary,
@@ -69,6 +73,28 @@ def _archive_choice(s: DatasetSummary, max_n: int) -> list[ObjectStats]:
         if o not in chosen:
             chosen.append(o)
     return chosen
+
+
+def _view_figures(s: DatasetSummary, out: Path, *, max_objects: int) -> list[FigureEntry]:
+    """A camera-views figure for the first objects that have views (docs/observations.md)."""
+    entries = []
+    for o in [o for o in s.objects if o.record.views_file and o.grasp_path is not None][:max_objects]:
+        try:
+            views = read_views(s.root / o.record.views_file)
+            g = read_grasp_file(o.grasp_path)
+            picks = range(min(3, len(views)))
+            samples = [{**view_sample(g.transforms, views, v), "view": v} for v in picks]
+            fig = F.camera_views(o.name, samples, np.flatnonzero(g.robust), gripper=file_gripper(g.run),
+                                 subtitle=f"{len(views)} views, {views.intrinsics.width}x{views.intrinsics.height}")
+        except Exception as exc:  # noqa: BLE001 - one object's figure never stops the report
+            s.warnings.append(f"{o.name}: camera views skipped ({type(exc).__name__}: {exc})")
+            continue
+        path = out / f"views_{_safe_file(o.name)}.png"
+        F.save(fig, path)
+        entries.append(FigureEntry(f"views_{o.name}", f"{o.name}: camera views",
+                                   "depth images with the pad centres of robust grasps (red), and the partial "
+                                   "point clouds from the side with those grasps", path))
+    return entries
 
 
 def _safe_file(name: str) -> str:
@@ -169,12 +195,15 @@ def build_report(
         F.save(fig, path)
         archives.append(FigureEntry(f"archive_{o.name}", o.name, sub, path))
     timings["archives"] = time.perf_counter() - t
+    t = time.perf_counter()
+    view_figs = _view_figures(s, out, max_objects=4)
+    timings["views"] = time.perf_counter() - t
 
     html_path = out / HTML_NAME
     total = time.perf_counter() - t_start
     timings["total"] = total
-    _write_summary_json(out / "summary.json", s, entries, archives, timings, transfer_threshold)
-    html_path.write_text(_html(s, entries, archives, transfer_threshold, total), encoding="utf-8")
+    _write_summary_json(out / "summary.json", s, entries, archives + view_figs, timings, transfer_threshold)
+    html_path.write_text(_html(s, entries, archives, transfer_threshold, total, view_figs), encoding="utf-8")
     timings["total"] = time.perf_counter() - t_start
     say(f"report written in {timings['total']:.1f} s")
     return html_path
@@ -255,7 +284,7 @@ def _table(headers: list[str], rows: list[list[Any]], left: int = 1) -> str:
 
 
 def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEntry], threshold: int,
-          elapsed: float) -> str:
+          elapsed: float, views: list[FigureEntry] = ()) -> str:
 
     esc = html.escape
     tot = _totals(s)
@@ -270,7 +299,8 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
         f'{esc(datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"))} by qdgset {esc(__version__)} '
         f"in {elapsed:.1f} s</p>",
         "<nav>" + "".join(f'<a href="#{esc(e.key)}">{esc(e.title)}</a>' for e in entries)
-        + ('<a href="#archives">Archive maps</a>' if archives else "") + '<a href="#notes">Notes</a></nav>',
+        + ('<a href="#archives">Archive maps</a>' if archives else "")
+        + ('<a href="#views">Camera views</a>' if views else "") + '<a href="#notes">Notes</a></nav>',
         "<h2>Summary</h2>",
         _table(
             ["objects", "core", "augmented", "done", "pending", "running", "failed", "grasps", "successes", "robust",
@@ -321,6 +351,13 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
             parts.append(f"<figure>{_img(a.path, a.title)}<figcaption>{esc(a.title)}: {esc(a.caption)}"
                          "</figcaption></figure>")
         parts.append("</div>")
+    if views:
+        parts.append('<h2 id="views">Camera views</h2>')
+        parts.append("<p>What a depth camera sees of some objects (docs/observations.md): per view, the exact depth "
+                     "image with the pad centres of a few robust grasps (red crosses, where they project into the "
+                     "image), and the partial point cloud seen from the side with those grasps drawn in.</p>")
+        for v in views:
+            parts.append(f"<figure>{_img(v.path, v.title)}<figcaption>{esc(v.title)}: {esc(v.caption)}</figcaption></figure>")
     parts.append('<h2 id="notes">Notes</h2><ul>')
     parts.append(f"<li>Transfer threshold: {threshold} successful grasps on the augmented object. Where a grasp "
                  "file does not mark which successes came from the transferred grasps, all successes of the "

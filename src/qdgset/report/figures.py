@@ -18,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from qdgset.report.data import DatasetSummary, ObjectStats
-from qdgset.report.glyph import colormap
+from qdgset.report.glyph import colormap, placed_segments
 
 CORE_COLOR = "tab:red"
 AUG_COLOR = "tab:blue"
@@ -503,3 +503,42 @@ def archive_map(name: str, descriptors: np.ndarray, quality: np.ndarray, vertice
 def save(fig: Figure, path) -> None:
     fig.savefig(path, dpi=DPI, format="png")
     fig.clear()
+
+
+def camera_views(name: str, samples: list[dict], robust_rows: np.ndarray, *, max_grasps: int = 6,
+                 gripper=None, subtitle: str = "") -> Figure:
+    """A few camera views of one object: per view, its depth image with the pad centres of a handful
+    of robust grasps projected in, and its partial point cloud seen from the side (camera x-z plane)
+    with those grasps' glyphs (:func:`qdgset.report.glyph.placed_segments`) drawn in."""
+    n = len(samples)
+    fig = Figure(figsize=(4.2 * n, 6.4), dpi=DPI)
+    FigureCanvasAgg(fig)
+    fig.suptitle(f"camera views of {name}" + (f" — {subtitle}" if subtitle else ""), fontsize=11)
+    tcp = 0.1034 if gripper is None else gripper.tcp_z
+    for k, s in enumerate(samples):
+        ax_d = fig.add_axes((0.03 + k / n, 0.52, 0.9 / n, 0.38))
+        ax_p = fig.add_axes((0.06 + k / n, 0.07, 0.84 / n, 0.36))
+        depth = np.where(s["depth"] > 0, s["depth"], np.nan)
+        ax_d.imshow(depth, cmap="viridis")
+        ax_d.set_title(f"view {s['view']}: depth (m), {len(s['points_camera']):,} points", fontsize=9)
+        ax_d.set_xticks([])
+        ax_d.set_yticks([])
+        G = s["grasps_camera"][robust_rows]
+        pad = G[:, :3, 3] + G[:, :3, 2] * tcp
+        uv = (s["K"] @ (pad / pad[:, 2:3]).T).T[:, :2] if len(pad) else np.zeros((0, 2))
+        h, w = s["depth"].shape
+        seen = np.flatnonzero((pad[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h))
+        seen = seen[:max_grasps]
+        ax_d.scatter(uv[seen, 0], uv[seen, 1], s=16, color="red", marker="x", linewidths=1.2)
+        p = s["points_camera"]
+        step = max(1, len(p) // 4000)
+        ax_p.scatter(p[::step, 0], p[::step, 2], s=1, color="0.35", linewidths=0)
+        for seg in placed_segments(G[seen], gripper=gripper):
+            ax_p.plot(seg[:, 0], seg[:, 2], color="red", linewidth=1.0)
+        ax_p.set_xlabel("x (m, camera frame)", fontsize=8)
+        ax_p.set_ylabel("z = depth (m)", fontsize=8)
+        ax_p.set_title(f"point cloud from the side, {len(seen)} robust grasps", fontsize=9)
+        ax_p.invert_yaxis()
+        ax_p.set_aspect("equal", adjustable="datalim")
+        ax_p.tick_params(labelsize=7)
+    return fig

@@ -20,7 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from qdgset.dataset.views import find_views, read_views, view_sample
 from qdgset.errors import ConfigError, QdgsetError
 from qdgset.grippers.load import load_gripper
 from qdgset.report.data import ObjectGrasps, load_object
@@ -218,6 +220,7 @@ def start_viewer(
     verbose: bool = False,
     gripper=None,
     seed: int = 0,
+    camera_view: int | None = None,
 ) -> Viewer:
     """Start the viewer server for an object (a dataset folder and name, or a grasp file) without
     blocking; returns the :class:`Viewer` (``.server``, ``.url``). ``port=0`` picks a free port."""
@@ -230,6 +233,15 @@ def start_viewer(
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise QdgsetError("the viewer needs viser: pip install 'qdgset[viewer]'") from exc
     obj = load_object(target, name)
+    view = None
+    if camera_view is not None:  # a rendered camera view's point cloud and frustum (docs/observations.md)
+        _, views_path, _ = find_views(target, name if name is not None else 0)
+        views = read_views(views_path)
+        if not 0 <= int(camera_view) < len(views):
+            raise ConfigError(f"--camera-view {camera_view}: {views_path} has views 0 to {len(views) - 1}")
+        view = view_sample(obj.grasps.transforms, views, int(camera_view))
+        view["aspect"] = views.intrinsics.width / views.intrinsics.height
+        view["fov"] = 2 * math.atan(0.5 * views.intrinsics.height / views.intrinsics.fy)
     if gripper is not None:  # a name, a spec file or a GripperSpec: overrides the file's record
 
         obj.gripper = load_gripper(gripper)
@@ -244,6 +256,7 @@ def start_viewer(
                filters=Filters(robust_only, float(min_quality or 0.0), int(max_grasps), include_failures),
                screenshot_dir=Path(screenshot_dir) if screenshot_dir is not None else Path.cwd())
     v._order = np.random.default_rng(seed).permutation(len(obj.grasps))
+    v._camera_view = view
     try:
         _build_scene(v)
         _build_gui(v)
@@ -254,6 +267,13 @@ def start_viewer(
     return v
 
 
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    """The unit quaternion (w, x, y, z) of a rotation matrix (viser's camera frustum takes the
+    OpenCV camera frame as it is: +z forward, +y down)."""
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
 def _build_scene(v: Viewer) -> None:
     server = v.server
     server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="medium")
@@ -262,6 +282,13 @@ def _build_scene(v: Viewer) -> None:
     server.scene.add_mesh_simple("/object", o.vertices.astype(np.float32), o.faces.astype(np.uint32),
                                  color=OBJECT_COLOR, side="double", flat_shading=False)
     server.scene.add_frame("/object_frame", axes_length=0.02, axes_radius=0.0008, origin_radius=0.0015)
+    view = getattr(v, "_camera_view", None)
+    if view is not None:
+        pts = view["points_object"].astype(np.float32)
+        server.scene.add_point_cloud("/camera_view/points", pts, colors=(30, 110, 220), point_size=0.0015)
+        T = view["T_object_camera"]
+        server.scene.add_camera_frustum("/camera_view/camera", fov=float(view["fov"]), aspect=float(view["aspect"]),
+                                        scale=0.03, wxyz=_wxyz(T[:3, :3]), position=T[:3, 3])
     pts = np.concatenate([o.vertices, o.grasps.transforms[:, :3, 3]]) if len(o.grasps) else o.vertices
     lo, hi = o.vertices.min(0), o.vertices.max(0)
     centre = 0.5 * (lo + hi)
