@@ -7,11 +7,11 @@ from pathlib import Path
 
 
 def crash_once(arg):
-    spec, marker_dir, victim = arg
-    marker = Path(marker_dir) / f"{spec['name']}.crashed"
-    if spec["name"] == victim and not marker.exists():
+    task, marker_dir, victim = arg
+    marker = Path(marker_dir) / f"{task.name}.crashed"
+    if task.name == victim and not marker.exists():
         marker.touch()
         os._exit(17)  # the worker process dies mid-task, as with a segfault or an OOM kill
     from qdgset.pipeline.tasks import run_object
 
-    return run_object(spec)
+    return run_object(task)

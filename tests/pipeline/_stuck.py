@@ -7,11 +7,11 @@ import time
 
 
 def stuck_in_native(arg):
-    spec, victim = arg
-    if spec["name"] == victim:
+    task, victim = arg
+    if task.name == victim:
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})  # as inside one long C call
         while True:
             time.sleep(0.05)
     from qdgset.pipeline.tasks import run_object
 
-    return run_object(spec)
+    return run_object(task)

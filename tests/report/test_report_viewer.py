@@ -166,3 +166,26 @@ def test_viewer_draws_object_and_markers_in_a_real_browser(synth_dataset, tmp_pa
     foreign = [u for u in urls if not u.startswith((v.url, v.url.replace("http", "ws"), "data:", "blob:", "about:"))]
     assert not foreign, foreign
     assert elapsed < 120
+
+
+def test_viewer_shows_a_rendered_camera_view(synth_dataset, tmp_path):
+    """`qdgset view --camera-view V`: the view's point cloud (object frame) and camera are in the scene."""
+    import shutil as _sh
+
+    from qdgset.cli import main
+
+    ds = tmp_path / "ds"
+    _sh.copytree(synth_dataset, ds)
+    assert main(["render", str(ds), "--views", "2", "--width", "80", "--height", "60"]) == 0
+    v = start_viewer(ds, "ycb_box", port=0, camera_view=1)
+    try:
+        view = v._camera_view
+        assert view is not None and view["points_object"].shape[1] == 3 and len(view["points_object"]) > 100
+        T = view["T_object_camera"]
+        assert np.allclose(view["points_object"], view["points_camera"] @ T[:3, :3].T + T[:3, 3])
+    finally:
+        v.stop()
+    with pytest.raises(ConfigError, match="views 0 to 1"):
+        start_viewer(ds, "ycb_box", port=0, camera_view=5)
+    with pytest.raises(DatasetError, match="no views"):
+        start_viewer(synth_dataset, "ycb_box", port=0, camera_view=0)
