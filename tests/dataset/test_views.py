@@ -131,4 +131,6 @@ def test_a_mesh_and_a_grasp_file_render_to_views_files(dataset, tmp_path, capsys
     assert main(["render", str(dataset / "grasps" / "cube_5cm.h5"), "--views", "2", "--width", "64", "--height", "48",
                  "--out", str(tmp_path / "gv.h5")]) == 0
     assert main(["render", str(tmp_path / "missing.stl"), "--out", str(tmp_path / "x.h5")]) == 2
-    capsys.readouterr()
+    (tmp_path / "bad.stl").write_text("solid x\nfacet garbage\n")
+    assert main(["render", str(tmp_path / "bad.stl"), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "bad.stl" in capsys.readouterr().err and not (tmp_path / "x.h5").exists()

@@ -106,6 +106,7 @@ def test_same_seed_same_views_and_a_view_does_not_depend_on_how_many(tmp_path):
     a, b = render_views(box, s), render_views(box, s)
     write_views(tmp_path / "a.h5", a)
     write_views(tmp_path / "b.h5", b)
+    assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()  # bit-identical files
     ra, rb = read_views(tmp_path / "a.h5"), read_views(tmp_path / "b.h5")
     for key in ("depth", "points", "normals", "pixels", "offsets", "sample", "T_object_camera"):
         assert np.array_equal(getattr(ra, key), getattr(rb, key)), key

@@ -177,7 +177,7 @@ def run_object(name, mesh, mass, *, core_budget: int, augmentations: int, seed: 
                 rec["mappings"][m] = None  # the method has no genome space
                 continue
             if m == "pad-centre":
-                kw = {"initial_poses": transfer_poses(core_poses, aug.factors, aug.center)}
+                kw = {"initial_poses": transfer_poses(core_poses, aug.factors, aug.center, tcp_z=aev.gripper.tcp_z)}
             elif m == "unchanged":
                 kw = {"initial_poses": core_poses.copy()}
             else:

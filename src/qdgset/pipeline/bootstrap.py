@@ -2,12 +2,12 @@
 
 An augmentation scales the core mesh by ``D = diag(a1, a2, a3)`` about the centre ``c`` of its
 bounding box, in the core's mesh frame (:mod:`qdgset.objects.augment`). A grasp is carried over so
-that it *follows the deformation*: the pad centre (Franka's TCP, at ``z = TCP_Z`` along the
+that it *follows the deformation*: the pad centre (the gripper's TCP, at ``z = tcp_z`` along the
 gripper's approach axis) moves with the surface, the orientation is kept::
 
-    p  = t + TCP_Z · R e_z          (pad centre of the core grasp, object frame)
+    p  = t + tcp_z · R e_z          (pad centre of the core grasp, object frame)
     p' = c + D (p − c)              (where that point goes on the augmented object)
-    R' = R,  t' = p' − TCP_Z · R e_z
+    R' = R,  t' = p' − tcp_z · R e_z
 
 Keeping ``R`` keeps the pose rigid (``D`` is not a rotation, so the frame itself cannot be mapped
 through it); moving the pad centre keeps the fingers around the same part of the object: on a box
@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from qdgset.grippers.panda import TCP_Z
 
 
-def transfer_poses(poses: np.ndarray, factors, center, *, tcp_z: float = TCP_Z) -> np.ndarray:
+def transfer_poses(poses: np.ndarray, factors, center, *, tcp_z: float) -> np.ndarray:
     """Map (N,4,4) ``T_object_gripper`` of a core object onto its augmentation ``D = diag(factors)``
-    about ``center``: the pad centre follows ``p' = c + D (p − c)``, the orientation is kept."""
+    about ``center``: the pad centre (``tcp_z`` m along the approach axis: the gripper's
+    ``GripperSpec.tcp_z``) follows ``p' = c + D (p − c)``, the orientation is kept."""
     P = np.array(poses, dtype=np.float64, copy=True).reshape(-1, 4, 4)
     d = np.asarray(factors, dtype=np.float64).reshape(3)
     c = np.asarray(center, dtype=np.float64).reshape(3)
