@@ -28,6 +28,7 @@ LAYERS = {
     "grippers": 2,
     "sim": 3,
     "observe": 3,
+    "learn": 3,
     "search": 4,
     "dataset": 5,
     "report": 6,

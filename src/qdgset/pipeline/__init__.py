@@ -17,6 +17,7 @@ Modules:
 - :mod:`~qdgset.pipeline.seeds`: per-object seeds from the master seed and the object's name;
 - :mod:`~qdgset.pipeline.searching`: the search layer as the pipeline uses it (one object, its rows);
 - :mod:`~qdgset.pipeline.objecttask`: one object's task, typed (:class:`ObjectTask`, :class:`TaskSettings`);
+- :mod:`~qdgset.pipeline.training`: ``qdgset train``, a grasp model learned from datasets (split by object);
 - :mod:`~qdgset.pipeline.tasks`: the worker tasks (search a core object, bootstrap an augmentation);
 - :mod:`~qdgset.pipeline.bootstrap`: how a core grasp is carried onto an augmented object;
 - :mod:`~qdgset.pipeline.executors`: in-process, local processes, Dask distributed;

@@ -1,0 +1,85 @@
+"""``qdgset train DATASET|GRASPS.h5 ... --out MODEL`` and ``qdgset score MODEL MESH POSES.npy --out
+SCORES.npy``: a grasp-success model learned from qdgset data, and its probabilities for any poses on
+any mesh (docs/learning.md).
+
+Imports of the learner, meshes and files are made inside the handlers: ``qdgset`` imports every
+CLI module to build its parser, and scikit-learn would add to ``qdgset --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+from qdgset.paths import check_output_file
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    t = sub.add_parser("train", help="learn a grasp-success model from datasets or grasp files",
+                       description="Learn P(robust) of a grasp from the object's surface around the hand; objects are "
+                       "split into training and validation objects (never grasps), early stopping on the latter.")
+    t.add_argument("inputs", nargs="+", metavar="DATASET|GRASPS.h5", help="qdgset dataset folders or grasp files")
+    t.add_argument("--label", choices=["robust", "flex"], default="robust",
+                   help="robust: qdgset's label (default); flex: ACRONYM's FleX label of imported ACRONYM files")
+    t.add_argument("--seed", type=int, default=0, help="seed of the split, the subsample and the trees (default 0)")
+    t.add_argument("--val-share", type=float, default=0.2, help="share of each source's objects used for validation (default 0.2)")
+    t.add_argument("--max-per-object", type=int, default=5000, help="grasps per object at most, a seeded subsample (default 5000)")
+    t.add_argument("--max-trees", type=int, default=400, help="boosting rounds at most (default 400; early stopping on validation objects)")
+    t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.qdgm)")
+    t.set_defaults(func=run_train)
+
+    s = sub.add_parser("score", help="P(robust) of poses on a mesh from a trained model",
+                       description="Score (N,4,4) T_object_gripper poses on a mesh with a model from `qdgset train`.")
+    s.add_argument("model", metavar="MODEL", help="model file (qdgset train)")
+    s.add_argument("mesh", metavar="MESH", help="object mesh, metres, the poses' frame")
+    s.add_argument("poses", metavar="POSES.npy", help="(N,4,4) array of T_object_gripper")
+    s.add_argument("--gripper", default=None, help="the gripper the poses are for (default: the model's; another is refused)")
+    s.add_argument("--out", required=True, metavar="SCORES.npy", help="(N,) float32 probabilities to write")
+    s.set_defaults(func=run_score)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from qdgset.pipeline.training import train_model  # lazy: see the module docstring
+
+    out = check_output_file(args.out, suffixes=(".qdgm",))
+    log = None if args.quiet else (lambda m: print(f"qdgset train: {m}", file=sys.stderr))
+    t0 = time.perf_counter()
+    model = train_model(args.inputs, label=args.label, seed=args.seed, val_share=args.val_share,
+                        max_per_object=args.max_per_object, max_trees=args.max_trees, log=log)
+    model.save(out)
+    fitm = model.meta["fit"]
+    auc = "n/a (no validation object with both labels)" if fitm["val_auc"] is None else f"{fitm['val_auc']:.3f}"
+    print(f"trained on {len(model.meta['train_objects'])} objects ({model.meta['train_grasps']:,} grasps), "
+          f"{fitm['rounds']} trees; validation ROC AUC {auc} on {len(model.meta['val_objects'])} objects; "
+          f"{time.perf_counter() - t0:.1f} s; wrote {out}")
+    return 0
+
+
+def run_score(args: argparse.Namespace) -> int:
+    # lazy: see the module docstring
+    from qdgset.cli.evaluate import load_poses
+    from qdgset.grippers.load import load_gripper
+    from qdgset.learn.model import load_model
+    from qdgset.objects.load import load_object_mesh
+
+    model = load_model(args.model)
+    gripper = load_gripper(args.gripper if args.gripper is not None else model.meta.get("gripper"))
+    model.check(gripper)
+    poses = load_poses(args.poses)
+    if not Path(args.mesh).exists():
+        raise ConfigError(f"{args.mesh}: no such mesh file")
+    out = check_output_file(args.out, suffixes=(".npy",))
+    mesh, _ = load_object_mesh(args.mesh)
+    t0 = time.perf_counter()
+    p = model.score(mesh, poses, gripper).astype(np.float32)
+    dt = time.perf_counter() - t0
+    np.save(out, p)
+    print(f"{len(p):,} poses scored in {dt:.2f} s ({len(p) / max(dt, 1e-9):,.0f} grasps/s); "
+          f"mean P(robust) {p.mean():.3f}; wrote {out}" if len(p) else f"no poses; wrote {out}")
+    return 0

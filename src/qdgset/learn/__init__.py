@@ -1,0 +1,31 @@
+"""Learn: a grasp-success model on the object's surface around the hand (docs/learning.md).
+Imports objects-level geometry and the gripper spec only, so that the search may use a model; the
+training driver that reads datasets is :mod:`qdgset.pipeline.training`.
+
+Quick use::
+
+    from qdgset.learn import load_model
+    from qdgset.grippers import load_gripper
+
+    model = load_model("model.qdgm")
+    p = model.score(mesh, poses, load_gripper(model.meta["gripper"]))   # (N,) P(robust)
+
+Modules:
+
+- :mod:`~qdgset.learn.features` :class:`GraspFeaturizer`, the surface in the gripper frame as a grid;
+- :mod:`~qdgset.learn.model` :class:`GraspModel`, fitting with early stopping on objects, the model file.
+"""
+
+from __future__ import annotations
+
+from qdgset.util import lazy_exports
+
+_EXPORTS = {
+    "FeatureSpec": "features",
+    "GraspFeaturizer": "features",
+    "GraspModel": "model",
+    "load_model": "model",
+    "fit": "model",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

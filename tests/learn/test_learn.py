@@ -1,0 +1,116 @@
+"""The grasp model: features see the surface between the pads, training splits by object and is
+reproducible, scores and model files round-trip, and bad input is one line with exit status 2."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from qdgset.cli import main
+from qdgset.errors import ConfigError
+from qdgset.grippers.load import load_gripper
+from qdgset.grippers.panda import grasp_pose
+from qdgset.learn.features import GraspFeaturizer
+from qdgset.learn.model import load_model, split_objects
+from qdgset.pipeline.config import parse_config
+from qdgset.pipeline.runner import generate
+from qdgset.pipeline.training import train_model
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("learn") / "ds"
+    cfg = parse_config({"budget": 200, "batch_size": 100, "dr_trials": 1, "protocol": "qdg-shake-fast",
+                        "augmentation": {"count": 1},
+                        "sources": [{"kind": "builtin", "options": {"names": ["cube_5cm", "cylinder_can", "box_small"]}}]})
+    generate(cfg, out, workers=0, progress=False, quiet=True, report=False)
+    return out
+
+
+def test_features_see_the_surface_between_the_pads():
+    box = trimesh.creation.box(extents=[0.04, 0.06, 0.1])
+    f = GraspFeaturizer(box, load_gripper("panda"))
+    centred = grasp_pose(tcp=[0.0, 0.0, 0.0], approach=[0, 0, -1], closing=[1, 0, 0])
+    far = grasp_pose(tcp=[0.5, 0.5, 0.5], approach=[0, 0, -1], closing=[1, 0, 0])
+    X = f(np.stack([centred, far]))
+    assert X.shape == (2, f.spec.size) and X.dtype == np.float32
+    assert X[0, -3] > 0 and X[1, -3] == 0 and X[1, :-3].sum() == 0  # between-pads area; nothing near the far pose
+    assert np.array_equal(f(np.stack([centred, far])), X)  # deterministic
+    assert np.array_equal(GraspFeaturizer(box, load_gripper("panda"))(centred[None]), X[:1])  # same sample per mesh
+
+
+def test_split_keeps_lineages_together_and_takes_from_every_source():
+    names = ["a", "a_aug", "b", "b_aug", "c", "d", "e"]
+    groups = ["a", "a", "b", "b", "c", "d", "e"]
+    sources = ["s1", "s1", "s1", "s1", "s1", "s2", "s2"]
+    val = split_objects(names, groups, sources, seed=0, share=0.34)
+    assert ("a" in val) == ("a_aug" in val) and ("b" in val) == ("b_aug" in val)
+    assert any(n in val for n in ("a", "b", "c")) and any(n in val for n in ("d", "e"))
+    assert not {"a", "b", "c"} <= val and not {"d", "e"} <= val
+    assert split_objects(names, groups, sources, seed=0, share=0.34) == val
+
+
+def test_train_is_reproducible_and_the_model_file_round_trips(dataset, tmp_path):
+    a = train_model([dataset], seed=3, max_trees=75, log=None)
+    b = train_model([dataset], seed=3, max_trees=75, log=None)
+    assert a.meta["val_objects"] and set(a.meta["val_objects"]).isdisjoint(a.meta["train_objects"])
+    a.save(tmp_path / "a.qdgm")
+    m = load_model(tmp_path / "a.qdgm")
+    assert m.meta["gripper"] == "panda" and m.meta["protocol"].startswith("qdg-shake-fast@") and m.meta["label"] == "robust"
+    mesh = trimesh.creation.box(extents=[0.05, 0.05, 0.05])
+    from qdgset.grippers import demo_poses
+
+    poses = demo_poses(mesh, 300, np.random.default_rng(0))
+    pa, pb = a.score(mesh, poses, load_gripper("panda")), b.score(mesh, poses, load_gripper("panda"))
+    assert np.array_equal(pa, pb) and np.array_equal(m.score(mesh, poses, load_gripper("panda")), pa)
+    assert ((pa >= 0) & (pa <= 1)).all() and pa.std() > 0
+    with pytest.raises(ConfigError, match="trained for gripper 'panda'"):
+        m.score(mesh, poses, load_gripper("wsg50"))
+
+
+def test_cli_train_score_and_bad_input(dataset, tmp_path, capsys):
+    model = tmp_path / "m.qdgm"
+    assert main(["train", str(dataset), "--quiet", "--max-trees", "50", "--out", str(model)]) == 0
+    assert "validation ROC AUC" in capsys.readouterr().out
+    mesh = dataset / "meshes" / "cube_5cm.obj"
+    from qdgset.dataset.graspfile import read_grasp_file
+
+    g = read_grasp_file(dataset / "grasps" / "cube_5cm.h5")
+    np.save(tmp_path / "poses.npy", g.transforms)
+    assert main(["score", str(model), str(mesh), str(tmp_path / "poses.npy"), "--out", str(tmp_path / "s.npy")]) == 0
+    s = np.load(tmp_path / "s.npy")
+    assert s.shape == (len(g),) and s.dtype == np.float32
+    assert s[g.robust].mean() > s[~g.robust].mean()  # it learned something about its own training object
+    capsys.readouterr()
+    # another gripper, a corrupt or foreign model, a missing mesh: one line, status 2
+    assert main(["score", str(model), str(mesh), str(tmp_path / "poses.npy"), "--gripper", "wsg50",
+                 "--out", str(tmp_path / "x.npy")]) == 2
+    (tmp_path / "bad.qdgm").write_bytes(b"not a zip")
+    assert main(["score", str(tmp_path / "bad.qdgm"), str(mesh), str(tmp_path / "poses.npy"), "--out", str(tmp_path / "x.npy")]) == 2
+    with zipfile.ZipFile(tmp_path / "foreign.qdgm", "w") as z:
+        z.writestr("meta.json", json.dumps({"format": "other"}))
+    assert main(["score", str(tmp_path / "foreign.qdgm"), str(mesh), str(tmp_path / "poses.npy"), "--out", str(tmp_path / "x.npy")]) == 2
+    assert main(["score", str(model), str(tmp_path / "nope.obj"), str(tmp_path / "poses.npy"), "--out", str(tmp_path / "x.npy")]) == 2
+    err = capsys.readouterr().err
+    assert "trained for gripper" in err and "corrupt model file" in err and "not a qdgset grasp model" in err
+    assert not (tmp_path / "x.npy").exists()
+    assert main(["train", str(tmp_path / "nothing"), "--out", str(tmp_path / "n.qdgm")]) == 2
+    assert main(["train", str(dataset), "--label", "flex", "--out", str(tmp_path / "n.qdgm")]) == 2  # no FleX label
+    assert not (tmp_path / "n.qdgm").exists()
+
+
+def test_an_empty_dataset_or_one_label_only_is_refused(tmp_path):
+    from qdgset.learn.model import fit
+
+    with pytest.raises(ConfigError, match="one label only"):
+        fit(np.zeros((4, 3)), np.zeros(4), np.zeros((0, 3)), np.zeros(0))
+    from qdgset.dataset.catalog import create_catalog
+
+    create_catalog(tmp_path / "empty").close()
+    with pytest.raises(ConfigError, match="no done object"):
+        train_model([tmp_path / "empty"], log=None)
