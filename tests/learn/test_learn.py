@@ -114,3 +114,36 @@ def test_an_empty_dataset_or_one_label_only_is_refused(tmp_path):
     create_catalog(tmp_path / "empty").close()
     with pytest.raises(ConfigError, match="no done object"):
         train_model([tmp_path / "empty"], log=None)
+
+
+def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset, tmp_path):
+    from qdgset.objects.prepare import prepare_object
+    from qdgset.search.prior import prior_population
+    from qdgset.sim.trial import Evaluator
+
+    model = train_model([dataset], seed=0, max_trees=50, log=None)
+    model.save(tmp_path / "m.qdgm")
+    box = trimesh.creation.box(extents=[0.045, 0.06, 0.09])
+    ev = Evaluator(prepare_object(box, mass=0.15, name="box"), "qdg-shake-fast")
+    genomes, info = prior_population(model, ev, "approach-robust", candidates=3000, size=100, seed=1)
+    assert len(genomes) == info["chosen"] <= 100 and info["decoded"] <= 3000 and info["cpu_s"] >= 0
+    assert info["mean_score_chosen"] > info["mean_score_all"]
+    again, _ = prior_population(model, ev, "approach-robust", candidates=3000, size=100, seed=1)
+    assert np.array_equal(again, genomes)
+    with pytest.raises(ConfigError, match="no genome space"):
+        prior_population(model, ev, "antipodal")
+    with pytest.raises(ConfigError, match="protocol"):
+        prior_population(model, Evaluator(prepare_object(box, mass=0.15, name="box"), "qdg-shake@1"), "approach-robust")
+    # the command line: generation 0 is the prior's choice, simulated and counted like any trial
+    mesh = tmp_path / "box.stl"
+    box.export(mesh)
+    out = tmp_path / "g.h5"
+    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast",
+                 "--prior", str(tmp_path / "m.qdgm"), "--prior-candidates", "2000", "--quiet", "--out", str(out)]) == 0
+    from qdgset.dataset.graspfile import read_grasp_file
+
+    g = read_grasp_file(out)
+    prior = json.loads(g.run["prior"])
+    assert prior["chosen"] <= 50 and prior["candidates"] == 2000
+    counters = json.loads(g.run["search_counters"])
+    assert counters["evaluations_total"] == g.run["evaluations_total"] >= 150

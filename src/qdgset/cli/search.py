@@ -62,6 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bootstrap", default=None, metavar="GRASPS.h5", help="seed generation 0 with this grasp file's successes")
     p.add_argument("--bootstrap-as", choices=["auto", "genomes", "poses"], default="auto", help="seed with genomes (re-decoded here) or poses (default: genomes when the file has them for this space)")
     p.add_argument("--stop-after-bootstrap", action="store_true", help="stop right after evaluating the bootstrap population")
+    p.add_argument("--prior", default=None, metavar="MODEL", help="learned bootstrap: a model (qdgset train) picks generation 0 "
+                   "among --prior-candidates random genomes, one per voxel (docs/learning.md)")
+    p.add_argument("--prior-candidates", type=int, default=20_000, help="genomes the prior scores (default 20000; no simulation)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="grasp file to write (.h5)")
     add_gripper_option(p)
@@ -142,6 +145,17 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
     init_g = init_p = None
     boot: dict = {}
+    if args.prior:
+        if args.bootstrap:
+            raise ConfigError("give --prior or --bootstrap, not both")
+        from qdgset.learn.model import load_model  # lazy: see the module docstring
+        from qdgset.search.prior import prior_population
+
+        init_g, info = prior_population(load_model(args.prior), ev, method.name, candidates=args.prior_candidates,
+                                        size=args.batch, seed=args.seed)
+        boot = {"prior": {"model": str(Path(args.prior).resolve()), **info}}
+        print(f"prior: {info['chosen']} of {info['decoded']} scored genomes chosen (mean P(robust) "
+              f"{info['mean_score_chosen'] or 0:.2f} against {info['mean_score_all'] or 0:.2f}) in {info['cpu_s']:.1f} s of CPU")
     if args.bootstrap:
         init_g, init_p, desc = bootstrap_population(args.bootstrap, method.space, args.bootstrap_as, gripper, obj.mesh,
                                                     ev.collides)

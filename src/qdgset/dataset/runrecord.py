@@ -41,7 +41,8 @@ RUN_KEYS = (
 OPTIONAL_RUN_KEYS = (
     "gripper_json",  # a gripper other than the Panda: its whole spec
     "core_object", "augmentation", "bootstrap_from", "bootstrap_population", "transfer",  # lineage
-    "task",  # qdgset generate: the object's task (qdgset.pipeline.task.ObjectTask) as JSON
+    "task",  # qdgset generate: the object's task (qdgset.pipeline.objecttask.ObjectTask) as JSON
+    "prior",  # search --prior: the model file and what the learned bootstrap chose (JSON)
     "acronym_file", "acronym_scale",  # qdgset import-acronym
     "subset_min_quality", "merged_from",  # qdgset subset / merge
 )

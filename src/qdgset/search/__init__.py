@@ -12,7 +12,7 @@ Quick use::
     rows = result.elite_rows()        # the success archive, as rows of result.samples
     result.samples["poses"][rows]     # (n,4,4) T_object_gripper
 
-Modules (layers: this package imports objects, grippers and sim, never dataset):
+Modules (layers: this package imports objects, grippers, sim and learn, never dataset):
 
 - :mod:`~qdgset.search.geometry` surface samples, frames, batched ray casts;
 - :mod:`~qdgset.search.spaces` genome → pose maps (contact, approach, antipodal, raw);
@@ -21,7 +21,8 @@ Modules (layers: this package imports objects, grippers and sim, never dataset):
 - :mod:`~qdgset.search.baselines` uniform, surface-normal, antipodal and polar samplers;
 - :mod:`~qdgset.search.loop` the ask/evaluate/tell loop, budget accounting, re-trial policies;
 - :mod:`~qdgset.search.records` the loop's settings, counters, sample log and :class:`SearchResult`;
-- :mod:`~qdgset.search.methods` named methods and :func:`build_search`.
+- :mod:`~qdgset.search.methods` named methods and :func:`build_search`;
+- :mod:`~qdgset.search.prior` the learned bootstrap: a grasp model picks generation 0 (docs/learning.md).
 """
 
 from qdgset.search.archive import ArchiveStats, GridArchive
