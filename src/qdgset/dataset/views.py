@@ -138,7 +138,8 @@ def find_views(source: str | os.PathLike, k: int | str = 0) -> tuple[Path, Path,
                 done[k] if -len(done) <= int(k) < len(done) else None)
             if rec is None:
                 raise DatasetError(f"{src}: no done object {k!r} ({len(done)} done)")
-            grasp_path, views_path, name = cat.absolute(rec.grasp_file), src / VIEWS_DIR / f"{rec.name}.h5", rec.name
+            views_path = cat.absolute(rec.views_file) if rec.views_file else src / VIEWS_DIR / f"{rec.name}.h5"
+            grasp_path, name = cat.absolute(rec.grasp_file), rec.name
     else:
         grasp_path, name = src, src.stem
         views_path = next((c for c in (src.with_name(f"{src.stem}.views.h5"), src.parent.parent / VIEWS_DIR / src.name)
