@@ -55,6 +55,12 @@ def add_gripper_option(p: argparse.ArgumentParser) -> None:
                    help=f"gripper: {', '.join(BUILTIN)} or a spec file (.yaml, docs/grippers.md); default {DEFAULT_GRIPPER}")
 
 
+def print_unstable(n: int) -> None:
+    """The one line a command prints when trials went unstable (MuJoCo's warnings are counted, not shown)."""
+    if n:
+        print(f"{n} trials went unstable in the simulator (counted as failed; in run/search_counters)")
+
+
 def make_evaluator(obj, protocol: str, engine: str, threads: int, gripper=None):
     """The trial engine for ``engine`` ('mujoco' or 'pybullet') with ``gripper`` (default the Panda)."""
     if engine == "mujoco":
@@ -104,12 +110,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
         dr_trials=ev.protocol.dr_trials if args.dr is None else args.dr, robust_k=ev.robust_k, elapsed_s=elapsed,
         unstable_rollouts=ev.unstable_rollouts, decomposition=obj.decomposition,
     )
-    grasps = GraspSet.from_result(poses, res.labels(), obj=ObjectInfo.from_prepared(obj, Path(args.mesh).name, sha256=file_sha256(args.mesh)), run=record.attrs(),
-                                  **gripper_fields(ev.gripper))
+    info = ObjectInfo.from_prepared(obj, Path(args.mesh).name, sha256=file_sha256(args.mesh))
+    grasps = GraspSet.from_result(poses, res.labels(), obj=info, run=record.attrs(), **gripper_fields(ev.gripper))
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     print(_summary(res, elapsed))
-    if ev.unstable_rollouts:
-        print(f"{ev.unstable_rollouts} trials went unstable in the simulator (counted as failed; in run/search_counters)")
+    print_unstable(ev.unstable_rollouts)
     print(f"wrote {out}")
     return 0
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset.cli.evaluate import add_gripper_option
+from qdgset.cli.evaluate import add_gripper_option, print_unstable
 from qdgset.errors import ConfigError
 from qdgset.grippers.load import load_gripper  # already loaded by qdgset.cli.evaluate
 from qdgset.paths import check_output_file
@@ -123,6 +123,8 @@ def _check_args(args: argparse.Namespace) -> Path:
         raise ConfigError("--threads must be at least 1")
     if args.stop_after_bootstrap and not args.bootstrap:
         raise ConfigError("--stop-after-bootstrap needs --bootstrap GRASPS.h5")
+    if args.prior and args.bootstrap:
+        raise ConfigError("give --prior or --bootstrap, not both")
     if not Path(args.mesh).exists():
         raise ConfigError(f"{args.mesh}: no such mesh file")
     if args.bootstrap and not Path(args.bootstrap).is_file():
@@ -140,18 +142,20 @@ def run_search_cmd(args: argparse.Namespace) -> int:
 
     method = get_method(args.method)
     out = _check_args(args)
+    model = None
+    if args.prior:  # read (and refused if unreadable) before minutes of preparation
+        from qdgset.learn.model import load_model  # lazy: see the module docstring
+
+        model = load_model(args.prior)
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
     ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
     init_g = init_p = None
     boot: dict = {}
-    if args.prior:
-        if args.bootstrap:
-            raise ConfigError("give --prior or --bootstrap, not both")
-        from qdgset.learn.model import load_model  # lazy: see the module docstring
-        from qdgset.search.prior import prior_population
+    if model is not None:
+        from qdgset.search.prior import prior_population  # lazy: see the module docstring
 
-        init_g, info = prior_population(load_model(args.prior), ev, method.name, candidates=args.prior_candidates,
+        init_g, info = prior_population(model, ev, method.name, candidates=args.prior_candidates,
                                         size=args.batch, seed=args.seed)
         boot = {"prior": {"model": str(Path(args.prior).resolve()), **info}}
         print(f"prior: {info['chosen']} of {info['decoded']} scored genomes chosen (mean P(robust) "
@@ -198,8 +202,7 @@ def _print_summary(result, name: str, elapsed: float) -> None:
         f"{c.evaluations_total} simulated trials ({c.evaluations_valid_first} valid first evaluations, "
         f"{c.dr_retrials + c.final_dr_retrials} re-trials), {elapsed:.1f} s"
     )
-    if c.unstable_rollouts:
-        print(f"{c.unstable_rollouts} trials went unstable in the simulator (counted as failed; in run/search_counters)")
+    print_unstable(c.unstable_rollouts)
 
 
 def _run_with_progress(search, budget: int, *, quiet: bool, label: str):

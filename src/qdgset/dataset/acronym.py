@@ -41,9 +41,14 @@ from qdgset.dataset.graspfile import (
     read_str,
 )
 from qdgset.dataset.ops import Report
-from qdgset.dataset.runrecord import RunRecord
+from qdgset.dataset.runrecord import RunRecord, evaluation_record
 from qdgset.dataset.schema import safe_name
 from qdgset.sim.protocol import DEFAULT_PROTOCOL
+from qdgset.sim.results import TrialResults
+
+#: The run-record fields a ``relabel`` callable may return (what :func:`_import_one` records).
+RELABEL_RECORD_FIELDS = ("protocol", "protocol_settings", "seed", "engine", "robust_k", "final_dr", "evaluations_total",
+                         "evaluations_valid_first", "search_counters", "decomposition")
 
 #: Protocol name of labels derived from ACRONYM's own ``object_in_gripper``.
 ACRONYM_PROTOCOL = "acronym-flex"
@@ -303,15 +308,12 @@ def sim_relabeler(
             vals = [getattr(r, k, None) for r in parts]
             if all(v is not None for v in vals):
                 out[k] = np.concatenate([np.asarray(v).reshape(len(np.asarray(v)), *np.shape(v)[1:]) for v in vals])
-        trials = out.pop("trials", None)
-        out.update(protocol=proto.id, protocol_settings=proto.to_json(), seed=int(seed), engine="mujoco",
-                   robust_k=ev.robust_k, final_dr=int(proto.dr_trials if dr is None else dr),
-                   decomposition=obj.decomposition,
-                   search_counters={"unstable_rollouts": ev.unstable_rollouts, "nominal_trials": n})
-        if trials is not None:
-            out["evaluations_total"] = int(np.sum(trials))
-            out["search_counters"]["evaluations_total"] = out["evaluations_total"]
-        out["evaluations_valid_first"] = int(np.sum(np.asarray(out["valid"]) > 0))
+        out.pop("trials", None)
+        record = evaluation_record(TrialResults.concatenate(parts), proto, ev.gripper, engine="mujoco", seed=seed,
+                                   dr_trials=proto.dr_trials if dr is None else dr, robust_k=ev.robust_k,
+                                   elapsed_s=0.0, unstable_rollouts=ev.unstable_rollouts,
+                                   decomposition=obj.decomposition)
+        out.update({k: getattr(record, k) for k in RELABEL_RECORD_FIELDS})
         out.update(object_mass=obj.mass, object_com=obj.com, object_density=obj.density, object_friction=obj.friction)
         return out
 

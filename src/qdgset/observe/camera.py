@@ -11,7 +11,7 @@ frame the grasps are in), so a grasp in the camera frame is ``inv(T_object_camer
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,9 +55,6 @@ class Intrinsics:
     def as_array(self) -> np.ndarray:
         """``(fx, fy, cx, cy)``."""
         return np.array([self.fx, self.fy, self.cx, self.cy], dtype=np.float64)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     def project(self, points_camera: np.ndarray) -> np.ndarray:
         """(n,2) image coordinates ``(u, v)`` of camera-frame points (n,3) in front of the camera."""

@@ -22,7 +22,8 @@ from qdgset.observe.camera import Intrinsics
 
 @dataclass
 class DepthImage:
-    """One view's exact render: ``depth`` (H,W) float32 metres (0 where the ray misses), the hit
+    """One view's exact render: ``depth`` (H,W) float32 metres (0 where the ray misses: the mask is
+    ``depth > 0``), the hit
     pixels' rows/cols, their camera-frame points (n,3) and the mesh's face normals there, in the
     camera frame (n,3)."""
 
@@ -31,10 +32,6 @@ class DepthImage:
     cols: np.ndarray
     points: np.ndarray
     normals: np.ndarray
-
-    @property
-    def mask(self) -> np.ndarray:
-        return self.depth > 0
 
 
 class Raycaster:

@@ -75,13 +75,14 @@ class ViewSettings:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ViewSettings":
+        """Settings from :meth:`to_dict`'s form or a config table (``noise`` a dict or a
+        :meth:`NoiseModel.parse` string, sequences for ``intrinsics`` and ``distance``)."""
         d = dict(d)
-        noise = d.pop("noise", None) or {}
-        if d.get("intrinsics") is not None:
-            d["intrinsics"] = tuple(d["intrinsics"])
-        if d.get("distance") is not None:
-            d["distance"] = tuple(d["distance"])
-        return cls(**d, noise=NoiseModel(**noise))
+        noise = d.pop("noise", None)
+        for key in ("intrinsics", "distance"):
+            if d.get(key) is not None:
+                d[key] = tuple(float(x) for x in d[key])
+        return cls(**d, noise=NoiseModel.parse(noise) if isinstance(noise, str) else NoiseModel(**(noise or {})))
 
 
 @dataclass
@@ -160,14 +161,13 @@ def render_views(mesh: trimesh.Trimesh, settings: ViewSettings, *, raycaster: Ra
     center = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     radius = float(np.linalg.norm(mesh.vertices - center, axis=1).max())
     key = object_key(mesh)
+    fixed = fill_distance(radius, intr, settings.fill) if settings.distance is None else None
+    subsample = farthest_points if settings.sampler == "fps" else (lambda q, k: voxel_points(q, k, settings.voxel))
     poses, depths, pts, nrm, pix, offsets, samples = [], [], [], [], [], [0], []
     for v in range(int(settings.views)):
         rng = np.random.default_rng([int(settings.seed), key, v, 0x71E3])
         direction = view_directions(1, rng, hemisphere=settings.hemisphere)[0]
-        if settings.distance is None:
-            dist = fill_distance(radius, intr, settings.fill)
-        else:
-            dist = float(rng.uniform(*settings.distance))
+        dist = fixed if fixed is not None else float(rng.uniform(*settings.distance))
         T = look_at(center + dist * direction, center, roll=float(rng.uniform(0.0, 2 * math.pi)))
         img = rc.render(intr, T)
         z = settings.noise.apply(img.depth, img.rows, img.cols, img.points, img.normals, noise_rng(settings.seed, key, v))
@@ -182,8 +182,7 @@ def render_views(mesh: trimesh.Trimesh, settings: ViewSettings, *, raycaster: Ra
         pix.append(np.stack([img.rows[keep], img.cols[keep]], axis=1).astype(np.int32))
         offsets.append(offsets[-1] + int(keep.sum()))
         if settings.points:
-            fn = farthest_points if settings.sampler == "fps" else (lambda q, k: voxel_points(q, k, settings.voxel))
-            s = fn(p, int(settings.points)) if len(p) else np.full(int(settings.points), -1)
+            s = subsample(p, int(settings.points)) if len(p) else np.full(int(settings.points), -1)
             samples.append(np.asarray(s, dtype=np.int64))
     if offsets[-1] == 0:
         raise ConfigError(f"no view sees the object (all {settings.views} depth images are empty): "

@@ -76,7 +76,6 @@ from qdgset.errors import ConfigError
 from qdgset.grippers.load import canonical_gripper, load_gripper
 from qdgset.objects.rescale import MEASURES
 from qdgset.objects.sources import ALIASES, SOURCES
-from qdgset.observe.noise import NoiseModel
 from qdgset.observe.views import ViewSettings
 from qdgset.pipeline.searching import check_method
 from qdgset.search.methods import DEFAULT_METHOD
@@ -202,14 +201,7 @@ class GenerateConfig:
         """The camera views to render for every object (None: none); the job's seed unless one is given."""
         if not self.observations:
             return None
-        d = dict(self.observations)
-        d.setdefault("seed", self.seed)
-        if isinstance(d.get("noise"), str):
-            d["noise"] = NoiseModel.parse(d["noise"])
-        for key in ("intrinsics", "distance"):
-            if d.get(key) is not None:
-                d[key] = tuple(float(x) for x in d[key])
-        return ViewSettings(**d)
+        return ViewSettings.from_dict({"seed": self.seed, **self.observations})
 
     def settings_hash(self) -> str:
         text = json.dumps(self.result_settings(), sort_keys=True)

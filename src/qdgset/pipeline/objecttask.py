@@ -15,7 +15,7 @@ settings, and for an augmented object its core's finished grasp file and the def
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -58,11 +58,12 @@ class TaskSettings:
                     gripper: str | None = None) -> "TaskSettings":
         """The settings of one object of ``cfg`` (``gripper``: the object's source's own, else the job's)."""
         g = gripper or (None if cfg.gripper == "panda" else cfg.gripper)
+        views = cfg.view_settings()
         return cls(method=method, protocol=cfg.protocol, budget=int(cfg.budget if core else cfg.continue_budget),
                    seed=int(seed), robust_k=int(cfg.dr_trials), final_dr=int(cfg.quality_trials),
                    batch_size=int(cfg.batch_size), keep=cfg.keep, density=cfg.density, friction=float(cfg.friction),
                    transfer_threshold=int(cfg.threshold), settings_hash=cfg.settings_hash(), gripper=g,
-                   observations=None if cfg.view_settings() is None else cfg.view_settings().to_dict())
+                   observations=None if views is None else views.to_dict())
 
     def to_json(self) -> str:
         return json.dumps({"task_version": TASK_VERSION, **asdict(self)}, sort_keys=True)
@@ -127,15 +128,8 @@ class ObjectTask:
     timeout_s: float = 0.0  # [limits] object_timeout_s; 0 = none
 
     @property
-    def is_augmented(self) -> bool:
-        return self.core is not None
-
-    @property
     def root_path(self) -> Path:
         return Path(self.root)
-
-    def with_timeout(self, timeout_s: float) -> "ObjectTask":
-        return replace(self, timeout_s=float(timeout_s or 0.0))
 
     def to_json(self) -> str:
         """The task as JSON (``run/task`` of its grasp file), without the machine-specific root."""
