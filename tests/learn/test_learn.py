@@ -44,6 +44,39 @@ def test_features_see_the_surface_between_the_pads():
     assert np.array_equal(GraspFeaturizer(box, load_gripper("panda"))(centred[None]), X[:1])  # same sample per mesh
 
 
+def _reference_features(f: GraspFeaturizer, poses: np.ndarray) -> np.ndarray:
+    """The features by their definition (docs/learning.md, "Input"), point by point in float64."""
+    s, g = f.spec, f.gripper
+    out = np.zeros((len(poses), s.size))
+    for n, T in enumerate(poses):
+        pg = (f.points - T[:3, 3]) @ T[:3, :3]
+        q = np.floor((pg - f.lo) / f.cell).astype(int)
+        inside = np.all((q >= 0) & (q < [s.nx, s.ny, s.nz]), axis=1)
+        for a, b, c in q[inside]:
+            out[n, (a * s.ny + b) * s.nz + c] += 1
+        across = (np.abs(pg[:, 0]) <= 0.5 * g.max_opening) & (np.abs(pg[:, 1]) <= s.half_y)
+        out[n, -3] = (across & (pg[:, 2] >= g.pad_z_min) & (pg[:, 2] <= g.pad_z_max)).sum()
+        out[n, -2] = (across & (pg[:, 2] < g.palm_z)).sum()
+        out[n, -1] = inside.sum() / len(f.points)
+    out[:, :-1] *= f.area_per_point / f.cell_face
+    return out
+
+
+def test_fast_features_match_their_definition():
+    mesh = trimesh.creation.capsule(height=0.08, radius=0.03)
+    mesh.apply_translation([0.3, -0.2, 0.5])  # away from the origin: the fast path centres the points
+    from qdgset.grippers import demo_poses
+
+    gripper = load_gripper("panda")
+    poses = demo_poses(mesh, 400, np.random.default_rng(1))
+    f = GraspFeaturizer(mesh, gripper)
+    fast, ref = f(poses, chunk=64), _reference_features(f, poses)
+    assert ref[:, :-3].sum() > 0 and ref[:, -3].sum() > 0 and ref[:, -2].sum() > 0
+    # the batched path rounds in float32: a point within micrometres of a cell face may change cell
+    assert (np.abs(fast - ref).max(axis=1) > 1e-4).sum() <= 2
+    assert np.abs(fast.sum(axis=1) - ref.sum(axis=1)).max() < 1e-3 * max(1.0, ref.sum(axis=1).max())
+
+
 def test_split_keeps_lineages_together_and_takes_from_every_source():
     names = ["a", "a_aug", "b", "b_aug", "c", "d", "e"]
     groups = ["a", "a", "b", "b", "c", "d", "e"]

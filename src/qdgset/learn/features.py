@@ -74,12 +74,21 @@ class GraspFeaturizer:
         self.cell = (self.hi - self.lo) / np.array([spec.nx, spec.ny, spec.nz])
         self.cell_face = float(self.cell[0] * self.cell[1])
         self._pad = (0.5 * gripper.max_opening, gripper.pad_z_min, gripper.pad_z_max)
-        # float32 for the per-grasp work (a cell is millimetres wide; float32 resolves micrometres)
-        self._points32 = self.points.astype(np.float32)
-        self._lo32 = self.lo.astype(np.float32)
-        self._inv_cell32 = (1.0 / self.cell).astype(np.float32)
+        # per-grasp work in float32 on points centred on their mean (a cell is millimetres wide;
+        # float32 resolves micrometres at the size of an object)
+        self._centre = self.points.mean(axis=0)
+        self._points32 = (self.points - self._centre).astype(np.float32)
+        self._inv_cell = 1.0 / self.cell
+        self._dims = np.array([spec.nx, spec.ny, spec.nz], dtype=np.float32)
+        # the hand's own regions in cell units of the grid: across the pads (x), between the pads (z), below the palm
+        self._across_x = ((-half_x + spec.margin - self.lo[0]) * self._inv_cell[0],
+                          (half_x - spec.margin - self.lo[0]) * self._inv_cell[0])
+        self._between_z = ((gripper.pad_z_min - self.lo[2]) * self._inv_cell[2],
+                           (gripper.pad_z_max - self.lo[2]) * self._inv_cell[2])
+        self._palm_q = (gripper.palm_z - self.lo[2]) * self._inv_cell[2]
 
     def __call__(self, poses: np.ndarray, chunk: int = 256) -> np.ndarray:
+        """Features (N, spec.size) of ``T_object_gripper`` poses (N,4,4), object frame, metres."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         out = np.zeros((len(poses), self.spec.size), dtype=np.float32)
         for a in range(0, len(poses), chunk):
@@ -87,19 +96,27 @@ class GraspFeaturizer:
         return out
 
     def _chunk(self, poses: np.ndarray) -> np.ndarray:
-        s = self.spec
-        R, t = poses[:, :3, :3].astype(np.float32), poses[:, :3, 3].astype(np.float32)
-        pg = np.matmul(self._points32[None] - t[:, None], R)  # (n, m, 3) in the gripper frame: R^T (p - t)
-        q = (pg - self._lo32) * self._inv_cell32
-        inside = np.all((q >= 0) & (q < np.array([s.nx, s.ny, s.nz])), axis=2)
-        idx = q.astype(np.int64)  # floor for the inside points (q >= 0)
+        """One batch: every point's grid coordinates (cell units) by one matrix product, then only
+        the points near the hand (inside the grid, or below the palm across the pads) are binned."""
+        s, n = self.spec, len(poses)
+        # q_j = ((p - t) . R[:, j] - lo_j) / cell_j for the gripper axes j = x, y, z
+        W = poses[:, :3, :3] * self._inv_cell[None, None, :]  # (n, 3, 3), column j scaled
+        off = np.einsum("ni,nij->nj", poses[:, :3, 3] - self._centre, W) + self.lo * self._inv_cell  # (n, 3)
+        Q = (W.transpose(2, 0, 1).reshape(3 * n, 3).astype(np.float32) @ self._points32.T).reshape(3, n, -1)
+        o = off.astype(np.float32)[:, :, None]  # (n, 3, 1)
+        ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+        near = (Q[1] >= oy) & (Q[1] <= oy + s.ny) & (Q[0] >= ox) & (Q[0] < ox + s.nx) & (Q[2] < oz + s.nz)
+        k, i = np.nonzero(near)
+        x, y, z = (Q[j, k, i] - o[k, j, 0] for j in range(3))
+        inside = (z >= 0) & (y < s.ny)
+        ix, iy, iz = (np.floor(v[inside]).astype(np.int64) for v in (x, y, z))
         ncell = s.nx * s.ny * s.nz
-        flat = (idx[..., 0] * s.ny + idx[..., 1]) * s.nz + idx[..., 2] + (np.arange(len(poses)) * ncell)[:, None]
-        grid = np.bincount(flat[inside], minlength=len(poses) * ncell).reshape(len(poses), ncell)
+        flat = k[inside] * ncell + (ix * s.ny + iy) * s.nz + iz
+        grid = np.bincount(flat, minlength=n * ncell).reshape(n, ncell)
+        across = (x >= self._across_x[0]) & (x <= self._across_x[1])
+        between = across & (z >= self._between_z[0]) & (z <= self._between_z[1])
+        hand = across & (z < self._palm_q)
         scale = self.area_per_point / self.cell_face
-        half_open, z0, z1 = self._pad
-        across = (np.abs(pg[..., 0]) <= half_open) & (np.abs(pg[..., 1]) <= s.half_y)
-        between = across & (pg[..., 2] >= z0) & (pg[..., 2] <= z1)
-        hand = across & (pg[..., 2] < self.gripper.palm_z)
-        extra = np.stack([between.sum(1) * scale, hand.sum(1) * scale, inside.sum(1) / len(self.points)], axis=1)
+        extra = np.stack([np.bincount(k[between], minlength=n) * scale, np.bincount(k[hand], minlength=n) * scale,
+                          np.bincount(k[inside], minlength=n) / len(self.points)], axis=1)
         return np.concatenate([grid * scale, extra], axis=1)
