@@ -12,6 +12,7 @@ import pytest
 import trimesh
 
 from qdgset.cli import main
+from qdgset.dataset.errors import DatasetError
 from qdgset.errors import ConfigError
 from qdgset.grippers.load import load_gripper
 from qdgset.grippers.panda import grasp_pose
@@ -180,3 +181,44 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     assert prior["chosen"] <= 50 and prior["candidates"] == 2000
     counters = json.loads(g.run["search_counters"])
     assert counters["evaluations_total"] == g.run["evaluations_total"] >= 150
+
+
+def test_generate_with_a_prior_seeds_core_objects_and_pins_the_model(dataset, tmp_path):
+    """``prior = MODEL`` in a generate config: every core object's generation 0 is the model's choice
+    (recorded in run/prior), augmentations still bootstrap from their core, and the settings hash
+    holds the model's content, so a retrained model does not resume the dataset silently."""
+    from qdgset.dataset.graspfile import read_run_attrs
+
+    model = train_model([dataset], seed=0, max_trees=50, log=None)
+    mpath = model.save(tmp_path / "m.qdgm")
+    data = {"budget": 120, "batch_size": 60, "dr_trials": 1, "protocol": "qdg-shake-fast", "prior": "m.qdgm",
+            "prior_candidates": 2000, "augmentation": {"count": 1},
+            "sources": [{"kind": "builtin", "options": {"names": ["box_small"]}}]}
+    cfg = parse_config(data, base_dir=tmp_path)
+    assert cfg.prior == str(mpath.resolve()) and "prior" in cfg.result_settings()
+    out = tmp_path / "ds"
+    generate(cfg, out, workers=0, progress=False, quiet=True, report=False)
+    core = read_run_attrs(out / "grasps" / "box_small.h5")
+    prior = json.loads(core["prior"]) if isinstance(core["prior"], str) else core["prior"]
+    assert prior["candidates"] == 2000 and 0 < prior["chosen"] <= 60 and prior["cpu_s"] >= 0
+    aug = [p for p in (out / "grasps").glob("*.h5") if p.name != "box_small.h5"]
+    assert aug and all("prior" not in read_run_attrs(p) for p in aug)
+    # another model of the same gripper and protocol changes the settings: the dataset is not resumed
+    train_model([dataset], seed=1, max_trees=25, log=None).save(mpath)
+    assert parse_config(data, base_dir=tmp_path).settings_hash() != cfg.settings_hash()
+    from qdgset.pipeline.objecttask import TaskSettings
+    from qdgset.pipeline.tasks import _prior_model
+
+    ts = TaskSettings.from_config(cfg, method="approach-robust", seed=0, core=True)
+    assert ts.prior == cfg.prior and ts.prior_sha256 == cfg.prior_sha256
+    assert TaskSettings.from_config(cfg, method="approach-robust", seed=0, core=False).prior is None
+    _prior_model.cache_clear()  # a worker reads the file once; this one read it during the run above
+    with pytest.raises(DatasetError, match="changed since the job was configured"):
+        _prior_model(ts.prior, ts.prior_sha256)
+    # refused in one line: a missing model, another gripper's model, a method without a genome space
+    with pytest.raises(ConfigError, match="no such model file"):
+        parse_config({**data, "prior": "nope.qdgm"}, base_dir=tmp_path)
+    with pytest.raises(ConfigError, match="trained for gripper 'panda'"):
+        parse_config({**data, "gripper": "wsg50"}, base_dir=tmp_path)
+    with pytest.raises(ConfigError, match="no genome space"):
+        parse_config({**data, "method": "antipodal"}, base_dir=tmp_path)

@@ -18,6 +18,10 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     friction = 1.0                # object friction coefficient
     keep = "archive+negatives"    # grasp-file rows: archive | archive+negatives | all
     report = false                # build the report at the end (the default job always tries)
+    prior = "model.qdgm"          # optional: a grasp model (qdgset train) picks every core object's
+                                  # first generation among prior_candidates scored genomes
+                                  # (docs/learning.md, "Learned bootstrap"); relative to the config file
+    prior_candidates = 20000      # genomes the prior scores per core object (no simulation)
 
     [augmentation]
     count = 2                     # K augmented copies per core object
@@ -58,7 +62,7 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     gripper = "wsg50"             # optional: this source's gripper (a dataset may mix grippers)
 
 The same keys in YAML. Settings that change results (seed, protocol, gripper, method, budget, dr_trials,
-quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling, observations) are stored
+quality_trials, batch_size, keep, density, friction, augmentation, transfer, rescaling, observations, prior) are stored
 in the dataset's catalog; a later run on the same dataset must use the same ones (sources and
 limits may grow).
 """
@@ -78,7 +82,7 @@ from qdgset.objects.rescale import MEASURES
 from qdgset.objects.sources import ALIASES, SOURCES
 from qdgset.observe.views import ViewSettings
 from qdgset.pipeline.searching import check_method
-from qdgset.search.methods import DEFAULT_METHOD
+from qdgset.search.methods import DEFAULT_METHOD, get_method
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 DEFAULT_BUDGET = 5000
@@ -146,6 +150,9 @@ class GenerateConfig:
     continue_budget: int = 0
     object_timeout_s: float = 0.0
     observations: dict | None = None  # [observations]: qdgset.observe.views.ViewSettings fields; None: no views
+    prior: str | None = None  # a grasp model file's absolute path: the learned bootstrap of core objects
+    prior_sha256: str | None = None  # the model file's content, read once when the config is parsed
+    prior_candidates: int = 20_000
     report: bool = False
     path: str | None = None  # the config file, where there is one
     is_default: bool = False
@@ -192,6 +199,8 @@ class GenerateConfig:
             out["quality_trials"] = self.quality_trials
         if self.observations:
             out["observations"] = self.view_settings().to_dict()
+        if self.prior:  # by content: a retrained model must not resume silently
+            out["prior"] = {"sha256": self.prior_sha256, "candidates": self.prior_candidates}
         rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
         if rescaled:
             out["rescale"] = rescaled
@@ -226,6 +235,7 @@ def default_config() -> GenerateConfig:
 _TOP_KEYS = {
     "seed", "protocol", "gripper", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
     "friction", "keep", "report", "augmentation", "transfer", "limits", "sources", "observations",
+    "prior", "prior_candidates",
 }
 _AUG_KEYS = {"count", "range"}
 _TRANSFER_KEYS = {"threshold", "continue_budget"}
@@ -355,6 +365,7 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
             kw["object_timeout_s"] = _float(lim["object_timeout_s"], f"{name}: limits.object_timeout_s", positive=False)
     if "observations" in data:
         kw["observations"] = _observations(data["observations"], name)
+    kw.update(_prior(data, base, name))
     if "sources" in data:
         kw["sources"] = _sources(data["sources"], base, name)
     cfg = replace(d, **kw, path=name)
@@ -391,6 +402,10 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
             load_gripper(g)
         except ConfigError as exc:
             raise ConfigError(f"{name}: {where}: {exc}") from exc
+    if cfg.prior and cfg.prior_sha256 is None:
+        raise ConfigError(f"{name}: prior: the model's sha256 is unset (build the config with parse_config)")
+    if cfg.prior:
+        _check_prior(cfg, name)
     if cfg.keep not in KEEP_CHOICES:
         raise ConfigError(f"{name}: keep must be one of {', '.join(KEEP_CHOICES)}, not {cfg.keep!r}")
     if not cfg.sources:
@@ -399,6 +414,43 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
         key = ALIASES.get(s.kind.lower(), s.kind.lower())
         if key not in SOURCES:
             raise ConfigError(f"{name}: sources[{i}]: unknown kind {s.kind!r} (known: {', '.join(SOURCES)})")
+
+
+def _prior(data: dict, base: Path, name: str) -> dict:
+    """``prior`` (a model file, relative to the config; its sha256 read now) and ``prior_candidates``."""
+    kw: dict[str, Any] = {}
+    if "prior" in data:
+        if not isinstance(data["prior"], str) or not data["prior"]:
+            raise ConfigError(f"{name}: prior must be a model file (qdgset train), got {data['prior']!r}")
+        kw["prior"] = str((base / os.path.expanduser(data["prior"])).resolve())
+        if not Path(kw["prior"]).is_file():
+            raise ConfigError(f"{name}: prior: {kw['prior']}: no such model file")
+        kw["prior_sha256"] = _file_sha256(kw["prior"])
+    if "prior_candidates" in data:
+        kw["prior_candidates"] = _int(data["prior_candidates"], f"{name}: prior_candidates", lo=1)
+    return kw
+
+
+def _file_sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_prior(cfg: GenerateConfig, name: str) -> None:
+    """The prior must be a readable model of the job's gripper and protocol, for a genome-space method."""
+    from qdgset.learn.model import load_model  # lazy: scikit-learn loads only for a job with a prior
+
+    if not get_method(cfg.method).space:
+        raise ConfigError(f"{name}: prior: method {cfg.method} has no genome space (a prior seeds genome-space methods)")
+    try:
+        model = load_model(cfg.prior)
+        for g in [cfg.gripper] + [s.gripper for s in cfg.sources if s.gripper]:
+            model.check(load_gripper(g), get_protocol(cfg.protocol).id)
+    except ConfigError as exc:
+        raise ConfigError(f"{name}: prior: {exc}") from exc
 
 
 def _sources(value: Any, base: Path, name: str) -> tuple[SourceSpec, ...]:

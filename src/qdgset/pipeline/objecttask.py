@@ -52,6 +52,9 @@ class TaskSettings:
     settings_hash: str = ""  # GenerateConfig.settings_hash(): checked when a file is reused
     gripper: str | None = None  # None: the Panda
     observations: dict | None = None  # camera views to render (ViewSettings.to_dict()); None: none
+    prior: str | None = None  # a grasp model file: the learned bootstrap of a core object's search
+    prior_sha256: str | None = None  # its content when the job was configured (checked by the worker)
+    prior_candidates: int = 20_000
 
     @classmethod
     def from_config(cls, cfg: GenerateConfig, *, method: str, seed: int, core: bool,
@@ -63,7 +66,9 @@ class TaskSettings:
                    seed=int(seed), robust_k=int(cfg.dr_trials), final_dr=int(cfg.quality_trials),
                    batch_size=int(cfg.batch_size), keep=cfg.keep, density=cfg.density, friction=float(cfg.friction),
                    transfer_threshold=int(cfg.threshold), settings_hash=cfg.settings_hash(), gripper=g,
-                   observations=None if views is None else views.to_dict())
+                   observations=None if views is None else views.to_dict(),
+                   prior=cfg.prior if core else None,
+                   prior_sha256=cfg.prior_sha256 if core else None, prior_candidates=int(cfg.prior_candidates))
 
     def to_json(self) -> str:
         return json.dumps({"task_version": TASK_VERSION, **asdict(self)}, sort_keys=True)

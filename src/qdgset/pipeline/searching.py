@@ -45,6 +45,7 @@ def run_object_search(
     batch_size: int = 500,
     robust_k: int | None = None,
     initial_poses: np.ndarray | None = None,
+    initial_genomes: np.ndarray | None = None,
     stop_after_initial: bool = False,
     continue_budget: int = 0,
     final_dr: int = 0,
@@ -57,12 +58,13 @@ def run_object_search(
     ``continue_budget`` > 0 it goes on searching for that many more simulated trials. ``final_dr`` > 0
     re-labels every elite of the final success archive with that many re-trials (its quality is then
     the fraction of ``final_dr`` re-trials held). ``progress`` is called with each generation's
-    report (:class:`qdgset.search.loop.GenerationReport`).
+    report (:class:`qdgset.search.loop.GenerationReport`). ``initial_genomes`` (a learned prior's
+    choice, :func:`qdgset.search.prior.prior_population`) are generation 0 of a search from scratch.
     """
     if initial_poses is None:
         extra = {"final_dr": int(final_dr)} if final_dr else {}
         return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k,
-                            **extra).run(progress)
+                            initial_genomes=initial_genomes, **extra).run(progress)
     search = build_search(
         method,
         evaluator,

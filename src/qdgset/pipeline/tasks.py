@@ -18,6 +18,7 @@ searched again, after checking that it was made with the same settings.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -88,6 +89,17 @@ def _alarm(timeout_s: float):
         signal.signal(signal.SIGALRM, old)
 
 
+@functools.lru_cache(maxsize=2)
+def _prior_model(path: str, sha256: str | None) -> Any:
+    """A worker reads a prior's model file once; it must still be the file the job was configured with."""
+    from qdgset.learn.model import load_model  # lazy: scikit-learn loads only in a job with a prior
+
+    if sha256 is not None and file_sha256(path) != sha256:
+        raise DatasetError(f"{path}: the prior's model file changed since the job was configured "
+                           "(a dataset is made with one model; restore it or start a new dataset)")
+    return load_model(path)
+
+
 def run_object(task: ObjectTask) -> dict:
     """Search (core) or bootstrap (augmented) one object and publish its grasp file (see module doc)."""
     t0 = time.perf_counter()
@@ -119,6 +131,7 @@ class _ObjectRun:
         self.deadline = t0 + task.timeout_s if task.timeout_s > 0 else None
         self.protocol = get_protocol(task.settings.protocol)
         self.final = task.root_path / grasp_rel(task.name)
+        self.prior: dict | None = None  # what the learned bootstrap chose (run/prior), where there is one
 
     def run(self) -> dict:
         task = self.task
@@ -164,9 +177,18 @@ class _ObjectRun:
                                 successful=int(rep.successful))
 
     def _search(self, ev: Evaluator) -> SearchResult:
+        """A core object's search; with a prior, its generation 0 is the model's choice (docs/learning.md)."""
         s = self.task.settings
+        init = None
+        if s.prior:
+            from qdgset.search.prior import prior_population  # lazy: as _prior_model
+
+            init, info = prior_population(_prior_model(s.prior, s.prior_sha256), ev, s.method, candidates=s.prior_candidates,
+                                          size=s.batch_size, seed=s.seed)
+            self.prior = {"model": s.prior, **info}
         return run_object_search(ev, s.method, budget=s.budget, seed=s.seed, batch_size=s.batch_size,
-                                 robust_k=s.robust_k, final_dr=s.final_dr, progress=self.on_generation)
+                                 robust_k=s.robust_k, final_dr=s.final_dr, initial_genomes=init,
+                                 progress=self.on_generation)
 
     def _bootstrap(self, ev: Evaluator) -> tuple[SearchResult, dict]:
         """The core's success archive moved onto this augmentation (:func:`transfer_poses`), evaluated
@@ -189,6 +211,8 @@ class _ObjectRun:
     def _grasp_set(self, obj: Any, ev: Evaluator, result: SearchResult, transfer: dict | None) -> GraspSet:
         task, s = self.task, self.task.settings
         extra: dict[str, Any] = {"task": task.to_json()}
+        if self.prior is not None:
+            extra["prior"] = self.prior
         if task.core is not None:
             extra.update(core_object=task.core.name, augmentation=np.asarray(task.deformation.linear, dtype=float),
                          bootstrap_from=task.core.name, transfer=json.dumps(transfer, sort_keys=True))
