@@ -60,6 +60,11 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"  drive: {force}; masses: hand {s['hand_mass_kg']:g} kg, finger {s['finger_mass_kg']:g} kg")
         for k, v in s["sources"].items():
             print(f"  source, {k}: {v}")
+        if spec.linkage:
+            print("  simplified: read as a parallel linkage: each pad stays parallel on its crank's arc and one drive turns both "
+                  "cranks; fingers that adapt to the object (underactuated) do not (docs/grippers.md)")
+        for note in s.get("notes", []):
+            print(f"  note: {note}")
     gripper_figure(spec, out)
     print(f"wrote {out}")
     return 0

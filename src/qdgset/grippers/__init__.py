@@ -3,7 +3,7 @@ docs/grippers.md).
 
 A gripper is data, a :class:`~qdgset.grippers.spec.GripperSpec`: the Franka Emika Panda hand in
 ACRONYM's frame (the default; origin at the hand base, ``+z`` the approach direction, the fingers
-closing along ``±x``), the built-in WSG-50 and xArm, or a user's URDF/MJCF + YAML. Nothing here
+closing along ``±x``), the built-in WSG-50 and xArm, or a user's URDF/MJCF/xacro + YAML. Nothing here
 imports a layer above :mod:`qdgset.objects` (docs/api.md, "Layers").
 
 Quick use::
@@ -20,6 +20,7 @@ Modules:
 
 - :mod:`~qdgset.grippers.spec` :class:`GripperSpec` and the Panda's spec, :func:`panda_spec`;
 - :mod:`~qdgset.grippers.load` :func:`load_gripper` (a built-in name or a spec file), the built-ins;
+- :mod:`~qdgset.grippers.ros` ROS description packages: ``package.xml``, ``package://`` URLs, xacro;
 - :mod:`~qdgset.grippers.retarget` :func:`map_poses`, one gripper's grasps as another's poses;
 - :mod:`~qdgset.grippers.panda` the Panda hand: offsets, masses, collision hulls, :func:`grasp_pose`;
 - :mod:`~qdgset.grippers.sampling` :func:`demo_poses`, poses scattered around a mesh for demos,

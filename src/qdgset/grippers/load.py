@@ -1,16 +1,24 @@
 """Grippers by name or from a spec file: a small YAML that names a URDF or MJCF model's palm, finger
 joints and grasp frame (docs/grippers.md, "A spec file").
 
-The model is compiled by MuJoCo (URDF and MJCF alike), so joint axes, ranges, link placements and
-mesh scales are read the way a simulator reads them. URDF mesh files may be relative, absolute,
-``file://``, ``package://PKG/...`` or ``package://pybullet_data/...`` (pip's pybullet_data); any
-format trimesh reads is accepted (converted to STL for MuJoCo). Each rigid group (the palm link and
-everything fixed to it; each finger link and everything fixed to it) becomes one convex hull.
+The model is a URDF, an MJCF, or a xacro file compiled to URDF first (:mod:`qdgset.grippers.ros`,
+with the spec's ``args`` and ``packages``). MuJoCo compiles it, so joint axes, ranges, link
+placements, rotated joint frames and mesh scales are read the way a simulator reads them. Only
+collision geometry is read: a URDF's ``<visual>`` elements are dropped before anything is loaded, so
+visual meshes (DAE in most ROS packages) are never needed. URDF collision mesh files may be
+relative, absolute, ``file://``, ``package://PKG/...`` (the spec's package folders first) or
+``package://pybullet_data/...`` (pip's pybullet_data); any format trimesh reads is accepted
+(converted to STL for MuJoCo). Each rigid group (the palm link and everything fixed to it; each
+finger link and everything fixed to it) becomes one convex hull.
 
 Fingers are two prismatic joints moving along the grasp frame's closing axis with equal travel (the
-engines move them symmetrically, as one drive does; a URDF ``mimic`` is not needed), or the two
-cranks of a parallel linkage (revolute finger joints whose pad links are named in the spec's
-``pads``, docs/grippers.md). Other linkages are refused with that reason.
+engines move them symmetrically, as one drive does), or the two cranks of a parallel linkage
+(revolute finger joints whose pad links are named in the spec's ``pads``, docs/grippers.md). Other
+linkages are refused with the joint, the quantity and the two values that differ.
+
+A mimic joint (a URDF ``<mimic>``, an MJCF joint equality; MuJoCo compiles both to a joint equality)
+follows another joint by a multiplier and an offset: its range is the image of the range of the
+joint it follows, whatever its own limits say. The spec's ``limits`` replaces a finger joint's range.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import numpy as np
 
 from qdgset.errors import ConfigError, MeshError
 from qdgset.grippers.panda import HandGeometry
+from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, package_root, resolve_package_url
 from qdgset.grippers.spec import GripperSpec, pad_vertices, panda_spec
 from qdgset.objects.formats import read_mesh_file
 from qdgset.objects.urdf import resolve_urdf_path
@@ -36,7 +45,7 @@ ALIASES = {"franka": "panda", "franka_panda": "panda", "wsg_50": "wsg50", "wsg-5
 DEFAULT_GRIPPER = "panda"
 _REQUIRED = ("name", "model", "palm", "fingers", "grasp_force", "close_speed")
 _KNOWN = set(_REQUIRED) | {"type", "description", "frame", "tcp_z", "hand_mass", "finger_mass", "sources", "pads",
-                           "knuckle_mass"}
+                           "knuckle_mass", "args", "packages", "limits", "notes"}
 
 
 def gripper_names() -> list[str]:
@@ -114,9 +123,19 @@ def load_spec_file(path: str | os.PathLike, *, builtin: bool = False) -> Gripper
     fingers = doc["fingers"]
     if not (isinstance(fingers, list) and len(fingers) == 2 and all(isinstance(f, str) for f in fingers)):
         raise ConfigError(f"{p}: field 'fingers' must list the two finger joints' names, got {fingers!r}")
-    model_path = (p.parent / str(doc["model"])).resolve()
+    packages = package_folders(doc.get("packages"), p)
+    if doc["model"].startswith("package://"):
+        model_path = resolve_package_url(doc["model"], packages, f"{p}: field 'model'").resolve()
+    else:
+        model_path = (p.parent / os.path.expanduser(doc["model"])).resolve()
     if not model_path.is_file():
         raise ConfigError(f"{p}: field 'model': {model_path} not found")
+    own = package_root(model_path)
+    if own is not None and own[0] not in packages:
+        packages[own[0]] = own[1]  # the package that holds the model, found from its package.xml
+    if "args" in doc and not is_xacro(model_path):
+        raise ConfigError(f"{p}: field 'args' gives xacro arguments, but the model {model_path.name} is not a .xacro file")
+    doc = dict(doc, limits=_limits(doc.get("limits"), p), notes=_notes(doc.get("notes"), p))
     frame = doc.get("frame") or {}
     if not isinstance(frame, dict):
         raise ConfigError(f"{p}: field 'frame' must be a mapping with origin, approach and closing")
@@ -124,8 +143,34 @@ def load_spec_file(path: str | os.PathLike, *, builtin: bool = False) -> Gripper
     if bad:
         raise ConfigError(f"{p}: unknown field 'frame.{bad[0]}' (known: origin, approach, closing)")
     T_palm_G = _grasp_frame(frame, p)
-    model = _compile(model_path)
+    model = _compile(model_path, packages, doc.get("args"), p)
     return _spec_from_model(model, doc, T_palm_G, p, model_path)
+
+
+def _limits(v, p: Path) -> dict[str, tuple[float, float]]:
+    """The spec's ``limits``: finger joint name → (lower, upper) in rad or m, replacing the model's."""
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise ConfigError(f"{p}: field 'limits' must map finger joint names to [lower, upper], got {v!r}")
+    out = {}
+    for name, lim in v.items():
+        ok = isinstance(lim, list) and len(lim) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                             and np.isfinite(x) for x in lim)
+        if not (isinstance(name, str) and ok and lim[0] < lim[1]):
+            raise ConfigError(f"{p}: field 'limits': {name!r} must be [lower, upper] with lower < upper, got {lim!r}")
+        out[name] = (float(lim[0]), float(lim[1]))
+    return out
+
+
+def _notes(v, p: Path) -> tuple[str, ...]:
+    """The spec's ``notes``: what the model leaves out, printed by ``gripper check`` (a string or a list)."""
+    if v is None:
+        return ()
+    v = [v] if isinstance(v, str) else v
+    if not (isinstance(v, list) and all(isinstance(x, str) and x.strip() for x in v)):
+        raise ConfigError(f"{p}: field 'notes' must be a string or a list of strings, got {v!r}")
+    return tuple(" ".join(x.split()) for x in v)
 
 
 def _vec(v, field: str, p: Path, default=None) -> np.ndarray:
@@ -160,24 +205,34 @@ def _grasp_frame(frame: dict, p: Path) -> np.ndarray:
     return T
 
 
-def _urdf_with_assets(path: Path) -> tuple[str, dict[str, bytes]]:
-    """The URDF's text with every mesh replaced by an STL asset MuJoCo can read, and those assets."""
+def _urdf_with_assets(root: ET.Element, path: Path, packages: dict[str, Path]) -> tuple[str, dict[str, bytes]]:
+    """The URDF's text, collision geometry only, with every mesh replaced by an STL asset MuJoCo can
+    read, and those assets. ``path``: the file the URDF came from (relative mesh paths start there)."""
     import trimesh
 
-
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise ConfigError(f"{path}: not valid XML ({exc})") from exc
+    if root.tag != "robot":
+        raise ConfigError(f"{path}: not a URDF (root element <{root.tag}>, expected <robot>)")
+    # Visual geometry is never needed for simulation (DAE in most ROS packages): dropped unread.
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
     assets: dict[str, bytes] = {}
     for k, mesh in enumerate(root.iter("mesh")):
         fn = mesh.get("filename") or ""
-        if fn.startswith("package://pybullet_data/"):
+        pkg = fn[len("package://"):].partition("/")[0] if fn.startswith("package://") else None
+        if pkg is not None and pkg in packages:
+            f = resolve_package_url(fn, packages, str(path))
+        elif fn.startswith("package://pybullet_data/"):
             import pybullet_data
 
             f = Path(pybullet_data.getDataPath()) / fn[len("package://pybullet_data/"):]
             if not f.is_file():
                 raise MeshError(f"{path}: mesh {fn!r} not found in pybullet_data")
+        elif pkg is not None:  # a package the spec does not map: the URDF's folders, $ROS_PACKAGE_PATH
+            try:
+                f = resolve_urdf_path(fn, path)
+            except MeshError:
+                resolve_package_url(fn, packages, f"{path}: mesh")  # raises, naming the package
         else:
             f = resolve_urdf_path(fn, path)
         m = read_mesh_file(f)
@@ -186,19 +241,36 @@ def _urdf_with_assets(path: Path) -> tuple[str, dict[str, bytes]]:
         name = f"mesh{k}.stl"
         assets[name] = buf.getvalue()
         mesh.set("filename", name)
-    # Keep every link a body (fixed children are grouped below) and read collision geometry only.
-    ext = ET.SubElement(root, "mujoco")
-    ET.SubElement(ext, "compiler", {"fusestatic": "false", "discardvisual": "true", "strippath": "true"})
+    # Keep every link a body (fixed children are grouped below) and read collision geometry only;
+    # a model's own <mujoco> element keeps its other settings.
+    ext = root.find("mujoco")
+    if ext is None:
+        ext = ET.SubElement(root, "mujoco")
+    compiler = ext.find("compiler")
+    if compiler is None:
+        compiler = ET.SubElement(ext, "compiler")
+    compiler.attrib.update({"fusestatic": "false", "discardvisual": "true", "strippath": "true"})
     return ET.tostring(root, encoding="unicode"), assets
 
 
-def _compile(path: Path):
+def _compile(path: Path, packages: dict[str, Path], args, p: Path):
+    """The MuJoCo model of a URDF, MJCF or xacro file (xacro compiled to URDF first)."""
     import mujoco
 
     try:
+        if is_xacro(path):
+            text = compile_xacro(path, args, packages, p)
+            try:
+                root = ET.fromstring(text)
+            except ET.ParseError as exc:
+                raise ConfigError(f"{path}: xacro gave XML that does not parse ({exc})") from exc
+            return mujoco.MjModel.from_xml_string(*_urdf_with_assets(root, path, packages))
         if path.suffix.lower() == ".urdf":
-            xml, assets = _urdf_with_assets(path)
-            return mujoco.MjModel.from_xml_string(xml, assets)
+            try:
+                root = ET.parse(path).getroot()
+            except ET.ParseError as exc:
+                raise ConfigError(f"{path}: not valid XML ({exc})") from exc
+            return mujoco.MjModel.from_xml_string(*_urdf_with_assets(root, path, packages))
         return mujoco.MjModel.from_xml_path(str(path))
     except (ConfigError, MeshError):
         raise
@@ -306,10 +378,10 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
                               "joints of the pad links in field 'pads' (docs/grippers.md); other linkages are not supported")
         if int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)):
             raise ConfigError(f"{p}: finger joint {name!r} must be prismatic, or the crank of a parallel linkage")
-        if not model.jnt_limited[j]:
-            raise ConfigError(f"{p}: zero opening: finger joint {name!r} has no travel (its limits are "
-                              "missing or equal): give its range in the model")
         joints.append(j)
+    mimics = _mimics(model)
+    ranges, reading = _finger_ranges(model, joints, mimics, doc["limits"], p)
+    doc = dict(doc, notes=tuple(doc["notes"]) + tuple(reading))
     # Grasp frame in the world of the compiled model.
     mujoco.mj_kinematics(model, data)
     T_w_palm = np.eye(4)
@@ -329,7 +401,8 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
     q0 = model.qpos0.copy()
     kinds = {int(model.jnt_type[j]) for j in joints}
     if kinds == {int(mujoco.mjtJoint.mjJNT_HINGE)}:
-        return _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path)
+        return _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path,
+                             ranges, mimics)
     if len(kinds) > 1:
         raise ConfigError(f"{p}: inconsistent axes: one finger joint is prismatic and the other revolute")
     if doc.get("pads"):
@@ -339,7 +412,7 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
         body = int(model.jnt_bodyid[j])
         if body in _group(model, palm):
             raise ConfigError(f"{p}: finger joint {name!r} moves the palm link itself")
-        lo, hi = (float(v) for v in model.jnt_range[j])
+        lo, hi = ranges[j]
         adr = model.jnt_qposadr[j]
         q_lo, q_hi = q0.copy(), q0.copy()
         q_lo[adr], q_hi[adr] = lo, hi
@@ -375,6 +448,71 @@ def _spec_from_model(model, doc: dict, T_palm_G: np.ndarray, p: Path, model_path
         raise ConfigError(f"{p}: zero opening: the fingers open to {1000 * (gap + 2 * travel):.2f} mm")
     return _assemble(doc, p, model, palm, hand, left_closed, right_closed, model_path, max_finger=travel, dz=0.0,
                      finger_mass=0.5 * (left["mass"] + right["mass"]))
+
+
+def _mimics(model) -> dict[int, tuple[int, float, float]]:
+    """Mimic joints: joint id → (the joint it follows, offset, multiplier), from the linear joint
+    equalities MuJoCo compiles a URDF's ``<mimic>`` (and an MJCF's ``<equality><joint>``) into:
+    ``q − q0 = offset + multiplier · (q_followed − q0_followed)``."""
+    import mujoco
+
+    out = {}
+    for e in range(model.neq):
+        if (model.eq_type[e] != mujoco.mjtEq.mjEQ_JOINT or model.eq_obj2id[e] < 0 or not model.eq_active0[e]
+                or np.any(model.eq_data[e][2:5] != 0)):
+            continue  # not a joint following another linearly
+        out[int(model.eq_obj1id[e])] = (int(model.eq_obj2id[e]), float(model.eq_data[e][0]), float(model.eq_data[e][1]))
+    return out
+
+
+def _jname(model, j: int) -> str:
+    import mujoco
+
+    return str(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j))
+
+
+def _finger_ranges(model, joints: list[int], mimics: dict, limits: dict, p: Path):
+    """Each finger joint's (lower, upper) ends: the spec's ``limits``; else, for a mimic joint, the
+    image of the range of the joint it follows (its own limits do not bound it); else its own
+    limits. Also the notes saying where a range differs from the joint's own limits."""
+    names = [_jname(model, j) for j in joints]
+    bad = sorted(set(limits) - set(names))
+    if bad:
+        raise ConfigError(f"{p}: field 'limits': {bad[0]!r} is not a finger joint (fingers: {', '.join(names)})")
+
+    def own(j: int) -> tuple[float, float] | None:
+        lo, hi = (float(v) for v in model.jnt_range[j])
+        return (lo, hi) if model.jnt_limited[j] and hi > lo else None
+
+    def rng(j: int, seen: frozenset) -> tuple[float, float]:
+        name = _jname(model, j)
+        if name in limits:
+            return limits[name]
+        if j in mimics and mimics[j][0] not in seen:
+            lead, c0, c1 = mimics[j]
+            lo, hi = rng(lead, seen | {j})
+            q0, q0_lead = float(model.qpos0[model.jnt_qposadr[j]]), float(model.qpos0[model.jnt_qposadr[lead]])
+            a, b = q0 + c0 + c1 * (lo - q0_lead), q0 + c0 + c1 * (hi - q0_lead)
+            return (min(a, b), max(a, b))
+        r = own(j)
+        if r is None:
+            raise ConfigError(f"{p}: zero opening: joint {name!r} has no travel (its limits are missing or equal): "
+                              "give its range in the model or in the spec's field 'limits'")
+        return r
+
+    ranges, notes = {}, []
+    for j, name in zip(joints, names):
+        ranges[j] = rng(j, frozenset({j}))
+        o, (lo, hi) = own(j), ranges[j]
+        if name in limits:
+            model_says = f"[{o[0]:.4g}, {o[1]:.4g}]" if o else "none"
+            notes.append(f"{name}: range [{lo:.4g}, {hi:.4g}] from the spec's limits (the model's: {model_says})")
+        elif j in mimics and (o is None or abs(o[0] - lo) > 1e-9 or abs(o[1] - hi) > 1e-9):
+            lead, c0, c1 = mimics[j]
+            notes.append(f"{name} follows {_jname(model, lead)} (multiplier {c1:g}, offset {c0:g}): its range "
+                         f"[{lo:.4g}, {hi:.4g}] is that of {_jname(model, lead)}, not its own limits "
+                         + (f"[{o[0]:.4g}, {o[1]:.4g}]" if o else "(none)"))
+    return ranges, notes
 
 
 def _assemble(doc: dict, p: Path, model, palm: int, hand: np.ndarray, left_shut: np.ndarray, right_shut: np.ndarray,
@@ -416,6 +554,7 @@ def _assemble(doc: dict, p: Path, model, palm: int, hand: np.ndarray, left_shut:
         description=str(doc.get("description", "")),
         source=str(model_path.name),
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
+        notes=tuple(doc.get("notes", ())),
         **linkage,
     )
 
@@ -443,9 +582,65 @@ def _descendants(model, body: int) -> set[int]:
     return out
 
 
-def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path) -> GripperSpec:
+def _check_pad_mimic(model, mimics: dict, crank_j: int, pj: int, sgn: float, ends: tuple[float, float], p: Path) -> None:
+    """A pad joint that mimics the crank (or the joint the crank follows) must turn it back by the
+    crank's angle, as a parallel linkage does; refused otherwise, with the angles at the end that differs."""
+    if pj not in mimics:
+        return
+    lead, c0, c1 = mimics[pj]
+
+    def qa(j: int) -> float:  # the joint's reference position
+        return float(model.qpos0[model.jnt_qposadr[j]])
+
+    if lead == crank_j:
+        k0, k1 = 0.0, 1.0
+    elif crank_j in mimics and mimics[crank_j][0] == lead and mimics[crank_j][2] != 0:
+        _, k0, k1 = mimics[crank_j]
+    else:
+        return  # the pad follows a joint not tied to this crank: the pad check below decides
+    for v in ends:
+        lead_at = qa(lead) + (v - qa(crank_j) - k0) / k1  # the followed joint where the crank is at v
+        mimicked = qa(pj) + c0 + c1 * (lead_at - qa(lead))
+        parallel = qa(pj) - sgn * (v - qa(crank_j))
+        if abs(mimicked - parallel) > 1e-3:
+            raise ConfigError(f"{p}: pad joint {_jname(model, pj)!r} follows {_jname(model, lead)!r} (multiplier {c1:g}, "
+                              f"offset {c0:g}): with crank {_jname(model, crank_j)!r} at {v:.4g} rad it is at {mimicked:.4g} "
+                              f"rad, where a pad that stays parallel is at {parallel:.4g} rad: not a parallel linkage")
+
+
+def _mirror_difference(left: dict, right: dict, crank: float, a0: float, a0r: float) -> str | None:
+    """What keeps the right linkage from being the left one's mirror image (x → −x in the grasp
+    frame), naming the joints, the quantity and both values; None where they match."""
+    ln, rn = left["name"], right["name"]
+
+    def mm(v: float) -> str:
+        return f"{v * 1000:.1f} mm"
+
+    cr = float(np.hypot(right["c"][0], right["c"][2]))
+    checks = [
+        (abs(left["P"][0] + right["P"][0]) >= 1e-3, "pivot distance from the approach axis (x)",
+         mm(left["P"][0]), mm(-right["P"][0])),
+        (abs(left["P"][2] - right["P"][2]) >= 1e-3, "pivot height (z)", mm(left["P"][2]), mm(right["P"][2])),
+        (abs(crank - cr) >= 1e-4, "crank length (pivot to pad joint)", mm(crank), mm(cr)),
+        (abs(a0 - a0r) >= 1e-3, "crank angle from the approach axis when shut",
+         f"{np.degrees(a0):.2f}°", f"{np.degrees(a0r):.2f}°"),
+        (abs(left["range"] - right["range"]) >= 1e-3, "range",
+         f"{left['range']:.4g} rad [{left['ends'][0]:.4g}, {left['ends'][1]:.4g}]",
+         f"{right['range']:.4g} rad [{right['ends'][0]:.4g}, {right['ends'][1]:.4g}]"),
+        (abs(left["c"][1]) >= 1e-3 or abs(right["c"][1]) >= 1e-3, "crank offset along y (out of the closing plane)",
+         mm(left["c"][1]), mm(right["c"][1])),
+    ]
+    for bad, what, a, b in checks:
+        if bad:
+            return f"{what}: {a} for {ln!r} (left), {b} for {rn!r} (right)"
+    return None
+
+
+def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_points, p, model_path,
+                  ranges, mimics) -> GripperSpec:
     """A parallel-linkage gripper: each ``fingers`` joint turns a crank (knuckle), each ``pads``
-    joint carries a pad link that counter-rotates so that the pad keeps its orientation."""
+    joint carries a pad link that counter-rotates so that the pad keeps its orientation.
+    ``ranges``: each crank's (lower, upper) (:func:`_finger_ranges`); ``mimics``: :func:`_mimics`."""
     import mujoco
 
     pads = doc.get("pads")
@@ -478,8 +673,9 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
             raise ConfigError(f"{p}: pad joint {pad_name!r} is not parallel to crank {cname!r}: not a parallel linkage")
         sgn = np.sign(dot)
         ac, ap = model.jnt_qposadr[crank_j], model.jnt_qposadr[pj]
-        if not model.jnt_limited[crank_j] or model.jnt_range[crank_j][1] - model.jnt_range[crank_j][0] <= 1e-6:
-            raise ConfigError(f"{p}: zero opening: crank joint {cname!r} has no range")
+        lo, hi = ranges[crank_j]
+        if hi - lo <= 1e-6:
+            raise ConfigError(f"{p}: zero opening: crank joint {cname!r} has no range ([{lo:g}, {hi:g}])")
 
         def config(v, ac=ac, ap=ap, sgn=sgn):
             q = q0.copy()
@@ -487,7 +683,7 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
             q[ap] = q0[ap] - sgn * (v - q0[ac])  # counter-rotation: the pad link keeps its orientation
             return q
 
-        lo, hi = (float(v) for v in model.jnt_range[crank_j])
+        _check_pad_mimic(model, mimics, crank_j, pj, sgn, (lo, hi), p)
         a, b = group_points(pad_body, config(lo)), group_points(pad_body, config(hi))
         if len(a) < 4:
             raise ConfigError(f"{p}: pad link of {pad_name!r} has no collision geometry")
@@ -503,7 +699,7 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
         c = Q - P
         side = float(np.sign(opened.mean(0)[0] - shut.mean(0)[0]))
         sides.append({"name": cname, "pad": pad_name, "P": P, "c": c, "side": side, "shut": shut, "open_mean": opened.mean(0),
-                      "range": abs(hi - lo), "knuckle": knuckle - P if len(knuckle) >= 4 else None,
+                      "range": abs(hi - lo), "ends": (lo, hi), "knuckle": knuckle - P if len(knuckle) >= 4 else None,
                       "finger_mass": float(sum(model.body_mass[g] for g in _descendants(model, pad_body))),
                       "knuckle_mass": float(sum(model.body_mass[g] for g in _group(model, crank_body)))})
     if sides[0]["side"] == sides[1]["side"]:
@@ -513,12 +709,9 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
     crank = float(np.hypot(left["c"][0], left["c"][2]))
     a0 = float(np.arctan2(left["c"][0], left["c"][2]))
     a0r = float(np.arctan2(-right["c"][0], right["c"][2]))
-    mirror = (abs(left["P"][0] + right["P"][0]) < 1e-3 and abs(left["P"][2] - right["P"][2]) < 1e-3
-              and abs(crank - float(np.hypot(right["c"][0], right["c"][2]))) < 1e-4 and abs(a0 - a0r) < 1e-3
-              and abs(left["range"] - right["range"]) < 1e-3 and abs(left["c"][1]) < 1e-3 and abs(right["c"][1]) < 1e-3)
-    if not mirror:
-        raise ConfigError(f"{p}: the two fingers' linkages are not mirror images about the approach axis "
-                          "(pivots, crank lengths, angles and ranges must match)")
+    differs = _mirror_difference(left, right, crank, a0, a0r)
+    if differs:
+        raise ConfigError(f"{p}: the two fingers' linkages are not mirror images about the approach axis: {differs}")
     qmax = 0.5 * (left["range"] + right["range"])
     # The engines build a crank whose tip turns from +z towards +x (left) as it opens, with the
     # opening growing over the whole range: check that the model's linkage is that one.

@@ -48,6 +48,10 @@ class GripperSpec:
     (m/s). For the Franka hand (``force_from_protocol``) both come from the trial protocol (70 N and
     0.1 m/s in every registered protocol, as in the paper) so that protocol experiments keep working;
     every other gripper brings its own.
+
+    ``notes``: what the reading of the model changed or the model leaves out (a mimic joint's
+    range, the spec's ``limits``, an underactuated finger's adaptive mode), printed by
+    ``qdgset gripper check``; recorded only where there are some.
     """
 
     name: str
@@ -77,6 +81,7 @@ class GripperSpec:
     description: str = ""
     source: str = ""
     sources: dict = field(default_factory=dict)
+    notes: tuple = ()
 
     # ------------------------------------------------------------------ derived
     @property
@@ -236,6 +241,7 @@ class GripperSpec:
             "description": self.description,
             "source": self.source,
             "sources": dict(self.sources),
+            **({"notes": list(self.notes)} if self.notes else {}),
         }
 
     def to_json(self) -> str:
@@ -315,4 +321,4 @@ def spec_from_json(text: str) -> GripperSpec:
     geo = HandGeometry(hulls["hand"], hulls["finger_left"], hulls["finger_right"],
                        faces["hand"], faces["finger_left"], faces["finger_right"])
     return GripperSpec(geometry=geo, knuckle_left=hulls.get("knuckle_left"), knuckle_right=hulls.get("knuckle_right"),
-                       sources=d.get("sources", {}), **d["exact"])
+                       sources=d.get("sources", {}), notes=tuple(d.get("notes", ())), **d["exact"])
