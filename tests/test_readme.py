@@ -51,3 +51,4 @@ def test_use_it_from_python(tmp_path, monkeypatch, capsys):
     assert "(3, 4, 4)" in out
     assert scope["poses"].ndim == 3 and scope["poses"].shape[1:] == (4, 4)
     assert len(scope["res"]) == 200
+    assert scope["p"].shape == (len(scope["poses"]),) and ((scope["p"] >= 0) & (scope["p"] <= 1)).all()

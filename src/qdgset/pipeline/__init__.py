@@ -44,6 +44,7 @@ _EXPORTS = {
     "load_config": "config",
     "parse_config": "config",
     "object_seed": "seeds",
+    "train_model": "training",
     "transfer_poses": "bootstrap",
     "transfer_summary": "bootstrap",
 }

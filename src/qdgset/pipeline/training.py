@@ -44,7 +44,8 @@ def _objects(inputs: list[str | os.PathLike]) -> list[_Object]:
         if p.is_dir():
             with open_catalog(p) as cat:
                 for r in cat.objects(status="done"):
-                    out.append(_Object(f"{p.name}/{r.name}", f"{p.name}/{r.core_object or r.name}", r.source or "",
+                    # grouped by the object's own name: the same object in two inputs stays on one side
+                    out.append(_Object(f"{p.name}/{r.name}", r.core_object or r.name, r.source or "",
                                        cat.absolute(r.grasp_file)))
         elif p.is_file():
             out.append(_Object(p.stem, p.stem, "file", p))
@@ -67,8 +68,9 @@ def _labels(g, label: str, where: Path) -> np.ndarray:
 
 def train_model(inputs: list[str | os.PathLike], *, label: str = "robust", seed: int = 0, val_share: float = 0.2,
                 max_per_object: int = 5000, max_trees: int = 400, features: FeatureSpec = FeatureSpec(),
-                log=print) -> GraspModel:
-    """A fitted :class:`GraspModel` and its provenance (see the module docstring)."""
+                max_train_grasps: int | None = None, log=print) -> GraspModel:
+    """A fitted :class:`GraspModel` and its provenance (see the module docstring). ``max_train_grasps``:
+    a seeded subsample of the training grasps of that size (to compare label sources at equal counts)."""
     if label not in LABELS:
         raise ConfigError(f"unknown label {label!r}; choose one of {', '.join(LABELS)}")
     if not (0.0 < val_share < 1.0):
@@ -111,6 +113,9 @@ def train_model(inputs: list[str | os.PathLike], *, label: str = "robust", seed:
         if log and (i + 1) % 10 == 0:
             log(f"features: {i + 1}/{len(objs)} objects ({time.perf_counter() - t0:.0f} s)")
     Xt, yt = np.concatenate(X_tr), np.concatenate(y_tr)
+    if max_train_grasps is not None and len(yt) > max_train_grasps:
+        keep = np.sort(np.random.default_rng([seed, 0x5B]).choice(len(yt), int(max_train_grasps), replace=False))
+        Xt, yt = Xt[keep], yt[keep]
     Xv = np.concatenate(X_va) if X_va else np.zeros((0, features.size), np.float32)
     yv = np.concatenate(y_va) if y_va else np.zeros(0, np.int8)
     if log:
@@ -122,5 +127,6 @@ def train_model(inputs: list[str | os.PathLike], *, label: str = "robust", seed:
     meta = meta_for(gripper, protocol, label, datasets=[str(Path(x).resolve()) for x in inputs],
                     train_objects=sorted(o.name for o in objs if o.name not in val), val_objects=sorted(val),
                     train_grasps=int(len(yt)), val_grasps=int(len(yv)), seed=int(seed), max_per_object=int(max_per_object),
+                    max_train_grasps=None if max_train_grasps is None else int(max_train_grasps),
                     fit=figures, seconds={"features": t1 - t0, "fit": time.perf_counter() - t1})
     return GraspModel(estimator=est, features=features, meta=meta)
