@@ -244,36 +244,170 @@ def open_h5(path: str | os.PathLike) -> Any:
         raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
-class _Reader:
-    """Checked access to one open grasp file: every missing key or wrong shape is a DatasetError
-    naming the file and the key."""
+class _H5:
+    """h5py's low-level modules and the per-process constants of the fast reader (loaded on first use).
 
-    def __init__(self, f: Any, path: Path) -> None:
-        self.f, self.p = f, path
+    Reading a grasp file through h5py's high-level objects costs ~30 us of Python per key and per
+    attribute (about 50 of them in a file), ten times the data of a typical file; the reader below
+    makes the same calls through ``h5py.h5d``/``h5a`` directly, reads every group's member list once
+    instead of testing each key, and falls back to the high-level objects for any type it does not
+    handle itself (so the values are the same as ``Dataset[()]`` and ``AttributeManager`` give).
+    """
+
+    mods: Any = None
+    mtypes: dict[Any, Any] = {}
+    fapl: Any = None
+    dapl: Any = None
+    vlen: Any = None
+
+    @classmethod
+    def get(cls) -> Any:
+        if cls.mods is None:
+            import h5py
+            from h5py import h5a, h5d, h5f, h5g, h5p, h5s, h5t
+
+            cls.vlen = h5py.string_dtype("utf-8")
+            fapl = h5p.create(h5p.FILE_ACCESS)
+            fapl.set_fclose_degree(h5f.CLOSE_STRONG)  # closing the file closes whatever is still open in it
+            cls.fapl = fapl
+            # no chunk cache: each chunk is read once, and HDF5 2's default cache (thousands of
+            # slots, zeroed on every dataset open) costs more than a small file's data
+            dapl = h5p.create(h5p.DATASET_ACCESS)
+            dapl.set_chunk_cache(1, 0, 1.0)
+            cls.dapl = dapl
+            cls.mods = (h5py, h5a, h5d, h5f, h5g, h5p, h5s, h5t)
+        return cls.mods
+
+    @classmethod
+    def mtype(cls, dtype: np.dtype) -> Any:
+        """The HDF5 memory type h5py reads ``dtype`` with (``h5t.py_create``), made once per dtype."""
+        t = cls.mtypes.get(dtype)
+        if t is None:
+            t = cls.mtypes[dtype] = cls.mods[7].py_create(dtype)
+        return t
+
+
+def _members(gid: Any) -> dict[str, int]:
+    """{name: object type (h5g.DATASET, h5g.GROUP, ...)} of a group, in name order."""
+    return {gid.get_objname_by_idx(i).decode("utf-8", "surrogateescape"): gid.get_objtype_by_idx(i)
+            for i in range(gid.get_num_objs())}
+
+
+def _read_dataset(loc: Any, name: str) -> Any:
+    """What ``h5py.Dataset[()]`` gives for the dataset ``name`` under ``loc`` (a numpy array or scalar,
+    bytes for a string); KeyError when absent or not a dataset."""
+    h5py, _, h5d, _, _, _, h5s, h5t = _H5.get()
+    d = h5d.open(loc, name.encode(), _H5.dapl)
+    tid = d.get_type()
+    space = d.get_space()
+    kind = space.get_simple_extent_type()
+    if kind not in (h5s.SIMPLE, h5s.SCALAR) or not isinstance(tid, (h5t.TypeIntegerID, h5t.TypeFloatID,
+                                                                    h5t.TypeStringID)):
+        return h5py.Dataset(d)[()]  # anything unusual: h5py's own reading
+    dtype = tid.dtype
+    arr = np.empty(space.shape, dtype)
+    if arr.size:
+        d.read(h5s.ALL, h5s.ALL, arr, _H5.mtype(dtype))
+    return arr[()] if kind == h5s.SCALAR else arr
+
+
+def _scalar_dtype(tid: Any) -> np.dtype | None:
+    """The numpy dtype of a plain little-endian int/float or variable-length string type, else None
+    (the caller then lets h5py read the value)."""
+    h5t = _H5.mods[7]
+    if isinstance(tid, h5t.TypeStringID):
+        return _H5.vlen if tid.is_variable_str() else None
+    if isinstance(tid, (h5t.TypeIntegerID, h5t.TypeFloatID)) and tid.get_order() == h5t.ORDER_LE:
+        return tid.dtype
+    return None
+
+
+def _read_attrs(gid: Any) -> dict[str, Any]:
+    """A group's attributes as ``AttributeManager.items()`` gives them (vlen strings as str,
+    scalars as numpy scalars), in the same order."""
+    h5py, h5a, _, _, _, h5p, h5s, _ = _H5.get()
+    names: list[bytes] = []
+    cpl = gid.get_create_plist()
+    tracked = cpl.get_attr_creation_order() & h5p.CRT_ORDER_TRACKED
+    cpl.close()
+    h5a.iterate(gid, lambda n, *a: names.append(n), index_type=h5py.h5.INDEX_CRT_ORDER if tracked else h5py.h5.INDEX_NAME)
+    out: dict[str, Any] = {}
+    slow = None
+    scalar = h5s.SCALAR
+    for n in names:
+        key = n.decode("utf-8", "surrogateescape")
+        a = h5a.open(gid, n)
+        dtype = _scalar_dtype(a.get_type())
+        if dtype is None or a.get_space().get_simple_extent_type() != scalar:
+            if slow is None:
+                slow = h5py.AttributeManager(h5py.Group(gid))
+            out[key] = slow[key]  # arrays, empty, compound, big-endian attributes: h5py's own reading
+            continue
+        arr = np.zeros((), dtype)
+        a.read(arr, mtype=_H5.mtype(dtype))
+        v = arr[()]
+        if dtype is _H5.vlen:  # a variable-length string: str, as h5py gives it
+            v = v.decode("utf-8", "surrogateescape") if isinstance(v, bytes) else v
+        out[key] = v
+    return out
+
+
+class _Reader:
+    """Checked access to one open grasp file (h5py's low-level API, see :class:`_H5`): every missing
+    key or wrong shape is a DatasetError naming the file and the key."""
+
+    def __init__(self, fid: Any, path: Path) -> None:
+        self.fid, self.p = fid, path
         self.n = 0
+        self._groups: dict[str, Any] = {}
+        self._lists: dict[str, dict[str, int]] = {}
+
+    def group(self, name: str) -> Any:
+        """The open group ``name`` (KeyError when absent or not a group)."""
+        g = self._groups.get(name)
+        if g is None:
+            h5g = _H5.get()[4]
+            try:
+                g = self._groups[name] = h5g.open(self.fid, name.encode())
+            except ValueError as exc:  # h5py's error for a missing group
+                raise KeyError(name) from exc
+        return g
+
+    def members(self, name: str) -> dict[str, int]:
+        """The members of group ``name`` ({} when it is absent)."""
+        m = self._lists.get(name)
+        if m is None:
+            try:
+                m = _members(self.group(name))
+            except KeyError:
+                m = {}
+            self._lists[name] = m
+        return m
+
+    def has(self, key: str) -> bool:
+        folder, _, leaf = key.rpartition("/")
+        return leaf in self.members(folder or "/")
 
     def need(self, key: str) -> Any:
-        import h5py
-
-        f = self.f
-        if key not in f:
+        """The value of dataset ``key``."""
+        try:
+            return _read_dataset(self.fid, key)
+        except KeyError as exc:
+            if "not a dataset" in str(exc):
+                raise DatasetError(f"{self.p}: {key!r} is not a dataset") from None
             hint = ""
-            if key.startswith(_OURS) and _FLEX in f:
+            if key.startswith(_OURS) and self.has(_FLEX):
                 hint = " (an ACRONYM file? import it with `qdgset import-acronym`)"
-            raise DatasetError(f"{self.p}: missing {key!r}{hint}")
-        obj = f[key]
-        if not isinstance(obj, h5py.Dataset):
-            raise DatasetError(f"{self.p}: {key!r} is not a dataset")
-        return obj
+            raise DatasetError(f"{self.p}: missing {key!r}{hint}") from None
 
     def rows(self, key: str, ndim: int = 1) -> np.ndarray:
-        a = np.asarray(self.need(key)[()])
+        a = np.asarray(self.need(key))
         if a.ndim != ndim or a.shape[0] != self.n:
             raise DatasetError(f"{self.p}: {key!r} has shape {a.shape}, expected {self.n} rows")
         return a
 
     def transforms(self) -> np.ndarray:
-        t = np.asarray(self.need("grasps/transforms")[()], dtype=np.float64)
+        t = np.asarray(self.need("grasps/transforms"), dtype=np.float64)
         if t.ndim != 3 or t.shape[1:] != (4, 4):
             raise DatasetError(f"{self.p}: grasps/transforms has shape {t.shape}, expected (N,4,4)")
         self.n = t.shape[0]
@@ -281,84 +415,124 @@ class _Reader:
 
     def labels(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """(qdgset labels, extra label sets) by key."""
-        import h5py
-
+        ours = self.members(_OURS)
         labels = {k: self.rows(f"{_OURS}/{k}") for k in LABEL_KEYS}
         for k in OPTIONAL_LABEL_KEYS:
-            if f"{_OURS}/{k}" in self.f:
+            if k in ours:
                 labels[k] = self.rows(f"{_OURS}/{k}")
         extra_q: dict[str, np.ndarray] = {}
-
-        def visit(name: str, obj: Any) -> None:
-            if isinstance(obj, h5py.Dataset) and not name.startswith("qdgset/") and name != "flex/object_in_gripper":
-                extra_q[name] = self.rows(f"{_QUAL}/{name}")
-
-        self.f[_QUAL].visititems(visit)
+        self._extra_qualities("", extra_q)
         return labels, extra_q
 
-    def object_info(self) -> ObjectInfo:
-        import h5py
+    def _extra_qualities(self, rel: str, out: dict[str, np.ndarray]) -> None:
+        """Every dataset under ``grasps/qualities`` but ours and flex's, depth first in name order
+        (the order ``visititems`` gives)."""
+        h5g = _H5.get()[4]
+        folder = f"{_QUAL}/{rel}".rstrip("/")
+        if rel == "" and _QUAL not in self._lists:
+            try:
+                self.group(_QUAL)
+            except KeyError:
+                raise DatasetError(f"{self.p}: missing {_QUAL!r}") from None
+        for name, kind in self.members(folder).items():
+            sub = f"{rel}{name}"
+            if kind == h5g.GROUP:
+                self._extra_qualities(sub + "/", out)
+            elif kind == h5g.DATASET and not sub.startswith("qdgset/") and sub != "flex/object_in_gripper":
+                out[sub] = self.rows(f"{_QUAL}/{sub}")
 
-        f = self.f
-        kw: dict[str, Any] = {"file": read_str(self.need("object/file"))}
+    def object_info(self) -> ObjectInfo:
+        h5g = _H5.get()[4]
+        kw: dict[str, Any] = {"file": _as_str(self.need("object/file"))}
         for key in OBJECT_FLOATS:
-            kw[key] = float(np.asarray(self.need(f"object/{key}")[()]).reshape(-1)[0])
-        com = np.asarray(self.need("object/com")[()], dtype=np.float64).reshape(-1)
+            kw[key] = float(np.asarray(self.need(f"object/{key}")).reshape(-1)[0])
+        com = np.asarray(self.need("object/com"), dtype=np.float64).reshape(-1)
         if com.shape != (3,):
             raise DatasetError(f"{self.p}: object/com has {com.size} components, expected 3")
         kw["com"] = com
         extra: dict[str, Any] = {}
-        for key, ds in f["object"].items():
-            if key in ("file", "com", "name", "sha256") + OBJECT_FLOATS or not isinstance(ds, h5py.Dataset):
+        members = self.members("object")
+        for key, kind in members.items():
+            if key in ("file", "com", "name", "sha256") + OBJECT_FLOATS or kind != h5g.DATASET:
                 continue
-            v = ds[()]
-            extra[key] = read_str(ds) if isinstance(v, (bytes, str)) else np.asarray(v)
+            v = _read_dataset(self.fid, f"object/{key}")
+            extra[key] = _as_str(v) if isinstance(v, (bytes, str)) else np.asarray(v)
         for key in ("name", "sha256"):
-            if f"object/{key}" in f:
-                kw[key] = read_str(f[f"object/{key}"])
+            if key in members:
+                kw[key] = _as_str(_read_dataset(self.fid, f"object/{key}"))
         return ObjectInfo(**kw, extra=extra)
 
     def gripper(self) -> tuple[str, Any]:
         """(gripper/type, gripper/configuration: a width in m, an array or a JSON string)."""
-        gripper_type = read_str(self.need("gripper/type"))
-        cfg_ds = self.need("gripper/configuration")
-        cfg_v = cfg_ds[()]
+        gripper_type = _as_str(self.need("gripper/type"))
+        cfg_v = self.need("gripper/configuration")
         if isinstance(cfg_v, (bytes, str)):
-            return gripper_type, read_str(cfg_ds)
+            return gripper_type, _as_str(cfg_v)
         cfg_a = np.asarray(cfg_v, dtype=np.float64)
         return gripper_type, float(cfg_a) if cfg_a.ndim == 0 else cfg_a
 
     def run(self) -> dict[str, Any]:
-        if "run" not in self.f:
-            raise DatasetError(f"{self.p}: missing group 'run'")
-        run = normalize_run({k: _py(v) for k, v in self.f["run"].attrs.items()})
+        try:
+            gid = self.group("run")
+        except KeyError:
+            raise DatasetError(f"{self.p}: missing group 'run'") from None
+        run = normalize_run({k: _py(v) for k, v in _read_attrs(gid).items()})
         missing = [k for k in REQUIRED_RUN_KEYS if k not in run]
         if missing:
             raise DatasetError(f"{self.p}: run attributes {missing} are missing")
         return run
 
 
-def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
+def _as_str(v: Any) -> str:
+    """A string dataset's value (what :func:`read_str` makes of ``Dataset[()]``)."""
+    if isinstance(v, np.ndarray):
+        v = v.reshape(-1)[0] if v.size else b""
+    return v.decode("utf-8") if isinstance(v, (bytes, np.bytes_)) else str(v)
+
+
+def open_fid(path: str | os.PathLike, image: bytes | None = None) -> Any:
+    """A low-level h5py FileID of a grasp file, read-only (from ``image``, the file's bytes, where
+    given: then the file is not read again); missing and corrupt files are DatasetErrors."""
+    _, _, _, h5f, _, _, _, _ = _H5.get()
+    p = Path(path)
+    if image is None:
+        if not p.exists():
+            raise DatasetError(f"{p}: no such grasp file")
+        if p.is_dir():
+            raise DatasetError(f"{p}: is a directory, not a grasp file")
+    try:
+        if image is not None:
+            return h5f.open_file_image(image)
+        return h5f.open(os.fsencode(p), h5f.ACC_RDONLY, fapl=_H5.fapl)
+    except OSError as exc:
+        raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
+
+
+def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes | None = None) -> GraspSet:
     """Read and validate a qdgset grasp file; raise DatasetError naming the file and the problem.
 
     Checks that every fixed key is present with consistent shapes; with ``check`` also the values
     (:meth:`GraspSet.check`). ACRONYM files without qdgset labels are refused (use
     :func:`qdgset.dataset.acronym.read_acronym_file` or ``qdgset import-acronym``). ``run`` holds
-    the run record's keys (older files' keys read as aliases, :func:`normalize_run`).
+    the run record's keys (older files' keys read as aliases, :func:`normalize_run`). ``image``:
+    the file's bytes, already read (a merge hashes them first), parsed in memory.
     """
     p = Path(path)
-    f = open_h5(p)
+    fid = open_fid(p, image)
     try:
-        with f:
-            r = _Reader(f, p)
+        try:
+            r = _Reader(fid, p)
             transforms = r.transforms()
             flex = r.rows(_FLEX)
             labels, extra_q = r.labels()
             descriptors = r.rows("grasps/descriptors", 2)
-            genomes = r.rows("grasps/genomes", 2) if "grasps/genomes" in f else None
+            genomes = r.rows("grasps/genomes", 2) if r.has("grasps/genomes") else None
             obj = r.object_info()
             gripper_type, cfg = r.gripper()
             run = r.run()
+        finally:
+            r._groups.clear()
+            fid.close()
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
@@ -378,12 +552,17 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True) -> GraspSet:
 def read_run_attrs(path: str | os.PathLike) -> dict[str, Any]:
     """Only the ``run/`` attributes of a grasp file (cheap; for catalogs and provenance checks)."""
     p = Path(path)
-    f = open_h5(p)
+    fid = open_fid(p)
     try:
-        with f:
-            if "run" not in f:
-                raise DatasetError(f"{p}: missing group 'run'")
-            return normalize_run({k: _py(v) for k, v in f["run"].attrs.items()})
+        try:
+            gid = _H5.get()[4].open(fid, b"run")
+        except (KeyError, ValueError):
+            raise DatasetError(f"{p}: missing group 'run'") from None
+        try:
+            return normalize_run({k: _py(v) for k, v in _read_attrs(gid).items()})
+        finally:
+            del gid
+            fid.close()
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError) as exc:

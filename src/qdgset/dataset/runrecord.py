@@ -18,15 +18,17 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from qdgset import code_version
-from qdgset.grippers.spec import GripperSpec
-from qdgset.search.records import SearchResult
-from qdgset.sim.protocol import Protocol
-from qdgset.sim.results import TrialResults
+
+if TYPE_CHECKING:  # annotations only: reading a grasp file must not load the search and the simulator
+    from qdgset.grippers.spec import GripperSpec
+    from qdgset.search.records import SearchResult
+    from qdgset.sim.protocol import Protocol
+    from qdgset.sim.results import TrialResults
 
 #: Version of the record's key set, stored as ``run/record_version``.
 RECORD_VERSION = 2
