@@ -62,7 +62,7 @@ def run_check(args: argparse.Namespace) -> int:
             print(f"  source, {k}: {v}")
         if spec.linkage:
             print("  simplified: read as a parallel linkage: each pad stays parallel on its crank's arc and one drive turns both "
-                  "cranks; fingers that adapt to the object (underactuated) do not (docs/grippers.md)")
+                  "cranks (an underactuated finger's adaptive, encompassing grip is not modelled; docs/grippers.md)")
         for note in s.get("notes", []):
             print(f"  note: {note}")
     gripper_figure(spec, out)
