@@ -88,3 +88,6 @@ def test_bench_learn_end_to_end_and_resumes(tmp_path, capsys):
     again = json.loads((work / "results.json").read_text())
     assert again["scores"] == res["scores"] and again["searches"] == res["searches"]
     assert "re-labelled" not in capsys.readouterr().out
+    # a cache made with other settings is refused in one line, not mixed
+    assert main([*argv[:-2], "--protocol", "qdg-shake", "--train-budget", "90"]) == 2
+    assert "--train-budget 80" in capsys.readouterr().err

@@ -168,6 +168,18 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
         prior_population(model, ev, "antipodal")
     with pytest.raises(ConfigError, match="protocol"):
         prior_population(model, Evaluator(prepare_object(box, mass=0.15, name="box"), "qdg-shake@1"), "approach-robust")
+    # the prior as an offspring filter: 4x the offspring asked, the best-scoring quarter simulated
+    from qdgset.search.methods import build_search
+    from qdgset.search.prior import PriorFilter
+
+    search = build_search("approach-robust", ev, budget=300, seed=0, batch_size=50, initial_genomes=genomes[:50])
+    search.scheduler = PriorFilter(search.scheduler, model, ev, factor=4)
+    res = search.run()
+    assert res.counters.evaluations_total >= 300 and search.scheduler.scored > 0 and search.scheduler.cpu_s >= 0
+    prop = PriorFilter(search.scheduler.inner, model, ev, factor=4).ask(np.random.default_rng(0), 40)
+    assert len(prop) == 40
+    with pytest.raises(ConfigError, match="at least 1"):
+        PriorFilter(search.scheduler.inner, model, ev, factor=0)
     # the command line: generation 0 is the prior's choice, simulated and counted like any trial
     mesh = tmp_path / "box.stl"
     box.export(mesh)

@@ -181,6 +181,8 @@ def _imported(dataset: Path, name: str) -> dict:
 
 def training_searches(objs: list[dict], work: Path, args: argparse.Namespace) -> list[Path]:
     """A ``qdgset search`` of every training object (a grasp file each, reused when present)."""
+    from qdgset.dataset.graspfile import read_run_attrs  # lazy: see the module docstring
+
     out = []
     for o in (o for o in objs if o["side"] == "train" and o.get("mesh")):
         path = work / "search" / f"{o['name']}.h5"
@@ -196,6 +198,10 @@ def training_searches(objs: list[dict], work: Path, args: argparse.Namespace) ->
                 print(f"  search of {o['name']} failed: {(done.stderr.strip().splitlines() or ['?'])[-1]}")
                 continue
             print(f"  searched {o['name']} ({args.train_budget} trials, {time.perf_counter() - t0:.0f} s)", flush=True)
+        budget = int(read_run_attrs(path).get("budget", -1))
+        if budget != args.train_budget:
+            raise ConfigError(f"{path}: a search of {budget} trials, not --train-budget {args.train_budget}; "
+                              "use another --work folder or delete it")
         out.append(path)
     return out
 
@@ -539,6 +545,24 @@ def plot(sets: dict, records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+#: Settings the cached datasets, searches and models depend on: a work folder keeps one set of them.
+CACHE_KEYS = ("acronym_sample", "train_budget", "protocol", "seed", "max_trees", "prior_candidates", "no_ycb")
+
+
+def check_work(work: Path, args: argparse.Namespace) -> None:
+    """Record the cache's settings in ``WORK/settings.json``; ConfigError where they differ."""
+    path = work / "settings.json"
+    now = {k: getattr(args, k) for k in CACHE_KEYS}
+    if path.is_file():
+        then = json.loads(path.read_text())
+        diff = [k for k in CACHE_KEYS if k in then and then[k] != now[k]]
+        if diff:
+            raise ConfigError(f"{work} was made with " + ", ".join(f"--{k.replace('_', '-')} {then[k]}" for k in diff)
+                              + "; use another --work folder or the same settings")
+    work.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(now, indent=1))
+
+
 def run(args: argparse.Namespace) -> int:
     get_protocol(args.protocol)
     for flag in ("acronym_sample", "held_out_limit"):
@@ -547,7 +571,7 @@ def run(args: argparse.Namespace) -> int:
     if args.train_budget < 1:
         raise ConfigError("--train-budget must be at least 1")
     work = Path(args.work)
-    work.mkdir(parents=True, exist_ok=True)
+    check_work(work, args)
     acronym = Path(args.acronym) if args.acronym else acronym_dir()
     objs = bench_objects(acronym, ycb=not args.no_ycb)
     _print_split(objs)
