@@ -149,7 +149,8 @@ def test_augmentation_rows_and_transfer_provenance(tmp_path, boxes, monkeypatch)
     for f in ("box_b.obj", "box_c.obj"):
         (boxes / f).unlink()
     monkeypatch.chdir(tmp_path)
-    s = _run(write_toml(tmp_path / "a.toml", boxes, k=2), Path("out"))  # a relative --out, as users type it
+    # the paper's transfer (the default variant is tested in tests/pipeline/test_transfer_variants.py)
+    s = _run(write_toml(tmp_path / "a.toml", boxes, k=2, extra='[transfer]\nvariant = "paper"'), Path("out"))  # a relative --out, as users type it
     out = tmp_path / "out"
     assert_consistent(out)
     from qdgset.dataset.catalog import open_catalog

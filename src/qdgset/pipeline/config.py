@@ -27,10 +27,21 @@ Schema (every key optional; unknown keys are refused with the list of known ones
     count = 2                     # K augmented copies per core object
     range = [0.5, 1.5]            # each scale factor ai ~ U[lo, hi]
 
-    [transfer]
+    [transfer]                    # how an augmentation is bootstrapped from its core (docs/method.md, "Grasp transfer")
+    variant = "default"           # qdgset.pipeline.bootstrap: "default" = DEFAULT_VARIANT, the one
+                                  # `qdgset bench transfer` measured best: the core's successes ranked by
+                                  # its labels and transferred until one more costs more than the core's
+                                  # search paid per robust grasp, pads re-centred, depth re-fitted, poses
+                                  # the collision query rejects not simulated, then the default search
+                                  # until the budget; "paper" = QDGset's (the whole success archive, pad
+                                  # centres moved with D, evaluated once, stopped)
+    budget = "auto"               # simulated trials per augmentation, the transfer included, for a
+                                  # variant that searches on (+search); "auto": the core budget
     threshold = "auto"            # a transfer succeeds when at least this many grasps carry over;
                                   # "auto": 500 (the paper's) scaled by budget / 5000, at least 1
-    continue_budget = 0           # extra search trials after bootstrapping (0 = stop, as the paper)
+    continue_budget = 0           # a variant that stops (no +search): this many search trials after
+                                  # the transfer instead (0 = stop, as the paper); given without a
+                                  # variant, the variant is "paper" (the setting's meaning before variants)
 
     [limits]
     object_timeout_s = 0          # >0: an object still running after this many seconds is stopped
@@ -81,11 +92,14 @@ from qdgset.grippers.load import canonical_gripper, load_gripper
 from qdgset.objects.rescale import MEASURES
 from qdgset.objects.sources import ALIASES, SOURCES
 from qdgset.observe.views import ViewSettings
+from qdgset.pipeline.bootstrap import DEFAULT_VARIANT, PAPER_VARIANT, parse_variant, variant_name
 from qdgset.pipeline.searching import check_method
 from qdgset.search.methods import DEFAULT_METHOD, get_method
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 DEFAULT_BUDGET = 5000
+#: ``[transfer] variant`` when none is given (canonical name of qdgset.pipeline.bootstrap.DEFAULT_VARIANT).
+DEFAULT_TRANSFER_VARIANT = variant_name(DEFAULT_VARIANT)
 
 #: The built-in default job (``qdgset generate --out DIR`` with no config): the four objects of
 #: :data:`qdgset.objects.builtin.DEFAULT_SET`, K augmentations each. This is the one place to retune
@@ -147,6 +161,8 @@ class GenerateConfig:
     augmentations: int = DEFAULT_JOB_AUGMENTATIONS
     augmentation_range: tuple[float, float] = (0.5, 1.5)
     transfer_threshold: int | None = None  # None: auto_transfer_threshold(budget)
+    transfer_variant: str = DEFAULT_TRANSFER_VARIANT  # canonical name (qdgset.pipeline.bootstrap.parse_variant)
+    transfer_budget: int | None = None  # trials per augmentation for a +search variant; None: the core budget
     continue_budget: int = 0
     object_timeout_s: float = 0.0
     observations: dict | None = None  # [observations]: qdgset.observe.views.ViewSettings fields; None: no views
@@ -159,6 +175,14 @@ class GenerateConfig:
 
     def with_seed(self, seed: int | None) -> "GenerateConfig":
         return self if seed is None else replace(self, seed=_int(seed, "seed", lo=0))
+
+    @property
+    def augmentation_budget(self) -> int:
+        """An augmentation's trials: its whole budget for a variant that searches on (``transfer.budget``,
+        else the core budget), else the trials searched on after the transfer (``continue_budget``)."""
+        if parse_variant(self.transfer_variant).search:
+            return int(self.budget if self.transfer_budget is None else self.transfer_budget)
+        return int(self.continue_budget)
 
     @property
     def threshold(self) -> int:
@@ -186,6 +210,9 @@ class GenerateConfig:
             "transfer_threshold": self.threshold,
             "continue_budget": self.continue_budget,
         }
+        if self.transfer_variant != PAPER_VARIANT:  # datasets of the paper's transfer (older ones) resume unchanged
+            out["transfer_variant"] = self.transfer_variant
+            out["transfer_budget"] = self.augmentation_budget
         # only where used, so that datasets made before these settings existed resume unchanged
         if self.gripper != "panda":
             g = load_gripper(self.gripper)
@@ -238,7 +265,7 @@ _TOP_KEYS = {
     "prior", "prior_candidates",
 }
 _AUG_KEYS = {"count", "range"}
-_TRANSFER_KEYS = {"threshold", "continue_budget"}
+_TRANSFER_KEYS = {"variant", "budget", "threshold", "continue_budget"}
 _SOURCE_KEYS = {"kind", "root", "options", "masses", "limit", "rescale", "gripper"}
 _LIMIT_KEYS = {"object_timeout_s"}
 _OBSERVATION_KEYS = {"views", "width", "height", "fov", "intrinsics", "distance", "fill", "hemisphere", "seed", "noise",
@@ -350,12 +377,13 @@ def parse_config(data: Any, *, base_dir: str | os.PathLike | None = None, name: 
     if "transfer" in data:
         tr = data["transfer"]
         if not isinstance(tr, dict):
-            raise ConfigError(f"{name}: transfer must be a table (threshold, continue_budget), got {tr!r}")
+            raise ConfigError(f"{name}: transfer must be a table (variant, budget, threshold, continue_budget), got {tr!r}")
         _unknown(tr, _TRANSFER_KEYS, f"{name}: transfer")
         if "threshold" in tr and tr["threshold"] != "auto":
             kw["transfer_threshold"] = _int(tr["threshold"], f"{name}: transfer.threshold", lo=0)
         if "continue_budget" in tr:
             kw["continue_budget"] = _int(tr["continue_budget"], f"{name}: transfer.continue_budget", lo=0)
+        kw.update(_transfer_variant(tr, name))
     if "limits" in data:
         lim = data["limits"]
         if not isinstance(lim, dict):
@@ -379,6 +407,33 @@ def _observations(obs: Any, name: str) -> dict:
         raise ConfigError(f"{name}: observations must be a table (views, width, height, fov, ...), got {obs!r}")
     _unknown(obs, _OBSERVATION_KEYS, f"{name}: observations")
     return dict(obs)
+
+
+def _transfer_variant(tr: dict, name: str) -> dict:
+    """``transfer.variant`` (checked, canonical name) and ``transfer.budget`` ("auto" or trials);
+    ``continue_budget`` belongs to a variant that stops, ``budget`` to one that searches on. A config
+    that gives ``continue_budget`` and no variant means the paper's transfer (what it meant before
+    variants existed)."""
+    kw: dict[str, Any] = {}
+    if "variant" in tr:
+        if not isinstance(tr["variant"], str):
+            raise ConfigError(f"{name}: transfer.variant must be a variant name (e.g. \"default\", \"paper\"), got {tr['variant']!r}")
+        try:
+            kw["transfer_variant"] = variant_name(tr["variant"])
+        except ConfigError as exc:
+            raise ConfigError(f"{name}: {exc}") from exc
+    if "variant" not in tr and int(tr.get("continue_budget", 0) or 0) > 0:
+        kw["transfer_variant"] = PAPER_VARIANT  # what continue_budget meant before variants existed
+    v = parse_variant(kw.get("transfer_variant", DEFAULT_TRANSFER_VARIANT))
+    if "budget" in tr and tr["budget"] != "auto":
+        kw["transfer_budget"] = _int(tr["budget"], f"{name}: transfer.budget", lo=1)
+        if not v.search:
+            raise ConfigError(f"{name}: transfer.budget is for a variant that searches on (+search), not {v.name!r}; "
+                              "use transfer.continue_budget")
+    if v.search and int(tr.get("continue_budget", 0) or 0) > 0:
+        raise ConfigError(f"{name}: transfer.continue_budget is for a variant that stops; {v.name!r} searches on "
+                          "until transfer.budget")
+    return kw
 
 
 def validate(cfg: GenerateConfig, name: str = "config") -> None:

@@ -40,7 +40,8 @@ class TaskSettings:
 
     method: str  # resolved search method name (never "default")
     protocol: str  # as configured; the worker resolves it (the file records NAME@VERSION)
-    budget: int  # simulated trials: the search budget of a core object, the continue budget of an augmentation
+    budget: int  # simulated trials: a core object's search budget; an augmentation's budget, transfer included,
+    # for a variant that searches on (+search), else the trials searched on after the transfer (continue_budget)
     seed: int  # the object's own seed (qdgset.pipeline.registration.object_seed)
     robust_k: int = 3  # re-trials a success must all hold to be robust (config dr_trials)
     final_dr: int = 0  # re-trials of every success-archive elite at the end (config quality_trials)
@@ -55,6 +56,7 @@ class TaskSettings:
     prior: str | None = None  # a grasp model file: the learned bootstrap of a core object's search
     prior_sha256: str | None = None  # its content when the job was configured (checked by the worker)
     prior_candidates: int = 20_000
+    transfer_variant: str | None = None  # an augmentation's (qdgset.pipeline.bootstrap); None: "paper" (older rows), cores
 
     @classmethod
     def from_config(cls, cfg: GenerateConfig, *, method: str, seed: int, core: bool,
@@ -62,13 +64,14 @@ class TaskSettings:
         """The settings of one object of ``cfg`` (``gripper``: the object's source's own, else the job's)."""
         g = gripper or (None if cfg.gripper == "panda" else cfg.gripper)
         views = cfg.view_settings()
-        return cls(method=method, protocol=cfg.protocol, budget=int(cfg.budget if core else cfg.continue_budget),
+        return cls(method=method, protocol=cfg.protocol, budget=int(cfg.budget if core else cfg.augmentation_budget),
                    seed=int(seed), robust_k=int(cfg.dr_trials), final_dr=int(cfg.quality_trials),
                    batch_size=int(cfg.batch_size), keep=cfg.keep, density=cfg.density, friction=float(cfg.friction),
                    transfer_threshold=int(cfg.threshold), settings_hash=cfg.settings_hash(), gripper=g,
                    observations=None if views is None else views.to_dict(),
                    prior=cfg.prior if core else None,
-                   prior_sha256=cfg.prior_sha256 if core else None, prior_candidates=int(cfg.prior_candidates))
+                   prior_sha256=cfg.prior_sha256 if core else None, prior_candidates=int(cfg.prior_candidates),
+                   transfer_variant=None if core else cfg.transfer_variant)
 
     def to_json(self) -> str:
         return json.dumps({"task_version": TASK_VERSION, **asdict(self)}, sort_keys=True)

@@ -44,8 +44,10 @@ from qdgset.pipeline.registration import GRASPS_DIR, error_text, load_dataset_me
 from qdgset.pipeline.objecttask import ObjectTask, object_task
 from qdgset.pipeline.progress import task_progress_path, write_task_progress
 from qdgset.pipeline.searching import run_object_search, search_result_grasps
-from qdgset.pipeline.bootstrap import transfer_poses, transfer_summary
+from qdgset.pipeline.bootstrap import PAPER_VARIANT, core_search_cost, parse_variant, plan_transfer, run_transfer
+from qdgset.search.methods import get_method
 from qdgset.search.records import SearchResult
+from qdgset.search.spaces import make_space
 from qdgset.sim.protocol import get_protocol
 from qdgset.sim.trial import Evaluator
 
@@ -191,22 +193,28 @@ class _ObjectRun:
                                  progress=self.on_generation)
 
     def _bootstrap(self, ev: Evaluator) -> tuple[SearchResult, dict]:
-        """The core's success archive moved onto this augmentation (:func:`transfer_poses`), evaluated
-        once as generation 0, then ``budget`` more trials of search (0: stop there, as the paper)."""
+        """The core's success archive carried onto this augmentation by the task's transfer variant
+        (:mod:`qdgset.pipeline.bootstrap`), evaluated as generation 0, then stopped or searched on."""
         task, s = self.task, self.task.settings
         root = task.root_path
-        cg = read_grasp_file(root / task.core.grasp_file).success_archive()
+        core_file = read_grasp_file(root / task.core.grasp_file)
+        cg = core_file.success_archive()
         d = task.deformation
-        bounds = load_dataset_mesh(root / task.core.mesh_file).bounds if d.center is None else None  # older rows
-        center = d.center_for(bounds)
-        poses = transfer_poses(cg.transforms, d.factors, center, tcp_z=ev.gripper.tcp_z)
-        result = run_object_search(
-            ev, s.method, budget=max(1, len(poses) * (1 + max(s.robust_k, s.final_dr))), seed=s.seed,
-            batch_size=s.batch_size, robust_k=s.robust_k, initial_poses=poses if len(poses) else np.zeros((0, 4, 4)),
-            continue_budget=s.budget, final_dr=s.final_dr, progress=self.on_generation,
-        )
-        gen0 = result.samples["generation"] == 0
-        return result, transfer_summary(result.samples["labels"]["success"][gen0], len(poses), s.transfer_threshold)
+        variant = parse_variant(s.transfer_variant or PAPER_VARIANT)
+        need_mesh = d.center is None or variant.centre or variant.depth  # older rows store no centre
+        core_mesh = load_dataset_mesh(root / task.core.mesh_file) if need_mesh else None
+        center = d.center_for(core_mesh.bounds if core_mesh is not None else None)
+        decode = None
+        if variant.mapping == "genome":
+            decode = make_space(get_method(s.method).space, ev.obj, gripper=ev.gripper).to_poses
+        plan = plan_transfer(cg.transforms, cg.labels, factors=d.factors, center=center, gripper=ev.gripper,
+                             variant=variant, core_mesh=core_mesh, mesh=ev.obj.mesh, collides=ev.collides,
+                             core_genomes=cg.genomes, decode=decode,
+                             stop_cost=core_search_cost(core_file.run, int(np.sum(cg.labels["robust"]))))
+        return run_transfer(ev, s.method, plan, budget=s.budget if variant.search else 0, seed=s.seed,
+                            batch_size=s.batch_size, robust_k=s.robust_k, final_dr=s.final_dr,
+                            continue_budget=0 if variant.search else s.budget, threshold=s.transfer_threshold,
+                            progress=self.on_generation)
 
     def _grasp_set(self, obj: Any, ev: Evaluator, result: SearchResult, transfer: dict | None) -> GraspSet:
         task, s = self.task, self.task.settings

@@ -104,8 +104,12 @@ class Search:
     ``initial_genomes`` / ``initial_poses`` seed generation 0 (grasp transfer); with neither,
     generation 0 is ``init_size`` proposals of the first emitter of ``initial``'s scheduler (random
     genomes for the QD methods). Poses given without genomes get the space's best-effort inverse
-    (:meth:`GenomeSpace.from_poses`) so that they can be parents. The initial population is always
-    evaluated in full; ``stop_after_initial`` ends the run right after it (then the final DR pass).
+    (:meth:`GenomeSpace.from_poses`) so that they can be parents. The initial population is
+    evaluated in full unless ``initial_stop`` is given: it is then evaluated in slices of
+    ``insert_chunk`` proposals (the archive sees the same chunks either way) and
+    ``initial_stop(search, n)`` is asked after each, ``n`` the proposals done so far; True leaves
+    the rest unevaluated (grasp transfer's marginal-cost stop, :mod:`qdgset.pipeline.bootstrap`).
+    ``stop_after_initial`` ends the run right after it (then the final DR pass).
     """
 
     def __init__(
@@ -122,6 +126,7 @@ class Search:
         initial_genomes: np.ndarray | None = None,
         initial_poses: np.ndarray | None = None,
         stop_after_initial: bool = False,
+        initial_stop: Callable[["Search", int], bool] | None = None,
     ) -> None:
         self.ev = evaluator
         self.archive = archive
@@ -138,6 +143,7 @@ class Search:
         self.initial_genomes = initial_genomes
         self.initial_poses = initial_poses
         self.stop_after_initial = stop_after_initial
+        self.initial_stop = initial_stop
         self._t0: float | None = None
         self._stall = 0
         self._done = False
@@ -312,9 +318,11 @@ class Search:
         if gen == 0:
             prop = self._initial_proposal()
             evaluated = 0
-            bs = s.batch_size
+            bs = s.batch_size if self.initial_stop is None else max(1, int(s.insert_chunk or s.batch_size))
             for a in range(0, len(prop), bs):
                 evaluated += self._process(prop.select(np.arange(a, min(len(prop), a + bs))), 0, None)
+                if self.initial_stop is not None and a + bs < len(prop) and self.initial_stop(self, a + bs):
+                    break
             self.counters.generations = 1
             if self.stop_after_initial:
                 self._done = True

@@ -150,6 +150,7 @@ def build_search(
     initial_genomes: np.ndarray | None = None,
     initial_poses: np.ndarray | None = None,
     stop_after_initial: bool = False,
+    initial_stop=None,
     cell_size: float = 0.01,
     margin: float = 0.02,
     **overrides,
@@ -157,7 +158,8 @@ def build_search(
     """A ready-to-run :class:`Search` of ``method`` on ``evaluator``'s object.
 
     ``robust_k`` defaults to the evaluator's. ``overrides`` replace :class:`MethodSpec` fields
-    (e.g. ``dr_policy="fit2"``, ``scs_threshold=100``) for experiments.
+    (e.g. ``dr_policy="fit2"``, ``scs_threshold=100``) for experiments. ``initial_stop``: see
+    :class:`~qdgset.search.loop.Search` (a seeded generation 0 that may stop early).
     """
     spec = get_method(method) if isinstance(method, str) else method
     if overrides:
@@ -215,6 +217,7 @@ def build_search(
         initial_genomes=initial_genomes,
         initial_poses=initial_poses,
         stop_after_initial=stop_after_initial,
+        initial_stop=initial_stop,
     )
 
 
