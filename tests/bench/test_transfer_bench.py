@@ -1,4 +1,5 @@
-"""``qdgset bench transfer`` end to end on a built-in box with tiny budgets: figures produced and consistent."""
+"""``qdgset bench transfer`` end to end on a built-in box with tiny budgets: figures produced and
+consistent, runs kept and reused, bad options refused."""
 
 from __future__ import annotations
 
@@ -6,57 +7,76 @@ import json
 
 import pytest
 
-from qdgset.bench.transfer import MAPPINGS, PIPELINE_MAPPING
+from qdgset.bench.transfer import SHOWN_OUTCOMES, pool
 from qdgset.cli import main
+from qdgset.pipeline.bootstrap import CORE_CLASSES, DEFAULT_VARIANT, OUTCOMES, variant_name
+
+VARIANTS = "paper,robust+screen,ranked+centre+depth+screen+search"
 
 
-def test_transfer_bench_figures_are_consistent(tmp_path, capsys):
-    out = tmp_path / "transfer.json"
-    rc = main(["bench", "transfer", "--objects", "cube_5cm", "--core-budget", "300", "--augmentations", "1",
-               "--threshold", "20", "--seed", "1", "--quiet", "--json", str(out)])
+def _bench(tmp_path, *extra):
+    out = tmp_path / "bench"
+    return main(["bench", "transfer", "--objects", "cube_5cm", "--core-budget", "300", "--augmentations", "1", "--seeds", "1",
+                 "--aug-budget", "400", "--threshold", "20", "--variants", VARIANTS, "--quiet", "--out", str(out),
+                 "--json", str(tmp_path / "t.json"), *extra]), out
+
+
+@pytest.mark.slow  # three short searches and their scratch runs: about a minute; CI runs it
+def test_transfer_bench_figures_are_consistent_and_runs_are_reused(tmp_path, capsys):
+    rc, out = _bench(tmp_path)
     assert rc == 0
     text = capsys.readouterr().out
-    assert "qdgset bench transfer" in text and "cube_5cm" in text and f"{PIPELINE_MAPPING} *" in text
-
-    fig = json.loads(out.read_text())
-    assert fig["settings"]["pipeline_mapping"] == PIPELINE_MAPPING
-    assert fig["best_mapping"] in (*MAPPINGS, None)
-    assert set(fig["pooled"]) == set(MAPPINGS)
-    assert all(0.0 <= p["carried_over_fraction"] <= 1.0 for p in fig["pooled"].values())
-    (obj,) = fig["objects"]
+    assert "qdgset bench transfer" in text and "cube_5cm" in text and "Where the transferred poses" in text
+    fig = json.loads((tmp_path / "t.json").read_text())
+    assert fig == json.loads((out / "summary.json").read_text())
+    assert set(fig["variants"]) == {variant_name(v) for v in VARIANTS.split(",")}
+    assert fig["best_variant"] in fig["variants"]
     k = fig["settings"]["robust_k"]
-    core = obj["core"]
-    assert core["trials"] >= 300 and core["successful"] >= 1, "the core search must find something to transfer"
-    assert obj["transferred"] == core["successful"]
-    (aug,) = obj["augmentations"]
-    assert all(0.5 <= f <= 1.5 for f in aug["factors"])
-    assert set(aug["mappings"]) == set(MAPPINGS)
-    for name, m in aug["mappings"].items():
-        a, b = m["bootstrap"], m["scratch"]
-        # (a): every transferred pose at most once plus its k re-trials; (b): budgeted with exactly (a)'s trials
-        assert a["transferred"] == obj["transferred"]
-        assert 0 < a["trials"] <= a["transferred"] * (1 + k)
-        assert b["budget"] == a["trials"]
-        assert a["trials"] <= b["trials"] <= a["trials"] * (1 + k), name  # the loop may overshoot by re-trials only
-        assert 0 <= a["carried_over"] <= a["transferred"]
-        assert 0.0 <= a["carried_over_fraction"] <= 1.0
-        assert a["carried_over_fraction"] == pytest.approx(a["carried_over"] / a["transferred"])
-        assert a["transfer_success"] == (a["carried_over"] >= 20)
-        for r in (a, b):
-            assert 0 <= r["robust"] <= r["successful"]
-            if r["robust"]:
-                assert r["evals_per_robust"] == pytest.approx(r["trials"] / r["robust"])
-            else:
-                assert r["evals_per_robust"] is None  # infinite, written as null
-        if a["robust"] and b["robust"]:
-            assert m["ratio"] == pytest.approx(a["evals_per_robust"] / b["evals_per_robust"])
-    for name, s in obj["summary"].items():
-        assert 0.0 <= s["carried_over_fraction"] <= 1.0 and 0.0 <= s["transfer_success_rate"] <= 1.0
-        assert s["trials_a"] == aug["mappings"][name]["bootstrap"]["trials"]
-    assert fig["average"][PIPELINE_MAPPING]["objects"] == 1
+    for name, v in fig["variants"].items():
+        p = v["pooled"]
+        assert p["runs"] == 1 and 0 <= p["robust_a"] <= p["trials_a"] and 0 <= p["robust_b"] <= p["trials_b"]
+        if p["robust_a"] and p["robust_b"]:
+            assert p["gain"] == pytest.approx((p["trials_b"] / p["robust_b"]) / (p["trials_a"] / p["robust_a"]))
+        oc = p["outcomes"]
+        assert set(oc["poses"]) == set(CORE_CLASSES) and set(SHOWN_OUTCOMES) == set(OUTCOMES)
+        assert sum(sum(c.values()) for c in oc["poses"].values()) == p["candidates"]
+        for axis in ("closing", "approach"):
+            assert sum(sum(b.values()) for b in oc["by_stretch"][axis].values()) == p["candidates"]
+        assert sum(sum(c.values()) for c in oc["trials"].values()) == p["transfer_trials"] <= p["trials_a"]
+        assert p["transferred"] <= p["candidates"] - p["screened"]
+        (aug,) = v["per_augmentation"]
+        assert all(0.5 <= f <= 1.5 for f in aug["factors"])
+        if "+search" in name:
+            assert p["trials_a"] >= 400 and p["trials_b"] >= 400  # both spent the augmentation budget
+        else:
+            assert p["transfer_trials"] == p["trials_a"] <= p["transferred"] * (1 + k)  # stopped after the transfer
+            assert p["trials_a"] <= p["trials_b"] <= p["trials_a"] * (1 + k)  # scratch given (a)'s trials; overshoot by re-trials only
+    # every run was kept: a resumed bench runs nothing and prints the same figures
+    lines = sum(len(p.read_text().splitlines()) for p in (out / "runs").glob("*.jsonl"))
+    assert lines == 3 + 3  # three transfers, three scratch runs (one budget each)
+    assert list((out / "cores").glob("*.npz"))
+    rc, _ = _bench(tmp_path, "--resume")
+    assert rc == 0
+    assert sum(len(p.read_text().splitlines()) for p in (out / "runs").glob("*.jsonl")) == lines
+    again = json.loads((tmp_path / "t.json").read_text())
+    assert again["variants"] == fig["variants"]
+
+
+def test_pool_sums_runs():
+    oc = {"poses": {"robust": {"robust": 2}}, "trials": {"robust": {"robust": 8}}, "by_stretch": {}}
+    tr = {"candidates": 3, "transferred": 2, "screened": 1, "collision_queries": 3, "transfer_trials": 8, "carried_over": 2,
+          "success": True, "outcomes": oc}
+    row = {"a": {"trials": 40, "robust": 8, "robust_samples": 8, "cpu_s": 4.0, "transfer": tr},
+           "b": {"trials": 40, "robust": 4, "cpu_s": 4.0}}
+    p = pool([row, row])
+    assert p["trials_a"] == 80 and p["robust_a"] == 16 and p["gain"] == pytest.approx(2.0)
+    assert p["outcomes"]["poses"]["robust"]["robust"] == 4 and p["screened"] == 2
 
 
 def test_transfer_bench_rejects_bad_options(capsys):
-    assert main(["bench", "transfer", "--objects", "cube_5cm", "--mappings", "sideways", "--quiet"]) == 2
+    assert main(["bench", "transfer", "--objects", "cube_5cm", "--variants", "sideways", "--quiet"]) == 2
     assert "sideways" in capsys.readouterr().err
     assert main(["bench", "transfer", "--objects", "no_such_object", "--quiet"]) == 2
+    assert main(["bench", "transfer", "--objects", "cube_5cm", "--aug-budget", "0", "--quiet"]) == 2
+    assert main(["bench", "transfer", "--objects", "cube_5cm", "--resume", "--quiet"]) == 2  # needs --out
+    assert variant_name("default") == variant_name(DEFAULT_VARIANT)

@@ -404,9 +404,14 @@ def run_transfer(evaluator, method: str, plan: TransferPlan, *, budget: int, see
     return result, summary
 
 
+#: Bins of how much ``D`` lengthens a grasp's closing or approach axis (|D x|, |D z|) in the breakdown.
+STRETCH_BINS = ((0.0, 0.8, "shrunk <0.8"), (0.8, 1.2, "kept 0.8-1.2"), (1.2, math.inf, "stretched >1.2"))
+
+
 def transfer_outcomes(plan: TransferPlan, result: SearchResult, used: int | None = None) -> dict:
-    """Where the transferred poses and their trials went, per core class (:data:`CORE_CLASSES`)
-    and outcome (:data:`OUTCOMES`): ``{"poses": {class: {outcome: n}}, "trials": {...}}``.
+    """Where the transferred poses and their trials went: ``poses`` and ``trials`` per core class
+    (:data:`CORE_CLASSES`) and outcome (:data:`OUTCOMES`), and ``by_stretch``: poses per outcome in
+    each :data:`STRETCH_BINS` bin of the closing and approach axes' stretch.
 
     ``not_transferred``: left out by the marginal-cost stop; ``screened``: rejected by the
     collision pre-screen (no trial); ``skipped``: not simulated by the search (wrist outside the
@@ -418,25 +423,33 @@ def transfer_outcomes(plan: TransferPlan, result: SearchResult, used: int | None
     s = result.samples
     g0 = np.flatnonzero(s["generation"] == 0)
     rows = {np.ascontiguousarray(p).tobytes(): r for p, r in zip(s["poses"][g0], g0)}
-    lab = s["labels"]
     sim_index = np.cumsum(plan.simulate) - 1  # position among the simulated candidates
     used = int(plan.simulate.sum()) if used is None else int(used)
-    poses = {c: dict.fromkeys(OUTCOMES, 0) for c in CORE_CLASSES}
-    trials = {c: dict.fromkeys(OUTCOMES, 0) for c in CORE_CLASSES}
+    out, spent = [], []
     for i in range(len(plan)):
-        c = CORE_CLASSES[int(plan.cls[i])]
         if not plan.simulate[i]:
-            out, t = "screened", 0
+            o, t = "screened", 0
         elif sim_index[i] >= used:
-            out, t = "not_transferred", 0
+            o, t = "not_transferred", 0
         else:
-            r = rows.get(np.ascontiguousarray(plan.poses[i]).tobytes()) if plan.genomes is None else None
             if plan.genomes is not None:
                 r = _genome_row(s, g0, plan.genomes[i])
-            out, t = ("skipped", 0) if r is None else (_outcome(lab, r), int(s["trials"][r]))
-        poses[c][out] += 1
-        trials[c][out] += t
-    return {"poses": poses, "trials": trials}
+            else:
+                r = rows.get(np.ascontiguousarray(plan.poses[i]).tobytes())
+            o, t = ("skipped", 0) if r is None else (_outcome(s["labels"], r), int(s["trials"][r]))
+        out.append(o)
+        spent.append(t)
+    poses = {c: dict.fromkeys(OUTCOMES, 0) for c in CORE_CLASSES}
+    trials = {c: dict.fromkeys(OUTCOMES, 0) for c in CORE_CLASSES}
+    by_stretch = {axis: {b[2]: dict.fromkeys(OUTCOMES, 0) for b in STRETCH_BINS} for axis in ("closing", "approach")}
+    for i, (o, t) in enumerate(zip(out, spent)):
+        c = CORE_CLASSES[int(plan.cls[i])]
+        poses[c][o] += 1
+        trials[c][o] += t
+        for j, axis in enumerate(("closing", "approach")):
+            label = next(b[2] for b in STRETCH_BINS if b[0] <= plan.stretch[i, j] < b[1])
+            by_stretch[axis][label][o] += 1
+    return {"poses": poses, "trials": trials, "by_stretch": by_stretch}
 
 
 def _genome_row(s: dict, g0: np.ndarray, genome: np.ndarray) -> int | None:
