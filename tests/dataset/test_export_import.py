@@ -69,7 +69,10 @@ def test_export_json_and_zarr(tmp_path, ds):
     assert root["transforms"].shape == (sum(len(s) for s in sets.values()), 4, 4)
     np.testing.assert_array_equal(root["transforms"][:len(sets["a"])], sets["a"].transforms)
     np.testing.assert_array_equal(np.isnan(root["quality"][:]), np.concatenate([np.isnan(s.quality) for s in sets.values()]))
-    assert [o["name"] for o in root.attrs["objects"]] == ["a", "b"]
+    # per-object metadata in arrays (format 2), not JSON attributes
+    assert list(root["objects/name"][:]) == ["a", "b"] and root.attrs["version"] == 2
+    assert root["objects/offset"][:].tolist() == [0, len(sets["a"]), len(sets["a"]) + len(sets["b"])]
+    assert json.loads(str(root["objects/run"][1]))["seed"] == sets["b"].run["seed"]
     assert root["object_index"][:].max() == 1
 
 

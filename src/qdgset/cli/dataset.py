@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +45,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--status", default="done", metavar="S",
                    help="catalog statuses to keep, comma-separated, or 'any' (default: done)")
     p.add_argument("--no-verify", action="store_true", help="skip checksum verification of the source files")
+    _workers_option(p)
     p.set_defaults(func=cmd_subset)
+    _register_merge_export(subparsers)
+    _register_import_info(subparsers)
 
+
+def _register_merge_export(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "merge",
         help="merge datasets into a new one",
@@ -57,6 +66,7 @@ def register(subparsers: Any) -> None:
                    "the first dataset's, or stack the grasps")
     p.add_argument("--allow-mixed-protocols", action="store_true",
                    help="merge datasets labelled under different protocols (per object they must still agree)")
+    _workers_option(p)
     p.set_defaults(func=cmd_merge)
 
     p = subparsers.add_parser(
@@ -69,8 +79,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--format", required=True, choices=("acronym", "json", "zarr"), dest="fmt")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--success-only", action="store_true", help="export only the success archive (success = 1)")
+    _workers_option(p)
     p.set_defaults(func=cmd_export)
 
+
+def _register_import_info(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "import-acronym",
         help="import ACRONYM grasp files into a dataset",
@@ -90,6 +103,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials (default: 0)")
     p.add_argument("--threads", type=int, default=1, help="simulation threads for --relabel")
     p.add_argument("--keep-going", action="store_true", help="record failing files as failed and go on")
+    _workers_option(p, note=" (without --relabel; --relabel simulates in this process, with --threads)")
     p.set_defaults(func=cmd_import_acronym)
 
     p = subparsers.add_parser("info", help="summarise a dataset or one grasp file",
@@ -99,9 +113,48 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_info)
 
 
+def _workers_option(p: argparse.ArgumentParser, note: str = "") -> None:
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes for checksums, copies and per-object conversion (default: one per CPU where "
+                   f"there are at least 32 objects per CPU, else 1; the output is the same whatever N){note}")
+
+
 def _print_report(rep: Any) -> None:
     for line in rep.lines():
         print(line)
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM (``kill``, ``timeout``, a batch scheduler) stops the command like Ctrl-C: the partial
+    output is removed before it exits (docs/scale.md)."""
+
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        old = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread: leave the signal alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@contextmanager
+def _object_progress(command: str, total: int = 0) -> Iterator[Callable[[int, int, int], None]]:
+    """The project's progress line for a per-object command: objects done/total, grasps, grasps/s, ETA."""
+    prog = Progress(f"qdgset {command}", total=total or None, unit="objects")
+    t0 = time.monotonic()
+
+    def update(done: int, total: int, grasps: int) -> None:
+        dt = time.monotonic() - t0
+        prog.update(completed=done, total=total, grasps=int(grasps), **{"grasps/s": grasps / dt if dt > 0 else None})
+
+    with _terminate_as_interrupt(), prog:
+        yield update
 
 
 def cmd_subset(args: argparse.Namespace) -> int:
@@ -110,10 +163,12 @@ def cmd_subset(args: argparse.Namespace) -> int:
     check_output_dir(args.out, create=False)
     statuses = None if args.status.strip() == "any" else [s.strip() for s in args.status.split(",") if s.strip()]
     kind = "core" if args.core_only else "augmented" if args.augmented_only else None
-    rep = subset_dataset(
-        args.dataset, args.out, sources=args.source, min_size=args.min_size, max_size=args.max_size, grippers=args.gripper,
-        min_quality=args.min_quality, kind=kind, statuses=statuses, verify=not args.no_verify,
-    )
+    with _object_progress("subset") as progress:
+        rep = subset_dataset(
+            args.dataset, args.out, sources=args.source, min_size=args.min_size, max_size=args.max_size,
+            grippers=args.gripper, min_quality=args.min_quality, kind=kind, statuses=statuses,
+            verify=not args.no_verify, workers=args.workers, progress=progress,
+        )
     _print_report(rep)
     if rep.objects == 0:
         print(f"qdgset subset: warning: no object of {args.dataset} passed the filters; {args.out} holds none",
@@ -126,8 +181,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, create=False)
 
-    rep = merge_datasets(args.datasets, args.out, on_duplicate=args.on_duplicate,
-                         allow_mixed_protocols=args.allow_mixed_protocols)
+    with _object_progress("merge") as progress:
+        rep = merge_datasets(args.datasets, args.out, on_duplicate=args.on_duplicate,
+                             allow_mixed_protocols=args.allow_mixed_protocols, workers=args.workers, progress=progress)
     _print_report(rep)
     return 0
 
@@ -137,7 +193,12 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, create=False)
 
-    index = export_dataset(args.dataset, args.out, args.fmt, success_only=args.success_only)
+    notes: list[str] = []
+    with _object_progress("export") as progress:
+        index = export_dataset(args.dataset, args.out, args.fmt, success_only=args.success_only, workers=args.workers,
+                               progress=progress, notes=notes)
+    for note in notes:
+        print(note)
     n = sum(o["grasps"] for o in index["objects"])
     print(f"{args.out}: {len(index['objects'])} objects, {n} grasps ({args.fmt})")
     return 0
@@ -150,6 +211,7 @@ def cmd_import_acronym(args: argparse.Namespace) -> int:
     prog = Progress("qdgset import-acronym", total=len(args.files), unit="files")
     done = {"files": 0, "trials": 0, "file_trials": 0}
     relabel = None
+    t0 = time.monotonic()
     if args.relabel:
         def on_chunk(poses_done: int, poses: int, trials: int) -> None:
             done["file_trials"] = trials
@@ -157,17 +219,21 @@ def cmd_import_acronym(args: argparse.Namespace) -> int:
 
         relabel = sim_relabeler(args.protocol, threads=args.threads, seed=args.seed, dr=args.dr, on_chunk=on_chunk)
 
-    def each(line: str) -> None:
-        done["files"] += 1
+    def each(line: str) -> None:  # with --relabel a file takes seconds: one line each
         done["trials"] += done["file_trials"]
         done["file_trials"] = 0
         prog.log(line)
-        prog.update(completed=done["files"], trials=done["trials"] if args.relabel else None)
 
-    with prog:
+    def counts(files: int, total: int, grasps: int) -> None:
+        dt = time.monotonic() - t0
+        prog.update(completed=files, total=total, grasps=grasps, trials=done["trials"] if args.relabel else None,
+                    **{"grasps/s": grasps / dt if dt > 0 else None})
+
+    with _terminate_as_interrupt(), prog:
         rep = import_acronym(args.files, args.out, mesh_root=args.mesh_root, relabel=relabel,
                              protocol=args.protocol if args.relabel else None, source=args.source,
-                             keep_going=args.keep_going, progress=each)
+                             keep_going=args.keep_going, progress=each if args.relabel else None,
+                             workers=args.workers, on_progress=counts)
     _print_report(rep)
     return 1 if any(why == "failed" for _, why in rep.skipped) else 0
 

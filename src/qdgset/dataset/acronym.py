@@ -25,22 +25,28 @@ import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qdgset.atomic import atomic_path, copy_atomic
 from qdgset.dataset.errors import DatasetError
-from qdgset.dataset.folder import Dataset
+from qdgset.dataset.folder import MESHES_DIR, Dataset, mesh_size
 from qdgset.dataset.graspfile import (
     LABEL_KEYS,
     OPTIONAL_LABEL_KEYS,
     GraspSet,
     ObjectInfo,
+    file_sha256,
     open_h5,
     read_str,
+    write_grasp_file,
 )
 from qdgset.dataset.ops import Report
+from qdgset.dataset.parallel import ordered_map, resolve_workers
+from qdgset.dataset.staging import remove_dead_temp_files
 from qdgset.dataset.runrecord import RunRecord, evaluation_record
 from qdgset.dataset.schema import safe_name
 from qdgset.sim.protocol import DEFAULT_PROTOCOL
@@ -153,46 +159,78 @@ def _check_rigid(p: Path, t: np.ndarray) -> None:
         raise DatasetError(f"{p}: grasps/transforms are not rigid transforms")
 
 
-def _import_one(ds: Dataset, f: Path, name: str, mesh_root: str | os.PathLike | None, relabel: Relabel | None,
-                protocol: str | None, source: str, rep: Report, progress: Callable[[str], None] | None) -> None:
-    """Import one ACRONYM file as object ``name`` of ``ds`` (its mesh copied, scale baked in)."""
+@dataclass
+class _ImportTask:
+    """One ACRONYM file to import as object ``name`` of the dataset at ``root`` (plain data: it
+    travels to a worker process). ``existing``: the catalog row of an object already registered."""
+
+    root: str
+    file: Path
+    name: str
+    mesh_root: str | None
+    protocol: str | None
+    source: str
+    existing: dict[str, Any] | None = None
+
+
+def _place_mesh(task: _ImportTask, a: AcronymGrasps) -> tuple[str, str, float, dict[str, Any]]:
+    """Write the object's mesh into ``meshes/`` (the scale baked in, as ``.obj``, where it is not 1);
+    return (mesh file relative to the dataset, its sha256, its size in m, the catalog's extra)."""
     import trimesh
 
-    a = read_acronym_file(f)
-    _check_rigid(f, a.transforms)
-    src_mesh = resolve_acronym_mesh(a, mesh_root)
-    extra = {"acronym_file": str(f.resolve()), "acronym_mesh": a.mesh_file, "acronym_scale": a.scale}
-    mass = None if math.isnan(a.mass) else a.mass
+    root = Path(task.root)
+    src_mesh = resolve_acronym_mesh(a, task.mesh_root)
+    extra = {"acronym_file": str(task.file.resolve()), "acronym_mesh": a.mesh_file, "acronym_scale": a.scale}
+    ex = task.existing
     if a.scale != 1.0:
+        if ex is not None:  # a registered object keeps its mesh
+            return ex["mesh_file"], ex["mesh_sha256"], ex["size"], extra
         try:
             m = trimesh.load(str(src_mesh), force="mesh", process=False)
         except Exception as exc:  # trimesh raises many kinds
             raise DatasetError(f"{src_mesh}: not a readable mesh ({exc})") from exc
         m.apply_scale(a.scale)
-        mesh: Any = m
+        dst = root / MESHES_DIR / f"{task.name}.obj"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(dst) as tmp:
+            m.export(str(tmp), file_type="obj")
+        sha = file_sha256(dst)
     else:
-        mesh = src_mesh
-    rec = ds.add_mesh(name, mesh, source=source, source_path=str(f.resolve()), mass=mass, extra=extra)
+        dst = root / MESHES_DIR / f"{task.name}{src_mesh.suffix.lower()}"
+        sha = file_sha256(src_mesh)
+        if ex is not None:
+            if ex["mesh_sha256"] != sha:
+                raise DatasetError(f"object {task.name!r} is already in {root} with a different mesh")
+            return ex["mesh_file"], sha, ex["size"], extra
+        if not (dst.exists() and file_sha256(dst) == sha):
+            copy_atomic(src_mesh, dst)
+    return f"{MESHES_DIR}/{dst.name}", sha, mesh_size(dst, 1.0), extra
+
+
+def _labelled(task: _ImportTask, a: AcronymGrasps, mesh: Path, relabel: Relabel | None) -> GraspSet:
+    """The object's grasp set: ACRONYM's labels carried over, or re-labelled by ``relabel``."""
     t0 = time.perf_counter()
+    f, source = task.file, task.source
     extra_run = {"acronym_file": str(f.resolve()), "acronym_scale": a.scale}
     obj_updates: dict[str, Any] = {}
+    mass = None if math.isnan(a.mass) else a.mass
     if relabel is None:
         labels = labels_from_acronym(a.object_in_gripper)
         record = RunRecord(method="acronym-import", protocol=ACRONYM_PROTOCOL, protocol_settings="{}", seed=-1,
                            evaluations_total=0, evaluations_valid_first=0, elapsed_s=0.0, engine="flex",
                            source=source, extra=extra_run)
     else:
-        res = dict(relabel(ds.mesh_path(name), a.transforms.copy(), mass))
+        res = dict(relabel(mesh, a.transforms.copy(), mass))
         obj_updates = {k[len("object_"):]: res.pop(k) for k in list(res) if k.startswith("object_")}
         labels = {k: res.pop(k) for k in LABEL_KEYS + OPTIONAL_LABEL_KEYS if k in res}
         missing = [k for k in LABEL_KEYS if k not in labels]
         if missing:
             raise DatasetError(f"relabel returned no {missing} for {f}")
-        if (res.get("protocol") or protocol) is None:
+        if (res.get("protocol") or task.protocol) is None:
             raise DatasetError("relabel needs a protocol name (pass protocol= or return 'protocol')")
         n_dr = int(np.sum(labels.get("dr_trials", 0)))
         record = RunRecord(
-            method="acronym-relabel", protocol=str(res.get("protocol") or protocol),
+            method="acronym-relabel", protocol=str(res.get("protocol") or task.protocol),
             protocol_settings=str(res.get("protocol_settings") or "{}"), seed=int(res.get("seed", -1)),
             evaluations_total=int(res.get("evaluations_total", len(a.transforms) + n_dr)),
             evaluations_valid_first=int(res.get("evaluations_valid_first",
@@ -202,16 +240,70 @@ def _import_one(ds: Dataset, f: Path, name: str, mesh_root: str | os.PathLike | 
             decomposition=str(res.get("decomposition", "")), source=source, extra=extra_run,
         )
     record.elapsed_s = time.perf_counter() - t0
-    run = record.attrs()
-    g = GraspSet(
+    return GraspSet(
         transforms=a.transforms,
         labels=labels,
         obj=ObjectInfo(**{**dict(file=".", scale=1.0, mass=a.mass, com=a.com, density=a.density,
                                      friction=a.friction), **obj_updates}),
-        run=run,
+        run=record.attrs(),
         extra_qualities={"acronym/object_in_gripper": a.object_in_gripper},
     )
-    rec = ds.write_grasps(name, g)
+
+
+def _convert_one(task: _ImportTask, relabel: Relabel | None = None) -> dict[str, Any]:
+    """Import one ACRONYM file's mesh and grasp file into the dataset folder (no catalog access:
+    the main process records the result). Returns ``{"mesh", "grasps"}`` or ``{"error"}``."""
+    out: dict[str, Any] = {}
+    try:
+        a = read_acronym_file(task.file)
+        _check_rigid(task.file, a.transforms)
+        mesh_rel, sha, size, extra = _place_mesh(task, a)
+        mass = None if math.isnan(a.mass) else a.mass
+        out["mesh"] = dict(mesh_file=mesh_rel, mesh_sha256=sha, size=size, mass=mass, extra=extra,
+                           source_path=str(task.file.resolve()))
+        mesh = (Path(task.root) / mesh_rel).resolve()
+        g = _labelled(task, a, mesh, relabel)
+        g.obj.name, g.obj.sha256 = task.name, sha
+        path = write_grasp_file(Path(task.root) / "grasps" / f"{task.name}.h5", g, mesh_path=mesh)
+        out["grasps"], out["sha256"] = g, file_sha256(path)
+    except DatasetError as exc:
+        out["error"] = str(exc)
+    return out
+
+
+def _import_tasks(ds: Dataset, files: list[Path], names: list[str], mesh_root: str | os.PathLike | None,
+                  protocol: str | None, source: str, rep: Report) -> list[_ImportTask]:
+    tasks = []
+    for f, name in zip(files, names):
+        existing = None
+        if name in ds.catalog:
+            rec = ds.catalog.get(name)
+            if rec.status == "done":
+                rep.skipped.append((name, "already imported"))
+                continue
+            existing = {"mesh_file": rec.mesh_file, "mesh_sha256": rec.mesh_sha256, "size": rec.size}
+        tasks.append(_ImportTask(str(ds.root), f, name, None if mesh_root is None else str(mesh_root), protocol,
+                                 source, existing))
+    return tasks
+
+
+def _record(ds: Dataset, task: _ImportTask, res: dict[str, Any], keep_going: bool, rep: Report,
+            progress: Callable[[str], None] | None) -> None:
+    """Record one converted file in the catalog (the only writer): registered, done or failed."""
+    name = task.name
+    m = res.get("mesh")
+    if m is not None and name not in ds.catalog:
+        ds.catalog.add_object(name, m["mesh_file"], m["mesh_sha256"], size=m["size"], source=task.source,
+                              source_path=m["source_path"], mass=m["mass"], extra=m["extra"])
+    if "error" in res:
+        if not keep_going:
+            raise DatasetError(res["error"])
+        if name in ds.catalog:
+            ds.catalog.mark_failed(name, res["error"])
+        rep.skipped.append((name, "failed"))
+        rep.notes.append(res["error"])
+        return
+    rec = ds.catalog.mark_done(name, ds.grasp_path(name), grasps=res["grasps"], sha256=res["sha256"])
     rep.objects += 1
     rep.grasps += rec.grasps or 0
     if progress:
@@ -228,12 +320,19 @@ def import_acronym(
     source: str = "acronym",
     keep_going: bool = False,
     progress: Callable[[str], None] | None = None,
+    workers: int | None = None,
+    on_progress: Callable[[int, int, int], None] | None = None,
 ) -> Report:
     """Import ACRONYM grasp files into the dataset ``out`` (created when absent; re-runs skip done objects).
 
     Each file becomes one object named after its file stem. ``relabel`` re-labels the transforms
     with our simulator (``protocol`` names its protocol unless the callable returns one). With
     ``keep_going`` a file that fails is recorded as ``failed`` in the catalog instead of stopping.
+    Files are converted one at a time, in ``workers`` processes without ``relabel`` (default one
+    per CPU; the simulator runs in this process), and recorded in file order. ``progress(line)``
+    after each file; ``on_progress(files_done, files, grasps_done)`` for a progress line. A run
+    killed outright leaves finished objects done and the rest pending: running it again goes on
+    (its temporary files are removed).
     """
     files = [Path(f) for f in files]
     if not files:
@@ -246,20 +345,15 @@ def import_acronym(
     if dup:
         raise DatasetError(f"several files map to the object name {sorted(dup)[0]!r}; import them separately")
     with Dataset.create(out) as ds:
+        for folder in ("meshes", "grasps"):
+            remove_dead_temp_files(ds.root / folder)
         rep = Report(out=Path(out))
-        for f, name in zip(files, names):
-            if name in ds.catalog and ds.catalog.get(name).status == "done":
-                rep.skipped.append((name, "already imported"))
-                continue
-            try:
-                _import_one(ds, f, name, mesh_root, relabel, protocol, source, rep, progress)
-            except DatasetError as exc:
-                if not keep_going:
-                    raise
-                if name in ds.catalog:
-                    ds.catalog.mark_failed(name, str(exc))
-                rep.skipped.append((name, "failed"))
-                rep.notes.append(str(exc))
+        tasks = _import_tasks(ds, files, names, mesh_root, protocol, source, rep)
+        n = 1 if relabel is not None else resolve_workers(workers, len(tasks))
+        for i, (task, res) in enumerate(zip(tasks, ordered_map(partial(_convert_one, relabel=relabel), tasks, n))):
+            _record(ds, task, res, keep_going, rep, progress)
+            if on_progress:
+                on_progress(i + 1, len(tasks), rep.grasps)
     return rep
 
 

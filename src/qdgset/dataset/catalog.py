@@ -33,6 +33,7 @@ from typing import Any
 
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import GraspSet, file_sha256, read_grasp_file
+from qdgset.dataset.summary import summary_json
 from qdgset.dataset.schema import (
     ADD_COLUMNS,
     CATALOG_NAME,
@@ -245,6 +246,24 @@ class Catalog:
             raise DatasetError(f"object {d.get('name')!r}: cannot insert into {self.path} ({exc})") from exc
         return self.get(d["name"])
 
+    def insert_records(self, records: Iterable[ObjectRecord | Mapping[str, Any]]) -> int:
+        """:meth:`insert_record` for many rows in one transaction (names must be new); returns how many."""
+        n = 0
+        ts = now_iso()
+        try:
+            with self.transaction() as con:
+                for record in records:
+                    d = record.as_dict() if isinstance(record, ObjectRecord) else dict(record)
+                    d.pop("id", None)
+                    d["updated_at"] = ts
+                    keys = [k for k in COPY_COLUMNS if k in d]
+                    con.execute(f"INSERT INTO objects ({', '.join(keys)}) VALUES ({', '.join('?' * len(keys))})",
+                                [sql_value(d[k]) for k in keys])
+                    n += 1
+        except sqlite3.IntegrityError as exc:
+            raise DatasetError(f"cannot insert into {self.path} ({exc})") from exc
+        return n
+
     def relative(self, path: str | os.PathLike) -> str:
         """A path relative to the dataset folder (``/`` separators); relative input is kept."""
         p = Path(path)
@@ -369,6 +388,7 @@ class Catalog:
             protocol=run.get("protocol"),
             seed=int_or_none(run.get("seed")),
             bootstrap_from=run.get("bootstrap_from"),
+            summary_json=summary_json(g),
             error=None,
             finished_at=ts,
             updated_at=ts,
@@ -453,6 +473,33 @@ class Catalog:
                                      gripper=gripper)
         sql = "SELECT * FROM objects" + (f" WHERE {' AND '.join(where)}" if where else "") + " ORDER BY id"
         return [record_from_row(r) for r in self._con.execute(sql, params)]
+
+    def iter_objects(self, **filters: Any) -> Iterator[ObjectRecord]:
+        """:meth:`objects` one row at a time (same filters and order): a 40,000-row catalog is not
+        held in memory. Uses its own connection, so the caller may write this catalog meanwhile."""
+        where, params = where_clause(**filters)
+        sql = "SELECT * FROM objects" + (f" WHERE {' AND '.join(where)}" if where else "") + " ORDER BY id"
+        con = sqlite3.connect(str(self.path), timeout=DEFAULT_BUSY_TIMEOUT_S)
+        con.row_factory = sqlite3.Row
+        try:
+            for r in con.execute(sql, params):
+                yield record_from_row(r)
+        finally:
+            con.close()
+
+    def count(self, **filters: Any) -> int:
+        """How many objects match the filters of :meth:`objects`."""
+        where, params = where_clause(**filters)
+        sql = "SELECT COUNT(*) FROM objects" + (f" WHERE {' AND '.join(where)}" if where else "")
+        return int(self._con.execute(sql, params).fetchone()[0])
+
+    def totals(self, **filters: Any) -> dict[str, int]:
+        """Summed ``grasps``, ``successes``, ``robust`` of the objects matching the filters."""
+        where, params = where_clause(**filters)
+        sql = ("SELECT COUNT(*), COALESCE(SUM(grasps), 0), COALESCE(SUM(successes), 0), COALESCE(SUM(robust), 0) "
+               "FROM objects" + (f" WHERE {' AND '.join(where)}" if where else ""))
+        n, g, s, r = self._con.execute(sql, params).fetchone()
+        return {"objects": int(n), "grasps": int(g), "successes": int(s), "robust": int(r)}
 
     def names(self, **filters: Any) -> list[str]:
         return [r.name for r in self.objects(**filters)]

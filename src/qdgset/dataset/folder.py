@@ -40,6 +40,7 @@ from qdgset.dataset.loaders import load_dataset_arrays, load_dataset_grasps
 
 GRASPS_DIR = "grasps"
 MESHES_DIR = "meshes"
+VIEWS_DIR = "views"  # each object's camera views (qdgset.dataset.views)
 
 
 class Dataset:

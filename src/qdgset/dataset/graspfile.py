@@ -56,6 +56,7 @@ from qdgset.dataset.grasps import (
     OPTIONAL_LABEL_KEYS,
     GraspSet,
     ObjectInfo,
+    _as_label,
 )
 
 #: Version of this layout, stored as the root attribute ``qdgset_format``.
@@ -400,6 +401,9 @@ class _Reader:
                 hint = " (an ACRONYM file? import it with `qdgset import-acronym`)"
             raise DatasetError(f"{self.p}: missing {key!r}{hint}") from None
 
+    def need_str(self, key: str) -> str:
+        return _as_str(self.need(key))
+
     def rows(self, key: str, ndim: int = 1) -> np.ndarray:
         a = np.asarray(self.need(key))
         if a.ndim != ndim or a.shape[0] != self.n:
@@ -504,7 +508,7 @@ def open_fid(path: str | os.PathLike, image: bytes | None = None) -> Any:
         if image is not None:
             return h5f.open_file_image(image)
         return h5f.open(os.fsencode(p), h5f.ACC_RDONLY, fapl=_H5.fapl)
-    except OSError as exc:
+    except (OSError, ValueError) as exc:  # ValueError: an image HDF5 cannot open
         raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
@@ -547,6 +551,56 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
     if check:
         g.check(name=str(p))
     return g
+
+
+def read_grasp_arrays(path: str | os.PathLike) -> dict[str, Any]:
+    """The arrays a training loop reads from a grasp file, and nothing else: ``transforms`` (N,4,4),
+    ``descriptors`` (N,3), ``labels`` ({key: (N,)} in the label dtypes: the six labels and the
+    optional ones present), ``mesh_file`` (absolute path, from ``object/file``), ``scale``, ``mass``.
+
+    Shapes are checked (DatasetError naming the file and the key) but not values: this is the
+    iterator's reader (:mod:`qdgset.dataset.iterate`); :func:`read_grasp_file` checks everything.
+    """
+    p = Path(path)
+    fid = open_fid(p)
+    try:
+        try:
+            r = _Reader(fid, p)
+            t = r.transforms()
+            ours = r.members(_OURS)
+            labels = {k: _as_label(k, r.rows(f"{_OURS}/{k}"), r.n) for k in LABEL_KEYS}
+            for k in OPTIONAL_LABEL_KEYS:
+                if k in ours:
+                    labels[k] = _as_label(k, r.rows(f"{_OURS}/{k}"), r.n)
+            d = np.asarray(r.rows("grasps/descriptors", 2), dtype=np.float64)
+            rel = r.need_str("object/file")
+            scale = float(np.asarray(r.need("object/scale")).reshape(-1)[0])
+            mass = float(np.asarray(r.need("object/mass")).reshape(-1)[0])
+        finally:
+            r._groups.clear()
+            fid.close()
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
+    mesh = Path(rel.replace(os.sep, "/"))
+    mesh = mesh if mesh.is_absolute() else (p.resolve().parent / mesh).resolve()
+    return {"transforms": t, "descriptors": d, "labels": labels, "mesh_file": mesh, "scale": scale, "mass": mass}
+
+
+def read_object_file(path: str | os.PathLike, *, image: bytes | None = None) -> str:
+    """Only ``object/file`` of a grasp file (the mesh path relative to the file's folder)."""
+    p = Path(path)
+    fid = open_fid(p, image)
+    try:
+        try:
+            return _Reader(fid, p).need_str("object/file")
+        finally:
+            fid.close()
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
 
 
 def read_run_attrs(path: str | os.PathLike) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from qdgset.dataset.errors import DatasetError
 #: File name of the catalog inside a dataset folder.
 CATALOG_NAME = "catalog.sqlite"
 #: Version of the catalog schema (``meta.schema_version``).
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: Object statuses.
 STATUSES = ("pending", "running", "done", "failed")
 DEFAULT_BUSY_TIMEOUT_S = 60.0
@@ -82,7 +82,12 @@ ALTER TABLE objects ADD COLUMN views_file TEXT;
 ALTER TABLE objects ADD COLUMN views INTEGER;
 ALTER TABLE objects ADD COLUMN views_sha256 TEXT
 """
-MIGRATIONS: dict[int, str] = {1: SCHEMA_V1, 2: SCHEMA_V2}
+#: Version 3: ``summary_json``, what the report draws of an object beyond its counts
+#: (qdgset.dataset.summary: its quality levels, search history, transferred grasps).
+SCHEMA_V3 = """
+ALTER TABLE objects ADD COLUMN summary_json TEXT
+"""
+MIGRATIONS: dict[int, str] = {1: SCHEMA_V1, 2: SCHEMA_V2, 3: SCHEMA_V3}
 
 
 def now_iso() -> str:
@@ -134,6 +139,7 @@ class ObjectRecord:
     views_file: str | None = None  # schema 2: its camera views (views/<name>.h5), relative to the folder
     views: int | None = None  # how many views that file holds
     views_sha256: str | None = None
+    summary_json: str | None = None  # schema 3: the report's per-object summary (qdgset.dataset.summary)
 
     @property
     def is_augmented(self) -> bool:
@@ -149,6 +155,11 @@ class ObjectRecord:
     @property
     def extra(self) -> dict[str, Any]:
         return json.loads(self.extra_json) if self.extra_json else {}
+
+    @property
+    def summary(self) -> dict[str, Any] | None:
+        """The per-object summary stored at write time (:mod:`qdgset.dataset.summary`), None where absent."""
+        return json.loads(self.summary_json) if self.summary_json else None
 
     @property
     def task(self) -> dict[str, Any]:

@@ -32,13 +32,13 @@ from qdgset import code_version
 from qdgset.atomic import atomic_path
 from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
+from qdgset.dataset.folder import VIEWS_DIR
 from qdgset.dataset.graspfile import file_sha256, open_h5, read_grasp_file
 from qdgset.objects.load import load_object_mesh
 from qdgset.observe.camera import Intrinsics
 from qdgset.observe.views import ViewSet, ViewSettings, render_views
 
 VIEWS_VERSION = 1
-VIEWS_DIR = "views"
 
 
 def write_views(path: str | os.PathLike, views: ViewSet, *, object_sha256: str = "", grasp_file: str = "") -> Path:
