@@ -167,14 +167,40 @@ def test_report_on_an_empty_dataset(tmp_path):
     assert html.is_file() and "0" in html.read_text()
 
 
-def test_unreadable_grasp_file_becomes_a_warning(synth_dataset, tmp_path):
-    root = tmp_path / "copy"
+def _copy(synth_dataset, tmp_path, name="copy"):
+    root = tmp_path / name
     shutil.copytree(synth_dataset, root)
     shutil.copytree(synth_dataset.parent / f"_meshes_{synth_dataset.name}", tmp_path / f"_meshes_{root.name}")
+    return root
+
+
+def test_unreadable_grasp_file_becomes_a_warning(synth_dataset, tmp_path):
+    root = _copy(synth_dataset, tmp_path)
+    with Dataset.open(root) as ds:  # a row of an older catalog: no summary, the report reads the file
+        ds.catalog.update("ycb_can", summary_json=None)
     (root / "grasps" / "ycb_can.h5").write_bytes(b"not hdf5")
     html = build_report(root, transfer_threshold=100, max_archives=0)
     warnings = json.loads((html.parent / "summary.json").read_text())["warnings"]
     assert any("ycb_can" in w for w in warnings)
+
+
+def test_report_draws_from_the_catalog_without_opening_grasp_files(synth_dataset, tmp_path):
+    """Every per-dataset figure comes from the catalog's rows and summaries (docs/scale.md): the
+    same PNGs with every grasp file unreadable, and the same as from the files themselves."""
+    a = build_report(synth_dataset, tmp_path / "a", transfer_threshold=100, max_archives=0)
+    root = _copy(synth_dataset, tmp_path)
+    for p in (root / "grasps").glob("*.h5"):
+        p.write_bytes(b"not hdf5")
+    b = build_report(root, tmp_path / "b", transfer_threshold=100, max_archives=0)
+    assert json.loads((b.parent / "summary.json").read_text())["warnings"] == []
+    legacy = _copy(synth_dataset, tmp_path, "legacy")  # rows without summaries: read from the files
+    with Dataset.open(legacy) as ds:
+        for name in ds.catalog.names():
+            ds.catalog.update(name, summary_json=None)
+    c = build_report(legacy, tmp_path / "c", transfer_threshold=100, max_archives=0)
+    for key in MAIN_FIGURES:
+        png = (a.parent / f"{key}.png").read_bytes()
+        assert png == (b.parent / f"{key}.png").read_bytes() == (c.parent / f"{key}.png").read_bytes(), key
 
 
 def test_cli_report(synth_dataset, tmp_path, capsys):

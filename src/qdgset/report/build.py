@@ -168,7 +168,8 @@ def build_report(
         "left: per core object, the share of its augmentations with a successful transfer.",
         lambda: F.transfer_success(s, transfer_threshold))
     add("sample_efficiency", "Sample efficiency",
-        "Left: robust grasps against simulated trials during the search, per object (thin) and median (thick), "
+        "Left: robust grasps against simulated trials during the search, per object (thin; an even sample of "
+        f"{F.MAX_THIN_LINES} objects per kind where there are more) and the median of every object (thick), "
         "from the per-generation history where recorded. Right: trials per robust grasp at the end of each "
         "object's run (every simulated trial counted, DR re-trials included; in brackets the reference's "
         "valid-first count).",
@@ -346,6 +347,10 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
                      "successful grasp in the object frame, coloured by its quality (the hotter the better; grey: "
                      "not measured), over the object's silhouette. Core objects are followed by some of their "
                      "augmentations, so the transferred archives can be compared.</p>")
+        parts.append(f"<p>Drawn for a sample of {len(archives)} of the {tot['done']} finished objects (each "
+                     "source's core objects in turn, each with up to 3 augmentations; <code>--max-archives</code> "
+                     "sets how many): " + esc(", ".join(a.title for a in archives)) + ". The other figures "
+                     "cover every object, from the catalog.</p>")
         parts.append('<div class="grid">')
         for a in archives:
             parts.append(f"<figure>{_img(a.path, a.title)}<figcaption>{esc(a.title)}: {esc(a.caption)}"

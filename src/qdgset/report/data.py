@@ -1,10 +1,13 @@
 """What the report, the viewer and ``show-grasp`` read from a dataset folder or a grasp file.
 
-The report needs per-object numbers (catalog counts, sizes, rescale factors, lineage) and a few
-label arrays (quality of the successes, wrist positions for the archive maps). Reading the label
-arrays straight from the fixed HDF5 layout (docs/file-format.md) is much faster than a full validated
-:func:`~qdgset.dataset.graspfile.read_grasp_file` per object, and a broken file only costs the report
-one object (listed as a warning) instead of the whole page.
+The report needs per-object numbers (catalog counts, sizes, rescale factors, lineage), each
+object's quality levels, search history and transferred grasps, and, for a sample of objects, the
+wrist positions of the archive maps. All but the sample come from the catalog: its rows and the
+per-object summaries written with them (``summary_json``, :mod:`qdgset.dataset.summary`), so a
+40,000-object dataset is drawn without opening its grasp files (docs/scale.md). Rows without a
+summary (catalogs of older versions) are read from their grasp files, straight from the fixed HDF5
+layout (docs/file-format.md), and a broken file only costs the report one object (listed as a
+warning) instead of the whole page.
 """
 
 from __future__ import annotations
@@ -23,8 +26,10 @@ from qdgset.dataset.catalog import ObjectRecord, open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import mesh_size
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
+from qdgset.dataset.summary import QUALITY_EDGES, quality_summary, run_transferred
+from qdgset.dataset.summary import transfer_carried_over as transfer_carried_over  # re-exported: its old home
 from qdgset.grippers.retarget import file_gripper
-from qdgset.report.history import SEARCHED, History, LogIndex, find_history
+from qdgset.report.history import SEARCHED, History, LogIndex, find_history, from_columns
 
 _OURS = "grasps/qualities/qdgset"
 
@@ -40,7 +45,12 @@ class ObjectStats:
 
     record: ObjectRecord
     grasp_path: Path | None = None
-    quality: np.ndarray = field(default_factory=lambda: np.zeros(0))  # DR quality of the successes (NaN dropped)
+    # measured DR qualities of the successes (NaN dropped): distinct levels and their counts, or,
+    # for an object with many distinct values, counts on QUALITY_EDGES (hist) with n and sum
+    quality_levels: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    quality_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    quality_hist: np.ndarray | None = None
+    quality_sum: float = 0.0
     size_after: float | None = None  # bounding-box diagonal (m) of the mesh the grasps refer to
     size_before: float | None = None  # before rescaling, where a factor is recorded
     rescale_factor: float | None = None
@@ -51,6 +61,28 @@ class ObjectStats:
     @property
     def name(self) -> str:
         return self.record.name
+
+    @property
+    def quality_n(self) -> int:
+        """Measured qualities of the successes."""
+        return int(self.quality_counts.sum()) if self.quality_hist is None else int(self.quality_hist.sum())
+
+    @property
+    def quality(self) -> np.ndarray:
+        """The measured qualities as one array (levels repeated; bin centres for a histogram)."""
+        if self.quality_hist is not None:
+            return np.repeat((QUALITY_EDGES[:-1] + QUALITY_EDGES[1:]) / 2, self.quality_hist)
+        return np.repeat(self.quality_levels, self.quality_counts)
+
+    def set_quality(self, summary: dict[str, Any]) -> None:
+        """Take the ``quality`` part of a per-object summary (:func:`qdgset.dataset.summary.quality_summary`)."""
+        if "hist" in summary:
+            self.quality_hist = np.asarray(summary["hist"], dtype=np.int64)
+            self.quality_sum = float(summary.get("sum", 0.0))
+        else:
+            self.quality_levels = np.asarray(summary.get("levels", []), dtype=float)
+            self.quality_counts = np.asarray(summary.get("counts", []), dtype=np.int64)
+            self.quality_sum = float(np.dot(self.quality_levels, self.quality_counts))
 
     @property
     def source(self) -> str:
@@ -164,8 +196,8 @@ def _rescale_of(rec: ObjectRecord, meta_factors: dict[str, float], meta_before: 
     return factor, before
 
 
-def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
-    """(quality of the measured successes, transferred successes if recorded, run attributes)."""
+def _read_labels(path: Path) -> tuple[dict[str, Any], int | None, dict[str, Any]]:
+    """(quality summary of the measured successes, transferred successes if recorded, run attributes)."""
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -173,7 +205,7 @@ def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
         quality = np.asarray(f[f"{_OURS}/quality"][()], dtype=float)
         if quality.shape != success.shape:
             raise DatasetError(f"{path}: quality and success have different lengths")
-        q = quality[success]
+        q = quality_summary(quality, success)
         run = {k: _py(v) for k, v in f["run"].attrs.items()} if "run" in f else {}
         transferred = None
         for key in ("bootstrap", "transferred"):
@@ -184,31 +216,8 @@ def _read_labels(path: Path) -> tuple[np.ndarray, int | None, dict[str, Any]]:
                     transferred = int((mark & success).sum())
                 break
     if transferred is None:
-        transferred = transfer_carried_over(run.get("transfer"))
-    for key in ("transfer_successes", "bootstrap_successes"):
-        v = run.get(key)
-        if transferred is None and v is not None:
-            try:
-                transferred = int(v)
-            except (TypeError, ValueError):
-                pass
-    return q[np.isfinite(q)], transferred, run
-
-
-def transfer_carried_over(info: Any) -> int | None:
-    """Successful transferred grasps from a transfer summary (the pipeline's ``{"transferred",
-    "carried_over", "rate", "threshold", "success"}``, as a dict or JSON text)."""
-    if isinstance(info, (str, bytes)):
-        try:
-            info = json.loads(info)
-        except ValueError:
-            return None
-    if isinstance(info, dict) and info.get("carried_over") is not None:
-        try:
-            return int(info["carried_over"])
-        except (TypeError, ValueError):
-            return None
-    return None
+        transferred = run_transferred(run)
+    return q, transferred, run
 
 
 def recorded_transfer_threshold(s: "DatasetSummary") -> int | None:
@@ -276,17 +285,38 @@ def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> Datas
         except ValueError:
             pass
         if o.done and read_files and o.grasp_path is not None:
-            run: dict[str, Any] = {}
-            try:
-                o.quality, transferred, run = _read_labels(o.grasp_path)
-                if o.transfer_successes is None:
-                    o.transfer_successes = transferred
-            except Exception as exc:  # noqa: BLE001 - any unreadable file becomes a warning
-                o.error = f"{type(exc).__name__}: {exc}"
-                out.warnings.append(f"{rec.name}: cannot read {o.grasp_path.name} ({o.error})")
-            o.history = find_history(logs, rec.name, o.grasp_path if o.error is None else None, run)
+            _object_labels(o, rec, logs, out)
         out.objects.append(o)
     return out
+
+
+def _object_labels(o: ObjectStats, rec: ObjectRecord, logs: LogIndex | None, out: DatasetSummary) -> None:
+    """An object's qualities, transferred grasps and history: from its catalog summary where the
+    row has one, else from its grasp file (a broken file becomes a warning)."""
+    try:
+        summary = rec.summary
+    except ValueError:
+        summary = None
+    if summary is not None and isinstance(summary.get("quality"), dict):
+        o.set_quality(summary["quality"])
+        if o.transfer_successes is None:
+            o.transfer_successes = summary.get("transferred")
+        cols = summary.get("history")
+        where = f"{Path(rec.grasp_file or rec.name).name}:run/history (catalog summary)"
+        o.history = from_columns(cols, where) if isinstance(cols, dict) else None
+        if o.history is None and logs is not None:
+            o.history = logs.history(rec.name)
+        return
+    run: dict[str, Any] = {}
+    try:
+        q, transferred, run = _read_labels(o.grasp_path)
+        o.set_quality(q)
+        if o.transfer_successes is None:
+            o.transfer_successes = transferred
+    except Exception as exc:  # noqa: BLE001 - any unreadable file becomes a warning
+        o.error = f"{type(exc).__name__}: {exc}"
+        out.warnings.append(f"{rec.name}: cannot read {o.grasp_path.name} ({o.error})")
+    o.history = find_history(logs, rec.name, o.grasp_path if o.error is None else None, run)
 
 
 # --------------------------------------------------------------------------------------------

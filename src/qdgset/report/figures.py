@@ -17,6 +17,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from qdgset.dataset.summary import QUALITY_EDGES
 from qdgset.report.data import DatasetSummary, ObjectStats
 from qdgset.report.glyph import colormap, placed_segments
 
@@ -237,12 +238,34 @@ def grasps_per_object(s: DatasetSummary) -> Figure:
     return fig
 
 
+def _quality_group(objs: Sequence[ObjectStats], levels: np.ndarray | None) -> tuple[int, float, np.ndarray]:
+    """(measured qualities, their sum, counts per level, or per QUALITY_EDGES bin when ``levels`` is None)
+    of a group of objects, from their per-object level counts or histograms."""
+    n = sum(o.quality_n for o in objs)
+    total = sum(o.quality_sum for o in objs)
+    if levels is not None:
+        counts = np.zeros(levels.size)
+        for o in objs:
+            for lv, c in zip(o.quality_levels, o.quality_counts):
+                counts += c * (np.abs(lv - levels) < 1e-6)
+        return n, total, counts
+    counts = np.zeros(len(QUALITY_EDGES) - 1)
+    for o in objs:
+        if o.quality_hist is not None:
+            counts += o.quality_hist
+        elif o.quality_levels.size:
+            counts += np.histogram(o.quality_levels, bins=QUALITY_EDGES, weights=o.quality_counts)[0]
+    return n, total, counts
+
+
 def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
-    objs = [o for o in s.done() if o.quality.size]
+    """Quality distributions of the successes, core against augmented objects, per source (from
+    the per-object level counts the catalog stores, not the grasp files)."""
+    objs = [o for o in s.done() if o.quality_n]
     srcs = _sources(objs)
     if len(srcs) > max_panels:
         # the sources with most measured grasps get a panel each; the rest share one
-        counts = {k: sum(o.quality.size for o in objs if o.source == k) for k in srcs}
+        counts = {k: sum(o.quality_n for o in objs if o.source == k) for k in srcs}
         keep = sorted(srcs, key=lambda k: -counts[k])[: max_panels - 1]
         panels = [(k, [k]) for k in sorted(keep)] + [("other sources", [k for k in srcs if k not in keep])]
     else:
@@ -250,7 +273,7 @@ def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
     n = max(1, len(panels))
     fig = new_figure(min(4.2 * n, 16), 3.8)
     axes = np.atleast_1d(fig.subplots(1, n, squeeze=False)[0])
-    edges = np.linspace(0.0, 1.0, 21)
+    edges = QUALITY_EDGES
     if not panels:
         ax = axes[0]
         ax.set_title("grasp quality, core vs augmented")
@@ -259,26 +282,26 @@ def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
         not_recorded(ax, "no measured qualities (quality is NaN\nwhere domain randomisation did not run)")
         return fig
     # k DR re-trials give qualities on the levels 0, 1/k, ..., 1: bars on those levels read better
-    levels = np.unique(np.round(np.concatenate([o.quality for o in objs]), 6))
-    discrete = levels.size <= 12
+    hist_only = any(o.quality_hist is not None for o in objs)
+    levels = None if hist_only else np.unique(np.round(np.concatenate([o.quality_levels for o in objs]), 6))
+    discrete = levels is not None and levels.size <= 12
     for ax, (title, members) in zip(axes, panels):
         ax.set_title(f"grasp quality: {title}", fontsize=10)
         ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
         ax.set_ylabel("share of successful grasps (fraction per bin)" if not discrete else
                       "share of successful grasps (fraction per level)")
-        groups = [(aug, color, label, np.concatenate(sel))
+        groups = [(aug, color, label, _quality_group(sel, levels if discrete else None))
                   for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented"))
-                  if (sel := [o.quality for o in objs if o.source in members and o.augmented == aug])]
-        width = 0.8 * (float(np.diff(levels).min()) if levels.size > 1 else 0.2) / max(1, len(groups))
-        for k, (aug, color, label, q) in enumerate(groups):
-            text = f"{label} ({q.size} grasps, mean {q.mean():.2f})"
+                  if (sel := [o for o in objs if o.source in members and o.augmented == aug])]
+        width = 0.8 * (float(np.diff(levels).min()) if discrete and levels.size > 1 else 0.2) / max(1, len(groups))
+        for k, (aug, color, label, (qn, qsum, counts)) in enumerate(groups):
+            text = f"{label} ({qn} grasps, mean {qsum / qn:.2f})"
             if discrete:
-                share = np.array([(np.abs(q - lv) < 1e-6).mean() for lv in levels])
                 off = (k - (len(groups) - 1) / 2) * width
-                ax.bar(levels + off, share, width=width, color=color, alpha=0.75, label=text)
+                ax.bar(levels + off, counts / qn, width=width, color=color, alpha=0.75, label=text)
             else:
-                ax.hist(q, bins=edges, weights=np.full(q.size, 1.0 / q.size), histtype="step", linewidth=1.8,
-                        color=color, label=text)
+                ax.hist(edges[:-1], bins=edges, weights=counts / qn, histtype="step", linewidth=1.8, color=color,
+                        label=text)
         ax.set_xlim(-0.1 if discrete else 0, 1.1 if discrete else 1)
         if discrete and levels.size <= 6:
             ax.set_xticks(levels, [f"{lv:.2f}" for lv in levels])
@@ -325,6 +348,12 @@ def transfer_success(s: DatasetSummary, threshold: int = 500) -> Figure:
     return fig
 
 
+#: Points of the median curve at most (the union of every curve's x values up to this many).
+MAX_GRID = 2000
+#: Per-object thin lines drawn at most in the sample-efficiency figure (an even sample beyond).
+MAX_THIN_LINES = 400
+
+
 def median_curve(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], n: int = 100) -> tuple[np.ndarray, np.ndarray]:
     """The pointwise median of step-wise curves ``(xs[i], ys[i])``, each held at its last value
     after it ends (a finished search keeps what it found), over the range where any curve has
@@ -338,6 +367,8 @@ def median_curve(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray], n: int = 10
     lo = min(float(x.min()) for x, _ in pairs)
     hi = max(float(x.max()) for x, _ in pairs)
     grid = np.unique(np.concatenate([np.linspace(lo, hi, n)] + [x for x, _ in pairs])) if hi > lo else np.array([lo])
+    if grid.size > MAX_GRID:  # thousands of objects: the union of their x values would make the
+        grid = np.unique(np.concatenate([np.linspace(lo, hi, MAX_GRID), [hi]]))  # curves matrix huge
     curves = np.full((len(pairs), grid.size), np.nan)
     for i, (x, y) in enumerate(pairs):
         order = np.argsort(x, kind="stable")
@@ -372,7 +403,8 @@ def sample_efficiency(s: DatasetSummary) -> Figure:
             group = [o for o in hist if o.augmented == aug and getattr(o.history, what) is not None]
             if not group:
                 continue
-            for o in group:
+            step = max(1, -(-len(group) // MAX_THIN_LINES))  # every object's line up to MAX_THIN_LINES
+            for o in group[::step]:
                 ax_h.plot(o.history.evaluations, getattr(o.history, what), color=color, alpha=0.25, linewidth=0.8)
             grid, med = median_curve([o.history.evaluations for o in group], [getattr(o.history, what) for o in group])
             if len(grid):

@@ -29,12 +29,9 @@ from typing import Any
 
 import numpy as np
 
-ALIASES: dict[str, tuple[str, ...]] = {
-    "evaluations": ("evaluations", "evaluations_total", "evals", "n_evaluations", "num_evaluations"),
-    "robust": ("robust", "n_robust", "robust_count", "num_robust", "archive_robust"),
-    "successes": ("successes", "successful", "success", "n_success", "num_successes"),
-    "generation": ("generation", "gen", "iteration"),
-}
+from qdgset.dataset.summary import HISTORY_ALIASES
+
+ALIASES: dict[str, tuple[str, ...]] = HISTORY_ALIASES  # one list: the catalog's summaries keep these columns
 LOG_DIRS = ("logs", "runs", "run_logs", "history")
 LOG_SUFFIXES = (".jsonl", ".ndjson", ".json", ".csv")
 
