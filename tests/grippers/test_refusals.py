@@ -50,9 +50,11 @@ def test_model_edits_are_refused(toy_spec, edit, message):
 
 @pytest.mark.parametrize("args, message", [
     # a pad joint not parallel to its crank (10° off)
-    ("{pad_axis: '0 0.985 0.174'}", "pad joint 'l_pad' is not parallel to crank 'l_crank': not a parallel linkage"),
+    ("{pad_axis: '0 0.985 0.174'}", r"pad joint 'l_pad' is not parallel to crank 'l_crank' \(their axes, \[0.0, 0.985, "
+                                    r"0.174\] and \[0.0, 1.0, 0.0\] in the grasp frame, are 10.0° apart\)"),
     # a pad link that turns while the crank moves (1.5° off: within the parallel test, but it turns)
-    ("{pad_axis: '0 0.99966 0.02618'}", "the pad link of 'l_pad' turns while 'l_crank' moves: not a parallel linkage"),
+    ("{pad_axis: '0 0.99966 0.02618'}", r"the pad link of 'l_pad' turns while 'l_crank' moves from 0 to 0.8 rad \(its points "
+                                        r"move by up to \d\.\d\d mm about its centre\): not a parallel linkage"),
     # a crank not turning about y
     ("{crank_axis: '1 0 0'}", r"inconsistent axes: crank joint 'l_crank' turns about \[1.0, 0.0, 0.0\]"),
 ])

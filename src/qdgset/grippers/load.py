@@ -670,7 +670,9 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
                               "in the grasp frame, not about y (perpendicular to frame.approach and frame.closing)")
         dot = float(axis_c @ axis_p)
         if abs(dot) < np.cos(np.deg2rad(2.0)):
-            raise ConfigError(f"{p}: pad joint {pad_name!r} is not parallel to crank {cname!r}: not a parallel linkage")
+            raise ConfigError(f"{p}: pad joint {pad_name!r} is not parallel to crank {cname!r} (their axes, "
+                              f"{axis_p.round(3).tolist()} and {axis_c.round(3).tolist()} in the grasp frame, are "
+                              f"{np.degrees(np.arccos(min(abs(dot), 1.0))):.1f}° apart): not a parallel linkage")
         sgn = np.sign(dot)
         ac, ap = model.jnt_qposadr[crank_j], model.jnt_qposadr[pj]
         lo, hi = ranges[crank_j]
@@ -688,7 +690,9 @@ def _linkage_spec(model, data, doc, joints, palm, palm_name, T_G_w, in_G, group_
         if len(a) < 4:
             raise ConfigError(f"{p}: pad link of {pad_name!r} has no collision geometry")
         if not np.allclose(a - a.mean(0), b - b.mean(0), atol=1e-5):
-            raise ConfigError(f"{p}: the pad link of {pad_name!r} turns while {cname!r} moves: not a parallel linkage")
+            moved = float(np.abs((a - a.mean(0)) - (b - b.mean(0))).max())
+            raise ConfigError(f"{p}: the pad link of {pad_name!r} turns while {cname!r} moves from {lo:.4g} to {hi:.4g} rad "
+                              f"(its points move by up to {moved * 1000:.2f} mm about its centre): not a parallel linkage")
         v_shut, v_open = (lo, hi) if abs(a.mean(0)[0]) < abs(b.mean(0)[0]) else (hi, lo)
         shut, opened = (a, b) if v_shut == lo else (b, a)
         data.qpos[:] = config(v_shut)
