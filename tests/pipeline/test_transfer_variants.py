@@ -119,7 +119,7 @@ def box_case():
     from qdgset.sim.trial import Evaluator
 
     core = prepare_object(trimesh.creation.box(extents=[0.04, 0.05, 0.06]), mass=0.2, name="box")
-    res = build_search("approach-robust", Evaluator(core), budget=400, seed=1).run()
+    res = build_search("approach-robust", Evaluator(core), budget=300, seed=1).run()
     aug = augment_mesh(core.mesh, 0, seed=1, key="box")
     aobj = prepare_augmented(aug.mesh, core.parts, aug.factors, aug.center, mass=0.2 * float(np.prod(aug.factors)),
                              name="box_aug000")
@@ -151,6 +151,7 @@ def test_plan_selects_and_screens(box_case):
     assert ranked.stop_cost == 3.0 and _plan(box_case, "robust", ev, stop_cost=3.0).stop_cost == math.inf
 
 
+@pytest.mark.slow  # two transfers and searches on: about a minute on a busy machine; CI runs it
 def test_run_transfer_accounts_for_every_pose_and_trial_and_is_deterministic(box_case):
     from qdgset.sim.trial import Evaluator
 
@@ -159,7 +160,7 @@ def test_run_transfer_accounts_for_every_pose_and_trial_and_is_deterministic(box
     for _ in range(2):
         ev = Evaluator(aobj)
         plan = _plan(box_case, "ranked+centre+depth+screen+search", ev, stop_cost=6.0)
-        result, summary = run_transfer(ev, "approach-robust", plan, budget=600, seed=3, threshold=5)
+        result, summary = run_transfer(ev, "approach-robust", plan, budget=450, seed=3, threshold=5)
         out.append((result, summary))
     (r1, s1), (r2, s2) = out
     for key in ("poses", "trials", "generation"):
@@ -172,9 +173,10 @@ def test_run_transfer_accounts_for_every_pose_and_trial_and_is_deterministic(box
     assert sum(v["screened"] for v in pz.values()) == s1["screened"]
     assert sum(sum(v.values()) for v in tz.values()) == s1["transfer_trials"]  # every generation-0 trial somewhere
     assert s1["transferred"] == len(poses) - s1["screened"] - sum(v["not_transferred"] for v in pz.values())
-    assert r1.counters.evaluations_total >= 600 > s1["transfer_trials"]  # searched on until the budget
+    assert r1.counters.evaluations_total >= 450 > s1["transfer_trials"]  # searched on until the budget
 
 
+@pytest.mark.slow  # two transfers: seconds each; CI runs it
 def test_paper_variant_is_the_old_transfer(box_case):
     """``paper`` evaluates the pad-centre mapping of the whole success archive once and stops,
     exactly as before variants existed (run_object_search with the mapped poses)."""

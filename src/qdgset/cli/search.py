@@ -12,7 +12,13 @@ elapsed time.
 ``--bootstrap GRASPS.h5`` seeds generation 0 with the successes of another grasp file (grasp
 transfer): with their genomes when the file has genomes of the method's space
 (``--bootstrap-as genomes``, re-decoded on this object), else with their poses in this object's
-frame; ``--stop-after-bootstrap`` ends the search right after evaluating them.
+frame; ``--stop-after-bootstrap`` ends the search right after evaluating them. When MESH is an
+augmentation of the object GRASPS.h5 was searched on, ``--augmentation DIR/augmentations.json``
+(what ``qdgset augment`` wrote) carries the grasps over as ``qdgset generate`` does, with the
+transfer variant ``--transfer`` (:mod:`qdgset.pipeline.bootstrap`; default: generate's): the
+search then stops after the transfer or goes on until ``--budget`` as the variant says
+(``--stop-after-bootstrap`` stops it in any case), and ``run/transfer`` records where the
+transferred trials went.
 
 Imports of the simulator, the search and files are made inside the handlers: ``qdgset`` imports
 every CLI module to build its parser, and MuJoCo, trimesh and h5py would add seconds to
@@ -62,6 +68,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bootstrap", default=None, metavar="GRASPS.h5", help="seed generation 0 with this grasp file's successes")
     p.add_argument("--bootstrap-as", choices=["auto", "genomes", "poses"], default="auto", help="seed with genomes (re-decoded here) or poses (default: genomes when the file has them for this space)")
     p.add_argument("--stop-after-bootstrap", action="store_true", help="stop right after evaluating the bootstrap population")
+    p.add_argument("--augmentation", default=None, metavar="JSON", help="MESH is an augmentation of --bootstrap's object: the "
+                   "augmentations.json of qdgset augment; the grasps are transferred with --transfer (docs/method.md)")
+    p.add_argument("--transfer", default="default", metavar="VARIANT", help="transfer variant with --augmentation, BASE[+OPTION...] "
+                   "(default: generate's; paper = the QDGset paper's)")
     p.add_argument("--prior", default=None, metavar="MODEL", help="learned bootstrap: a model (qdgset train) picks generation 0 "
                    "among --prior-candidates random genomes, one per voxel (docs/learning.md)")
     p.add_argument("--prior-candidates", type=int, default=20_000, help="genomes the prior scores (default 20000; no simulation)")
@@ -123,6 +133,15 @@ def _check_args(args: argparse.Namespace) -> Path:
         raise ConfigError("--threads must be at least 1")
     if args.stop_after_bootstrap and not args.bootstrap:
         raise ConfigError("--stop-after-bootstrap needs --bootstrap GRASPS.h5")
+    if args.augmentation and not args.bootstrap:
+        raise ConfigError("--augmentation needs --bootstrap GRASPS.h5 (the core object's grasps)")
+    if args.augmentation:
+        from qdgset.pipeline.bootstrap import variant_name  # lazy: see the module docstring
+
+        variant_name(args.transfer)
+        if not Path(args.augmentation).is_file():
+            raise ConfigError(f"--augmentation {args.augmentation}: no such file")
+        augmentation_entry(args.augmentation, args.mesh)  # the file lists MESH
     if args.prior and args.bootstrap:
         raise ConfigError("give --prior or --bootstrap, not both")
     if not Path(args.mesh).exists():
@@ -133,9 +152,7 @@ def _check_args(args: argparse.Namespace) -> Path:
 
 
 def run_search_cmd(args: argparse.Namespace) -> int:
-    # lazy (see the module docstring): the object, the engine, the search, the grasp file
-    from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
-    from qdgset.dataset.runrecord import gripper_fields, search_record
+    # lazy (see the module docstring): the object, the engine, the search
     from qdgset.objects.prepare import prepare_object
     from qdgset.search.methods import build_search, get_method
     from qdgset.sim.trial import Evaluator
@@ -160,6 +177,11 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         boot = {"prior": {"model": str(Path(args.prior).resolve()), **info}}
         print(f"prior: {info['chosen']} of {info['decoded']} scored genomes chosen (mean P(robust) "
               f"{info['mean_score_chosen'] or 0:.2f} against {info['mean_score_all'] or 0:.2f}) in {info['cpu_s']:.1f} s of CPU")
+    if args.augmentation:
+        t0 = time.perf_counter()
+        result, boot = _transfer_search(args, method, ev)
+        _write_result(args, out, obj, ev, result, time.perf_counter() - t0, boot, method)
+        return 0
     if args.bootstrap:
         init_g, init_p, desc = bootstrap_population(args.bootstrap, method.space, args.bootstrap_as, gripper, obj.mesh,
                                                     ev.collides)
@@ -172,7 +194,15 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     )
     t0 = time.perf_counter()
     result = _run_with_progress(search, args.budget, quiet=args.quiet, label=method.name)
-    elapsed = time.perf_counter() - t0
+    _write_result(args, out, obj, ev, result, time.perf_counter() - t0, boot, method)
+    return 0
+
+
+def _write_result(args: argparse.Namespace, out: Path, obj, ev, result, elapsed: float, boot: dict, method) -> None:
+    """The grasp file of a finished search, and its summary lines."""
+    # lazy (see the module docstring): the grasp file
+    from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
+    from qdgset.dataset.runrecord import gripper_fields, search_record
 
     rows = result.output_rows(args.keep)
     smp = result.samples
@@ -191,7 +221,62 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     _print_summary(result, obj.name, elapsed)
     print(f"wrote {out} ({len(rows)} grasps: {int(grasps.labels['success'].sum())} in the success archive)")
-    return 0
+
+
+def augmentation_entry(path: str, mesh: str) -> tuple[dict, dict]:
+    """(the file's record, the entry of MESH) of an ``augmentations.json`` (``qdgset augment``): the
+    entry whose ``file`` is MESH's file name; ConfigError when there is none."""
+    import json
+
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        entries = list(doc["augmentations"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--augmentation {path}: not an augmentations.json of qdgset augment ({exc})") from exc
+    name = Path(mesh).name
+    for e in entries:
+        if e.get("file") == name:
+            return doc, e
+    raise ConfigError(f"--augmentation {path}: no augmentation of file {name!r} (it lists "
+                      f"{', '.join(str(e.get('file')) for e in entries[:5])})")
+
+
+def _transfer_search(args: argparse.Namespace, method, ev) -> tuple:
+    """The transfer of --bootstrap's success archive onto this augmentation (--augmentation,
+    --transfer), as ``qdgset generate`` does it: (SearchResult, run/ extras)."""
+    # lazy: see the module docstring
+    import dataclasses
+    import json
+
+    from qdgset.dataset.graspfile import read_grasp_file
+    from qdgset.objects.load import load_object_mesh
+    from qdgset.pipeline.bootstrap import core_search_cost, parse_variant, plan_transfer, run_transfer
+    from qdgset.search.spaces import make_space
+
+    doc, entry = augmentation_entry(args.augmentation, args.mesh)
+    units = (doc.get("units_converted") or "m->m").split("->")[0]
+    core_mesh, _ = load_object_mesh(doc["source"], units=units)
+    core = read_grasp_file(args.bootstrap)
+    cg = core.success_archive()
+    if len(cg) == 0:
+        raise ConfigError(f"--bootstrap {args.bootstrap}: the file holds no successful grasp")
+    v = parse_variant(args.transfer)
+    if args.stop_after_bootstrap:
+        v = dataclasses.replace(v, search=False)
+    decode = make_space(method.space, ev.obj, gripper=ev.gripper).to_poses if v.mapping == "genome" and method.space else None
+    plan = plan_transfer(cg.transforms, cg.labels, factors=entry["factors"], center=entry["center"], gripper=ev.gripper,
+                         variant=v, core_mesh=core_mesh, mesh=ev.obj.mesh, collides=ev.collides, core_genomes=cg.genomes,
+                         decode=decode, stop_cost=core_search_cost(core.run, int(cg.labels["robust"].sum())))
+    with Progress(f"qdgset search {method.name} (transfer {v.name})", total=args.budget, unit="trials", quiet=args.quiet) as prog:
+        result, summary = run_transfer(ev, method.name, plan, budget=args.budget, seed=args.seed, batch_size=args.batch,
+                                       robust_k=args.robust_k, final_dr=args.dr,
+                                       progress=lambda rep: prog.update(completed=min(rep.evaluations_total, args.budget),
+                                                                        robust=int(rep.robust)))
+    print(f"transfer {summary['variant']}: {summary['transferred']} of {summary['candidates']} grasps transferred "
+          f"({summary['screened']} rejected by the collision query, not simulated), {summary['carried_over']} carried over "
+          f"in {summary['transfer_trials']} trials")
+    return result, {"bootstrap_from": str(args.bootstrap), "bootstrap_population": f"{summary['candidates']} poses ({v.name})",
+                    "transfer": json.dumps(summary, sort_keys=True)}
 
 
 def _print_summary(result, name: str, elapsed: float) -> None:
