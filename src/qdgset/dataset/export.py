@@ -62,14 +62,14 @@ ZARR_VERSION = 2
 _STR = np.dtypes.StringDType()
 
 
-def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str) -> Path:
-    """One ACRONYM-layout HDF5 file (only ACRONYM's keys), written atomically."""
+def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str, *, fsync: bool = True) -> Path:
+    """One ACRONYM-layout HDF5 file (only ACRONYM's keys), written atomically (flushed unless ``fsync=False``)."""
     import h5py
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     s = h5py.string_dtype("utf-8")
-    with atomic_path(path) as tmp:
+    with atomic_path(path, fsync=fsync) as tmp:
         with h5py.File(tmp, "w") as f:
             f.create_dataset("grasps/transforms", data=g.transforms)
             f.create_dataset("grasps/qualities/flex/object_in_gripper", data=g.labels["robust"].astype(np.int8))
@@ -135,7 +135,7 @@ def _export_one(task: tuple) -> dict[str, Any]:
         g = g.success_archive()
     src_mesh = g.mesh_path()
     mesh_file = f"{MESHES_DIR}/{rec.name}{src_mesh.suffix}"
-    write_bytes_atomic(_parent(out / mesh_file), src_mesh.read_bytes())
+    write_bytes_atomic(_parent(out / mesh_file), src_mesh.read_bytes(), fsync=False)  # synced once, staging
     entry: dict[str, Any] = {"name": rec.name, "mesh": mesh_file, "grasps": len(g), "robust": int(g.robust.sum()),
                              "successes": int(g.success.sum()), "source": rec.source,
                              "core_object": rec.core_object, "protocol": rec.protocol}
@@ -144,13 +144,13 @@ def _export_one(task: tuple) -> dict[str, Any]:
     res: dict[str, Any] = {"entry": entry}
     if has_views and fmt != "zarr":
         entry["views"] = f"{VIEWS_DIR}/{rec.name}.h5"
-        write_bytes_atomic(_parent(out / entry["views"]), views_path.read_bytes())
+        write_bytes_atomic(_parent(out / entry["views"]), views_path.read_bytes(), fsync=False)
     if fmt == "acronym":
         entry["file"] = f"grasps/{rec.name}.h5"
-        write_acronym_file(out / entry["file"], g, mesh_file)
+        write_acronym_file(out / entry["file"], g, mesh_file, fsync=False)
     elif fmt == "json":
         entry["file"] = f"{rec.name}.json"
-        write_text_atomic(out / entry["file"], json.dumps(jsonable(_grasp_json(g, mesh_file))))
+        write_text_atomic(out / entry["file"], json.dumps(jsonable(_grasp_json(g, mesh_file))), fsync=False)
     else:
         from qdgset.dataset.views import read_views  # lazy: the views need the observe layer, zarr only
 
@@ -221,7 +221,7 @@ def export_dataset(
                 progress(i + 1, totals["objects"], grasps)
         if writer is not None:
             writer.close()
-        write_text_atomic(tmp / "index.json", json.dumps(jsonable(index), indent=1))
+        write_text_atomic(tmp / "index.json", json.dumps(jsonable(index), indent=1), fsync=False)
     return index
 
 

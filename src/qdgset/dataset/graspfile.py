@@ -160,6 +160,7 @@ def write_grasp_file(
     mesh_path: str | os.PathLike | None = None,
     compression: str | None = "gzip",
     check: bool = True,
+    fsync: bool = True,
 ) -> Path:
     """Write ``grasps`` to ``path`` atomically; return the path.
 
@@ -168,6 +169,7 @@ def write_grasp_file(
     (``code_version`` is filled in when missing). With ``check``, values are checked first
     (:meth:`GraspSet.check`). The data go to a temporary file in the same folder, which is fsynced
     and then renamed over ``path``: readers see the old file or the new one, never a partial one.
+    ``fsync=False`` leaves the flush to the caller (a staged output syncs once when complete).
     """
     import h5py
 
@@ -184,7 +186,7 @@ def write_grasp_file(
     if check:
         g.check(name=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
+    with atomic_path(path, fsync=fsync) as tmp:
         with h5py.File(tmp, "w", libver="earliest") as f:
             _write_h5(f, g, compression)
     grasps.path = path

@@ -302,15 +302,18 @@ class GraspSet:
             bad = np.flatnonzero(err > atol)
             if bad.size:
                 fail(f"grasps/transforms row {bad[0]} is not a rotation (R^T R - I up to {err[bad[0]]:.2g})")
-            det = np.linalg.det(r)
+            # rows orthonormal (checked above): det R is the triple product r0 . (r1 x r2), +-1
+            det = np.einsum("ni,ni->n", r[:, 0], np.cross(r[:, 1], r[:, 2]))
             bad = np.flatnonzero(det < 0)
             if bad.size:
                 fail(f"grasps/transforms row {bad[0]} is a reflection (det R < 0)")
         lab = self.labels
         for key in ("valid", "touched", "success", "robust"):
-            if not np.isin(lab[key], (0, 1)).all():
+            a = lab[key]
+            if not ((a == 0) | (a == 1)).all():
                 fail(f"label {key} must be 0 or 1")
-        if not np.isin(lab["fitness"], (0, 1, 2)).all():
+        f = lab["fitness"]
+        if not ((f >= 0) & (f <= 2)).all():  # int8: 0, 1 or 2
             fail("label fitness must be 0, 1 or 2")
         for hi, lo in (("robust", "success"), ("success", "touched"), ("touched", "valid")):
             bad = np.flatnonzero((lab[hi] == 1) & (lab[lo] == 0))

@@ -190,7 +190,7 @@ def _write_object(dst: Path, src: _Source, place: dict[str, str | None], *, gras
     """
     rec = src.rec
     dst_mesh = dst / place["mesh"]
-    write_bytes_atomic(_parent(dst_mesh), src.mesh)
+    write_bytes_atomic(_parent(dst_mesh), src.mesh, fsync=False)  # the staged output is synced once, complete
     values: dict[str, Any] = dict(mesh_file=place["mesh"])
     if place["grasp"] is not None:
         dst_grasp = dst / place["grasp"]
@@ -201,10 +201,10 @@ def _write_object(dst: Path, src: _Source, place: dict[str, str | None], *, gras
                 g = read_grasp_file(src.path(rec.grasp_file), image=src.grasp)
             if run_extra:
                 g.run.update(run_extra)
-            write_grasp_file(_parent(dst_grasp), g, mesh_path=dst_mesh)
+            write_grasp_file(_parent(dst_grasp), g, mesh_path=dst_mesh, fsync=False)
             sha, summary = file_sha256(dst_grasp), summary_json(g)
         else:
-            write_bytes_atomic(_parent(dst_grasp), src.grasp)
+            write_bytes_atomic(_parent(dst_grasp), src.grasp, fsync=False)
             sha = rec.grasp_sha256
             summary = rec.summary_json or (summary_json(g) if g is not None else None)
         values.update(grasp_file=place["grasp"], grasp_sha256=sha, summary_json=summary, **_counts(src, g))
@@ -217,7 +217,7 @@ def _write_object(dst: Path, src: _Source, place: dict[str, str | None], *, gras
         values.update(grasp_file=None, grasp_sha256=None)
     if place["views"] is not None:
         views = src.path(rec.views_file).read_bytes()
-        write_bytes_atomic(_parent(dst / place["views"]), views)
+        write_bytes_atomic(_parent(dst / place["views"]), views, fsync=False)
         values.update(views_file=place["views"])
     else:
         values.update(views_file=None, views=None, views_sha256=None)

@@ -9,6 +9,11 @@ run still going and is left alone. An error, Ctrl-C or SIGTERM (the CLI turns it
 interrupt) removes the partial folder at once. Nothing under ``OUT`` ever looks complete before
 it is.
 
+Files inside the partial folder are written without a flush each (an fsync of file and folder costs
+~10 ms per file here, most of an export's time); the whole folder is flushed once (``os.sync``)
+before the rename, and the rename itself is flushed, so a power cut after the rename finds every
+file complete.
+
 :func:`remove_dead_temp_files` does the same for the temporary files of :mod:`qdgset.atomic`
 (``.<name>.<pid>.<hex>.tmp``) inside a dataset that is extended in place (``import-acronym``).
 """
@@ -22,7 +27,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from qdgset.atomic import TEMP_SUFFIX
+from qdgset.atomic import TEMP_SUFFIX, fsync_dir
 from qdgset.dataset.errors import DatasetError
 
 LOCK_NAME = ".lock"
@@ -117,9 +122,12 @@ def staged_folder(out: str | os.PathLike) -> Iterator[Path]:
         yield tmp
         check_new_folder(out)
         (tmp / LOCK_NAME).unlink()
+        if hasattr(os, "sync"):
+            os.sync()  # every file of the output on disk before it gets its name
         if out.exists():
             out.rmdir()
         os.replace(tmp, out)
+        fsync_dir(out.parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
