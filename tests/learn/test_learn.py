@@ -78,6 +78,30 @@ def test_fast_features_match_their_definition():
     assert np.abs(fast.sum(axis=1) - ref.sum(axis=1)).max() < 1e-3 * max(1.0, ref.sum(axis=1).max())
 
 
+def test_points_on_the_grid_faces_stay_in_their_grasp():
+    """Regression: with grid offsets near -n/2 (a grasp near the sample's centre), ``Q < o + n``
+    held while ``Q - o`` rounded to ``n`` in float32, and the point was binned past its grasp's last
+    cell (a crash at a batch's last grasp, a neighbour cell elsewhere)."""
+    from scipy.spatial.transform import Rotation
+
+    f = GraspFeaturizer(trimesh.creation.box(extents=[0.05, 0.05, 0.05]), load_gripper("panda"))
+    rng = np.random.default_rng(0)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.random(random_state=1).as_matrix(), [0.31, -0.17, 0.23]
+    pg = f.lo + rng.random((4000, 3)) * (f.hi - f.lo)  # points on the grid's faces, gripper frame
+    face = rng.integers(0, 4, len(pg))
+    pg[face == 0, 0], pg[face == 1, 2], pg[face == 2, 1], pg[face == 3, 0] = f.hi[0], f.hi[2], f.hi[1], f.lo[0]
+    f.points = pg @ T[:3, :3].T + T[:3, 3]
+    f._centre = T[:3, 3] + np.array([0.001, -0.002, 0.0015])
+    f._points32 = (f.points - f._centre).astype(np.float32)
+    poses = np.repeat(T[None], 2000, axis=0)
+    poses[:, :3, 3] += rng.normal(scale=1e-7, size=(2000, 3))
+    X = f(poses)
+    ncell = f.spec.nx * f.spec.ny * f.spec.nz
+    counts = X[:, :ncell].sum(axis=1) * f.cell_face / f.area_per_point
+    assert X.shape == (2000, f.spec.size) and (counts <= len(pg) + 1e-3).all()
+
+
 def test_split_keeps_lineages_together_and_takes_from_every_source():
     names = ["a", "a_aug", "b", "b_aug", "c", "d", "e"]
     groups = ["a", "a", "b", "b", "c", "d", "e"]

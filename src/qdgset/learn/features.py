@@ -108,7 +108,8 @@ class GraspFeaturizer:
         near = (Q[1] >= oy) & (Q[1] <= oy + s.ny) & (Q[0] >= ox) & (Q[0] < ox + s.nx) & (Q[2] < oz + s.nz)
         k, i = np.nonzero(near)
         x, y, z = (Q[j, k, i] - o[k, j, 0] for j in range(3))
-        inside = (z >= 0) & (y < s.ny)
+        # the bounds again on the differences: Q < o + n does not make Q - o < n in float32
+        inside = (x >= 0) & (x < s.nx) & (y >= 0) & (y < s.ny) & (z >= 0) & (z < s.nz)
         ix, iy, iz = (np.floor(v[inside]).astype(np.int64) for v in (x, y, z))
         ncell = s.nx * s.ny * s.nz
         flat = k[inside] * ncell + (ix * s.ny + iy) * s.nz + iz
