@@ -191,3 +191,20 @@ def test_import_acronym_resumes_after_a_kill(tmp_path):
     assert rep.objects == 1 and len(rep.skipped) == 2 and not stale.exists()
     with open_catalog(tmp_path / "ds") as cat:
         assert cat.count_by_status()["done"] == 3
+
+
+def test_progress_lines(tmp_path, capsys, monkeypatch):
+    """subset, merge, export and import-acronym show the project's progress line (objects, grasps/s, ETA)."""
+    from qdgset.cli import main
+
+    monkeypatch.setenv("QDGSET_PROGRESS_INTERVAL", "0.01")
+    a = make_dataset(tmp_path / "a", names=("p1", "p2"))
+    acr = write_acronym(tmp_path / "acr")[0]
+    for argv in (["subset", str(a), "--out", str(tmp_path / "s")], ["merge", str(a), "--out", str(tmp_path / "m")],
+                 ["export", str(a), "--format", "json", "--out", str(tmp_path / "x")],
+                 ["import-acronym", str(acr), "--out", str(tmp_path / "i")]):
+        assert main(argv) == 0
+        err = capsys.readouterr().err
+        last = [line for line in err.splitlines() if line.startswith(f"qdgset {argv[0]}:")][-1]
+        assert "objects" in last or "files" in last
+        assert "grasps/s" in last and "ETA" in last and last.endswith("done"), last

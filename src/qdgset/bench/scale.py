@@ -10,9 +10,10 @@ to K rows. Then runs each command in a child process (``info``, ``subset`` keepi
 what reading one grasp file costs (a one-grasp file: the fixed cost; a K-grasp file: fixed cost
 plus its data).
 
-Peak memory, two ways: the largest process's peak RSS (``wait4``'s ``ru_maxrss``: the child and
-the workers it waited for) and the peak of the sum of RSS over the child's process tree (main
-process and workers), sampled from ``/proc`` every 0.1 s (Linux; "n/a" elsewhere).
+Peak memory, two ways: the largest process's peak RSS (``wait4``'s ``ru_maxrss``: the command's
+main process) and the peak of the sum of RSS over the command's process tree (main process,
+forkserver and workers), sampled from ``/proc`` every 0.1 s (Linux; "n/a" elsewhere). CPU seconds:
+the main process's (``wait4``) plus each worker's last sampled figure.
 
 Outputs of each command are deleted after it ran (disk); ``--work DIR`` keeps the synthetic
 dataset for the next run (rebuilt only when its object count differs). ``--json FILE`` writes
@@ -154,19 +155,30 @@ def build(source: Path, root: Path, n: int, k: int | None, work: Path) -> dict[s
 # --------------------------------------------------------------------------------------------
 # measuring a child process
 # --------------------------------------------------------------------------------------------
-def _tree_rss(pid: int) -> int | None:
-    """Sum of the RSS (bytes) of ``pid`` and its descendants (Linux /proc), None where unavailable."""
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (Linux /proc; [] where unavailable)."""
+    out, todo = [], [pid]
     try:
-        pids, total, page = [pid], 0, os.sysconf("SC_PAGE_SIZE")
-        while pids:
-            p = pids.pop()
-            with open(f"/proc/{p}/statm") as fh:
-                total += int(fh.read().split()[1]) * page
+        while todo:
+            p = todo.pop()
+            out.append(p)
             for task in os.listdir(f"/proc/{p}/task"):
                 with open(f"/proc/{p}/task/{task}/children") as fh:
-                    pids.extend(int(x) for x in fh.read().split())
-        return total
+                    todo.extend(int(x) for x in fh.read().split())
     except (OSError, ValueError):
+        pass
+    return out
+
+
+def _proc(pid: int) -> tuple[int, float] | None:
+    """(RSS in bytes, user + system CPU seconds) of one process, None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/statm") as fh:
+            rss = int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return rss, (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
         return None
 
 
@@ -183,14 +195,17 @@ def measure(cmd: list[str]) -> dict[str, Any]:
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-S", "-c", _LAUNCH, *cmd], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=dict(os.environ, QDGSET_PROGRESS_INTERVAL="30"))
-    peak = {"tree": None}
+    peak: dict[str, Any] = {"tree": None, "cpu": {}}
     stop = threading.Event()
 
     def sample() -> None:
         while not stop.wait(0.1):
-            v = _tree_rss(proc.pid)
-            if v is not None:
-                peak["tree"] = max(peak["tree"] or 0, v)
+            pids = _tree(proc.pid)
+            stats = {p: v for p in pids[2:] if (v := _proc(p)) is not None}  # not the launcher nor the command
+            if pids and (total := sum(v[0] for p in pids if (v := _proc(p)) is not None)):
+                peak["tree"] = max(peak["tree"] or 0, total)
+            for p, (_, cpu) in stats.items():  # workers: the command never waits for them (forkserver)
+                peak["cpu"][p] = max(peak["cpu"].get(p, 0.0), cpu)
 
     th = threading.Thread(target=sample, daemon=True)
     th.start()
@@ -203,7 +218,7 @@ def measure(cmd: list[str]) -> dict[str, Any]:
     for line in out.splitlines()[::-1]:
         if line.startswith("QDGSET_MAXRSS "):
             maxrss = int(line.split()[1]) * (1 if sys.platform == "darwin" else 1024)
-            cpu = float(line.split()[2])
+            cpu = float(line.split()[2]) + sum(peak["cpu"].values())  # the command's, plus its workers' (sampled)
             break
     return {"wall_s": wall, "cpu_s": cpu, "rc": rc, "peak_rss": maxrss, "peak_tree_rss": peak["tree"],
             "output": out[-2000:]}

@@ -130,7 +130,7 @@ def _export_one(task: tuple) -> dict[str, Any]:
     (and, for zarr, the arrays the main process appends)."""
     root, rec, out, fmt, success_only = task
     root, out = Path(root), Path(out)
-    g = read_grasp_file((root / rec.grasp_file).resolve())
+    g = read_grasp_file((root / rec.grasp_file).resolve(), genomes=False)  # no export carries the genomes
     if success_only:
         g = g.success_archive()
     src_mesh = g.mesh_path()
@@ -152,9 +152,9 @@ def _export_one(task: tuple) -> dict[str, Any]:
         entry["file"] = f"{rec.name}.json"
         write_text_atomic(out / entry["file"], json.dumps(jsonable(_grasp_json(g, mesh_file))), fsync=False)
     else:
-        from qdgset.dataset.views import read_views  # lazy: the views need the observe layer, zarr only
-
         if has_views:
+            from qdgset.dataset.views import read_views  # lazy: the views need the observe layer, zarr only
+
             entry["views"] = "grasps.zarr/views"
             res["views"] = read_views(views_path)
         entry["file"] = "grasps.zarr"

@@ -514,14 +514,16 @@ def open_fid(path: str | os.PathLike, image: bytes | None = None) -> Any:
         raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
-def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes | None = None) -> GraspSet:
+def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes | None = None,
+                    genomes: bool = True) -> GraspSet:
     """Read and validate a qdgset grasp file; raise DatasetError naming the file and the problem.
 
     Checks that every fixed key is present with consistent shapes; with ``check`` also the values
     (:meth:`GraspSet.check`). ACRONYM files without qdgset labels are refused (use
     :func:`qdgset.dataset.acronym.read_acronym_file` or ``qdgset import-acronym``). ``run`` holds
     the run record's keys (older files' keys read as aliases, :func:`normalize_run`). ``image``:
-    the file's bytes, already read (a merge hashes them first), parsed in memory.
+    the file's bytes, already read (a merge hashes them first), parsed in memory. ``genomes=False``
+    leaves ``grasps/genomes`` unread (None; the exports do not carry them).
     """
     p = Path(path)
     fid = open_fid(p, image)
@@ -532,7 +534,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
             flex = r.rows(_FLEX)
             labels, extra_q = r.labels()
             descriptors = r.rows("grasps/descriptors", 2)
-            genomes = r.rows("grasps/genomes", 2) if r.has("grasps/genomes") else None
+            genome_rows = r.rows("grasps/genomes", 2) if genomes and r.has("grasps/genomes") else None
             obj = r.object_info()
             gripper_type, cfg = r.gripper()
             run = r.run()
@@ -544,7 +546,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
     try:
-        g = GraspSet(transforms=transforms, labels=labels, obj=obj, run=run, descriptors=descriptors, genomes=genomes,
+        g = GraspSet(transforms=transforms, labels=labels, obj=obj, run=run, descriptors=descriptors, genomes=genome_rows,
                      gripper_type=gripper_type, gripper_configuration=cfg, extra_qualities=extra_q, path=p)
     except ValueError as exc:
         raise DatasetError(f"{p}: {exc}") from exc
