@@ -184,7 +184,10 @@ def test_lock_refuses_a_second_driver(tmp_path, boxes):
             _run(write_toml(tmp_path / "a.toml", boxes, k=0), out)
 
 
-def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monkeypatch):
+@pytest.mark.parametrize("variant", ["paper", "default"])
+def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monkeypatch, variant):
+    """Nothing to transfer: the paper's transfer (evaluate the transferred grasps, stop) leaves the
+    augmentation empty; the default variant, which searches on, searches it from scratch."""
     import numpy as np
 
     from qdgset.dataset.graspfile import GraspSet
@@ -194,14 +197,17 @@ def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monke
     # the core's success archive, as the transfer reads it, is empty
     monkeypatch.setattr(GraspSet, "success_archive", lambda self: self.select(np.zeros(len(self), bool)))
     out = tmp_path / "out"
-    s = _run(write_toml(tmp_path / "a.toml", boxes, k=1), out)
+    s = _run(write_toml(tmp_path / "a.toml", boxes, k=1, extra=f'[transfer]\nvariant = "{variant}"\n'), out)
     assert s["catalog"]["done"] == 2
     from qdgset.dataset.catalog import open_catalog
 
     with open_catalog(out) as cat:
         aug = cat.get("box_a_aug000")
-        assert aug.grasps == 0 and aug.evaluations == 0 and aug.extra["transfer"]["transferred"] == 0
-        assert aug.extra["transfer"]["success"] is False
+        assert aug.extra["transfer"]["transferred"] == 0 and aug.extra["transfer"]["success"] is False
+        if variant == "paper":
+            assert aug.grasps == 0 and aug.evaluations == 0
+        else:
+            assert aug.grasps > 0 and aug.evaluations > 0
     assert_consistent(out)
 
 
