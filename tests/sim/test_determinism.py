@@ -113,3 +113,17 @@ def test_multi_part_object_is_order_batch_and_thread_independent(concave):
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(rev, f)[::-1], getattr(ref, f), err_msg=f)
     assert_same(Evaluator(obj, threads=2, chunk=16).evaluate(poses, seed=2, dr_trials=2), ref)
+
+
+def test_robust_label_reads_only_the_first_k_retrials(setup):
+    """The robust label is the first ``robust_k`` re-trials of a success: running 3 or the protocol's
+    10 gives the same labels (re-trial noise is drawn per seed, pose and re-trial), which is why
+    ``qdgset bench learn`` re-labels ACRONYM's grasps with 3 (qdgset.bench.learn.RELABEL_DR)."""
+    obj, poses, _ = setup
+    sub = poses[:120]
+    three = Evaluator(obj, robust_k=3).evaluate(sub, seed=11, dr_trials=3)
+    ten = Evaluator(obj, robust_k=3).evaluate(sub, seed=11, dr_trials=10)
+    assert three.robust.sum() >= 5
+    for f in ("valid", "touched", "success", "fitness", "robust"):
+        np.testing.assert_array_equal(getattr(three, f), getattr(ten, f), err_msg=f)
+    assert (ten.trials >= three.trials).all()  # the other 7 re-trials ran, and changed no label

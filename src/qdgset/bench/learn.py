@@ -50,6 +50,10 @@ SPLIT_SALT = "qdgset-bench-learn/1"
 HELD_OUT_SHARE = 0.25
 #: Robust-voxel counts whose first trial count the bench reports.
 REACH = (100, 300)
+#: Re-trials per success when ACRONYM's grasps are re-labelled: the robust label reads the first 3
+#: (the search's k of k), and re-trial noise is drawn per (seed, pose, re-trial), so the label is the
+#: one the protocol's 10 would give, at a third of the simulation (``quality`` is then over 3).
+RELABEL_DR = 3
 MODELS = ("a", "b", "c")
 MODEL_NAMES = {"a": "(a) qdgset labels", "b": "(b) FleX labels", "c": "(c) qdgset labels, (b)'s count"}
 
@@ -162,7 +166,7 @@ def import_labels(objs: list[dict], work: Path, args: argparse.Namespace) -> Non
             if args.acronym_sample else files
         t0 = time.perf_counter()
         import_acronym(sample, work / f"acronym-qdg-{side}", mesh_root=root, keep_going=True,
-                       relabel=sim_relabeler(args.protocol, seed=args.seed), protocol=args.protocol,
+                       relabel=sim_relabeler(args.protocol, seed=args.seed, dr=RELABEL_DR), protocol=args.protocol,
                        progress=lambda line: print(f"  re-labelled {line} ({time.perf_counter() - t0:.0f} s)", flush=True))
     for o in objs:  # the ACRONYM objects' meshes (scaled to metres) and masses, as imported
         if o["source"] == "acronym":
