@@ -66,11 +66,27 @@ def test_pool_sums_runs():
     oc = {"poses": {"robust": {"robust": 2}}, "trials": {"robust": {"robust": 8}}, "by_stretch": {}}
     tr = {"candidates": 3, "transferred": 2, "screened": 1, "collision_queries": 3, "transfer_trials": 8, "carried_over": 2,
           "success": True, "outcomes": oc}
-    row = {"a": {"trials": 40, "robust": 8, "robust_samples": 8, "cpu_s": 4.0, "transfer": tr},
+    core = {"trials": 100, "robust": 4}
+    row = {"object": "o", "seed": 0, "a": {"trials": 40, "robust": 8, "robust_samples": 8, "cpu_s": 4.0, "transfer": tr, "core": core},
            "b": {"trials": 40, "robust": 4, "cpu_s": 4.0}}
-    p = pool([row, row])
+    p = pool([row, {**row, "index": 1}])
     assert p["trials_a"] == 80 and p["robust_a"] == 16 and p["gain"] == pytest.approx(2.0)
     assert p["outcomes"]["poses"]["robust"]["robust"] == 4 and p["screened"] == 2
+    # the job pays the object's core search once, for both augmentations: (100 + 80) / (4 + 16)
+    assert p["core_trials"] == 100 and p["job_trials_per_robust"] == pytest.approx(9.0)
+
+
+def test_best_variant_is_the_cheapest_job_among_those_meeting_the_targets():
+    """A stopping variant with the higher gain loses to one that searches on when the whole job,
+    cores included, pays fewer trials per robust grasp; a variant missing a target never wins."""
+    from qdgset.bench.transfer import best_variant
+
+    def v(gain, job, meets=True):
+        return {"pooled": {"gain": gain, "job_trials_per_robust": job}, "meets_targets": meets}
+
+    summary = {"variants": {"stop": v(2.9, 10.0), "search": v(1.5, 9.0), "cheap_but_failing": v(0.9, 8.0, meets=False)}}
+    assert best_variant(summary) == "search"
+    assert best_variant({"variants": {"a": v(0.9, 8.0, False), "b": v(0.8, 7.0, False)}}) == "b"
 
 
 def test_transfer_bench_rejects_bad_options(capsys):

@@ -184,10 +184,10 @@ def test_lock_refuses_a_second_driver(tmp_path, boxes):
             _run(write_toml(tmp_path / "a.toml", boxes, k=0), out)
 
 
-@pytest.mark.parametrize("variant", ["paper", "default", "ranked+centre+depth+screen+search"])
+@pytest.mark.parametrize("variant", ["paper", "robust+screen", "default"])
 def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monkeypatch, variant):
-    """Nothing to transfer: a variant that stops after the transfer (the paper's, the default
-    robust+screen) leaves the augmentation empty; one that searches on searches it from scratch."""
+    """Nothing to transfer: a variant that stops after the transfer (the paper's, robust+screen)
+    leaves the augmentation empty; the default, which searches on, searches it from scratch."""
     import numpy as np
 
     from qdgset.dataset.graspfile import GraspSet
@@ -204,7 +204,7 @@ def test_core_without_successes_gives_empty_augmentations(tmp_path, boxes, monke
     with open_catalog(out) as cat:
         aug = cat.get("box_a_aug000")
         assert aug.extra["transfer"]["transferred"] == 0 and aug.extra["transfer"]["success"] is False
-        if not variant.endswith("+search"):
+        if variant != "default":
             assert aug.grasps == 0 and aug.evaluations == 0
         else:
             assert aug.grasps > 0 and aug.evaluations > 0

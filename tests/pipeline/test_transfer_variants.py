@@ -220,5 +220,4 @@ def test_default_transfer_same_files_whatever_the_worker_count(tmp_path, boxes):
         for r in cat.objects(kind="augmented"):
             tr = r.extra["transfer"]
             assert r.status == "done" and tr["variant"] == variant_name(DEFAULT_VARIANT)
-            # stopped after the transfer: at most one nominal trial per transferred pose, plus re-trials
-            assert 0 < r.evaluations_valid_first <= tr["transferred"] and r.evaluations < cfg.budget
+            assert r.evaluations >= cfg.budget  # searched on until the augmentation's budget (the core's)

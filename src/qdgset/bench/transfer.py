@@ -26,8 +26,10 @@ queries included in (a)'s), and where the transferred poses and their trials wen
 missed, dropped in a shake, dropped in a re-trial, robust, screened, left out by the marginal-cost
 stop), broken down by the core grasp's own labels and by how much ``D`` stretches the grasp's
 closing and approach axes. The core search's cost is not charged to the augmentations (it is paid
-once for the core's own grasps), as in the paper. The best variant is the one with the highest
-pooled gain among those with no object below 1.0 and no fewer pooled robust voxels than scratch.
+once for the core's own grasps), as in the paper. What a ``generate`` job pays is reported too:
+trials per robust grasp over the core searches and their augmentations together. The best variant
+is, among those that meet the targets against scratch, the one whose job pays the fewest
+(:func:`best_variant`).
 
 The default protocol is the full one (YCB, built-in and ACRONYM objects, 3 augmentations, 3 seeds,
 5,000-trial cores): many CPU hours. ``--out DIR`` keeps every finished run (``runs/*.jsonl``, one
@@ -388,7 +390,18 @@ def pool(rows: list[dict]) -> dict:
            "transfer_trials": sum(t["transfer_trials"] for t in tr), "carried_over": sum(t["carried_over"] for t in tr),
            "transfer_success_rate": float(np.mean([t["success"] for t in tr])) if tr else math.nan}
     out["outcomes"] = _sum_outcomes([t["outcomes"] for t in tr])
+    out.update(job_figures(rows))
     return out
+
+
+def job_figures(rows: list[dict]) -> dict:
+    """What a ``generate`` job pays with this variant: every core search (once per object and
+    seed) plus the (a) runs of its augmentations, trials per robust grasp over both."""
+    cores = {(r["object"], r["seed"]): r["a"]["core"] for r in rows}
+    trials = sum(c["trials"] for c in cores.values()) + sum(r["a"]["trials"] for r in rows)
+    robust = sum(c["robust"] for c in cores.values()) + sum(r["a"]["robust"] for r in rows)
+    return {"core_trials": float(sum(c["trials"] for c in cores.values())),
+            "core_robust": float(sum(c["robust"] for c in cores.values())), "job_trials_per_robust": _epr(trials, robust)}
 
 
 def _sum_outcomes(items: list[dict]) -> dict:
@@ -431,12 +444,16 @@ def summarise(records: list[dict], st: dict) -> dict:
 
 
 def best_variant(summary: dict) -> str | None:
-    """The variant with the highest pooled gain among those with no object below 1.0 and no fewer
-    pooled robust voxels than scratch (else the highest pooled gain of all)."""
+    """Among the variants that meet the targets against scratch (pooled gain >= 1.3, no object
+    below 1.0, no fewer robust voxels), the one whose job pays fewest trials per robust grasp, core
+    searches included (:func:`job_figures`): a stopping variant is cheaper per augmentation trial,
+    but a job also pays its cores, and searching on spreads that cost over more grasps (else the
+    lowest job cost of all)."""
     vs = summary["variants"]
-    ok = [v for v, s in vs.items() if s["min_object_gain"] >= 1.0 and s["pooled"]["robust_a"] >= s["pooled"]["robust_b"]]
-    cands = [(vs[v]["pooled"]["gain"], v) for v in (ok or list(vs)) if math.isfinite(vs[v]["pooled"]["gain"])]
-    return max(cands)[1] if cands else None
+    ok = [v for v, s in vs.items() if s["meets_targets"]]
+    cands = [(vs[v]["pooled"]["job_trials_per_robust"], v) for v in (ok or list(vs))
+             if math.isfinite(vs[v]["pooled"]["job_trials_per_robust"])]
+    return min(cands)[1] if cands else None
 
 
 # ---------------------------------------------------------------------------------------- output
@@ -476,10 +493,12 @@ def print_tables(summary: dict, st: dict, console) -> None:
     for v, s in summary["variants"].items():
         p = s["pooled"]
         console.print(f"{v}: pooled gain {_f(p['gain'], '{:.2f}')}, lowest object {_f(s['min_object_gain'], '{:.2f}')}, robust voxels "
-                      f"{p['robust_a']:.0f} vs {p['robust_b']:.0f} → targets {'met' if s['meets_targets'] else 'not met'}", highlight=False)
+                      f"{p['robust_a']:.0f} vs {p['robust_b']:.0f} → targets {'met' if s['meets_targets'] else 'not met'}; "
+                      f"job (cores + augmentations) {_f(p['job_trials_per_robust'])} trials per robust grasp", highlight=False)
     print_outcomes(summary, console)
     if summary.get("best_variant"):
-        console.print(f"best variant (highest pooled gain, no object below 1.0, no fewer robust voxels): [bold]{summary['best_variant']}[/]; "
+        console.print(f"best variant (fewest job trials per robust grasp, cores included, among those meeting the targets): "
+                      f"[bold]{summary['best_variant']}[/]; "
                       f"generate's default: {default}")
 
 

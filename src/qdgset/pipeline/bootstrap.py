@@ -65,7 +65,7 @@ OPTIONS = ("unchanged", "genome", "centre", "depth", "screen", "search")
 #: QDGset's bootstrapping: the whole success archive, pad centres moved with D, evaluated once, stopped.
 PAPER_VARIANT = "paper"
 #: The variant ``qdgset generate`` uses (measured with ``qdgset bench transfer``, docs/method.md).
-DEFAULT_VARIANT = "robust+screen"
+DEFAULT_VARIANT = "ranked+centre+depth+screen+search"
 #: Transferred poses evaluated between two marginal-cost checks (the ``ranked`` base).
 RANKED_CHUNK = 100
 #: The core's labels a transferred grasp is broken down by: robust; survived both shakes (not robust);

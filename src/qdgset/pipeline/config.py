@@ -29,12 +29,12 @@ Schema (every key optional; unknown keys are refused with the list of known ones
 
     [transfer]                    # how an augmentation is bootstrapped from its core (docs/method.md, "Grasp transfer")
     variant = "default"           # qdgset.pipeline.bootstrap: "default" = DEFAULT_VARIANT, the one
-                                  # `qdgset bench transfer` measured best: the core's robust elites
-                                  # only, pad centres moved with D, poses the collision query rejects
-                                  # not simulated, evaluated once, stopped (robust+screen); add
-                                  # "+search" to search on until the budget (more grasps per
-                                  # augmentation, more trials per robust grasp); "paper" = QDGset's
-                                  # (the whole success archive, evaluated once, stopped)
+                                  # `qdgset bench transfer` measured best: the core's successes ranked by
+                                  # its labels and transferred until one more costs more than the core's
+                                  # search paid per robust grasp, pads re-centred, depth re-fitted, poses
+                                  # the collision query rejects not simulated, then the default search
+                                  # until the budget; "paper" = QDGset's (the whole success archive, pad
+                                  # centres moved with D, evaluated once, stopped)
     budget = "auto"               # simulated trials per augmentation, the transfer included, for a
                                   # variant that searches on (+search); "auto": the core budget
     threshold = "auto"            # a transfer succeeds when at least this many grasps carry over;
