@@ -37,6 +37,7 @@ Files are written atomically (:mod:`qdgset.atomic`: temporary file in the same f
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from collections.abc import Mapping
@@ -262,6 +263,8 @@ class _H5:
     fapl: Any = None
     dapl: Any = None
     vlen: Any = None
+    inflate: Any = None  # inflate(zlib stream, its inflated size) -> bytes-like; None: HDF5 inflates
+    filters: dict[tuple[int, ...], bool] = {}  # filter pipelines _read_chunks handles -> shuffled or not
 
     @classmethod
     def get(cls) -> Any:
@@ -278,6 +281,10 @@ class _H5:
             dapl = h5p.create(h5p.DATASET_ACCESS)
             dapl.set_chunk_cache(1, 0, 1.0)
             cls.dapl = dapl
+            cls.inflate = _inflater()
+            from h5py import h5z
+
+            cls.filters = {(h5z.FILTER_SHUFFLE, h5z.FILTER_DEFLATE): True, (h5z.FILTER_DEFLATE,): False}
             cls.mods = (h5py, h5a, h5d, h5f, h5g, h5p, h5s, h5t)
         return cls.mods
 
@@ -296,9 +303,26 @@ def _members(gid: Any) -> dict[str, int]:
             for i in range(gid.get_num_objs())}
 
 
-def _read_dataset(loc: Any, name: str) -> Any:
+def _inflater() -> Any:
+    """``inflate(data, size)``: a zlib stream's ``size`` bytes, by libdeflate (the ``deflate``
+    package), which inflates HDF5's deflate chunks in about half zlib's time; None without it
+    (HDF5 then reads every chunk: with zlib, reading them here would cost more than it saves)."""
+    try:
+        from deflate import zlib_decompress
+    except ImportError:
+        return None
+    return zlib_decompress
+
+
+#: Datasets of at least this many bytes are read by :func:`_read_chunks`; HDF5 reads a smaller one
+#: (a label: one chunk) in less time than the calls that find its chunks cost.
+_DIRECT_BYTES = 32768
+
+
+def _read_dataset(loc: Any, name: str, image: Any = None) -> Any:
     """What ``h5py.Dataset[()]`` gives for the dataset ``name`` under ``loc`` (a numpy array or scalar,
-    bytes for a string); KeyError when absent or not a dataset."""
+    bytes for a string); KeyError when absent or not a dataset. ``image``: a callable giving the
+    file's bytes, for reading its deflate chunks directly (:func:`_read_chunks`)."""
     h5py, _, h5d, _, _, _, h5s, h5t = _H5.get()
     d = h5d.open(loc, name.encode(), _H5.dapl)
     tid = d.get_type()
@@ -308,10 +332,65 @@ def _read_dataset(loc: Any, name: str) -> Any:
                                                                     h5t.TypeStringID)):
         return h5py.Dataset(d)[()]  # anything unusual: h5py's own reading
     dtype = tid.dtype
-    arr = np.empty(space.shape, dtype)
+    shape = space.shape
+    big = kind == h5s.SIMPLE and math.prod(shape) * dtype.itemsize >= _DIRECT_BYTES
+    if (big and image is not None and _H5.inflate is not None and not isinstance(tid, h5t.TypeStringID)
+            and _H5.mtype(dtype).equal(tid)):  # the file's bytes are the numbers of ``dtype``, as they are
+        arr = _read_chunks(d, dtype, shape, image)
+        if arr is not None:
+            return arr
+    arr = np.empty(shape, dtype)
     if arr.size:
         d.read(h5s.ALL, h5s.ALL, arr, _H5.mtype(dtype))
     return arr[()] if kind == h5s.SCALAR else arr
+
+
+def _read_chunks(d: Any, dtype: np.dtype, shape: tuple, image: Any) -> np.ndarray | None:
+    """A chunked dataset's value inflated and un-shuffled here from the file's bytes, or None (the
+    caller then lets HDF5 read it) unless every chunk is stored, whole, through deflate with or
+    without the shuffle filter before it (what :func:`write_grasp_file` writes).
+
+    HDF5 reads a chunk through its filter pipeline at a cost of its own about equal to the
+    inflating itself; here every chunk is sliced from the bytes (its address from ``H5Dchunk_iter``)
+    and inflated (:func:`_inflater`), and one numpy copy puts every chunk's bytes in place (the
+    shuffle filter stores byte ``j`` of every element, then byte ``j + 1``). The values are the
+    same bytes as HDF5's.
+    """
+    cpl = d.get_create_plist()
+    if cpl.get_layout() != _H5.mods[2].CHUNKED:
+        return None
+    shuffled = _H5.filters.get(tuple(cpl.get_filter(i)[0] for i in range(cpl.get_nfilters())))
+    if shuffled is None:
+        return None
+    chunk = cpl.get_chunk()
+    size, nd = dtype.itemsize, len(shape)
+    grid = tuple(-(-s // c) for s, c in zip(shape, chunk))
+    padded = tuple(g * c for g, c in zip(grid, chunk))
+    if not math.prod(shape):
+        return np.empty(shape, dtype)
+    infos: list[Any] = []
+    d.chunk_iter(infos.append)
+    if len(infos) != math.prod(grid) or any(i.filter_mask for i in infos):
+        return None  # chunks never written (fill values) or a filter skipped: HDF5 knows what they hold
+    infos.sort(key=lambda i: i.chunk_offset)  # C order of the chunk grid
+    buf, whole, inflate = image(), math.prod(chunk) * size, _H5.inflate
+    try:
+        parts = [inflate(buf[i.byte_offset:i.byte_offset + i.size], whole) for i in infos]
+    except Exception:  # noqa: BLE001 -- any failure to inflate: HDF5 reads it, or names the error
+        return None
+    if any(len(x) != whole for x in parts):
+        return None
+    src = np.frombuffer(b"".join(parts) if len(parts) > 1 else parts[0], np.uint8)
+    if shuffled:  # per chunk: the byte planes, then the elements in C order
+        src = src.reshape(grid + (size,) + chunk).transpose(
+            [x for k in range(nd) for x in (k, nd + 1 + k)] + [nd])
+    else:
+        src = src.reshape(grid + chunk + (size,)).transpose([x for k in range(nd) for x in (k, nd + k)] + [2 * nd])
+    out = np.empty(padded, dtype)
+    out.view(np.uint8).reshape(tuple(x for g, c in zip(grid, chunk) for x in (g, c)) + (size,))[...] = src
+    if padded[1:] != shape[1:]:
+        return np.ascontiguousarray(out[tuple(slice(0, s) for s in shape)])
+    return out[:shape[0]] if padded[0] != shape[0] else out
 
 
 def _scalar_dtype(tid: Any) -> np.dtype | None:
@@ -359,11 +438,19 @@ class _Reader:
     """Checked access to one open grasp file (h5py's low-level API, see :class:`_H5`): every missing
     key or wrong shape is a DatasetError naming the file and the key."""
 
-    def __init__(self, fid: Any, path: Path) -> None:
+    def __init__(self, fid: Any, path: Path, image: bytes | None = None) -> None:
         self.fid, self.p = fid, path
         self.n = 0
         self._groups: dict[str, Any] = {}
         self._lists: dict[str, dict[str, int]] = {}
+        self._bytes = memoryview(image) if image is not None else None
+
+    def image(self) -> memoryview:
+        """The file's bytes (read on first use: only files with deflate chunks need them)."""
+        if self._bytes is None:
+            with open(self.p, "rb") as fh:
+                self._bytes = memoryview(fh.read())
+        return self._bytes
 
     def group(self, name: str) -> Any:
         """The open group ``name`` (KeyError when absent or not a group)."""
@@ -394,7 +481,7 @@ class _Reader:
     def need(self, key: str) -> Any:
         """The value of dataset ``key``."""
         try:
-            return _read_dataset(self.fid, key)
+            return _read_dataset(self.fid, key, self.image)
         except KeyError as exc:
             if "not a dataset" in str(exc):
                 raise DatasetError(f"{self.p}: {key!r} is not a dataset") from None
@@ -501,16 +588,15 @@ def open_fid(path: str | os.PathLike, image: bytes | None = None) -> Any:
     given: then the file is not read again); missing and corrupt files are DatasetErrors."""
     _, _, _, h5f, _, _, _, _ = _H5.get()
     p = Path(path)
-    if image is None:
-        if not p.exists():
-            raise DatasetError(f"{p}: no such grasp file")
-        if p.is_dir():
-            raise DatasetError(f"{p}: is a directory, not a grasp file")
     try:
         if image is not None:
             return h5f.open_file_image(image)
         return h5f.open(os.fsencode(p), h5f.ACC_RDONLY, fapl=_H5.fapl)
     except (OSError, ValueError) as exc:  # ValueError: an image HDF5 cannot open
+        if image is None and not p.exists():
+            raise DatasetError(f"{p}: no such grasp file") from None
+        if image is None and p.is_dir():
+            raise DatasetError(f"{p}: is a directory, not a grasp file") from None
         raise DatasetError(f"{p}: not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
@@ -529,7 +615,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
     fid = open_fid(p, image)
     try:
         try:
-            r = _Reader(fid, p)
+            r = _Reader(fid, p, image)
             transforms = r.transforms()
             flex = r.rows(_FLEX)
             labels, extra_q = r.labels()
@@ -588,7 +674,8 @@ def read_grasp_arrays(path: str | os.PathLike) -> dict[str, Any]:
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
     mesh = Path(rel.replace(os.sep, "/"))
-    mesh = mesh if mesh.is_absolute() else (p.resolve().parent / mesh).resolve()
+    if not mesh.is_absolute():  # relative to the folder of the file the grasp file's path leads to
+        mesh = Path(os.path.realpath(os.path.join(os.path.dirname(os.path.realpath(p)), mesh)))
     return {"transforms": t, "descriptors": d, "labels": labels, "mesh_file": mesh, "scale": scale, "mass": mass}
 
 
