@@ -53,8 +53,11 @@ def _reference_features(f: GraspFeaturizer, poses: np.ndarray) -> np.ndarray:
         pg = (f.points - T[:3, 3]) @ T[:3, :3]
         q = np.floor((pg - f.lo) / f.cell).astype(int)
         inside = np.all((q >= 0) & (q < [s.nx, s.ny, s.nz]), axis=1)
-        for a, b, c in q[inside]:
+        ncell = s.nx * s.ny * s.nz
+        for (a, b, c), nrm in zip(q[inside], f._normals32[inside]):
             out[n, (a * s.ny + b) * s.nz + c] += 1
+            if s.normals:
+                out[n, ncell + (a * s.ny + b) * s.nz + c] += float(nrm @ T[:3, 0]) ** 2
         across = (np.abs(pg[:, 0]) <= 0.5 * g.max_opening) & (np.abs(pg[:, 1]) <= s.half_y)
         out[n, -3] = (across & (pg[:, 2] >= g.pad_z_min) & (pg[:, 2] <= g.pad_z_max)).sum()
         out[n, -2] = (across & (pg[:, 2] < g.palm_z)).sum()
@@ -94,12 +97,47 @@ def test_points_on_the_grid_faces_stay_in_their_grasp():
     f.points = pg @ T[:3, :3].T + T[:3, 3]
     f._centre = T[:3, 3] + np.array([0.001, -0.002, 0.0015])
     f._points32 = (f.points - f._centre).astype(np.float32)
+    f._normals32 = np.tile(np.float32([1.0, 0.0, 0.0]), (len(pg), 1))
     poses = np.repeat(T[None], 2000, axis=0)
     poses[:, :3, 3] += rng.normal(scale=1e-7, size=(2000, 3))
     X = f(poses)
     ncell = f.spec.nx * f.spec.ny * f.spec.nz
     counts = X[:, :ncell].sum(axis=1) * f.cell_face / f.area_per_point
     assert X.shape == (2000, f.spec.size) and (counts <= len(pg) + 1e-3).all()
+
+
+def test_the_normal_channel_sees_which_faces_face_the_pads():
+    """A 4 cm cube grasped across two faces: the area between the pads is all on faces whose normal
+    is the closing axis ((n . x)² = 1 there, 0 on the other four faces), so the aligned channel
+    holds the x-faces' area; turned 45° about the approach axis, every side face gives 1/2."""
+    cube = trimesh.creation.box(extents=[0.04, 0.04, 0.04])
+    f = GraspFeaturizer(cube, load_gripper("panda"))
+    ncell = f.spec.nx * f.spec.ny * f.spec.nz
+    square = grasp_pose(tcp=[0.0, 0.0, 0.0], approach=[0, 0, -1], closing=[1, 0, 0])
+    turned = grasp_pose(tcp=[0.0, 0.0, 0.0], approach=[0, 0, -1], closing=[1, 1, 0])
+    X = f(np.stack([square, turned]))
+    area, aligned = X[:, :ncell], X[:, ncell:2 * ncell]
+    assert f.spec.normals and (aligned <= area + 1e-6).all()
+    # the square grasp: its aligned area is what lies on the two x-faces
+    pg = (f.points - square[:3, 3]) @ square[:3, :3]
+    inside = np.all((pg >= f.lo) & (pg < f.hi), axis=1)
+    on_x = inside & (np.abs(np.abs(f.points[:, 0]) - 0.02) < 1e-9)
+    scale = f.area_per_point / f.cell_face
+    assert aligned[0].sum() == pytest.approx(on_x.sum() * scale, rel=1e-3) and 0 < on_x.sum() < inside.sum()
+    side = inside & (np.abs(np.abs(f.points[:, 2]) - 0.02) > 1e-9)  # top and bottom faces give 0 either way
+    assert aligned[1].sum() == pytest.approx(0.5 * side.sum() * scale, rel=0.05)
+
+
+def test_a_model_file_from_before_the_normal_channel_still_loads(dataset, tmp_path):
+    m = train_model([dataset], label="robust", seed=0, max_trees=25)
+    path = m.save(tmp_path / "m.qdgm")
+    with zipfile.ZipFile(path) as z:
+        meta, pkl = json.loads(z.read("meta.json")), z.read("model.pkl")
+    del meta["features"]["normals"]
+    with zipfile.ZipFile(tmp_path / "old.qdgm", "w") as z:
+        z.writestr("meta.json", json.dumps(meta))
+        z.writestr("model.pkl", pkl)
+    assert load_model(tmp_path / "old.qdgm").features.normals is False
 
 
 def test_split_keeps_lineages_together_and_takes_from_every_source():

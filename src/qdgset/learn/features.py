@@ -7,7 +7,9 @@ the points are moved into the gripper frame and counted in a box grid around the
 ``x`` (closing) across the full opening plus a margin on each side, ``y`` across the pads, ``z``
 (approach) from below the palm to beyond the fingertips. Each cell holds the surface area in it
 (m², from the sample's area per point), scaled by the area of a full cell face so that the numbers
-are of order one whatever the object's size. Three summary features follow: the surface area
+are of order one whatever the object's size; a second channel holds the same area weighted by
+``(n . x)²``, n the surface normal and x the closing axis: how squarely that surface faces the pads
+(``FeatureSpec.normals``; model files made before it have only the first channel and still load). Three summary features follow: the surface area
 between the pads (the part the fingers close on), the area inside the hand's body (a pose through
 the object), and the share of the object's area in the grid. A gripper's own heights and opening
 set the grid, so the same code serves every gripper.
@@ -34,17 +36,19 @@ class FeatureSpec:
     points: int = 1024
     margin: float = 0.01  # m beyond the open fingers along x, below the palm and past the tips along z
     half_y: float = 0.02  # m: the grid spans |y| <= half_y
+    normals: bool = True  # a second channel per cell: the area weighted by (n . x)², how squarely the surface faces the pads
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @property
     def size(self) -> int:
-        return self.nx * self.ny * self.nz + 3
+        return self.nx * self.ny * self.nz * (2 if self.normals else 1) + 3
 
 
-def surface_sample(mesh: trimesh.Trimesh, n: int) -> tuple[np.ndarray, float]:
-    """(n,3) surface points (object frame) and the area (m²) each stands for; seeded by the mesh."""
+def surface_sample(mesh: trimesh.Trimesh, n: int, with_normals: bool = False):
+    """(n,3) surface points (object frame) and the area (m²) each stands for, seeded by the mesh;
+    with ``with_normals``, also the (n,3) unit normals of the faces they lie on."""
     key = hashlib.sha256(np.ascontiguousarray(mesh.vertices, np.float64).tobytes()).digest()
     rng = np.random.default_rng(int.from_bytes(key[:8], "little"))
     tri = np.asarray(mesh.triangles)
@@ -57,6 +61,8 @@ def surface_sample(mesh: trimesh.Trimesh, n: int) -> tuple[np.ndarray, float]:
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     t = tri[face]
     pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    if with_normals:
+        return pts, float(area.sum()) / int(n), np.asarray(mesh.face_normals, dtype=np.float64)[face]
     return pts, float(area.sum()) / int(n)
 
 
@@ -66,7 +72,8 @@ class GraspFeaturizer:
     def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, spec: FeatureSpec = FeatureSpec()) -> None:
         self.spec = spec
         self.gripper = gripper
-        self.points, self.area_per_point = surface_sample(mesh, spec.points)
+        self.points, self.area_per_point, normals = surface_sample(mesh, spec.points, with_normals=True)
+        self._normals32 = normals.astype(np.float32)
         self.total_area = self.area_per_point * len(self.points)
         half_x = 0.5 * gripper.max_opening + spec.margin
         self.lo = np.array([-half_x, -spec.half_y, gripper.palm_z - spec.margin])
@@ -114,6 +121,10 @@ class GraspFeaturizer:
         ncell = s.nx * s.ny * s.nz
         flat = k[inside] * ncell + (ix * s.ny + iy) * s.nz + iz
         grid = np.bincount(flat, minlength=n * ncell).reshape(n, ncell)
+        if s.normals:  # (n . x_gripper)² of each binned point: x_gripper is column 0 of the pose's rotation
+            nx = np.einsum("ki,ki->k", self._normals32[i[inside]], poses[k[inside], :3, 0].astype(np.float32))
+            aligned = np.bincount(flat, weights=nx * nx, minlength=n * ncell).reshape(n, ncell)
+            grid = np.concatenate([grid, aligned], axis=1)
         across = (x >= self._across_x[0]) & (x <= self._across_x[1])
         between = across & (z >= self._between_z[0]) & (z <= self._between_z[1])
         hand = across & (z < self._palm_q)
