@@ -265,8 +265,8 @@ class _Appender:
             if self.arr is None:
                 self.arr = self.group.create_array(self.key, shape=(end,) + self.shape, dtype=self.dtype,
                                                    chunks=(self.chunk,) + self.shape)
-            elif end > self.arr.shape[0]:
-                self.arr.resize((end,) + self.shape)
+            elif end > self.arr.shape[0]:  # room for as many rows again: a resize rewrites the metadata
+                self.arr.resize((max(end, 2 * self.arr.shape[0]),) + self.shape)
             self.arr[self.written:end] = data[:n]
             self.written = end
         rest = data[n:]
@@ -279,6 +279,8 @@ class _Appender:
             self.chunk = self.buffered  # fewer rows than a chunk: one chunk of them all
         if self.buffered:
             self._flush(whole=False)
+        if self.arr is not None and self.arr.shape[0] != self.written:
+            self.arr.resize((self.written,) + self.shape)  # no chunk lies past the rows written
         if self.arr is None:
             shape, dtype = ((0,) + self.shape, self.dtype) if self.shape is not None else empty
             self.group.create_array(self.key, shape=shape, dtype=dtype)
