@@ -296,3 +296,17 @@ def test_generate_with_a_prior_seeds_core_objects_and_pins_the_model(dataset, tm
         parse_config({**data, "gripper": "wsg50"}, base_dir=tmp_path)
     with pytest.raises(ConfigError, match="no genome space"):
         parse_config({**data, "method": "antipodal"}, base_dir=tmp_path)
+
+
+def test_early_stopping_keeps_only_trees_that_pay_for_themselves():
+    """Steps of 25 trees that raise the validation AUC by less than ``min_gain`` are not kept:
+    with an unreachable gain the first step is the model, after ``patience`` more steps."""
+    from qdgset.learn.model import fit
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(600, 5)).astype(np.float32)
+    y = (X[:, 0] + 0.5 * rng.normal(size=600) > 0).astype(np.int8)
+    est, fig = fit(X[:400], y[:400], X[400:], y[400:], seed=0, min_gain=1.0)
+    assert fig["rounds"] == 25 and len(fig["history"]) == 4 and est.n_iter_ == 25
+    _, free = fit(X[:400], y[:400], X[400:], y[400:], seed=0, min_gain=0.0, max_rounds=100)
+    assert free["rounds"] >= 25 and len(free["history"]) >= len(fig["history"])

@@ -91,10 +91,13 @@ def load_model(path: str | os.PathLike) -> GraspModel:
 
 
 def fit(X: np.ndarray, y: np.ndarray, X_val: np.ndarray, y_val: np.ndarray, *, seed: int = 0,
-        max_rounds: int = 400, step: int = 25, patience: int = 3, on_round=None) -> tuple[HistGradientBoostingClassifier, dict]:
+        max_rounds: int = 400, step: int = 25, patience: int = 3, min_gain: float = 5e-4,
+        on_round=None) -> tuple[HistGradientBoostingClassifier, dict]:
     """Fit boosted trees, adding ``step`` trees at a time while the validation objects' ROC AUC
-    improves (stop after ``patience`` steps without improvement; keep the best). Deterministic for a
-    seed. ``on_round(rounds, train_loss, val_auc)`` reports progress."""
+    improves by at least ``min_gain`` (stop after ``patience`` steps without such a gain; keep the
+    best). Trees that add less than 0.0005 of AUC per 25 cost scoring time for nothing: the score is
+    one tree walk per tree and grasp. Deterministic for a seed. ``on_round(rounds, train_loss,
+    val_auc)`` reports progress."""
     if len(np.unique(y)) < 2:
         raise ConfigError("the training grasps hold one label only (no robust grasp, or no failure): nothing to learn")
     est = HistGradientBoostingClassifier(max_iter=step, learning_rate=0.1, max_leaf_nodes=31, l2_regularization=1.0,
@@ -116,7 +119,7 @@ def fit(X: np.ndarray, y: np.ndarray, X_val: np.ndarray, y_val: np.ndarray, *, s
             on_round(rounds, loss, auc)
         if not has_val:
             continue
-        if auc > best[0] + 1e-4:
+        if auc > best[0] + min_gain:
             best, stale = (auc, rounds, pickle.dumps(est)), 0
         else:
             stale += 1
