@@ -253,8 +253,16 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     g = read_grasp_file(out)
     prior = json.loads(g.run["prior"])
     assert prior["chosen"] <= 50 and prior["candidates"] == 2000
+    assert prior["filter"] == 4 and prior["filter_scored"] > 0  # the filter is on with a prior by default
     counters = json.loads(g.run["search_counters"])
     assert counters["evaluations_total"] == g.run["evaluations_total"] >= 150
+    assert main(["search", str(mesh), "--budget", "50", "--prior", str(tmp_path / "m.qdgm"), "--prior-filter", "-1",
+                 "--quiet", "--out", str(tmp_path / "x.h5")]) == 2 and not (tmp_path / "x.h5").exists()
+    off = tmp_path / "off.h5"
+    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast",
+                 "--prior", str(tmp_path / "m.qdgm"), "--prior-candidates", "2000", "--prior-filter", "0", "--quiet",
+                 "--out", str(off)]) == 0
+    assert "filter" not in json.loads(read_grasp_file(off).run["prior"])
 
 
 def test_generate_with_a_prior_seeds_core_objects_and_pins_the_model(dataset, tmp_path):
@@ -275,6 +283,14 @@ def test_generate_with_a_prior_seeds_core_objects_and_pins_the_model(dataset, tm
     core = read_run_attrs(out / "grasps" / "box_small.h5")
     prior = json.loads(core["prior"]) if isinstance(core["prior"], str) else core["prior"]
     assert prior["candidates"] == 2000 and 0 < prior["chosen"] <= 60 and prior["cpu_s"] >= 0
+    assert prior["filter"] == 4 and prior["filter_scored"] > 0 and cfg.result_settings()["prior"]["filter"] == 4
+    from qdgset.pipeline.config import DEFAULT_PRIOR_FILTER
+    from qdgset.search.prior import PRIOR_FILTER_FACTOR
+
+    assert DEFAULT_PRIOR_FILTER == PRIOR_FILTER_FACTOR
+    assert parse_config({**data, "prior_filter": 0}, base_dir=tmp_path).settings_hash() != cfg.settings_hash()
+    with pytest.raises(ConfigError, match="prior_filter must be >= 0"):
+        parse_config({**data, "prior_filter": -2}, base_dir=tmp_path)
     aug = [p for p in (out / "grasps").glob("*.h5") if p.name != "box_small.h5"]
     assert aug and all("prior" not in read_run_attrs(p) for p in aug)
     # another model of the same gripper and protocol changes the settings: the dataset is not resumed

@@ -75,6 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prior", default=None, metavar="MODEL", help="learned bootstrap: a model (qdgset train) picks generation 0 "
                    "among --prior-candidates random genomes, one per voxel (docs/learning.md)")
     p.add_argument("--prior-candidates", type=int, default=20_000, help="genomes the prior scores (default 20000; no simulation)")
+    p.add_argument("--prior-filter", type=int, default=4, metavar="N", help="with --prior: each generation the model keeps "
+                   "the best 1/N of N x the emitters' offspring, the rest never simulated (default 4; 0 = off)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="grasp file to write (.h5)")
     add_gripper_option(p)
@@ -144,6 +146,8 @@ def _check_args(args: argparse.Namespace) -> Path:
         augmentation_entry(args.augmentation, args.mesh)  # the file lists MESH
     if args.prior and args.bootstrap:
         raise ConfigError("give --prior or --bootstrap, not both")
+    if args.prior_filter < 0:
+        raise ConfigError(f"--prior-filter must be at least 0 (0: no filter), got {args.prior_filter}")
     if not Path(args.mesh).exists():
         raise ConfigError(f"{args.mesh}: no such mesh file")
     if args.bootstrap and not Path(args.bootstrap).is_file():
@@ -192,8 +196,16 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         batch_size=args.batch, initial_genomes=init_g, initial_poses=init_p,
         stop_after_initial=args.stop_after_bootstrap, **overrides,
     )
+    if model is not None and args.prior_filter:
+        from qdgset.search.prior import PriorFilter  # lazy: see the module docstring
+
+        search.scheduler = PriorFilter(search.scheduler, model, ev, factor=args.prior_filter)
     t0 = time.perf_counter()
     result = _run_with_progress(search, args.budget, quiet=args.quiet, label=method.name)
+    if model is not None and args.prior_filter:
+        boot["prior"].update(filter=args.prior_filter, filter_cpu_s=search.scheduler.cpu_s, filter_scored=search.scheduler.scored)
+        print(f"prior filter: {search.scheduler.scored:,} offspring scored to simulate 1 in {args.prior_filter}, "
+              f"{search.scheduler.cpu_s:.1f} s of CPU")
     _write_result(args, out, obj, ev, result, time.perf_counter() - t0, boot, method)
     return 0
 

@@ -22,6 +22,8 @@ Schema (every key optional; unknown keys are refused with the list of known ones
                                   # first generation among prior_candidates scored genomes
                                   # (docs/learning.md, "Learned bootstrap"); relative to the config file
     prior_candidates = 20000      # genomes the prior scores per core object (no simulation)
+    prior_filter = 4              # with a prior, the model also picks the best quarter of 4x the
+                                  # emitters' offspring each generation (0 = off; docs/learning.md)
 
     [augmentation]
     count = 2                     # K augmented copies per core object
@@ -98,6 +100,9 @@ from qdgset.search.methods import DEFAULT_METHOD, get_method
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
 
 DEFAULT_BUDGET = 5000
+#: ``prior_filter`` when none is given: qdgset.search.prior.PRIOR_FILTER_FACTOR (not imported here:
+#: scikit-learn loads only for a job with a prior; a test keeps the two equal).
+DEFAULT_PRIOR_FILTER = 4
 #: ``[transfer] variant`` when none is given (canonical name of qdgset.pipeline.bootstrap.DEFAULT_VARIANT).
 DEFAULT_TRANSFER_VARIANT = variant_name(DEFAULT_VARIANT)
 
@@ -169,6 +174,7 @@ class GenerateConfig:
     prior: str | None = None  # a grasp model file's absolute path: the learned bootstrap of core objects
     prior_sha256: str | None = None  # the model file's content, read once when the config is parsed
     prior_candidates: int = 20_000
+    prior_filter: int = DEFAULT_PRIOR_FILTER  # with a prior: offspring asked per one simulated (0: no filter)
     report: bool = False
     path: str | None = None  # the config file, where there is one
     is_default: bool = False
@@ -228,6 +234,8 @@ class GenerateConfig:
             out["observations"] = self.view_settings().to_dict()
         if self.prior:  # by content: a retrained model must not resume silently
             out["prior"] = {"sha256": self.prior_sha256, "candidates": self.prior_candidates}
+            if self.prior_filter:
+                out["prior"]["filter"] = self.prior_filter
         rescaled = {str(i): s.rescale for i, s in enumerate(self.sources) if s.rescale}
         if rescaled:
             out["rescale"] = rescaled
@@ -262,7 +270,7 @@ def default_config() -> GenerateConfig:
 _TOP_KEYS = {
     "seed", "protocol", "gripper", "method", "budget", "dr_trials", "quality_trials", "batch_size", "limit", "masses", "density",
     "friction", "keep", "report", "augmentation", "transfer", "limits", "sources", "observations",
-    "prior", "prior_candidates",
+    "prior", "prior_candidates", "prior_filter",
 }
 _AUG_KEYS = {"count", "range"}
 _TRANSFER_KEYS = {"variant", "budget", "threshold", "continue_budget"}
@@ -483,6 +491,8 @@ def _prior(data: dict, base: Path, name: str) -> dict:
         kw["prior_sha256"] = _file_sha256(kw["prior"])
     if "prior_candidates" in data:
         kw["prior_candidates"] = _int(data["prior_candidates"], f"{name}: prior_candidates", lo=1)
+    if "prior_filter" in data:
+        kw["prior_filter"] = _int(data["prior_filter"], f"{name}: prior_filter", lo=0)
     return kw
 
 

@@ -56,6 +56,7 @@ class TaskSettings:
     prior: str | None = None  # a grasp model file: the learned bootstrap of a core object's search
     prior_sha256: str | None = None  # its content when the job was configured (checked by the worker)
     prior_candidates: int = 20_000
+    prior_filter: int = 0  # with a prior: the model picks the best 1/N of N x the offspring (0: no filter)
     transfer_variant: str | None = None  # an augmentation's (qdgset.pipeline.bootstrap); None: "paper" (older rows), cores
 
     @classmethod
@@ -71,6 +72,7 @@ class TaskSettings:
                    observations=None if views is None else views.to_dict(),
                    prior=cfg.prior if core else None,
                    prior_sha256=cfg.prior_sha256 if core else None, prior_candidates=int(cfg.prior_candidates),
+                   prior_filter=int(cfg.prior_filter) if core and cfg.prior else 0,
                    transfer_variant=None if core else cfg.transfer_variant)
 
     def to_json(self) -> str:

@@ -50,6 +50,7 @@ def run_object_search(
     continue_budget: int = 0,
     final_dr: int = 0,
     progress: Any = None,
+    offspring_filter: Any = None,
 ) -> SearchResult:
     """Run one search (a bootstrapped one with ``initial_poses``) and return the SearchResult.
 
@@ -59,12 +60,16 @@ def run_object_search(
     re-labels every elite of the final success archive with that many re-trials (its quality is then
     the fraction of ``final_dr`` re-trials held). ``progress`` is called with each generation's
     report (:class:`qdgset.search.loop.GenerationReport`). ``initial_genomes`` (a learned prior's
-    choice, :func:`qdgset.search.prior.prior_population`) are generation 0 of a search from scratch.
+    choice, :func:`qdgset.search.prior.prior_population`) are generation 0 of a search from scratch;
+    ``offspring_filter(scheduler) -> scheduler`` wraps its scheduler (:class:`qdgset.search.prior.PriorFilter`).
     """
     if initial_poses is None:
         extra = {"final_dr": int(final_dr)} if final_dr else {}
-        return build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k,
-                            initial_genomes=initial_genomes, **extra).run(progress)
+        search = build_search(method, evaluator, budget=budget, seed=seed, batch_size=batch_size, robust_k=robust_k,
+                              initial_genomes=initial_genomes, **extra)
+        if offspring_filter is not None:
+            search.scheduler = offspring_filter(search.scheduler)
+        return search.run(progress)
     search = build_search(
         method,
         evaluator,

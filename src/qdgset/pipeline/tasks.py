@@ -181,16 +181,25 @@ class _ObjectRun:
     def _search(self, ev: Evaluator) -> SearchResult:
         """A core object's search; with a prior, its generation 0 is the model's choice (docs/learning.md)."""
         s = self.task.settings
-        init = None
+        init = wrap = None
         if s.prior:
-            from qdgset.search.prior import prior_population  # lazy: as _prior_model
+            from qdgset.search.prior import PriorFilter, prior_population  # lazy: as _prior_model
 
-            init, info = prior_population(_prior_model(s.prior, s.prior_sha256), ev, s.method, candidates=s.prior_candidates,
-                                          size=s.batch_size, seed=s.seed)
+            model = _prior_model(s.prior, s.prior_sha256)
+            init, info = prior_population(model, ev, s.method, candidates=s.prior_candidates, size=s.batch_size, seed=s.seed)
             self.prior = {"model": s.prior, **info}
-        return run_object_search(ev, s.method, budget=s.budget, seed=s.seed, batch_size=s.batch_size,
-                                 robust_k=s.robust_k, final_dr=s.final_dr, initial_genomes=init,
-                                 progress=self.on_generation)
+            if s.prior_filter:
+                filt: list[PriorFilter] = []
+
+                def wrap(scheduler):  # the search's scheduler, screened by the model (kept to read its cost)
+                    filt.append(PriorFilter(scheduler, model, ev, factor=s.prior_filter))
+                    return filt[-1]
+        res = run_object_search(ev, s.method, budget=s.budget, seed=s.seed, batch_size=s.batch_size,
+                                robust_k=s.robust_k, final_dr=s.final_dr, initial_genomes=init,
+                                progress=self.on_generation, offspring_filter=wrap)
+        if wrap is not None:
+            self.prior.update(filter=s.prior_filter, filter_cpu_s=filt[-1].cpu_s, filter_scored=filt[-1].scored)
+        return res
 
     def _bootstrap(self, ev: Evaluator) -> tuple[SearchResult, dict]:
         """The core's success archive carried onto this augmentation by the task's transfer variant

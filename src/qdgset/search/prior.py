@@ -23,6 +23,10 @@ from qdgset.search.methods import get_method
 from qdgset.search.spaces import make_space
 from qdgset.sim.engine import TrialEngine
 
+#: Offspring the filter asks for per one simulated (``search --prior-filter``, ``prior_filter`` in a
+#: ``generate`` config); 0 = no filter. Measured by ``qdgset bench learn`` (docs/learning.md).
+PRIOR_FILTER_FACTOR = 4
+
 
 def prior_population(model: GraspModel, evaluator: TrialEngine, method: str, *, candidates: int = 20_000,
                      size: int = 500, seed: int = 0) -> tuple[np.ndarray, dict]:
