@@ -253,7 +253,9 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     g = read_grasp_file(out)
     prior = json.loads(g.run["prior"])
     assert prior["chosen"] <= 50 and prior["candidates"] == 2000
-    assert prior["filter"] == 4 and prior["filter_scored"] > 0  # the filter is on with a prior by default
+    from qdgset.search.prior import PRIOR_FILTER_FACTOR
+
+    assert prior["filter"] == PRIOR_FILTER_FACTOR == 4 and prior["filter_scored"] > 0  # on with a prior by default
     counters = json.loads(g.run["search_counters"])
     assert counters["evaluations_total"] == g.run["evaluations_total"] >= 150
     assert main(["search", str(mesh), "--budget", "50", "--prior", str(tmp_path / "m.qdgm"), "--prior-filter", "-1",

@@ -75,6 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prior", default=None, metavar="MODEL", help="learned bootstrap: a model (qdgset train) picks generation 0 "
                    "among --prior-candidates random genomes, one per voxel (docs/learning.md)")
     p.add_argument("--prior-candidates", type=int, default=20_000, help="genomes the prior scores (default 20000; no simulation)")
+    # default: qdgset.search.prior.PRIOR_FILTER_FACTOR (not imported here: scikit-learn loads only with --prior)
     p.add_argument("--prior-filter", type=int, default=4, metavar="N", help="with --prior: each generation the model keeps "
                    "the best 1/N of N x the emitters' offspring, the rest never simulated (default 4; 0 = off)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

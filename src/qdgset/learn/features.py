@@ -9,9 +9,10 @@ the points are moved into the gripper frame and counted in a box grid around the
 (m², from the sample's area per point), scaled by the area of a full cell face so that the numbers
 are of order one whatever the object's size; a second channel holds the same area weighted by
 ``(n . x)²``, n the surface normal and x the closing axis: how squarely that surface faces the pads
-(``FeatureSpec.normals``; model files made before it have only the first channel and still load). Three summary features follow: the surface area
-between the pads (the part the fingers close on), the area inside the hand's body (a pose through
-the object), and the share of the object's area in the grid. A gripper's own heights and opening
+(``FeatureSpec.normals``; model files made before it have only the first channel and still load).
+Three summary features follow: the surface area between the pads (the part the fingers close on),
+the area inside the hand's body (a pose through the object), and the share of the object's area in
+the grid. A gripper's own heights and opening
 set the grid, so the same code serves every gripper.
 """
 

@@ -6,7 +6,8 @@ every candidate it simulates counts against the budget.
 :class:`PriorFilter` is the other use the learning issue asks to measure: it wraps a search's
 scheduler, asks its emitters for ``factor`` times the offspring, and passes on the best-scoring
 ``n`` of them (the others are never simulated and cost no trial). ``qdgset bench learn --arms``
-measures it against the plain prior (docs/learning.md).
+measured it against the plain prior (docs/learning.md): it helped, so ``search --prior`` and a
+``generate`` config with a prior use it by default (factor :data:`PRIOR_FILTER_FACTOR`).
 """
 
 from __future__ import annotations
