@@ -398,10 +398,11 @@ def job_figures(rows: list[dict]) -> dict:
     """What a ``generate`` job pays with this variant: every core search (once per object and
     seed) plus the (a) runs of its augmentations, trials per robust grasp over both."""
     cores = {(r["object"], r["seed"]): r["a"]["core"] for r in rows}
-    trials = sum(c["trials"] for c in cores.values()) + sum(r["a"]["trials"] for r in rows)
-    robust = sum(c["robust"] for c in cores.values()) + sum(r["a"]["robust"] for r in rows)
-    return {"core_trials": float(sum(c["trials"] for c in cores.values())),
-            "core_robust": float(sum(c["robust"] for c in cores.values())), "job_trials_per_robust": _epr(trials, robust)}
+    core_trials = float(sum(c["trials"] for c in cores.values()))
+    core_robust = float(sum(c["robust"] for c in cores.values()))
+    trials = core_trials + sum(r["a"]["trials"] for r in rows)
+    robust = core_robust + sum(r["a"]["robust"] for r in rows)
+    return {"core_trials": core_trials, "core_robust": core_robust, "job_trials_per_robust": _epr(trials, robust)}
 
 
 def _sum_outcomes(items: list[dict]) -> dict:

@@ -47,9 +47,9 @@ class FeatureSpec:
         return self.nx * self.ny * self.nz * (2 if self.normals else 1) + 3
 
 
-def surface_sample(mesh: trimesh.Trimesh, n: int, with_normals: bool = False):
-    """(n,3) surface points (object frame) and the area (m²) each stands for, seeded by the mesh;
-    with ``with_normals``, also the (n,3) unit normals of the faces they lie on."""
+def surface_sample(mesh: trimesh.Trimesh, n: int) -> tuple[np.ndarray, float, np.ndarray]:
+    """(n,3) surface points (object frame), the area (m²) each stands for and the (n,3) unit normals
+    of the faces they lie on; seeded by the mesh."""
     key = hashlib.sha256(np.ascontiguousarray(mesh.vertices, np.float64).tobytes()).digest()
     rng = np.random.default_rng(int.from_bytes(key[:8], "little"))
     tri = np.asarray(mesh.triangles)
@@ -62,9 +62,7 @@ def surface_sample(mesh: trimesh.Trimesh, n: int, with_normals: bool = False):
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     t = tri[face]
     pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    if with_normals:
-        return pts, float(area.sum()) / int(n), np.asarray(mesh.face_normals, dtype=np.float64)[face]
-    return pts, float(area.sum()) / int(n)
+    return pts, float(area.sum()) / int(n), np.asarray(mesh.face_normals, dtype=np.float64)[face]
 
 
 class GraspFeaturizer:
@@ -73,7 +71,7 @@ class GraspFeaturizer:
     def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, spec: FeatureSpec = FeatureSpec()) -> None:
         self.spec = spec
         self.gripper = gripper
-        self.points, self.area_per_point, normals = surface_sample(mesh, spec.points, with_normals=True)
+        self.points, self.area_per_point, normals = surface_sample(mesh, spec.points)
         self._normals32 = normals.astype(np.float32)
         self.total_area = self.area_per_point * len(self.points)
         half_x = 0.5 * gripper.max_opening + spec.margin
