@@ -16,7 +16,7 @@ from qdgset.dataset.errors import DatasetError
 from qdgset.errors import ConfigError
 from qdgset.grippers.load import load_gripper
 from qdgset.grippers.panda import grasp_pose
-from qdgset.learn.features import GraspFeaturizer
+from qdgset.learn.features import GraspFeaturizer, centre_of_mass
 from qdgset.learn.model import load_model, split_objects
 from qdgset.pipeline.config import parse_config
 from qdgset.pipeline.runner import generate
@@ -39,15 +39,22 @@ def test_features_see_the_surface_between_the_pads():
     centred = grasp_pose(tcp=[0.0, 0.0, 0.0], approach=[0, 0, -1], closing=[1, 0, 0])
     far = grasp_pose(tcp=[0.5, 0.5, 0.5], approach=[0, 0, -1], closing=[1, 0, 0])
     X = f(np.stack([centred, far]))
+    b = _summary(f)
     assert X.shape == (2, f.spec.size) and X.dtype == np.float32
-    assert X[0, -3] > 0 and X[1, -3] == 0 and X[1, :-3].sum() == 0  # between-pads area; nothing near the far pose
+    assert X[0, b] > 0 and X[1, b] == 0 and X[1, :b + 3].sum() == 0  # between-pads area; nothing near the far pose
     assert np.array_equal(f(np.stack([centred, far])), X)  # deterministic
     assert np.array_equal(GraspFeaturizer(box, load_gripper("panda"))(centred[None]), X[:1])  # same sample per mesh
 
 
-def _reference_features(f: GraspFeaturizer, poses: np.ndarray) -> np.ndarray:
+def _summary(f: GraspFeaturizer) -> int:
+    """The column of the first summary feature (between-pads area): after the grid's channels."""
+    return f.spec.nx * f.spec.ny * f.spec.nz * (2 if f.spec.normals else 1)
+
+
+def _reference_features(f: GraspFeaturizer, mesh: trimesh.Trimesh, poses: np.ndarray) -> np.ndarray:
     """The features by their definition (docs/learning.md, "Input"), point by point in float64."""
     s, g = f.spec, f.gripper
+    c0 = _summary(f)
     out = np.zeros((len(poses), s.size))
     for n, T in enumerate(poses):
         pg = (f.points - T[:3, 3]) @ T[:3, :3]
@@ -59,10 +66,13 @@ def _reference_features(f: GraspFeaturizer, poses: np.ndarray) -> np.ndarray:
             if s.normals:
                 out[n, ncell + (a * s.ny + b) * s.nz + c] += float(nrm @ T[:3, 0]) ** 2
         across = (np.abs(pg[:, 0]) <= 0.5 * g.max_opening) & (np.abs(pg[:, 1]) <= s.half_y)
-        out[n, -3] = (across & (pg[:, 2] >= g.pad_z_min) & (pg[:, 2] <= g.pad_z_max)).sum()
-        out[n, -2] = (across & (pg[:, 2] < g.palm_z)).sum()
-        out[n, -1] = inside.sum() / len(f.points)
-    out[:, :-1] *= f.area_per_point / f.cell_face
+        out[n, c0] = (across & (pg[:, 2] >= g.pad_z_min) & (pg[:, 2] <= g.pad_z_max)).sum()
+        out[n, c0 + 1] = (across & (pg[:, 2] < g.palm_z)).sum()
+        out[n, c0 + 2] = inside.sum() / len(f.points)
+        if s.context:
+            com = (centre_of_mass(mesh, f.points) - T[:3, 3]) @ T[:3, :3]
+            out[n, c0 + 3:] = np.concatenate([com, pg.min(axis=0), pg.max(axis=0), T[:3, :3].T @ [0.0, 0.0, -1.0]])
+    out[:, :c0 + 2] *= f.area_per_point / f.cell_face
     return out
 
 
@@ -74,8 +84,9 @@ def test_fast_features_match_their_definition():
     gripper = load_gripper("panda")
     poses = demo_poses(mesh, 400, np.random.default_rng(1))
     f = GraspFeaturizer(mesh, gripper)
-    fast, ref = f(poses, chunk=64), _reference_features(f, poses)
-    assert ref[:, :-3].sum() > 0 and ref[:, -3].sum() > 0 and ref[:, -2].sum() > 0
+    fast, ref = f(poses, chunk=64), _reference_features(f, mesh, poses)
+    b = _summary(f)
+    assert ref[:, :b].sum() > 0 and ref[:, b].sum() > 0 and ref[:, b + 1].sum() > 0
     # the batched path rounds in float32: a point within micrometres of a cell face may change cell
     assert (np.abs(fast - ref).max(axis=1) > 1e-4).sum() <= 2
     assert np.abs(fast.sum(axis=1) - ref.sum(axis=1)).max() < 1e-3 * max(1.0, ref.sum(axis=1).max())
@@ -133,11 +144,34 @@ def test_a_model_file_from_before_the_normal_channel_still_loads(dataset, tmp_pa
     path = m.save(tmp_path / "m.qdgm")
     with zipfile.ZipFile(path) as z:
         meta, pkl = json.loads(z.read("meta.json")), z.read("model.pkl")
-    del meta["features"]["normals"]
+    del meta["features"]["normals"], meta["features"]["context"]
     with zipfile.ZipFile(tmp_path / "old.qdgm", "w") as z:
         z.writestr("meta.json", json.dumps(meta))
         z.writestr("model.pkl", pkl)
-    assert load_model(tmp_path / "old.qdgm").features.normals is False
+    old = load_model(tmp_path / "old.qdgm").features
+    assert old.normals is False and old.context is False
+
+
+def test_context_features_place_the_object_in_the_hand():
+    """A 4 x 6 x 10 cm box whose centre is 3 cm along the approach axis beyond the pad centre: the
+    centre of mass reads (0, 0, tcp_z + 0.03) in the gripper frame, and the surface spans the box's half extents
+    about it along the gripper's axes (x closing = the box's x, z approach = the box's -z); gravity
+    (the mesh frame's -z) points along the approach axis. A scan with holes has no volume: its
+    centre is the surface sample's centroid."""
+    box = trimesh.creation.box(extents=[0.04, 0.06, 0.1])
+    gripper = load_gripper("panda")
+    f = GraspFeaturizer(box, gripper)
+    T = grasp_pose(tcp=[0.0, 0.0, 0.03], approach=[0, 0, -1], closing=[1, 0, 0])
+    ctx = f(T[None])[0, -12:]
+    assert f.spec.context and f.spec.size == _summary(f) + 3 + 12
+    com, lo, hi, down = ctx[:3], ctx[3:6], ctx[6:9], ctx[9:]
+    assert np.allclose(down, [0.0, 0.0, 1.0], atol=1e-6)
+    assert np.allclose(com, [0.0, 0.0, gripper.tcp_z + 0.03], atol=1e-6)
+    assert np.allclose(hi - lo, [0.04, 0.06, 0.1], atol=1e-5) and np.allclose(0.5 * (lo + hi), com, atol=1e-5)
+    open_box = box.copy()
+    open_box.update_faces(np.arange(len(box.faces)) > 1)  # one face gone: not watertight
+    pts = f.points
+    assert np.allclose(centre_of_mass(open_box, pts), pts.mean(axis=0))
 
 
 def test_split_keeps_lineages_together_and_takes_from_every_source():

@@ -12,8 +12,11 @@ are of order one whatever the object's size; a second channel holds the same are
 (``FeatureSpec.normals``; model files made before it have only the first channel and still load).
 Three summary features follow: the surface area between the pads (the part the fingers close on),
 the area inside the hand's body (a pose through the object), and the share of the object's area in
-the grid. A gripper's own heights and opening
-set the grid, so the same code serves every gripper.
+the grid. Then the object as a whole, seen from the hand (``FeatureSpec.context``): its centre of
+mass in the gripper frame (m; the lever arm of gravity and of the shakes about the pads), the
+extent of its surface along each gripper axis (min and max, m; how much of the object lies outside
+the grid) and the direction of gravity in the gripper frame (the trial's gravity acts along the
+mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ). A gripper's own heights and opening set the grid, so the same code serves every gripper.
 """
 
 from __future__ import annotations
@@ -38,13 +41,27 @@ class FeatureSpec:
     margin: float = 0.01  # m beyond the open fingers along x, below the palm and past the tips along z
     half_y: float = 0.02  # m: the grid spans |y| <= half_y
     normals: bool = True  # a second channel per cell: the area weighted by (n . x)², how squarely the surface faces the pads
+    context: bool = True  # 12 more: the centre of mass and gravity's direction in the gripper frame, the surface's extent
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @property
     def size(self) -> int:
-        return self.nx * self.ny * self.nz * (2 if self.normals else 1) + 3
+        return self.nx * self.ny * self.nz * (2 if self.normals else 1) + 3 + (12 if self.context else 0)
+
+
+def centre_of_mass(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """(3,) the centre of mass of a uniform solid (object frame, m) when the mesh encloses a volume,
+    else the centroid of the surface sample ``points`` (a scan with holes has no interior to weigh)."""
+    try:
+        if mesh.is_watertight and abs(float(mesh.volume)) > 1e-12:
+            c = np.asarray(mesh.center_mass, dtype=np.float64)
+            if np.all(np.isfinite(c)):
+                return c
+    except (ValueError, FloatingPointError):
+        pass
+    return np.asarray(points, dtype=np.float64).mean(axis=0)
 
 
 def surface_sample(mesh: trimesh.Trimesh, n: int) -> tuple[np.ndarray, float, np.ndarray]:
@@ -83,6 +100,7 @@ class GraspFeaturizer:
         # per-grasp work in float32 on points centred on their mean (a cell is millimetres wide;
         # float32 resolves micrometres at the size of an object)
         self._centre = self.points.mean(axis=0)
+        self.com = centre_of_mass(mesh, self.points) if spec.context else None
         self._points32 = (self.points - self._centre).astype(np.float32)
         self._inv_cell = 1.0 / self.cell
         self._dims = np.array([spec.nx, spec.ny, spec.nz], dtype=np.float32)
@@ -130,4 +148,12 @@ class GraspFeaturizer:
         scale = self.area_per_point / self.cell_face
         extra = np.stack([np.bincount(k[between], minlength=n) * scale, np.bincount(k[hand], minlength=n) * scale,
                           np.bincount(k[inside], minlength=n) / len(self.points)], axis=1)
-        return np.concatenate([grid * scale, extra], axis=1)
+        parts = [grid * scale, extra]
+        if s.context:  # gripper-frame coordinate j of a point: (Q_j - o_j) * cell_j + lo_j
+            com = np.einsum("ni,nij->nj", self.com - poses[:, :3, 3], poses[:, :3, :3])
+            cell, lo = self.cell[None, :], self.lo[None, :]
+            lo_q = (Q.min(axis=2).T - o[:, :, 0]) * cell + lo
+            hi_q = (Q.max(axis=2).T - o[:, :, 0]) * cell + lo
+            down = -poses[:, 2, :3]  # the mesh frame's -z in the gripper frame: R^T (0, 0, -1)
+            parts.append(np.concatenate([com, lo_q, hi_q, down], axis=1))
+        return np.concatenate(parts, axis=1)

@@ -85,7 +85,8 @@ def load_model(path: str | os.PathLike) -> GraspModel:
     except (zipfile.BadZipFile, KeyError, ValueError, pickle.UnpicklingError, EOFError, AttributeError,
             ModuleNotFoundError) as exc:
         raise ConfigError(f"{p}: corrupt model file ({type(exc).__name__}: {exc})") from exc
-    feats = FeatureSpec(**{"normals": False, **meta.pop("features")})  # files before the normals channel had none
+    # files made before the normals channel and the context features have neither
+    feats = FeatureSpec(**{"normals": False, "context": False, **meta.pop("features")})
     meta.pop("format", None)
     return GraspModel(estimator=est, features=feats, meta=meta)
 
