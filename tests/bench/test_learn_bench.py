@@ -83,11 +83,17 @@ def test_bench_learn_end_to_end_and_resumes(tmp_path, capsys):
     assert row["default"]["seeds"] == row["prior"]["seeds"] == row["filter"]["seeds"] == 1
     assert set(row["ratio"]) == {"prior", "filter"} and set(row["ratio"]["prior"]) == {"100", "200"}
     assert (work / "learn.png").stat().st_size > 0
-    # a second run reuses every dataset, search and model: the same figures
-    assert main(argv) == 0
+    assert res["label_repeatability"] is None  # --repeat-seeds 0: not measured
+    # a second run reuses every dataset, search and model: the same figures; --repeat-seeds judges
+    # the held-out labelled sample again (not a cache setting: it adds a figure, changes none)
+    assert main(argv + ["--repeat-seeds", "2"]) == 0
     again = json.loads((work / "results.json").read_text())
     assert again["scores"] == res["scores"] and again["searches"] == res["searches"]
-    assert "re-labelled" not in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "re-labelled" not in out and "judged again with seeds [1, 2]" in out
+    rep = again["label_repeatability"]
+    assert rep["seeds"] == [1, 2] and 0.0 <= rep["pooled"]["agreement"] <= 1.0 and rep["pooled"]["n"] > 0
+    assert (work / "repeat-2.json").is_file()
     # a cache made with other settings is refused in one line, not mixed
     assert main([*argv[:-2], "--protocol", "qdg-shake", "--train-budget", "90"]) == 2
     assert "--train-budget 80" in capsys.readouterr().err

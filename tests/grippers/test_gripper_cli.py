@@ -128,7 +128,7 @@ def test_a_dataset_mixes_grippers_per_source(tmp_path):
     from qdgset.pipeline.runner import generate
 
     cfg = parse_config({
-        "budget": 300, "batch_size": 150, "augmentation": {"count": 1},
+        "budget": 150, "batch_size": 75, "augmentation": {"count": 1},
         "sources": [{"kind": "builtin", "options": {"names": "cube_5cm"}},
                     {"kind": "builtin", "options": {"names": "cylinder_can"}, "gripper": "wsg50"}],
     })

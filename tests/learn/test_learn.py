@@ -16,7 +16,7 @@ from qdgset.dataset.errors import DatasetError
 from qdgset.errors import ConfigError
 from qdgset.grippers.load import load_gripper
 from qdgset.grippers.panda import grasp_pose
-from qdgset.learn.features import GraspFeaturizer, centre_of_mass
+from qdgset.learn.features import FeatureSpec, GraspFeaturizer, centre_of_mass
 from qdgset.learn.model import load_model, split_objects
 from qdgset.pipeline.config import parse_config
 from qdgset.pipeline.runner import generate
@@ -83,7 +83,7 @@ def test_fast_features_match_their_definition():
 
     gripper = load_gripper("panda")
     poses = demo_poses(mesh, 400, np.random.default_rng(1))
-    f = GraspFeaturizer(mesh, gripper)
+    f = GraspFeaturizer(mesh, gripper, FeatureSpec(context=True))  # every feature there is
     fast, ref = f(poses, chunk=64), _reference_features(f, mesh, poses)
     b = _summary(f)
     assert ref[:, :b].sum() > 0 and ref[:, b].sum() > 0 and ref[:, b + 1].sum() > 0
@@ -160,7 +160,8 @@ def test_context_features_place_the_object_in_the_hand():
     centre is the surface sample's centroid."""
     box = trimesh.creation.box(extents=[0.04, 0.06, 0.1])
     gripper = load_gripper("panda")
-    f = GraspFeaturizer(box, gripper)
+    assert not FeatureSpec().context  # off by default (docs/learning.md, "Input")
+    f = GraspFeaturizer(box, gripper, FeatureSpec(context=True))
     T = grasp_pose(tcp=[0.0, 0.0, 0.03], approach=[0, 0, -1], closing=[1, 0, 0])
     ctx = f(T[None])[0, -12:]
     assert f.spec.context and f.spec.size == _summary(f) + 3 + 12

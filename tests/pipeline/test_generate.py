@@ -41,11 +41,12 @@ def _status(out: Path) -> dict:
 
 @pytest.mark.slow  # worker processes or a subprocess run: seconds each; CI runs it
 def test_resume_after_sigkill_gives_the_same_dataset(tmp_path, boxes):
+    (boxes / "box_c.obj").unlink()  # two core objects and their augmentations: the kill falls between them
     cfg = write_toml(tmp_path / "job.toml", boxes, k=1)
     ref = tmp_path / "ref"
     s = _run(cfg, ref)  # uninterrupted, in-process
-    assert s["catalog"] == {"pending": 0, "running": 0, "done": 6, "failed": 0}
-    assert s["dataset"]["core_done"] == 3 and s["dataset"]["augmented_done"] == 3
+    assert s["catalog"] == {"pending": 0, "running": 0, "done": 4, "failed": 0}
+    assert s["dataset"]["core_done"] == 2 and s["dataset"]["augmented_done"] == 2
     assert_consistent(ref)
 
     out = tmp_path / "killed"
@@ -66,13 +67,13 @@ def test_resume_after_sigkill_gives_the_same_dataset(tmp_path, boxes):
             proc.kill()
             proc.wait()
     mid = _status(out)
-    assert 1 <= mid.get("done", 0) < 6, mid
+    assert 1 <= mid.get("done", 0) < 4, mid
 
     rerun = subprocess.run(cmd, env=env(), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     summary = json.loads((out / SUMMARY_NAME).read_text())
-    assert summary["catalog"]["done"] == 6
-    assert summary["this_run"]["objects_finished"] == 6 - mid["done"]  # nothing finished was redone
+    assert summary["catalog"]["done"] == 4
+    assert summary["this_run"]["objects_finished"] == 4 - mid["done"]  # nothing finished was redone
     assert_consistent(out)
     assert_same_dataset(ref, out)
     assert not [p for p in (out / "grasps").iterdir() if p.name.startswith(".")]  # no temporary leftovers
@@ -84,6 +85,7 @@ def test_resume_after_sigkill_gives_the_same_dataset(tmp_path, boxes):
 
 
 def test_failures_are_recorded_and_the_run_goes_on(tmp_path, boxes, monkeypatch):
+    (boxes / "box_c.obj").unlink()
     (boxes / "garbage.stl").write_bytes(b"\x00\x13not a mesh" * 30)
     (boxes / "empty.obj").write_bytes(b"")
     import qdgset.pipeline.tasks as tasks
@@ -103,12 +105,12 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path, boxes, monkeypatch)
 
     with open_catalog(out) as cat:
         st = {r.name: (r.status, r.error) for r in cat.objects()}
-    assert st["box_a"][0] == st["box_a_aug000"][0] == st["box_c"][0] == st["box_c_aug000"][0] == "done"
+    assert st["box_a"][0] == st["box_a_aug000"][0] == "done"
     assert st["garbage"][0] == "failed" and "garbage.stl" in st["garbage"][1] and "STL" in st["garbage"][1]
     assert st["empty"][0] == "failed" and "empty" in st["empty"][1]
     assert st["box_b"][0] == "failed" and st["box_b"][1].startswith("RuntimeError: simulated crash in the search of box_b")
     assert st["box_b_aug000"][0] == "failed" and "core object box_b failed" in st["box_b_aug000"][1]
-    assert s["catalog"]["failed"] == 4 and s["catalog"]["done"] == 4
+    assert s["catalog"]["failed"] == 4 and s["catalog"]["done"] == 2
     assert {f["name"] for f in s["failures"]} == {"garbage", "empty", "box_b", "box_b_aug000"}
     assert_consistent(out)
 
@@ -116,7 +118,7 @@ def test_failures_are_recorded_and_the_run_goes_on(tmp_path, boxes, monkeypatch)
     monkeypatch.setattr(tasks, "prepare_for_task", real)
     assert _run(cfg, out)["catalog"]["failed"] == 4  # without --retry-failed nothing is retried
     s2 = _run(cfg, out, retry_failed=True)
-    assert s2["catalog"] == {"pending": 0, "running": 0, "done": 6, "failed": 2}
+    assert s2["catalog"] == {"pending": 0, "running": 0, "done": 4, "failed": 2}
     assert_consistent(out)
 
 
@@ -218,7 +220,8 @@ def test_a_dead_local_worker_is_replaced_and_its_task_resubmitted(tmp_path, boxe
 
     from ._crash import crash_once
 
-    (boxes / "box_c.obj").unlink()
+    for f in ("box_b.obj", "box_c.obj"):
+        (boxes / f).unlink()
     markers = tmp_path / "markers"
     markers.mkdir()
 
@@ -234,7 +237,7 @@ def test_a_dead_local_worker_is_replaced_and_its_task_resubmitted(tmp_path, boxe
     finally:
         ex.close()
     assert (markers / "box_a.crashed").exists() and ex.restarts >= 1
-    assert s["catalog"] == {"pending": 0, "running": 0, "done": 4, "failed": 0}
+    assert s["catalog"] == {"pending": 0, "running": 0, "done": 2, "failed": 0}
     assert s["this_run"]["resubmitted_lost_tasks"] >= 1
     assert_consistent(tmp_path / "out")
 

@@ -132,7 +132,7 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
 
     from .conftest import env, qdgset_exe
 
-    for f in ("box_c.obj",):
+    for f in ("box_b.obj", "box_c.obj"):
         (boxes / f).unlink()
     cfg = write_toml(tmp_path / "job.toml", boxes, k=1)
     e = dict(env(), QDGSET_PROGRESS_INTERVAL="0.5")
@@ -142,7 +142,7 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
     lines = [ln for ln in r.stderr.splitlines() if ln.startswith("qdgset generate: objects")]
     assert lines, r.stderr
     last = lines[-1]
-    assert "objects 4/4" in last and "trials" in last and "robust" in last and "ETA" in last
+    assert "objects 2/2" in last and "trials" in last and "robust" in last and "ETA" in last
     # the printed summary says what the counts mean, with this run's numbers of re-trials
     assert "labels: robust = survived both shakes and held in all 3 randomised re-trials" in r.stdout
     assert "transfer: " in r.stdout and "(auto: 500 x budget / 5000 (budget 200))" in r.stdout

@@ -198,7 +198,8 @@ def test_paper_variant_is_the_old_transfer(box_case):
 @pytest.mark.slow  # worker processes: seconds each; CI runs it
 def test_default_transfer_same_files_whatever_the_worker_count(tmp_path, boxes):
     """The default variant through ``qdgset generate``: one seed gives the same catalog rows and
-    grasp-file contents in-process, with one worker process and with two."""
+    grasp-file contents in-process and with two worker processes (one worker process against
+    in-process: ``tests/pipeline/test_generate.py::test_same_seed_same_dataset_other_seed_differs``)."""
     from qdgset.pipeline.config import load_config
     from qdgset.pipeline.runner import generate
 
@@ -208,7 +209,7 @@ def test_default_transfer_same_files_whatever_the_worker_count(tmp_path, boxes):
     cfg = load_config(write_toml(tmp_path / "job.toml", boxes, k=1))
     assert cfg.transfer_variant == variant_name(DEFAULT_VARIANT)
     outs = []
-    for workers in (0, 1, 2):
+    for workers in (0, 2):
         out = tmp_path / f"w{workers}"
         generate(cfg, out, progress=False, quiet=True, workers=workers)
         outs.append(out)

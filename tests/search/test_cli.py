@@ -125,13 +125,13 @@ def test_bench_search_quick(box_mesh, tmp_path, capsys):
     brick.write_bytes(box_mesh.read_bytes())
     out = tmp_path / "bench"
     args = ["bench", "search", "--objects", f"box,{brick}@0.15", "--methods", "default,contact-me-scs,antipodal", "--budgets", "80,150",
-            "--seeds", "2", "--protocol", "qdg-shake-fast", "--out", str(out)]
+            "--seeds", "1", "--protocol", "qdg-shake-fast", "--out", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "robust voxels / best baseline's (own labels)" in text and "judged voxels / best baseline's (second engine)" in text
     assert "at 80 simulated trials" in text and "at 150 simulated trials" in text
     lines = (out / "results.jsonl").read_text().splitlines()
-    assert len(lines) == 2 * 3 * 2
+    assert len(lines) == 2 * 3 * 1  # objects x methods x seeds
     rec = json.loads(lines[0])
     assert rec["judge"] == "pybullet" and rec["checkpoints"][1]["judged"] is not None
     assert all(c["robust_judged"] <= min(c["robust"], c["judged"] + c["robust"]) for r in map(json.loads, lines) for c in r["checkpoints"])

@@ -21,6 +21,10 @@ bootstrap of the search against the default search (docs/learning.md, "The learn
    included): robust voxels, trials to reach 100 and 300 robust voxels, CPU seconds (the prior's
    scoring shown beside them), and the robust voxels that the second engine (PyBullet, same
    protocol, nominal trial) also holds through both shakes.
+6. **Label repeatability** (``--repeat-seeds N``, default 0: skipped): the held-out re-labelled
+   sample judged again with N other seeds. Their agreement with the first labels, and the ROC AUC of
+   their mean robust label as a score of the first labels: about what a model that knew each pose's
+   chance of a robust label would reach, the ceiling of the scores against qdgset's labels.
 
 Figures are printed, written to ``WORK/results.json`` and drawn in ``WORK/learn.png`` (ROC curves,
 robust voxels against trials). Imports of the simulator, learner and files are made inside the
@@ -77,6 +81,9 @@ def register(sub) -> None:
     p.add_argument("--max-trees", type=int, default=400, help="most trees per model (early stopping may stop sooner)")
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol of qdgset's labels (default {DEFAULT_PROTOCOL})")
     p.add_argument("--seed", type=int, default=0, help="seed of the samples, the split inside training and the models")
+    p.add_argument("--repeat-seeds", type=int, default=0,
+                   help="judge the held-out re-labelled sample again with this many other seeds: how repeatable "
+                        "qdgset's robust label is, the ceiling of a model's ROC AUC against it (default 0: skip)")
     p.set_defaults(func=run)
 
 
@@ -310,6 +317,41 @@ def _mesh(path: str):
     from qdgset.objects.load import load_object_mesh  # lazy: see the module docstring
 
     return load_object_mesh(path, repair=False)[0]
+
+
+def label_repeatability(work: Path, args: argparse.Namespace) -> dict | None:
+    """The held-out re-labelled sample judged again with ``args.repeat_seeds`` other seeds (cached
+    in ``WORK/repeat-N.json``): per object and pooled, the share of labels the other seeds repeat
+    and the ROC AUC of their mean robust label against the first seed's."""
+    # lazy: see the module docstring
+    from qdgset.dataset.acronym import sim_relabeler
+    from qdgset.dataset.catalog import open_catalog
+    from qdgset.dataset.graspfile import read_grasp_file
+
+    n = int(args.repeat_seeds)
+    if n <= 0 or not (work / "acronym-qdg-held").is_dir():
+        return None
+    path = work / f"repeat-{n}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    seeds = [args.seed + 1 + i for i in range(n)]
+    with open_catalog(work / "acronym-qdg-held") as cat:
+        recs = [(r.name, cat.absolute(r.grasp_file)) for r in cat.objects(status="done")]
+    first, mean, per = [], [], {}
+    for name, grasp_path in recs:
+        g = read_grasp_file(grasp_path)
+        again = np.stack([np.asarray(sim_relabeler(args.protocol, seed=s, dr=RELABEL_DR)(
+            g.mesh_path(), g.transforms, g.obj.mass)["robust"], dtype=np.int8) for s in seeds])
+        y = np.asarray(g.robust, dtype=np.int8)
+        per[name] = {**metrics(y, again.mean(axis=0)), "agreement": float((again == y).mean())}
+        first.append(y)
+        mean.append(again.mean(axis=0))
+        print(f"  {name}: re-judged with seeds {seeds}, agreement {per[name]['agreement']:.3f}", flush=True)
+    y, m = np.concatenate(first), np.concatenate(mean)
+    out = {"seeds": seeds, "pooled": {**metrics(y, m), "agreement": float(np.mean([v["agreement"] for v in per.values()]))},
+           "objects": per}
+    path.write_text(json.dumps(out, indent=1, default=float))
+    return out
 
 
 # ------------------------------------------------------------------------------------ searches
@@ -591,10 +633,16 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise_searches(records)
     print_scores(scores)
     print_searches(summary)
+    repeat = label_repeatability(work, args)
+    if repeat is not None:
+        r = repeat["pooled"]
+        print(f"\nqdgset's robust label judged again with seeds {repeat['seeds']} (the held-out ACRONYM grasps qdgset "
+              f"labelled, {r['n']:,}): {r['agreement']:.1%} of labels repeated; ROC AUC of their mean against the "
+              f"first labels {_f(r['auc'])} (about the most a model of this label can reach)")
     result = {"split": {o["name"]: o["side"] for o in objs}, "settings": {k: v for k, v in vars(args).items() if k != "func"},
               "models": {k: {kk: m.meta[kk] for kk in ("train_grasps", "val_grasps", "fit", "seconds", "train_objects")}
                          for k, m in models.items()},
-              "scores": scores, "searches": summary, "wall_s": time.perf_counter() - t0}
+              "scores": scores, "searches": summary, "label_repeatability": repeat, "wall_s": time.perf_counter() - t0}
     (work / "results.json").write_text(json.dumps(result, indent=1, default=float))
     plot(sets, records, work / "learn.png")
     print(f"\nwrote {work / 'results.json'} and {work / 'learn.png'}")

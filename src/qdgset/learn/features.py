@@ -16,7 +16,8 @@ the grid. Then the object as a whole, seen from the hand (``FeatureSpec.context`
 mass in the gripper frame (m; the lever arm of gravity and of the shakes about the pads), the
 extent of its surface along each gripper axis (min and max, m; how much of the object lies outside
 the grid) and the direction of gravity in the gripper frame (the trial's gravity acts along the
-mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ). A gripper's own heights and opening set the grid, so the same code serves every gripper.
+mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ). They are off
+by default (measured: docs/learning.md). A gripper's own heights and opening set the grid, so the same code serves every gripper.
 """
 
 from __future__ import annotations
@@ -41,7 +42,10 @@ class FeatureSpec:
     margin: float = 0.01  # m beyond the open fingers along x, below the palm and past the tips along z
     half_y: float = 0.02  # m: the grid spans |y| <= half_y
     normals: bool = True  # a second channel per cell: the area weighted by (n . x)², how squarely the surface faces the pads
-    context: bool = True  # 12 more: the centre of mass and gravity's direction in the gripper frame, the surface's extent
+    # 12 more: the centre of mass and gravity's direction in the gripper frame, the surface's extent.
+    # Off by default: they raise the held-out ROC AUC pooled over objects but lower it within each
+    # object, and the learned bootstrap ranks poses of one object (docs/learning.md, "Input")
+    context: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
