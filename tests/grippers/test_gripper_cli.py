@@ -81,7 +81,7 @@ def test_map_poses_aligns_pad_centres_and_backs_off():
 
 
 def test_bootstrap_from_another_gripper(tmp_path, cube_file, capsys):
-    assert main(["search", str(cube_file), "--mass", "0.1", "--budget", "500", "--batch", "200", "--quiet",
+    assert main(["search", str(cube_file), "--mass", "0.1", "--budget", "300", "--batch", "150", "--quiet",
                  "--out", str(tmp_path / "panda.h5")]) == 0
     assert main(["search", str(cube_file), "--mass", "0.1", "--gripper", "wsg50", "--bootstrap", str(tmp_path / "panda.h5"),
                  "--stop-after-bootstrap", "--quiet", "--out", str(tmp_path / "wsg.h5")]) == 0

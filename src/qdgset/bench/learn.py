@@ -403,12 +403,12 @@ def held_out_search(o: dict, arm: str, seed: int, model, args: argparse.Namespac
     t0 = time.process_time()
     init, info = None, None
     if arm in ("prior", "filter"):
-        from qdgset.search.prior import PriorFilter, prior_population  # lazy: see the module docstring
+        from qdgset.search.prior import PRIOR_FILTER_FACTOR, PriorFilter, prior_population  # lazy: see the module docstring
 
         init, info = prior_population(model, ev, DEFAULT_METHOD, candidates=args.prior_candidates, seed=seed)
     search = build_search(DEFAULT_METHOD, ev, budget=max(budgets), seed=seed, initial_genomes=init)
     if arm == "filter":
-        search.scheduler = PriorFilter(search.scheduler, model, ev, factor=4)
+        search.scheduler = PriorFilter(search.scheduler, model, ev, factor=PRIOR_FILTER_FACTOR)
     res = search.run()
     cpu = time.process_time() - t0
     if arm == "filter":

@@ -16,8 +16,9 @@ the grid. Then the object as a whole, seen from the hand (``FeatureSpec.context`
 mass in the gripper frame (m; the lever arm of gravity and of the shakes about the pads), the
 extent of its surface along each gripper axis (min and max, m; how much of the object lies outside
 the grid) and the direction of gravity in the gripper frame (the trial's gravity acts along the
-mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ). They are off
-by default (measured: docs/learning.md). A gripper's own heights and opening set the grid, so the same code serves every gripper.
+mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ); they are
+off by default (measured: docs/learning.md). A gripper's own heights and opening set the grid, so
+the same code serves every gripper.
 """
 
 from __future__ import annotations
