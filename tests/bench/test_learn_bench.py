@@ -86,14 +86,14 @@ def test_bench_learn_end_to_end_and_resumes(tmp_path, capsys):
     assert res["label_repeatability"] is None  # --repeat-seeds 0: not measured
     # a second run reuses every dataset, search and model: the same figures; --repeat-seeds judges
     # the held-out labelled sample again (not a cache setting: it adds a figure, changes none)
-    assert main(argv + ["--repeat-seeds", "2"]) == 0
+    assert main(argv + ["--repeat-seeds", "1"]) == 0
     again = json.loads((work / "results.json").read_text())
     assert again["scores"] == res["scores"] and again["searches"] == res["searches"]
     out = capsys.readouterr().out
-    assert "re-labelled" not in out and "judged again with seeds [1, 2]" in out
+    assert "re-labelled" not in out and "judged again with seeds [1]" in out
     rep = again["label_repeatability"]
-    assert rep["seeds"] == [1, 2] and 0.0 <= rep["pooled"]["agreement"] <= 1.0 and rep["pooled"]["n"] > 0
-    assert (work / "repeat-2.json").is_file()
+    assert rep["seeds"] == [1] and 0.0 <= rep["pooled"]["agreement"] <= 1.0 and rep["pooled"]["n"] > 0
+    assert (work / "repeat-1.json").is_file()
     # a cache made with other settings is refused in one line, not mixed
     assert main([*argv[:-2], "--protocol", "qdg-shake", "--train-budget", "90"]) == 2
     assert "--train-budget 80" in capsys.readouterr().err

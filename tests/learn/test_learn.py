@@ -154,10 +154,10 @@ def test_a_model_file_from_before_the_normal_channel_still_loads(dataset, tmp_pa
 
 def test_context_features_place_the_object_in_the_hand():
     """A 4 x 6 x 10 cm box whose centre is 3 cm along the approach axis beyond the pad centre: the
-    centre of mass reads (0, 0, tcp_z + 0.03) in the gripper frame, and the surface spans the box's half extents
-    about it along the gripper's axes (x closing = the box's x, z approach = the box's -z); gravity
-    (the mesh frame's -z) points along the approach axis. A scan with holes has no volume: its
-    centre is the surface sample's centroid."""
+    centre of mass reads (0, 0, tcp_z + 0.03) in the gripper frame, and the surface spans the box's
+    extents about it along the gripper's axes (x closing = the box's x, z approach = the box's -z);
+    gravity (the mesh frame's -z) points along the approach axis. A scan with holes has no volume:
+    its centre is the surface sample's centroid."""
     box = trimesh.creation.box(extents=[0.04, 0.06, 0.1])
     gripper = load_gripper("panda")
     assert not FeatureSpec().context  # off by default (docs/learning.md, "Input")
