@@ -342,10 +342,10 @@ def label_repeatability(work: Path, args: argparse.Namespace) -> dict | None:
         g = read_grasp_file(grasp_path)
         again = np.stack([np.asarray(sim_relabeler(args.protocol, seed=s, dr=RELABEL_DR)(
             g.mesh_path(), g.transforms, g.obj.mass)["robust"], dtype=np.int8) for s in seeds])
-        y = np.asarray(g.robust, dtype=np.int8)
-        per[name] = {**metrics(y, again.mean(axis=0)), "agreement": float((again == y).mean())}
+        y, m = np.asarray(g.robust, dtype=np.int8), again.mean(axis=0)
+        per[name] = {**metrics(y, m), "agreement": float((again == y).mean())}
         first.append(y)
-        mean.append(again.mean(axis=0))
+        mean.append(m)
         print(f"  {name}: re-judged with seeds {seeds}, agreement {per[name]['agreement']:.3f}", flush=True)
     y, m = np.concatenate(first), np.concatenate(mean)
     out = {"seeds": seeds, "pooled": {**metrics(y, m), "agreement": float(np.mean([v["agreement"] for v in per.values()]))},
