@@ -76,7 +76,8 @@ def test_bench_learn_end_to_end_and_resumes(tmp_path, capsys):
     assert "held-out objects (1)" in out and "ROC AUC" in out and "mean ratio" in out
     res = json.loads((work / "results.json").read_text())
     assert sorted(res["split"].values()) == ["held", "train"]
-    assert set(res["models"]) == {"a", "b", "c"}
+    assert set(res["models"]) == {"a", "b", "c", "d"}
+    assert all(set(by) == {"a", "b", "c", "d", "a-view"} for by in res["scores"].values())  # (a) on one view too
     assert res["models"]["c"]["train_grasps"] == min(res["models"]["b"]["train_grasps"], res["models"]["a"]["train_grasps"])
     held = next(k for k, v in res["split"].items() if v == "held")
     row = res["searches"]["objects"][held]

@@ -23,16 +23,6 @@ from qdgset.pipeline.runner import generate
 from qdgset.pipeline.training import train_model
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("learn") / "ds"
-    cfg = parse_config({"budget": 200, "batch_size": 100, "dr_trials": 1, "protocol": "qdg-shake-fast",
-                        "augmentation": {"count": 1},
-                        "sources": [{"kind": "builtin", "options": {"names": ["cube_5cm", "cylinder_can", "box_small"]}}]})
-    generate(cfg, out, workers=0, progress=False, quiet=True, report=False)
-    return out
-
-
 def test_features_see_the_surface_between_the_pads():
     box = trimesh.creation.box(extents=[0.04, 0.06, 0.1])
     f = GraspFeaturizer(box, load_gripper("panda"))
@@ -144,12 +134,12 @@ def test_a_model_file_from_before_the_normal_channel_still_loads(dataset, tmp_pa
     path = m.save(tmp_path / "m.qdgm")
     with zipfile.ZipFile(path) as z:
         meta, pkl = json.loads(z.read("meta.json")), z.read("model.pkl")
-    del meta["features"]["normals"], meta["features"]["context"]
+    del meta["features"]["normals"], meta["features"]["context"], meta["features"]["input"], meta["features"]["views"]
     with zipfile.ZipFile(tmp_path / "old.qdgm", "w") as z:
         z.writestr("meta.json", json.dumps(meta))
         z.writestr("model.pkl", pkl)
     old = load_model(tmp_path / "old.qdgm").features
-    assert old.normals is False and old.context is False
+    assert old.normals is False and old.context is False and old.input == "mesh"
 
 
 def test_context_features_place_the_object_in_the_hand():

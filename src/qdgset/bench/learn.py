@@ -9,13 +9,14 @@ bootstrap of the search against the default search (docs/learning.md, "The learn
    ``--acronym-sample`` grasps of each file re-labelled by qdgset's MuJoCo trial
    (``acronym-qdg-train``, ``acronym-qdg-held``); a ``qdgset search`` of ``--train-budget`` trials
    on every training object (``search/``).
-3. **Models**, the same learner three ways on the training objects: (a) qdgset's labels (the
+3. **Models**, the same learner four ways on the training objects: (a) qdgset's labels (the
    training searches and the re-labelled ACRONYM grasps), (b) FleX's labels of the ACRONYM training
-   objects, (c) (a) subsampled to (b)'s number of training grasps.
+   objects, (c) (a) subsampled to (b)'s number of training grasps, (d) (a)'s grasps and labels seen
+   through one camera view per grasp (:mod:`qdgset.learn.views`) instead of the whole mesh.
 4. **Scores** of the held-out grasps: ACRONYM's grasps against FleX's labels, the re-labelled sample
    against qdgset's robust label (and FleX's on the same grasps), and the valid trials of the
    held-out default searches against their robust label: ROC AUC and the precision of the top 10%,
-   per object and pooled, the three models side by side.
+   per object and pooled, the models side by side, and model (a) fed one view per grasp as well.
 5. **Searches** of every held-out object with and without the prior (model (a)), ``--seeds``, one
    search of the largest of ``--budgets`` read at each (every simulated trial counted, re-trials
    included): robust voxels, trials to reach 100 and 300 robust voxels, CPU seconds (the prior's
@@ -58,8 +59,10 @@ REACH = (100, 300)
 #: (the search's k of k), and re-trial noise is drawn per (seed, pose, re-trial), so the label is the
 #: one the protocol's 10 would give, at a third of the simulation (``quality`` is then over 3).
 RELABEL_DR = 3
-MODELS = ("a", "b", "c")
-MODEL_NAMES = {"a": "(a) qdgset labels", "b": "(b) FleX labels", "c": "(c) qdgset labels, (b)'s count"}
+#: The models trained, and (last) model (a) given one camera view per grasp instead of the mesh.
+MODELS = ("a", "b", "c", "d", "a-view")
+MODEL_NAMES = {"a": "(a) qdgset labels", "b": "(b) FleX labels", "c": "(c) qdgset labels, (b)'s count",
+               "d": "(d) qdgset labels, one view", "a-view": "(a) scored on one view"}
 
 
 def register(sub) -> None:
@@ -221,27 +224,36 @@ def training_searches(objs: list[dict], work: Path, args: argparse.Namespace) ->
 
 
 def train_models(work: Path, search_files: list[Path], args: argparse.Namespace) -> dict:
-    """Models (a), (b), (c) (see the module docstring), each trained once and cached as a model file."""
+    """Models (a) to (d) (see the module docstring), each trained once and cached as a model file,
+    and "a-view": model (a) itself fed one camera view per grasp (how a mesh-trained model fares on
+    a camera's partial cloud)."""
     # lazy: see the module docstring
-    from qdgset.learn.model import load_model
+    from dataclasses import replace
+
+    from qdgset.learn.features import FeatureSpec
+    from qdgset.learn.model import GraspModel, load_model
     from qdgset.pipeline.training import train_model
 
     qdg = [str(p) for p in search_files] + [str(work / "acronym-qdg-train")]
-    plan = {"a": (qdg, "robust", None), "b": ([str(work / "acronym-flex-train")], "flex", None), "c": (qdg, "robust", "b")}
+    mesh, view = FeatureSpec(), FeatureSpec(input="view")
+    plan = {"a": (qdg, "robust", None, mesh), "b": ([str(work / "acronym-flex-train")], "flex", None, mesh),
+            "c": (qdg, "robust", "b", mesh), "d": (qdg, "robust", None, view)}
     models = {}
-    for key, (inputs, label, match) in plan.items():
+    for key, (inputs, label, match, spec) in plan.items():
         path = work / "models" / f"{key}.qdgm"
         if not path.is_file():
             cap = models[match].meta["train_grasps"] if match else None
             print(f"training model {MODEL_NAMES[key]} on {len(inputs)} inputs", flush=True)
             m = train_model(inputs, label=label, seed=args.seed, max_trees=args.max_trees, max_train_grasps=cap,
-                            log=lambda line: print(f"  {line}", flush=True))
+                            features=spec, log=lambda line: print(f"  {line}", flush=True))
             m.save(path)
         models[key] = load_model(path)
         meta = models[key].meta
         print(f"model {MODEL_NAMES[key]}: {meta['train_grasps']:,} training grasps, {meta['fit']['rounds']} trees, "
               f"validation ROC AUC {meta['fit']['val_auc'] or float('nan'):.3f}, "
               f"{sum(meta['seconds'].values()):.0f} s, {path.stat().st_size / 1e6:.2f} MB")
+    a = models["a"]
+    models["a-view"] = GraspModel(estimator=a.estimator, features=replace(a.features, input="view"), meta=a.meta)
     return models
 
 
@@ -252,7 +264,7 @@ def _file_features(path: Path, models: dict, gripper) -> tuple[np.ndarray, objec
     """Each model's P(robust) (models, N) of a grasp file's poses, and the file's grasps."""
     # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file
-    from qdgset.learn.features import GraspFeaturizer
+    from qdgset.learn.views import grasp_features
     from qdgset.objects.load import load_object_mesh
 
     g = read_grasp_file(path)
@@ -264,7 +276,7 @@ def _file_features(path: Path, models: dict, gripper) -> tuple[np.ndarray, objec
     for m in models.values():
         key = tuple(sorted(m.features.to_dict().items()))
         if key not in feats:
-            feats[key] = GraspFeaturizer(mesh, gripper, m.features)(g.transforms)
+            feats[key] = grasp_features(mesh, gripper, m.features, g.transforms)
         scores.append(m.score_features(feats[key]))
     return np.stack(scores), g
 
@@ -641,7 +653,7 @@ def run(args: argparse.Namespace) -> int:
               f"first labels {_f(r['auc'])} (about the most a model of this label can reach)")
     result = {"split": {o["name"]: o["side"] for o in objs}, "settings": {k: v for k, v in vars(args).items() if k != "func"},
               "models": {k: {kk: m.meta[kk] for kk in ("train_grasps", "val_grasps", "fit", "seconds", "train_objects")}
-                         for k, m in models.items()},
+                         for k, m in models.items() if k != "a-view"},
               "scores": scores, "searches": summary, "label_repeatability": repeat, "wall_s": time.perf_counter() - t0}
     (work / "results.json").write_text(json.dumps(result, indent=1, default=float))
     plot(sets, records, work / "learn.png")

@@ -1,6 +1,6 @@
-"""``qdgset train DATASET|GRASPS.h5 ... --out MODEL`` and ``qdgset score MODEL MESH POSES.npy --out
-SCORES.npy``: a grasp-success model learned from qdgset data, and its probabilities for any poses on
-any mesh (docs/learning.md).
+"""``qdgset train DATASET|GRASPS.h5 ... --out MODEL`` and ``qdgset score MODEL MESH|VIEWS.h5 POSES.npy
+--out SCORES.npy``: a grasp-success model learned from qdgset data, and its probabilities for any
+poses on any mesh or camera view (docs/learning.md).
 
 Imports of the learner, meshes and files are made inside the handlers: ``qdgset`` imports every
 CLI module to build its parser, and scikit-learn would add to ``qdgset --help``.
@@ -30,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--val-share", type=float, default=0.2, help="share of each source's objects used for validation (default 0.2)")
     t.add_argument("--max-per-object", type=int, default=5000, help="grasps per object at most, a seeded subsample (default 5000)")
     t.add_argument("--max-trees", type=int, default=400, help="boosting rounds at most (default 400; early stopping on validation objects)")
+    t.add_argument("--input", choices=["mesh", "view"], default="mesh",
+                   help="what the model sees: mesh (the whole surface, default) or view (one camera view's partial "
+                        "point cloud per grasp, of --views rendered per object)")
+    t.add_argument("--views", type=int, default=8, help="views rendered per object for --input view (default 8)")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
     t.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.qdgm)")
     t.set_defaults(func=run_train)
@@ -37,7 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("score", help="P(robust) of poses on a mesh from a trained model",
                        description="Score (N,4,4) T_object_gripper poses on a mesh with a model from `qdgset train`.")
     s.add_argument("model", metavar="MODEL", help="model file (qdgset train)")
-    s.add_argument("mesh", metavar="MESH", help="object mesh, metres, the poses' frame")
+    s.add_argument("mesh", metavar="MESH|VIEWS.h5", help="object mesh, metres, the poses' frame; or a views file "
+                   "(qdgset render) whose view --view is the input")
+    s.add_argument("--view", type=int, default=0, help="the view of a views file to score on (default 0)")
     s.add_argument("poses", metavar="POSES.npy", help="(N,4,4) array of T_object_gripper")
     s.add_argument("--gripper", default=None, help="the gripper the poses are for (default: the model's; another is refused)")
     s.add_argument("--out", required=True, metavar="SCORES.npy", help="(N,) float32 probabilities to write")
@@ -45,13 +51,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from qdgset.pipeline.training import train_model  # lazy: see the module docstring
+    # lazy: see the module docstring
+    from qdgset.learn.features import FeatureSpec
+    from qdgset.pipeline.training import train_model
 
     out = check_output_file(args.out, suffixes=(".qdgm",))
     log = None if args.quiet else (lambda m: print(f"qdgset train: {m}", file=sys.stderr))
     t0 = time.perf_counter()
     model = train_model(args.inputs, label=args.label, seed=args.seed, val_share=args.val_share,
-                        max_per_object=args.max_per_object, max_trees=args.max_trees, log=log)
+                        max_per_object=args.max_per_object, max_trees=args.max_trees, log=log,
+                        features=FeatureSpec(input=args.input, views=args.views))
     model.save(out)
     fitm = model.meta["fit"]
     auc = "n/a (no validation object with both labels)" if fitm["val_auc"] is None else f"{fitm['val_auc']:.3f}"
@@ -75,9 +84,19 @@ def run_score(args: argparse.Namespace) -> int:
     if not Path(args.mesh).exists():
         raise ConfigError(f"{args.mesh}: no such mesh file")
     out = check_output_file(args.out, suffixes=(".npy",))
-    mesh, _ = load_object_mesh(args.mesh)
-    t0 = time.perf_counter()
-    p = model.score(mesh, poses, gripper).astype(np.float32)
+    if Path(args.mesh).suffix.lower() in (".h5", ".hdf5"):
+        from qdgset.dataset.views import read_views  # lazy: see the module docstring
+        from qdgset.learn.views import view_cloud
+
+        views = read_views(args.mesh)
+        if not 0 <= args.view < len(views):
+            raise ConfigError(f"{args.mesh} has views 0 to {len(views) - 1}, not {args.view}")
+        t0 = time.perf_counter()
+        p = model.score_cloud(*view_cloud(views, args.view), poses, gripper).astype(np.float32)
+    else:
+        mesh, _ = load_object_mesh(args.mesh)
+        t0 = time.perf_counter()
+        p = model.score(mesh, poses, gripper).astype(np.float32)
     dt = time.perf_counter() - t0
     np.save(out, p)
     print(f"{len(p):,} poses scored in {dt:.2f} s ({len(p) / max(dt, 1e-9):,.0f} grasps/s); "

@@ -1,6 +1,7 @@
 """Learn: a grasp-success model on the object's surface around the hand (docs/learning.md).
-Imports objects-level geometry and the gripper spec only, so that the search may use a model; the
-training driver that reads datasets is :mod:`qdgset.pipeline.training`.
+Imports objects-level geometry, the gripper spec and the camera views of :mod:`qdgset.observe` only, so
+that the search may use a model; the training driver that reads datasets is
+:mod:`qdgset.pipeline.training`.
 
 Quick use::
 
@@ -13,6 +14,7 @@ Quick use::
 Modules:
 
 - :mod:`~qdgset.learn.features` :class:`GraspFeaturizer`, the surface in the gripper frame as a grid;
+- :mod:`~qdgset.learn.views` the camera-view input: one rendered view per grasp, :func:`grasp_features`;
 - :mod:`~qdgset.learn.model` :class:`GraspModel`, fitting with early stopping on objects, the model file.
 """
 
@@ -23,6 +25,8 @@ from qdgset.util import lazy_exports
 _EXPORTS = {
     "FeatureSpec": "features",
     "GraspFeaturizer": "features",
+    "view_areas": "features",
+    "grasp_features": "views",
     "GraspModel": "model",
     "load_model": "model",
     "fit": "model",

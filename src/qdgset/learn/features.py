@@ -29,7 +29,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import trimesh
 
+from qdgset.errors import ConfigError
 from qdgset.grippers.spec import GripperSpec
+
+#: What a model's surface points come from (``FeatureSpec.input``).
+INPUTS = ("mesh", "view")
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,16 @@ class FeatureSpec:
     # Off by default: they raise the held-out ROC AUC pooled over objects but lower it within each
     # object, and the learned bootstrap ranks poses of one object (docs/learning.md, "Input")
     context: bool = False
+    # what the surface is: "mesh" (a sample of the whole mesh) or "view" (the partial point cloud of
+    # one seeded camera view of the object, of ``views`` rendered per object; docs/learning.md, "Camera views")
+    input: str = "mesh"
+    views: int = 8
+
+    def __post_init__(self) -> None:
+        if self.input not in INPUTS:
+            raise ConfigError(f"unknown model input {self.input!r}; known: {', '.join(INPUTS)}")
+        if int(self.views) < 1:
+            raise ConfigError(f"a view model needs at least one view per object, got {self.views}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -87,15 +101,64 @@ def surface_sample(mesh: trimesh.Trimesh, n: int) -> tuple[np.ndarray, float, np
     return pts, float(area.sum()) / int(n), np.asarray(mesh.face_normals, dtype=np.float64)[face]
 
 
+def view_areas(points_camera: np.ndarray, normals_camera: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """(n,) the surface area (m²) each point of a depth image stands for: its pixel's footprint at
+    its depth, ``z² / (fx fy)``, over the cosine between its ray and its surface normal (floored at
+    0.2, so a grazing pixel counts at most 5 times its footprint). Camera frame (+z forward), m;
+    focal lengths in pixels."""
+    p = np.asarray(points_camera, dtype=np.float64).reshape(-1, 3)
+    n = np.asarray(normals_camera, dtype=np.float64).reshape(-1, 3)
+    cos = np.abs(np.einsum("ij,ij->i", p, n)) / np.maximum(np.linalg.norm(p, axis=1), 1e-12)
+    return p[:, 2] ** 2 / (float(fx) * float(fy)) / np.maximum(cos, 0.2)
+
+
+def cloud_sample(points: np.ndarray, normals: np.ndarray, areas: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At most ``n`` of a cloud's points (a sample without replacement seeded by the number of
+    points, so that one cloud gives the same sample in any frame), their normals and areas, the
+    areas scaled so that the sample keeps the cloud's total."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    nr = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    a = np.asarray(areas, dtype=np.float64).reshape(-1)
+    if not (len(p) == len(nr) == len(a)):
+        raise ConfigError(f"a cloud needs as many normals and areas as points, got {len(p)}, {len(nr)}, {len(a)}")
+    if len(p) <= n:
+        return p, nr, a
+    keep = np.sort(np.random.default_rng([len(p), 0xC10D]).choice(len(p), int(n), replace=False))
+    return p[keep], nr[keep], a[keep] * (a.sum() / max(a[keep].sum(), 1e-300))
+
+
 class GraspFeaturizer:
     """Features (N, ``spec.size``) float32 of grasps on one object with one gripper."""
 
     def __init__(self, mesh: trimesh.Trimesh, gripper: GripperSpec, spec: FeatureSpec = FeatureSpec()) -> None:
+        points, area, normals = surface_sample(mesh, spec.points)
+        self._setup(gripper, spec, points, normals, area, centre_of_mass(mesh, points) if spec.context else None)
+
+    @classmethod
+    def from_cloud(cls, points: np.ndarray, normals: np.ndarray, areas: np.ndarray, gripper: GripperSpec,
+                   spec: FeatureSpec = FeatureSpec(input="view")) -> "GraspFeaturizer":
+        """The features of grasps on a point cloud instead of a mesh: ``points`` (n,3) in the poses'
+        frame (m), their unit ``normals`` and the surface ``areas`` (m²) they stand for (a depth
+        image's: :func:`view_areas`); at most ``spec.points`` of them are used (:func:`cloud_sample`).
+        The centre of mass of the context features is then the points' centroid."""
+        p, n, a = cloud_sample(points, normals, areas, spec.points)
+        self = cls.__new__(cls)
+        self._setup(gripper, spec, p, n, a, (p.mean(axis=0) if len(p) else np.zeros(3)) if spec.context else None)
+        return self
+
+    def _setup(self, gripper: GripperSpec, spec: FeatureSpec, points: np.ndarray, normals: np.ndarray,
+               area: float | np.ndarray, com: np.ndarray | None) -> None:
+        """``area``: the area each point stands for, one number (a mesh's even sample) or one per point (a cloud)."""
         self.spec = spec
         self.gripper = gripper
-        self.points, self.area_per_point, normals = surface_sample(mesh, spec.points)
-        self._normals32 = normals.astype(np.float32)
-        self.total_area = self.area_per_point * len(self.points)
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        self._normals32 = np.asarray(normals).astype(np.float32)
+        if np.ndim(area) == 0:
+            self.area_per_point, self._weights = float(area), None
+            self.total_area = self.area_per_point * len(self.points)
+        else:  # counts become sums of areas: the scale below is then per m² rather than per point
+            self.area_per_point, self._weights = 1.0, np.asarray(area, dtype=np.float64)
+            self.total_area = float(self._weights.sum())
         half_x = 0.5 * gripper.max_opening + spec.margin
         self.lo = np.array([-half_x, -spec.half_y, gripper.palm_z - spec.margin])
         self.hi = np.array([half_x, spec.half_y, gripper.fingertip_z + spec.margin])
@@ -104,8 +167,8 @@ class GraspFeaturizer:
         self._pad = (0.5 * gripper.max_opening, gripper.pad_z_min, gripper.pad_z_max)
         # per-grasp work in float32 on points centred on their mean (a cell is millimetres wide;
         # float32 resolves micrometres at the size of an object)
-        self._centre = self.points.mean(axis=0)
-        self.com = centre_of_mass(mesh, self.points) if spec.context else None
+        self._centre = self.points.mean(axis=0) if len(self.points) else np.zeros(3)
+        self.com = com
         self._points32 = (self.points - self._centre).astype(np.float32)
         self._inv_cell = 1.0 / self.cell
         self._dims = np.array([spec.nx, spec.ny, spec.nz], dtype=np.float32)
@@ -120,6 +183,8 @@ class GraspFeaturizer:
         """Features (N, spec.size) of ``T_object_gripper`` poses (N,4,4), object frame, metres."""
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         out = np.zeros((len(poses), self.spec.size), dtype=np.float32)
+        if len(self.points) == 0:  # a view that saw nothing of the object: no surface anywhere
+            return out
         for a in range(0, len(poses), chunk):
             out[a:a + chunk] = self._chunk(poses[a:a + chunk])
         return out
@@ -142,17 +207,25 @@ class GraspFeaturizer:
         ix, iy, iz = (np.floor(v[inside]).astype(np.int64) for v in (x, y, z))
         ncell = s.nx * s.ny * s.nz
         flat = k[inside] * ncell + (ix * s.ny + iy) * s.nz + iz
-        grid = np.bincount(flat, minlength=n * ncell).reshape(n, ncell)
+        w = self._weights  # None: every point stands for the same area (a mesh's sample), counts suffice
+
+        def weights(mask: np.ndarray) -> np.ndarray | None:
+            return None if w is None else w[i[mask]]
+
+        grid = np.bincount(flat, weights=weights(inside), minlength=n * ncell).reshape(n, ncell)
         if s.normals:  # (n . x_gripper)² of each binned point: x_gripper is column 0 of the pose's rotation
             nx = np.einsum("ki,ki->k", self._normals32[i[inside]], poses[k[inside], :3, 0].astype(np.float32))
-            aligned = np.bincount(flat, weights=nx * nx, minlength=n * ncell).reshape(n, ncell)
+            aligned = np.bincount(flat, weights=nx * nx if w is None else nx * nx * w[i[inside]],
+                                  minlength=n * ncell).reshape(n, ncell)
             grid = np.concatenate([grid, aligned], axis=1)
         across = (x >= self._across_x[0]) & (x <= self._across_x[1])
         between = across & (z >= self._between_z[0]) & (z <= self._between_z[1])
         hand = across & (z < self._palm_q)
         scale = self.area_per_point / self.cell_face
-        extra = np.stack([np.bincount(k[between], minlength=n) * scale, np.bincount(k[hand], minlength=n) * scale,
-                          np.bincount(k[inside], minlength=n) / len(self.points)], axis=1)
+        share = np.bincount(k[inside], weights=weights(inside), minlength=n) / (
+            len(self.points) if w is None else max(self.total_area, 1e-300))
+        extra = np.stack([np.bincount(k[between], weights=weights(between), minlength=n) * scale,
+                          np.bincount(k[hand], weights=weights(hand), minlength=n) * scale, share], axis=1)
         parts = [grid * scale, extra]
         if s.context:  # gripper-frame coordinate j of a point: (Q_j - o_j) * cell_j + lo_j
             com = np.einsum("ni,nij->nj", self.com - poses[:, :3, 3], poses[:, :3, :3])

@@ -28,6 +28,7 @@ from qdgset.atomic import atomic_path
 from qdgset.errors import ConfigError
 from qdgset.grippers.spec import GripperSpec
 from qdgset.learn.features import FeatureSpec, GraspFeaturizer
+from qdgset.learn.views import grasp_features
 
 MODEL_FORMAT = "qdgset-grasp-model/1"
 
@@ -52,9 +53,20 @@ class GraspModel:
         return self.estimator.predict_proba(np.asarray(X, dtype=np.float32))[:, 1]
 
     def score(self, mesh, poses: np.ndarray, gripper: GripperSpec) -> np.ndarray:
-        """P(robust) (N,) of ``T_object_gripper`` poses (N,4,4) on ``mesh`` (its mesh frame, m)."""
+        """P(robust) (N,) of ``T_object_gripper`` poses (N,4,4) on ``mesh`` (its mesh frame, m). A
+        view model (``features.input == "view"``) sees one rendered view of the mesh per pose
+        (:mod:`qdgset.learn.views`)."""
         self.check(gripper)
-        return self.score_features(GraspFeaturizer(mesh, gripper, self.features)(poses))
+        return self.score_features(grasp_features(mesh, gripper, self.features, poses))
+
+    def score_cloud(self, points: np.ndarray, normals: np.ndarray, areas: np.ndarray, poses: np.ndarray,
+                    gripper: GripperSpec) -> np.ndarray:
+        """P(robust) (N,) of poses (N,4,4) on a point cloud: ``points`` (n,3) and unit ``normals`` in
+        the poses' frame (m), ``areas`` (n,) the surface each point stands for (m²; for a depth
+        image, :func:`qdgset.learn.features.view_areas` of its camera-frame points). What a view
+        model is for; a mesh model takes it too, though it learned from whole surfaces."""
+        self.check(gripper)
+        return self.score_features(GraspFeaturizer.from_cloud(points, normals, areas, gripper, self.features)(poses))
 
     def save(self, path: str | os.PathLike) -> Path:
         path = Path(path)
@@ -85,8 +97,11 @@ def load_model(path: str | os.PathLike) -> GraspModel:
     except (zipfile.BadZipFile, KeyError, ValueError, pickle.UnpicklingError, EOFError, AttributeError,
             ModuleNotFoundError) as exc:
         raise ConfigError(f"{p}: corrupt model file ({type(exc).__name__}: {exc})") from exc
-    # files made before the normals channel and the context features have neither
-    feats = FeatureSpec(**{"normals": False, "context": False, **meta.pop("features")})
+    # files made before the normals channel, the context features and view input have none of them
+    try:
+        feats = FeatureSpec(**{"normals": False, "context": False, "input": "mesh", **meta.pop("features")})
+    except (TypeError, ConfigError) as exc:
+        raise ConfigError(f"{p}: corrupt model file (its feature spec: {exc})") from exc
     meta.pop("format", None)
     return GraspModel(estimator=est, features=feats, meta=meta)
 

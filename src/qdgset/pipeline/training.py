@@ -22,8 +22,9 @@ from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import read_grasp_file
 from qdgset.errors import ConfigError
 from qdgset.grippers.retarget import file_gripper
-from qdgset.learn.features import FeatureSpec, GraspFeaturizer
+from qdgset.learn.features import FeatureSpec
 from qdgset.learn.model import GraspModel, fit, meta_for, split_objects
+from qdgset.learn.views import grasp_features
 from qdgset.objects.load import load_object_mesh
 
 LABELS = ("robust", "flex")
@@ -107,7 +108,7 @@ def train_model(inputs: list[str | os.PathLike], *, label: str = "robust", seed:
         mesh, _ = load_object_mesh(g.mesh_path(), repair=False)
         if g.obj.scale != 1.0:
             mesh.apply_scale(g.obj.scale)
-        X = GraspFeaturizer(mesh, gripper, features)(g.transforms[rows])
+        X = grasp_features(mesh, gripper, features, g.transforms[rows])
         (X_va if o.name in val else X_tr).append(X)
         (y_va if o.name in val else y_tr).append(y[rows])
         if log and (i + 1) % 10 == 0:
