@@ -22,7 +22,6 @@ from qdgset.learn.views import grasp_features, pose_views, view_cloud, view_sett
 from qdgset.observe.camera import Intrinsics, look_at
 from qdgset.observe.raycast import Raycaster
 from qdgset.observe.views import render_views
-from qdgset.pipeline.training import train_model
 
 
 
@@ -97,13 +96,12 @@ def test_a_view_model_trains_round_trips_and_scores_a_camera_view(dataset, tmp_p
                  "--out", str(model)]) == 0
     m = load_model(model)
     assert m.features.input == "view" and m.features.views == 4
-    again = train_model([dataset], features=FeatureSpec(input="view", views=4), max_trees=50, log=None)
     mesh_file = dataset / "meshes" / "cube_5cm.obj"
     g = read_grasp_file(dataset / "grasps" / "cube_5cm.h5")
     mesh = trimesh.load(mesh_file, force="mesh")
     gripper = load_gripper("panda")
     s = m.score(mesh, g.transforms, gripper)
-    assert np.array_equal(again.score(mesh, g.transforms, gripper), s)  # the same seed, the same model
+    assert np.array_equal(m.score(mesh, g.transforms[::-1], gripper), s[::-1])  # a pose's view is its own
     assert s[g.robust].mean() > s[~g.robust].mean()  # it learned something about its own training object
     # a views file as qdgset render writes it: its view 1's cloud, the poses in the object frame
     views = render_views(mesh, view_settings(m.features))
