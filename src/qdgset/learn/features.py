@@ -19,6 +19,10 @@ the grid) and the direction of gravity in the gripper frame (the trial's gravity
 mesh frame's -z, docs/protocols.md, so a grasp from above and one from below differ); they are
 off by default (measured: docs/learning.md). A gripper's own heights and opening set the grid, so
 the same code serves every gripper.
+
+A point cloud can stand in for the mesh (:meth:`GraspFeaturizer.from_cloud`: a camera view's
+partial cloud, :mod:`qdgset.learn.views`): each point then carries the surface area it stands for
+(:func:`view_areas` for a depth image), and the cells sum those areas instead of counting points.
 """
 
 from __future__ import annotations
