@@ -82,8 +82,8 @@ def cluster(tmp_path):
                 except ProcessLookupError:
                     pass
         for p in procs:
-            try:
-                p.wait(timeout=5)
+            try:  # a worker that lost its peer may linger past SIGTERM; nothing of it is needed any more
+                p.wait(timeout=1)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
