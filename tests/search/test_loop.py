@@ -131,6 +131,27 @@ def test_initial_population_hook(box_evaluator):
         build_search("uniform", box_evaluator, initial_genomes=g)
 
 
+def test_an_initial_population_larger_than_the_budget_stops_within_it(box_evaluator):
+    """Regression: a prior's or a transfer's initial population was simulated in full whatever the
+    budget (a --budget 600 search with a prior ran 1,379 trials). Now no slice of it holds more
+    proposals than trials are left, and none starts once the budget is spent."""
+    from qdgset.search.spaces import make_space
+
+    space = make_space(get_method(DEFAULT_METHOD).space, box_evaluator.obj, gripper=box_evaluator.gripper)
+    g = space.random(400, np.random.default_rng(5))
+    res = build_search(DEFAULT_METHOD, box_evaluator, budget=150, seed=0, initial_genomes=g).run()
+    c = res.counters
+    _check_accounting(res)
+    assert c.nominal_trials <= 150 < 400
+    # at most the last slice's re-trials beyond the budget (each proposal: a nominal trial and k re-trials)
+    assert c.evaluations_total <= 150 + box_evaluator.robust_k * 100
+    # a population that fits is simulated in full, as before
+    full = build_search(DEFAULT_METHOD, box_evaluator, budget=10_000, seed=0, initial_genomes=g[:120],
+                        stop_after_initial=True).run()
+    c = full.counters
+    assert c.nominal_trials + c.dropped_no_pose + c.dropped_outside + c.dropped_robust_cell == 120
+
+
 def test_unknown_names(box_evaluator):
     with pytest.raises(ConfigError):
         get_method("nope")

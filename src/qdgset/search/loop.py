@@ -105,10 +105,11 @@ class Search:
     generation 0 is ``init_size`` proposals of the first emitter of ``initial``'s scheduler (random
     genomes for the QD methods). Poses given without genomes get the space's best-effort inverse
     (:meth:`GenomeSpace.from_poses`) so that they can be parents. The initial population is
-    evaluated in full unless ``initial_stop`` is given: it is then evaluated in slices of
-    ``insert_chunk`` proposals (the archive sees the same chunks either way) and
-    ``initial_stop(search, n)`` is asked after each, ``n`` the proposals done so far; True leaves
-    the rest unevaluated (grasp transfer's marginal-cost stop, :mod:`qdgset.pipeline.bootstrap`).
+    evaluated in slices of ``insert_chunk`` proposals (the archive sees the same chunks as in one
+    piece); it stops early when the budget is spent (a slice never holds more proposals than
+    trials are left), or when ``initial_stop(search, n)``, asked after each slice with ``n`` the
+    proposals done so far, says True (grasp transfer's marginal-cost stop,
+    :mod:`qdgset.pipeline.bootstrap`): the rest is then left unevaluated.
     ``stop_after_initial`` ends the run right after it (then the final DR pass).
     """
 
@@ -318,11 +319,19 @@ class Search:
         if gen == 0:
             prop = self._initial_proposal()
             evaluated = 0
-            bs = s.batch_size if self.initial_stop is None else max(1, int(s.insert_chunk or s.batch_size))
-            for a in range(0, len(prop), bs):
-                evaluated += self._process(prop.select(np.arange(a, min(len(prop), a + bs))), 0, None)
-                if self.initial_stop is not None and a + bs < len(prop) and self.initial_stop(self, a + bs):
+            bs = max(1, int(s.insert_chunk or s.batch_size))  # the chunks _process cuts it into anyway
+            a = 0
+            while a < len(prop):
+                # the budget binds here too (a prior's or a transfer's population may cost more than
+                # it): no slice holds more proposals than trials are left, none starts once it is spent
+                left = s.budget - self.spent - self.final_reserve()
+                if left <= 0:
                     break
+                b = min(len(prop), a + min(bs, left))
+                evaluated += self._process(prop.select(np.arange(a, b)), 0, None)
+                if self.initial_stop is not None and b < len(prop) and self.initial_stop(self, b):
+                    break
+                a = b
             self.counters.generations = 1
             if self.stop_after_initial:
                 self._done = True
