@@ -78,6 +78,11 @@ def test_bench_learn_end_to_end_and_resumes(tmp_path, capsys):
     assert sorted(res["split"].values()) == ["held", "train"]
     assert set(res["models"]) == {"a", "b", "c", "d"}
     assert all(set(by) == {"a", "b", "c", "d", "a-view"} for by in res["scores"].values())  # (a) on one view too
+    assert res["view_split"] and set(res["view_split"]) <= set(res["scores"])
+    for set_name, parts in res["view_split"].items():  # grasps whose one view sees half the pads' surface, the rest
+        assert set(parts) == {"sees half or more", "sees less than half"}
+        # the grasps with no surface between the pads in the mesh are in neither part
+        assert sum(v["n"] for v in parts.values()) <= res["scores"][set_name]["a"]["pooled"]["n"]
     assert res["models"]["c"]["train_grasps"] == min(res["models"]["b"]["train_grasps"], res["models"]["a"]["train_grasps"])
     held = next(k for k, v in res["split"].items() if v == "held")
     row = res["searches"]["objects"][held]

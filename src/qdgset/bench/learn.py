@@ -16,7 +16,9 @@ bootstrap of the search against the default search (docs/learning.md, "The learn
 4. **Scores** of the held-out grasps: ACRONYM's grasps against FleX's labels, the re-labelled sample
    against qdgset's robust label (and FleX's on the same grasps), and the valid trials of the
    held-out default searches against their robust label: ROC AUC and the precision of the top 10%,
-   per object and pooled, the models side by side, and model (a) fed one view per grasp as well.
+   per object and pooled, the models side by side, and model (a) fed one view per grasp as well;
+   then the same pooled, split by how much of the mesh's surface between the pads each grasp's
+   view sees (half or more, less).
 5. **Searches** of every held-out object with and without the prior (model (a)), ``--seeds``, one
    search of the largest of ``--budgets`` read at each (every simulated trial counted, re-trials
    included): robust voxels, trials to reach 100 and 300 robust voxels, CPU seconds (the prior's
@@ -260,25 +262,40 @@ def train_models(work: Path, search_files: list[Path], args: argparse.Namespace)
 # ------------------------------------------------------------------------------------ scores
 
 
-def _file_features(path: Path, models: dict, gripper) -> tuple[np.ndarray, object]:
-    """Each model's P(robust) (models, N) of a grasp file's poses, and the file's grasps."""
+def _file_features(path: Path, models: dict, gripper) -> tuple[np.ndarray, np.ndarray, object]:
+    """:func:`_pose_scores` of a grasp file's poses, and the file's grasps."""
     # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file
-    from qdgset.learn.views import grasp_features
     from qdgset.objects.load import load_object_mesh
 
     g = read_grasp_file(path)
     mesh, _ = load_object_mesh(g.mesh_path(), repair=False)
     if g.obj.scale != 1.0:
         mesh.apply_scale(g.obj.scale)
+    return (*_pose_scores(mesh, g.transforms, models, gripper), g)
+
+
+def _pose_scores(mesh, poses: np.ndarray, models: dict, gripper) -> tuple[np.ndarray, np.ndarray]:
+    """Each model's P(robust) (models, N) of poses on a mesh, and (N,) the share of the mesh's
+    surface between the pads that the pose's camera view sees (NaN where the mesh has none there,
+    or without both a mesh and a view model)."""
+    from qdgset.learn.views import grasp_features  # lazy: see the module docstring
+
     feats: dict = {}
     scores = []
     for m in models.values():
         key = tuple(sorted(m.features.to_dict().items()))
         if key not in feats:
-            feats[key] = grasp_features(mesh, gripper, m.features, g.transforms)
-        scores.append(m.score_features(feats[key]))
-    return np.stack(scores), g
+            feats[key] = (m.features, grasp_features(mesh, gripper, m.features, poses))
+        scores.append(m.score_features(feats[key][1]))
+    by_input = {spec.input: (spec, X) for spec, X in feats.values()}
+    visible = np.full(len(poses), np.nan)
+    if {"mesh", "view"} <= set(by_input):
+        (sm, Xm), (sv, Xv) = by_input["mesh"], by_input["view"]
+        between = [s.nx * s.ny * s.nz * (2 if s.normals else 1) for s in (sm, sv)]  # the between-pads column
+        inside = Xm[:, between[0]] > 0
+        visible[inside] = Xv[inside, between[1]] / Xm[inside, between[0]]
+    return np.stack(scores), visible
 
 
 def metrics(y: np.ndarray, p: np.ndarray) -> dict:
@@ -300,7 +317,7 @@ def score_held_out(work: Path, models: dict, held_samples: dict[str, dict]) -> t
     from qdgset.grippers.load import load_gripper
 
     gripper = load_gripper("panda")
-    sets: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}  # set -> [(object, y, scores (M, N))]
+    sets: dict[str, list[tuple]] = {}  # set -> [(object, y, scores (M, N), the share one view sees (N,))]
     for ds, pairs in (("acronym-flex-held", [("acronym vs FleX", "flex")]),
                       ("acronym-qdg-held", [("acronym sample vs qdgset", "robust"), ("acronym sample vs FleX", "flex")])):
         if not (work / ds).is_dir():
@@ -308,21 +325,38 @@ def score_held_out(work: Path, models: dict, held_samples: dict[str, dict]) -> t
         with open_catalog(work / ds) as cat:
             recs = [(r.name, cat.absolute(r.grasp_file)) for r in cat.objects(status="done")]
         for name, path in recs:
-            s, g = _file_features(path, models, gripper)
+            s, vis, g = _file_features(path, models, gripper)
             for set_name, label in pairs:
                 y = g.robust if label == "robust" else np.asarray(g.extra_qualities["acronym/object_in_gripper"]) > 0
-                sets.setdefault(set_name, []).append((name, np.asarray(y, np.int8), s))
+                sets.setdefault(set_name, []).append((name, np.asarray(y, np.int8), s, vis))
     for name, smp in sorted(held_samples.items()):
-        s = np.stack([m.score(_mesh(smp["mesh"]), smp["poses"], gripper) for m in models.values()])
-        sets.setdefault("held-out searches vs qdgset", []).append((name, smp["robust"].astype(np.int8), s))
+        s, vis = _pose_scores(_mesh(smp["mesh"]), smp["poses"], models, gripper)
+        sets.setdefault("held-out searches vs qdgset", []).append((name, smp["robust"].astype(np.int8), s, vis))
     out: dict = {}
     for set_name, rows in sets.items():
         out[set_name] = {}
         for i, key in enumerate(models):
-            per = {obj: metrics(y, s[i]) for obj, y, s in rows}
-            pooled = metrics(np.concatenate([y for _, y, _ in rows]), np.concatenate([s[i] for _, _, s in rows]))
+            per = {r[0]: metrics(r[1], r[2][i]) for r in rows}
+            pooled = metrics(np.concatenate([r[1] for r in rows]), np.concatenate([r[2][i] for r in rows]))
             out[set_name][key] = {"pooled": pooled, "objects": per}
     return out, sets
+
+
+def view_split(sets: dict, models: dict) -> dict:
+    """Per evaluation set, pooled ROC AUC of every model on the grasps whose camera view sees at
+    least half of the mesh's surface between the pads, and on those whose view sees less: where a
+    view model loses against the mesh model."""
+    out: dict = {}
+    for set_name, rows in sets.items():
+        y = np.concatenate([r[1] for r in rows])
+        vis = np.concatenate([r[3] for r in rows])
+        if np.isnan(vis).all():
+            continue
+        out[set_name] = {}
+        for part, mask in (("sees half or more", vis >= 0.5), ("sees less than half", vis < 0.5)):
+            m = {key: metrics(y[mask], np.concatenate([r[2][i] for r in rows])[mask])["auc"] for i, key in enumerate(models)}
+            out[set_name][part] = {"n": int(mask.sum()), "share": float(mask.mean()), "auc": m}
+    return out
 
 
 def _mesh(path: str):
@@ -542,6 +576,14 @@ def print_scores(scores: dict) -> None:
         print(f"{set_name + f' ({n:,})':32s} " + "  ".join(f"{c:>32s}" for c in cells))
 
 
+def print_view_split(split: dict) -> None:
+    print("\none camera view per grasp, by how much of the mesh's surface between the pads it sees: pooled ROC AUC")
+    for set_name, parts in split.items():
+        for part, v in parts.items():
+            aucs = ", ".join(f"{MODEL_NAMES[k]} {_f(a)}" for k, a in v["auc"].items() if k in ("a", "d", "a-view"))
+            print(f"  {set_name}, view {part} ({v['n']:,}, {v['share']:.0%}): {aucs}")
+
+
 def print_searches(summary: dict) -> None:
     print("\nheld-out searches, default method against the learned bootstrap (mean over seeds)")
     for name, row in summary["objects"].items():
@@ -644,6 +686,8 @@ def run(args: argparse.Namespace) -> int:
     scores, sets = score_held_out(work, models, samples)
     summary = summarise_searches(records)
     print_scores(scores)
+    split = view_split(sets, models)
+    print_view_split(split)
     print_searches(summary)
     repeat = label_repeatability(work, args)
     if repeat is not None:
@@ -654,7 +698,8 @@ def run(args: argparse.Namespace) -> int:
     result = {"split": {o["name"]: o["side"] for o in objs}, "settings": {k: v for k, v in vars(args).items() if k != "func"},
               "models": {k: {kk: m.meta[kk] for kk in ("train_grasps", "val_grasps", "fit", "seconds", "train_objects")}
                          for k, m in models.items() if k != "a-view"},
-              "scores": scores, "searches": summary, "label_repeatability": repeat, "wall_s": time.perf_counter() - t0}
+              "scores": scores, "view_split": split, "searches": summary, "label_repeatability": repeat,
+              "wall_s": time.perf_counter() - t0}
     (work / "results.json").write_text(json.dumps(result, indent=1, default=float))
     plot(sets, records, work / "learn.png")
     print(f"\nwrote {work / 'results.json'} and {work / 'learn.png'}")
