@@ -60,6 +60,11 @@ def test_a_larger_cloud_is_subsampled_keeping_its_area_and_an_empty_one_sees_not
     assert len(f.points) == 256 and f.total_area == pytest.approx(5000 * 1e-6)
     pose = grasp_pose(tcp=[0.0, 0.0, 0.0], approach=[0, 0, -1], closing=[1, 0, 0])
     assert f(pose[None]).sum() > 0
+    # a depth camera's missing pixels (NaN) are left out, not spread over every feature
+    holes = pts[:300].copy()
+    holes[::3] = np.nan
+    fh = GraspFeaturizer.from_cloud(holes, np.tile([1.0, 0, 0], (300, 1)), np.full(300, 1e-6), gripper, spec)
+    assert len(fh.points) == 200 and np.isfinite(fh(pose[None])).all() and fh(pose[None]).sum() > 0
     empty = GraspFeaturizer.from_cloud(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), gripper, spec)
     assert not empty(pose[None]).any()
     with pytest.raises(ConfigError, match="as many normals and areas"):

@@ -119,12 +119,16 @@ def view_areas(points_camera: np.ndarray, normals_camera: np.ndarray, fx: float,
 def cloud_sample(points: np.ndarray, normals: np.ndarray, areas: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """At most ``n`` of a cloud's points (a sample without replacement seeded by the number of
     points, so that one cloud gives the same sample in any frame), their normals and areas, the
-    areas scaled so that the sample keeps the cloud's total."""
+    areas scaled so that the sample keeps the cloud's total. Points that are not finite, or whose
+    normal or area is not (a depth camera's missing pixels), are left out first."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     nr = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
     a = np.asarray(areas, dtype=np.float64).reshape(-1)
     if not (len(p) == len(nr) == len(a)):
         raise ConfigError(f"a cloud needs as many normals and areas as points, got {len(p)}, {len(nr)}, {len(a)}")
+    ok = np.isfinite(p).all(axis=1) & np.isfinite(nr).all(axis=1) & np.isfinite(a) & (a >= 0)
+    if not ok.all():
+        p, nr, a = p[ok], nr[ok], a[ok]
     if len(p) <= n:
         return p, nr, a
     keep = np.sort(np.random.default_rng([len(p), 0xC10D]).choice(len(p), int(n), replace=False))
