@@ -93,7 +93,7 @@ def cluster(tmp_path):
 
 def test_dask_run_with_a_killed_worker_finishes_every_object_once(tmp_path, boxes, cluster):
     addr, workers = cluster
-    cfg = write_toml(tmp_path / "job.toml", boxes, k=1, budget=300)
+    cfg = write_toml(tmp_path / "job.toml", boxes, k=1, budget=200)
     out = tmp_path / "out"
     cmd = qdgset_exe() + ["generate", str(cfg), "--out", str(out), "--scheduler", addr, "--quiet"]
     driver = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -132,7 +132,7 @@ def test_same_seed_same_dataset_other_seed_differs(tmp_path, boxes):
     _run(cfg, b, workers=1)  # a worker process instead of in-process: same result
     assert_same_dataset(a, b)
     c = tmp_path / "c"
-    _run(write_toml(tmp_path / "job2.toml", boxes, seed=4, k=1), c)
+    _run(write_toml(tmp_path / "job2.toml", boxes, seed=4, k=0), c)  # the core object is enough to tell the seeds apart
     from .conftest import catalog_rows
 
     assert catalog_rows(a)["box_a"]["seed"] != catalog_rows(c)["box_a"]["seed"]
