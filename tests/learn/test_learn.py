@@ -38,7 +38,7 @@ def test_features_see_the_surface_between_the_pads():
 
 def _summary(f: GraspFeaturizer) -> int:
     """The column of the first summary feature (between-pads area): after the grid's channels."""
-    return f.spec.nx * f.spec.ny * f.spec.nz * (2 if f.spec.normals else 1)
+    return f.spec.grid_size
 
 
 def _reference_features(f: GraspFeaturizer, mesh: trimesh.Trimesh, poses: np.ndarray) -> np.ndarray:

@@ -24,7 +24,6 @@ from qdgset.observe.raycast import Raycaster
 from qdgset.observe.views import render_views
 
 
-
 @pytest.mark.parametrize("tilt_deg", [0.0, 40.0])
 def test_a_depth_images_points_add_up_to_the_area_they_see(tilt_deg):
     """A 10 x 10 cm plate 0.5 m in front of the camera, facing it or turned 40° away: the visible

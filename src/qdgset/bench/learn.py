@@ -292,9 +292,8 @@ def _pose_scores(mesh, poses: np.ndarray, models: dict, gripper) -> tuple[np.nda
     visible = np.full(len(poses), np.nan)
     if {"mesh", "view"} <= set(by_input):
         (sm, Xm), (sv, Xv) = by_input["mesh"], by_input["view"]
-        between = [s.nx * s.ny * s.nz * (2 if s.normals else 1) for s in (sm, sv)]  # the between-pads column
-        inside = Xm[:, between[0]] > 0
-        visible[inside] = Xv[inside, between[1]] / Xm[inside, between[0]]
+        inside = Xm[:, sm.grid_size] > 0  # the between-pads area
+        visible[inside] = Xv[inside, sv.grid_size] / Xm[inside, sm.grid_size]
     return np.stack(scores), visible
 
 
@@ -352,9 +351,10 @@ def view_split(sets: dict, models: dict) -> dict:
         vis = np.concatenate([r[3] for r in rows])
         if np.isnan(vis).all():
             continue
+        scores = np.concatenate([r[2] for r in rows], axis=1)  # (models, N)
         out[set_name] = {}
         for part, mask in (("sees half or more", vis >= 0.5), ("sees less than half", vis < 0.5)):
-            m = {key: metrics(y[mask], np.concatenate([r[2][i] for r in rows])[mask])["auc"] for i, key in enumerate(models)}
+            m = {key: metrics(y[mask], scores[i, mask])["auc"] for i, key in enumerate(models)}
             out[set_name][part] = {"n": int(mask.sum()), "share": float(mask.mean()), "auc": m}
     return out
 

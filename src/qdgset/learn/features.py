@@ -70,8 +70,13 @@ class FeatureSpec:
         return asdict(self)
 
     @property
+    def grid_size(self) -> int:
+        """The grid's columns (every channel): the first summary feature, the between-pads area, follows them."""
+        return self.nx * self.ny * self.nz * (2 if self.normals else 1)
+
+    @property
     def size(self) -> int:
-        return self.nx * self.ny * self.nz * (2 if self.normals else 1) + 3 + (12 if self.context else 0)
+        return self.grid_size + 3 + (12 if self.context else 0)
 
 
 def centre_of_mass(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:

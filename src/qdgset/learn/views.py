@@ -44,8 +44,8 @@ def pose_views(poses: np.ndarray, views: int) -> np.ndarray:
 def view_cloud(views: ViewSet, v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """View ``v``'s points and normals moved into the object's mesh frame (m) and the area (m²)
     each stands for."""
-    a, b = int(views.offsets[v]), int(views.offsets[v + 1])
-    pts, nrm = views.points[a:b].astype(np.float64), views.normals[a:b].astype(np.float64)
+    pts = views.view_points(v).astype(np.float64)
+    nrm = views.normals[views.offsets[v]:views.offsets[v + 1]].astype(np.float64)
     intr = views.intrinsics
     T = views.T_object_camera[v]
     return pts @ T[:3, :3].T + T[:3, 3], nrm @ T[:3, :3].T, view_areas(pts, nrm, intr.fx, intr.fy)
