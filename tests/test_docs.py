@@ -138,3 +138,11 @@ def test_gripper_figure_regenerates(tmp_path):
     out = figures.gripper_frame(tmp_path / "gripper_frame.png")
     assert out.stat().st_size > 20_000
     assert (DOCS / "img" / "gripper_frame.png").is_file()
+
+
+def test_index_lists_every_page():
+    """docs/index.md links every other page of docs/."""
+    index = (DOCS / "index.md").read_text(encoding="utf-8")
+    pages = sorted(p.name for p in DOCS.glob("*.md") if p.name != "index.md")
+    missing = [p for p in pages if f"]({p})" not in index]
+    assert not missing, f"docs/index.md does not list {missing}"
