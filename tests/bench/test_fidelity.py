@@ -132,6 +132,6 @@ def test_default_protocols_are_two_and_later_ones_meet_the_first(tmp_path, capsy
     assert between["success"]["n"] == 8 and between["robust"]["kappa"] == 1.0  # the cube: both hold the same 4
     assert "protocols against the first one asked" in capsys.readouterr().out
     assert main(["bench", "fidelity", "--acronym", str(tmp_path / "acr"), "--sample", "0", "--protocols",
-                 "qdg-shake@3,qdg-shake,qdg-shake@3", "--json", str(out)]) == 0
+                 f"{DEFAULT_PROTOCOL},qdg-shake,{DEFAULT_PROTOCOL}", "--json", str(out)]) == 0
     fig = json.loads(out.read_text())
-    assert list(fig["runs"]) == ["qdg-shake@3/mujoco"] and fig["between"] == {}
+    assert list(fig["runs"]) == [f"{DEFAULT_PROTOCOL}/mujoco"] and fig["between"] == {}  # qdg-shake = the latest = the default

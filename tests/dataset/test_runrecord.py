@@ -81,13 +81,20 @@ def test_documented_keys_are_in_the_file_format_doc():
 
 
 def test_older_files_read_under_the_record_keys():
+    """Older keys read under the record's names, and every file written before labels were
+    versioned reads as k of k with its robust_k (record version 3 writes ``robust_label``)."""
+    from qdgset.sim.label import RobustRule
+
+    k3 = RobustRule(kind="k-of-k", k=3).to_json()
     old_search = {"method": "m", "protocol_json": "{}", "counters": "{}", "archive": "{}"}
-    assert set(normalize_run(old_search)) == {"method", *RUN_ALIASES.values()}
+    assert set(normalize_run(old_search)) == {"method", "robust_label", *RUN_ALIASES.values()}
     old_generate = {"dr_trials": 3, "quality_trials": 3, "protocol_settings": "{}"}
-    assert normalize_run(old_generate) == {"robust_k": 3, "final_dr": 0, "protocol_settings": "{}"}
+    assert normalize_run(old_generate) == {"robust_k": 3, "final_dr": 0, "protocol_settings": "{}", "robust_label": k3}
     assert normalize_run({"dr_trials": 3, "quality_trials": 10})["final_dr"] == 10
-    new = {"record_version": 2, "counters": "kept as it is"}
-    assert normalize_run(new) == new
+    new = {"record_version": 2, "counters": "kept as it is", "robust_k": 5}
+    assert normalize_run(new) == {**new, "robust_label": RobustRule(kind="k-of-k", k=5).to_json()}
+    v3 = {"record_version": 3, "robust_label": "{}"}
+    assert normalize_run(v3) == v3
 
 
 @pytest.mark.slow

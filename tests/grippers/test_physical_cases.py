@@ -62,8 +62,10 @@ def _beyond_the_fingertips(g, s):
 def test_narrow_face_pair_holds_with_fitness_2(gripper):
     s = _cube(gripper)
     ev = Evaluator(box([s, s, s]), gripper=gripper)
-    r = ev.evaluate(gripper.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0, dr_trials=3)
+    r = ev.evaluate(gripper.grasp_pose([0, 0, 0], DOWN, X)[None], seed=0)  # the protocol's re-trials
     assert r.valid[0] and r.success[0] and r.fitness[0] == 2 and r.robust[0]
+    # robust by the sequential label: it held the 11 re-trials in a row the label needs (docs/protocols.md)
+    assert r.dr_holds[0] >= ev.label_rule.min_trials and r.hold_lower[0] > 0.8
 
 
 def test_same_pose_across_a_side_wider_than_the_opening_is_refused(gripper):

@@ -300,7 +300,8 @@ def test_generate_with_a_prior_seeds_core_objects_and_pins_the_model(dataset, tm
 
     model = train_model([dataset], seed=0, max_trees=50, log=None)
     mpath = model.save(tmp_path / "m.qdgm")
-    data = {"budget": 120, "batch_size": 60, "dr_trials": 1, "protocol": "qdg-shake-fast", "prior": "m.qdgm",
+    # k of k (@3) with k = 1: a budget of 120 must leave generations after the first for the filter
+    data = {"budget": 120, "batch_size": 60, "dr_trials": 1, "protocol": "qdg-shake-fast@3", "prior": "m.qdgm",
             "prior_candidates": 2000, "augmentation": {"count": 1},
             "sources": [{"kind": "builtin", "options": {"names": ["box_small"]}}]}
     cfg = parse_config(data, base_dir=tmp_path)

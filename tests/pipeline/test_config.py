@@ -175,7 +175,7 @@ def test_the_stored_protocol_names_its_version():
     from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
     bare = parse_config({"protocol": "qdg-shake"})
-    assert bare.result_settings()["protocol"] == DEFAULT_PROTOCOL == "qdg-shake@3"
+    assert bare.result_settings()["protocol"] == DEFAULT_PROTOCOL == "qdg-shake@4"
     old = parse_config({"protocol": "qdg-shake@1"})
     assert old.result_settings()["protocol"] == "qdg-shake@1"
     assert old.settings_hash() != bare.settings_hash()

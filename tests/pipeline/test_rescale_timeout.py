@@ -157,7 +157,9 @@ def test_a_worker_stuck_in_native_code_is_killed(tmp_path, boxes, monkeypatch):
 def test_quality_trials_relabel_the_archive(tmp_path, boxes):
     for f in ("box_b.obj", "box_c.obj"):
         (boxes / f).unlink()
-    cfg = load_config(write_toml(tmp_path / "job.toml", boxes, k=0, quality_trials=5, budget=300))
+    # k of k (qdg-shake@3): every elite gets exactly quality_trials re-trials; under a sequential
+    # label an elite keeps at least the re-trials its decision took (tests/search/test_loop.py)
+    cfg = load_config(write_toml(tmp_path / "job.toml", boxes, k=0, quality_trials=5, budget=300, protocol="qdg-shake@3"))
     _gen(cfg, tmp_path / "out")
     from qdgset.dataset.catalog import open_catalog
     from qdgset.dataset.graspfile import read_grasp_file

@@ -17,8 +17,17 @@ def box_obj():
 def box_evaluator(box_obj):
     from qdgset.sim.trial import Evaluator
 
-    # The 2 ms protocol: twice as fast, and nothing these tests check depends on the timestep.
-    return Evaluator(box_obj, "qdg-shake-fast", threads=1)
+    # The 2 ms protocol: twice as fast, and nothing these tests check depends on the timestep. @3:
+    # the k-of-k label these tests' accounting is written for (test_sequential.py: @4's label).
+    return Evaluator(box_obj, "qdg-shake-fast@3", threads=1)
+
+
+@pytest.fixture
+def box_evaluator_seq(box_obj):
+    """The same with the sequential robust label (qdg-shake-fast@4)."""
+    from qdgset.sim.trial import Evaluator
+
+    return Evaluator(box_obj, "qdg-shake-fast@4", threads=1)
 
 
 @pytest.fixture

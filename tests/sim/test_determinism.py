@@ -121,8 +121,8 @@ def test_robust_label_reads_only_the_first_k_retrials(setup):
     ``qdgset bench learn`` re-labels ACRONYM's grasps with 3 (qdgset.bench.learn.RELABEL_DR)."""
     obj, poses, _ = setup
     sub = poses[:120]
-    three = Evaluator(obj, robust_k=3).evaluate(sub, seed=11, dr_trials=3)
-    ten = Evaluator(obj, robust_k=3).evaluate(sub, seed=11, dr_trials=10)
+    three = Evaluator(obj, "qdg-shake@3", robust_k=3).evaluate(sub, seed=11, dr_trials=3)  # k of k
+    ten = Evaluator(obj, "qdg-shake@3", robust_k=3).evaluate(sub, seed=11, dr_trials=10)
     assert three.robust.sum() >= 5
     for f in ("valid", "touched", "success", "fitness", "robust"):
         np.testing.assert_array_equal(getattr(three, f), getattr(ten, f), err_msg=f)

@@ -16,7 +16,8 @@ from qdgset.sim.engine import TrialEngine, mujoco_warning_count, route_mujoco_wa
 from qdgset.sim.trial import Evaluator
 
 SRC = Path(__file__).resolve().parents[2] / "src" / "qdgset"
-CONTRACT = {"obj", "protocol", "gripper", "robust_k", "unstable_rollouts", "evaluate", "retrials", "collides", "weights"}
+CONTRACT = {"obj", "protocol", "gripper", "robust_k", "label_rule", "unstable_rollouts", "evaluate", "retrials", "collides",
+            "weights"}
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from qdgset.errors import ConfigError
 from qdgset.grippers import panda
 from qdgset.objects.prepare import prepare_object
 from qdgset.sim.collision import PenetrationScreen
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, PROTOCOLS, QDG_SHAKE_1, QDG_SHAKE_2, QDG_SHAKE_3, Protocol, get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, PROTOCOLS, QDG_SHAKE_1, QDG_SHAKE_2, QDG_SHAKE_3, QDG_SHAKE_4, Protocol, get_protocol
 from qdgset.sim.scene import build_scene
 from qdgset.sim.trial import Evaluator, object_qpos
 
@@ -48,10 +48,11 @@ def _closed(ev: Evaluator, T: np.ndarray) -> tuple[mujoco.MjModel, mujoco.MjData
 
 
 def test_versions_and_names():
-    assert get_protocol("qdg-shake") is QDG_SHAKE_3 and DEFAULT_PROTOCOL == "qdg-shake@3"
+    assert get_protocol("qdg-shake") is QDG_SHAKE_4 and DEFAULT_PROTOCOL == "qdg-shake@4"
+    assert get_protocol("qdg-shake@3") is QDG_SHAKE_3
     assert get_protocol("qdg-shake@1") is QDG_SHAKE_1
     assert get_protocol("qdg-shake@2") is QDG_SHAKE_2
-    assert get_protocol("qdg-shake-fine") == QDG_SHAKE_3.with_(name="qdg-shake-fine", timestep=0.0005)
+    assert get_protocol("qdg-shake-fine") == QDG_SHAKE_4.with_(name="qdg-shake-fine", timestep=0.0005)
     with pytest.raises(ConfigError):
         get_protocol("qdg-shake@9")
     with pytest.raises(ConfigError):

@@ -43,7 +43,9 @@ def cube():
 
 @pytest.fixture(scope="module")
 def cube_pb(cube):
-    ev = PyBulletEvaluator(cube)
+    # k of k (@3): these tests count a trial's steps with 2 re-trials; the sequential label is the
+    # same code above the engines (qdgset.sim.results.combine_results, tests/sim/test_label.py)
+    ev = PyBulletEvaluator(cube, "qdg-shake@3")
     yield ev
     ev.close()
 
@@ -215,7 +217,7 @@ def test_interface_checks(cube_pb):
         PyBulletEvaluator(cube_pb.obj, substeps=0)
     assert len(cube_pb.evaluate(np.zeros((0, 4, 4)))) == 0
     s = cube_pb.settings
-    assert s["engine"] == "pybullet" and s["protocol"] == DEFAULT_PROTOCOL and s["substeps"] >= 1
+    assert s["engine"] == "pybullet" and s["protocol"] == "qdg-shake@3" and s["substeps"] >= 1  # the fixture's
 
 
 def test_dynamics_reach_every_link():

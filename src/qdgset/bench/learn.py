@@ -61,6 +61,15 @@ REACH = (100, 300)
 #: (the search's k of k), and re-trial noise is drawn per (seed, pose, re-trial), so the label is the
 #: one the protocol's 10 would give, at a third of the simulation (``quality`` is then over 3).
 RELABEL_DR = 3
+
+
+def relabel_dr(protocol: str) -> int:
+    """Re-trials per success that decide the protocol's robust label: 3 for k of k (RELABEL_DR),
+    the sequential label's cap otherwise (its decisions never need more, docs/protocols.md)."""
+    from qdgset.sim.protocol import get_protocol  # lazy: see the module docstring
+
+    rule = get_protocol(protocol).label_rule()
+    return RELABEL_DR if rule.kind == "k-of-k" else rule.trials_cap
 #: The models trained, and (last) model (a) given one camera view per grasp instead of the mesh.
 MODELS = ("a", "b", "c", "d", "a-view")
 MODEL_NAMES = {"a": "(a) qdgset labels", "b": "(b) FleX labels", "c": "(c) qdgset labels, (b)'s count",
@@ -178,7 +187,7 @@ def import_labels(objs: list[dict], work: Path, args: argparse.Namespace) -> Non
             if args.acronym_sample else files
         t0 = time.perf_counter()
         import_acronym(sample, work / f"acronym-qdg-{side}", mesh_root=root, keep_going=True,
-                       relabel=sim_relabeler(args.protocol, seed=args.seed, dr=RELABEL_DR), protocol=args.protocol,
+                       relabel=sim_relabeler(args.protocol, seed=args.seed, dr=relabel_dr(args.protocol)), protocol=args.protocol,
                        progress=lambda line: print(f"  re-labelled {line} ({time.perf_counter() - t0:.0f} s)", flush=True))
     for o in objs:  # the ACRONYM objects' meshes (scaled to metres) and masses, as imported
         if o["source"] == "acronym":
@@ -386,7 +395,7 @@ def label_repeatability(work: Path, args: argparse.Namespace) -> dict | None:
     first, mean, per = [], [], {}
     for name, grasp_path in recs:
         g = read_grasp_file(grasp_path)
-        again = np.stack([np.asarray(sim_relabeler(args.protocol, seed=s, dr=RELABEL_DR)(
+        again = np.stack([np.asarray(sim_relabeler(args.protocol, seed=s, dr=relabel_dr(args.protocol))(
             g.mesh_path(), g.transforms, g.obj.mass)["robust"], dtype=np.int8) for s in seeds])
         y, m = np.asarray(g.robust, dtype=np.int8), again.mean(axis=0)
         per[name] = {**metrics(y, m), "agreement": float((again == y).mean())}

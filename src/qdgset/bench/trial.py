@@ -48,9 +48,9 @@ def register(sub) -> None:
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
     p.add_argument("--baseline", default="qdg-shake@1", help="protocol to compare speed and labels with ('' = none; default qdg-shake@1)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dr", type=int, default=3,
-                   help="randomised re-trials per success in the half-timestep and PyBullet runs (default 3: the "
-                        "robust label of a dataset; 0 = the nominal trial alone)")
+    p.add_argument("--dr", type=int, default=None,
+                   help="randomised re-trials per success in the half-timestep and PyBullet runs (default: what the "
+                        "protocol's robust label needs, 3 for k of k; 0 = the nominal trial alone)")
     p.add_argument("--gripper", default="panda", help="gripper: panda, wsg50 or a spec file (default panda)")
     p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     p.set_defaults(func=run)
@@ -95,6 +95,8 @@ def _held_costs(res) -> dict:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    if args.dr is None:
+        args.dr = get_protocol(args.protocol).label_rule().trials_cap
     if args.poses < 1 or args.pybullet < 0 or args.dr < 0:
         raise ConfigError("--poses must be at least 1, and --pybullet and --dr at least 0")
     protocol = get_protocol(args.protocol)

@@ -270,6 +270,19 @@ def grasp_file_info(path: Path) -> dict[str, Any]:
     q = np.asarray(g.labels["quality"], dtype=float)
     trials = g.labels.get("dr_trials")
     levels = sorted({int(t) for t in np.asarray(trials)[np.isfinite(q)]}) if trials is not None else []
+    from qdgset.dataset.runrecord import normalize_run  # lazy: see the module docstring
+    from qdgset.sim.label import rule_from_record  # lazy: see the module docstring
+
+    run = normalize_run(g.run)
+    rule = rule_from_record(run.get("robust_label"), run.get("robust_k"))
+    est = g.labels.get("hold_estimate")
+    if est is None and trials is not None:  # files written before the estimate: from the counts, the file's rule
+        est = rule.estimate(g.labels["dr_holds"], trials)
+    est = np.asarray(est if est is not None else np.full(len(g), np.nan), float)
+    fin = np.isfinite(est)
+    hist = np.bincount(np.minimum((est[fin] * 10).astype(int), 9), minlength=10).tolist() if fin.any() else [0] * 10
+    low = g.labels.get("hold_lower")
+    rob = np.asarray(g.labels["robust"], bool)
     return {
         "file": str(path),
         "object": g.obj.name,
@@ -278,6 +291,9 @@ def grasp_file_info(path: Path) -> dict[str, Any]:
         "quality_measured": int(np.isfinite(q).sum()),
         "quality_retrials": levels,
         "protocol": g.run.get("protocol"),
+        "robust_label": rule.id,
+        "hold_estimate_deciles": hist,
+        "robust_hold_lower_min": float(np.nanmin(np.asarray(low, float)[rob])) if low is not None and rob.any() else None,
         "method": g.run.get("method"),
         "evaluations_total": g.run.get("evaluations_total"),
     }
@@ -296,6 +312,12 @@ def cmd_info(args: argparse.Namespace) -> int:
             f"{gi['quality_measured']} (re-trials per grasp: {retr}); protocol {gi['protocol']}, method {gi['method']}, "
             f"{gi['evaluations_total']} simulated trials"
         )
+        print(f"robust label: {gi['robust_label']}")
+        h = gi["hold_estimate_deciles"]
+        if sum(h):
+            print("hold estimate of the re-tried grasps, by decile 0.0-0.1 ... 0.9-1.0: " + " ".join(map(str, h)))
+        if gi["robust_hold_lower_min"] is not None:
+            print(f"lowest lower bound of a robust grasp's hold probability: {gi['robust_hold_lower_min']:.3f}")
         return 0
     info = dataset_info(args.dataset)
     if args.json:

@@ -19,7 +19,7 @@ from qdgset.errors import ConfigError
 from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER, load_gripper
 from qdgset.grippers.sampling import demo_poses
 from qdgset.paths import check_output_file
-from qdgset.sim.protocol import DEFAULT_PROTOCOL
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d = sub.add_parser("demo", help="evaluate a few hundred poses around a built-in object and print the outcome counts")
     d.add_argument("--n", type=int, default=300, help="number of poses (default 300)")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--dr", type=int, default=3, help="randomised re-trials per success (default 3)")
+    d.add_argument("--dr", type=int, default=None, help="randomised re-trials per success (default: the protocol's)")
     d.set_defaults(func=run_demo)
 
 
@@ -43,10 +43,19 @@ def _physics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--density", type=float, default=None, help="density in kg/m³ when no mass is given")
     p.add_argument("--friction", type=float, default=1.0, help="friction coefficient of the object (default 1.0)")
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol name (default {DEFAULT_PROTOCOL})")
-    p.add_argument("--dr", type=int, default=None, help="randomised re-trials per success (default: the protocol's; 0 = none)")
+    p.add_argument("--dr", type=int, default=None, help="randomised re-trials per success, all run (default: the protocol's; 0 = none)")
+    add_label_options(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised re-trials")
     p.add_argument("--threads", type=int, default=1, help="simulation threads (default 1)")
     add_gripper_option(p)
+
+
+def add_label_options(p: argparse.ArgumentParser) -> None:
+    """``--p0`` and ``--confidence`` of a sequential robust label (docs/protocols.md, "The robust label")."""
+    p.add_argument("--p0", type=float, default=None,
+                   help="robust = hold probability ≥ P0 under the randomised re-trials (sequential label, qdg-shake@4+; default 0.8)")
+    p.add_argument("--confidence", type=float, default=None,
+                   help="posterior probability the robust label needs (sequential label; default 0.9)")
 
 
 def add_gripper_option(p: argparse.ArgumentParser) -> None:
@@ -99,9 +108,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out = check_output_file(args.out, suffixes=(".h5", ".hdf5"))
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
+    if args.dr is not None and args.dr < 0:
+        raise ConfigError(f"--dr must be ≥ 0, got {args.dr}")
+    protocol = with_label(args.protocol, args.p0, args.confidence)
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = make_evaluator(obj, args.protocol, args.engine, args.threads, gripper)
+    ev = make_evaluator(obj, protocol, args.engine, args.threads, gripper)
     t0 = time.perf_counter()
     res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
     elapsed = time.perf_counter() - t0

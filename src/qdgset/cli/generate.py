@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from qdgset.errors import ConfigError
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 
 def register(sub) -> None:
@@ -95,7 +96,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def label_note(settings: dict) -> str:
-    """What the counts mean, in the words of this run's settings (the same text as the README)."""
+    """What the counts mean, in the words of this run's settings (docs/protocols.md, "The robust label")."""
+    from qdgset.sim.protocol import get_protocol  # lazy: see the module docstring
+
+    try:
+        rule = get_protocol(str(settings.get("protocol", DEFAULT_PROTOCOL))).label_rule(int(settings.get("dr_trials", 3)))
+    except ConfigError:
+        rule = None
+    if rule is not None and rule.kind != "k-of-k":
+        return (f"labels: robust = survived both shakes and P(hold probability >= {rule.p0:g} | its randomised "
+                f"re-trials) >= {rule.confidence:g}, decided by a sequential test (at most {rule.trials_cap} re-trials, "
+                f"stopped when decided; each object's own prior, docs/protocols.md); hold_estimate = the posterior "
+                f"mean of the hold probability, hold_lower its lower bound; quality = fraction held of the re-trials run "
+                f"(dr_trials says how many; NaN where none)")
     k = int(settings.get("dr_trials", 3))
     q = int(settings.get("quality_trials") or 0)
     early = False

@@ -33,12 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
-from qdgset.cli.evaluate import add_gripper_option, print_unstable
+from qdgset.cli.evaluate import add_gripper_option, add_label_options, print_unstable
 from qdgset.errors import ConfigError
 from qdgset.grippers.load import load_gripper  # already loaded by qdgset.cli.evaluate
 from qdgset.paths import check_output_file
 from qdgset.progress import Progress
-from qdgset.sim.protocol import DEFAULT_PROTOCOL
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
 
 KEEP = ("archive+negatives", "archive", "all")
 
@@ -58,7 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default=DEFAULT_METHOD, help=f"search method (default {DEFAULT_METHOD}); one of: {', '.join(METHODS)}")
     p.add_argument("--budget", type=int, default=20_000, help="simulated trials, re-trials included (default 20000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search and of the randomised re-trials")
-    p.add_argument("--robust-k", type=int, default=3, help="re-trials a grasp must all hold to count as robust during the search (default 3)")
+    p.add_argument("--robust-k", type=int, default=3, help="k of the k-of-k robust label of protocols @1-@3 (default 3); "
+                   "the sequential label of @4 takes --p0 and --confidence instead")
     p.add_argument("--dr", type=int, default=0, help="re-trials for the final quality label of every success-archive elite (0 = keep the search's k; e.g. 10)")
     p.add_argument("--dr-policy", choices=["success", "fit2", "lazy"], default=None, help="which successes get re-trials during the search (default: the method's)")
     p.add_argument("--protocol", default=DEFAULT_PROTOCOL, help=f"trial protocol (default {DEFAULT_PROTOCOL})")
@@ -80,6 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "the best 1/N of N x the emitters' offspring, the rest never simulated (default 4; 0 = off)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, help="grasp file to write (.h5)")
+    add_label_options(p)
     add_gripper_option(p)
     p.set_defaults(func=run_search_cmd)
 
@@ -132,6 +134,7 @@ def _check_args(args: argparse.Namespace) -> Path:
         LoopSettings(budget=args.budget, batch_size=args.batch, robust_k=args.robust_k, final_dr=args.dr)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (--budget, --batch, --robust-k, --dr)") from exc
+    with_label(args.protocol, args.p0, args.confidence)  # --p0 / --confidence checked before any work
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
     if args.stop_after_bootstrap and not args.bootstrap:
@@ -171,7 +174,8 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         model = load_model(args.prior)
     gripper = load_gripper(args.gripper)
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = Evaluator(obj, args.protocol, threads=args.threads, robust_k=args.robust_k, gripper=gripper)
+    ev = Evaluator(obj, with_label(args.protocol, args.p0, args.confidence), threads=args.threads, robust_k=args.robust_k,
+                   gripper=gripper)
     init_g = init_p = None
     boot: dict = {}
     if model is not None:

@@ -13,6 +13,8 @@ Layout (fixed; extend, never rename)::
     grasps/qualities/qdgset/robust             int8 (N,)        held after both shakes
     grasps/qualities/qdgset/quality            float64 (N,)     DR success fraction, NaN = not measured
     grasps/qualities/qdgset/dr_holds|dr_trials int32 (N,)       optional: DR trials held / run
+    grasps/qualities/qdgset/hold_estimate      float64 (N,)     optional: posterior mean hold probability
+    grasps/qualities/qdgset/hold_lower         float64 (N,)     optional: its lower bound (run/robust_label)
     grasps/qualities/<other>/<key>             (N,)             optional extra label sets (e.g. acronym/...)
     grasps/descriptors                         float64 (N,3)    wrist (hand base) position, object frame
     grasps/genomes                             float64 (N,G)    optional, where a search made them

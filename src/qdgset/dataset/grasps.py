@@ -19,7 +19,7 @@ from qdgset.dataset.errors import DatasetError
 #: The six labels every qdgset grasp file carries.
 LABEL_KEYS = ("valid", "touched", "success", "fitness", "robust", "quality")
 #: Labels a file may carry in addition.
-OPTIONAL_LABEL_KEYS = ("dr_holds", "dr_trials")
+OPTIONAL_LABEL_KEYS = ("dr_holds", "dr_trials", "hold_estimate", "hold_lower")
 LABEL_DTYPES: dict[str, np.dtype] = {
     "valid": np.dtype(np.int8),
     "touched": np.dtype(np.int8),
@@ -29,6 +29,8 @@ LABEL_DTYPES: dict[str, np.dtype] = {
     "quality": np.dtype(np.float64),
     "dr_holds": np.dtype(np.int32),
     "dr_trials": np.dtype(np.int32),
+    "hold_estimate": np.dtype(np.float64),
+    "hold_lower": np.dtype(np.float64),
 }
 #: Default ``gripper/configuration``: the Panda's full opening width (m).
 DEFAULT_GRIPPER_CONFIGURATION = 0.08
@@ -284,7 +286,7 @@ class GraspSet:
         """Check values (finite rigid transforms, label ranges and implications); raise DatasetError.
 
         Implications: robust ⇒ success ⇒ touched ⇒ valid, fitness ∈ {0,1,2}, robust ⇒ fitness = 2,
-        quality ∈ [0, 1] or NaN, dr_holds ≤ dr_trials.
+        quality, hold_estimate, hold_lower ∈ [0, 1] or NaN, dr_holds ≤ dr_trials.
         """
         where = name or (str(self.path) if self.path else "grasp set")
 
@@ -325,6 +327,9 @@ class GraspSet:
         q = lab["quality"]
         if ((q < 0) | (q > 1)).any():
             fail("label quality must lie in [0, 1] (NaN where not measured)")
+        for key in ("hold_estimate", "hold_lower"):
+            if key in lab and ((lab[key] < 0) | (lab[key] > 1)).any():
+                fail(f"label {key} must lie in [0, 1] (NaN where not measured)")
         if "dr_holds" in lab and "dr_trials" in lab:
             if (lab["dr_holds"] > lab["dr_trials"]).any() or (lab["dr_holds"] < 0).any():
                 fail("dr_holds must lie in [0, dr_trials]")

@@ -31,13 +31,13 @@ if TYPE_CHECKING:  # annotations only: reading a grasp file must not load the se
     from qdgset.sim.results import TrialResults
 
 #: Version of the record's key set, stored as ``run/record_version``.
-RECORD_VERSION = 2
+RECORD_VERSION = 3
 #: Attributes every grasp file written by this version carries (docs/file-format.md).
 RUN_KEYS = (
     "record_version", "method", "engine", "protocol", "protocol_settings", "seed", "code_version",
     "evaluations_total", "evaluations_valid_first", "elapsed_s", "budget", "space", "robust_k", "final_dr",
     "dr_policy", "keep", "search_counters", "archive_stats", "history", "emitters", "gripper", "source",
-    "settings_hash", "decomposition",
+    "settings_hash", "decomposition", "robust_label",
 )
 #: Attributes a file carries only where they apply.
 OPTIONAL_RUN_KEYS = (
@@ -66,7 +66,7 @@ class RunRecord:
     engine: str = "mujoco"  # mujoco, pybullet or flex
     budget: int = 0  # simulated trials allowed; 0 = none (given poses were evaluated)
     space: str = ""  # the genome space; empty for samplers and evaluations
-    robust_k: int = 0  # re-trials a success must all hold to be robust
+    robust_k: int = 0  # k of the k-of-k robust label (protocols @1-@3)
     final_dr: int = 0  # re-trials of every success at the end (evaluate: per success); 0 = none
     dr_policy: str = "success"  # which successes were re-tried during the search
     keep: str = "all"  # which rows were written: archive, archive+negatives or all
@@ -80,6 +80,9 @@ class RunRecord:
     settings_hash: str = ""  # qdgset generate: hash of the job's result settings (checked on resume)
     decomposition: str = ""  # how the collision shape was made: hull or coacd
     code_version: str = ""  # empty: this qdgset's (qdgset.code_version)
+    # the robust label's rule as JSON (qdgset.sim.label.RobustRule; record version 3); files
+    # written before read as k-of-k with their robust_k (normalize_run)
+    robust_label: str = ""
     extra: dict = field(default_factory=dict)  # keys of OPTIONAL_RUN_KEYS
 
     def attrs(self) -> dict[str, Any]:
@@ -123,7 +126,7 @@ def history_rows(result: SearchResult) -> list[dict]:
 def archive_record(result: SearchResult) -> dict[str, Any]:
     """The final archive's counts and its grid (cell size and side in m, centre in the object frame)."""
     a = result.archive
-    return {**a.stats().as_dict(), "cell_size": float(a.cell_size), "side": int(a.side),
+    return {**a.stats().as_dict(), "cell_size": float(a.cell_size), "side": float(a.side),
             "center": np.asarray(a.center, float).tolist()}
 
 
@@ -152,6 +155,7 @@ def search_record(
         budget=int(budget),
         space=result.space or "",
         robust_k=int(s.robust_k),
+        robust_label=result.robust_label,
         final_dr=int(s.final_dr),
         dr_policy=str(s.dr_policy),
         keep=keep,
@@ -203,6 +207,7 @@ def evaluation_record(
         elapsed_s=float(elapsed_s),
         engine=engine,
         robust_k=int(robust_k),
+        robust_label=protocol.label_rule(robust_k).to_json(),
         final_dr=int(dr_trials),
         search_counters=counters,
         **gripper_record(gripper),
@@ -217,7 +222,7 @@ def normalize_run(run: Mapping[str, Any]) -> dict[str, Any]:
     ``qdgset generate``'s ``dr_trials``/``quality_trials``) renamed, the rest unchanged."""
     out = dict(run)
     if "record_version" in out:
-        return out
+        return _with_label(out)
     for old, new in RUN_ALIASES.items():
         if old in out and new not in out:
             out[new] = out.pop(old)
@@ -226,6 +231,20 @@ def normalize_run(run: Mapping[str, Any]) -> dict[str, Any]:
         out["robust_k"] = k
         q = out.pop("quality_trials", k)
         out.setdefault("final_dr", 0 if q == k else q)
+    return _with_label(out)
+
+
+def _with_label(out: dict[str, Any]) -> dict[str, Any]:
+    """Files written before labels were versioned (record version < 3) used k of k with their
+    ``robust_k`` (0 where unknown: robust = both shakes survived)."""
+    if not out.get("robust_label"):
+        from qdgset.sim.label import RobustRule  # lazy: the record module imports nothing of sim at load
+
+        try:
+            k = int(out.get("robust_k", 3))
+        except (TypeError, ValueError):
+            k = 3
+        out["robust_label"] = RobustRule(kind="k-of-k", k=max(0, k)).to_json()
     return out
 
 

@@ -383,6 +383,8 @@ def run_transfer(evaluator, method: str, plan: TransferPlan, *, budget: int, see
     stop = MarginalStop(plan.stop_cost) if math.isfinite(plan.stop_cost) else None
     more = int(continue_budget) > 0
     k = evaluator.robust_k if robust_k is None else int(robust_k)
+    if evaluator.label_rule.kind != "k-of-k":
+        k = evaluator.label_rule.trials_cap  # a sequential label may take up to its cap per grasp
     search = build_search(method, evaluator, budget=max(1, len(sel) * (1 + max(k, final_dr))), seed=seed,
                           batch_size=batch_size, robust_k=robust_k, stop_after_initial=not (v.search or more),
                           initial_stop=stop, **init, **({"final_dr": int(final_dr)} if final_dr else {}))

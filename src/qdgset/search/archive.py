@@ -11,7 +11,10 @@ inserting its rows one by one):
 - empty cell → inserted;
 - success vs. non-success incumbent → replaces it; non-success vs. success incumbent → rejected;
 - success vs. success → the larger ``(fitness, robust, quality)`` wins (unmeasured quality counts
-  as -1); on a tie the incumbent stays;
+  as -1); on a tie the incumbent stays. With ``rank="estimate"`` (the default search under a
+  sequential robust label) the hold estimate (the posterior mean, qdgset.sim.label) stands in for
+  the raw fraction held: a grasp that held 1 re-trial of 1 does not outrank one that held 9 of 10
+  (comparing elites by one lucky run is the winner's curse, Flageat & Cully 2024);
 - non-success vs. non-success → the newcomer wins with probability 0.5 (one uniform draw per
   newcomer from the caller's Generator, drawn for every row so results do not depend on which
   branch ran).
@@ -75,7 +78,11 @@ class GridArchive:
     ``sample`` (the caller's index of the elite, e.g. its row in the search log).
     """
 
-    def __init__(self, center: np.ndarray, side: float, genome_dim: int, *, cell_size: float = 0.01) -> None:
+    def __init__(self, center: np.ndarray, side: float, genome_dim: int, *, cell_size: float = 0.01,
+                 rank: str = "quality") -> None:
+        if rank not in ("quality", "estimate"):
+            raise ConfigError(f"archive rank must be 'quality' or 'estimate', got {rank!r}")
+        self.rank = rank
         if not (cell_size > 0 and side > 0):
             raise ConfigError(f"archive needs a positive side and cell size, got side={side}, cell={cell_size}")
         self.cell_size = float(cell_size)
@@ -91,17 +98,18 @@ class GridArchive:
         self.fitness = np.zeros(n, np.int8)
         self.robust = np.zeros(n, bool)
         self.quality = np.full(n, np.nan)
+        self.estimate = np.full(n, np.nan)
         self.genome = np.full((n, self.genome_dim), np.nan)
         self.pose = np.zeros((n, 4, 4))
         self.sample = np.full(n, -1, np.int64)
 
     @classmethod
     def for_object(cls, obj: PreparedObject, genome_dim: int, *, cell_size: float = 0.01, margin: float = 0.02,
-                   reach: float) -> "GridArchive":
+                   reach: float, rank: str = "quality") -> "GridArchive":
         """The grid of docs/method.md: side = max extent + 2 × ``reach`` + ``margin`` (m); ``reach``
         is the gripper's fingertip length (``GripperSpec.fingertip_z``, m)."""
         side = float(np.max(obj.extents)) + 2.0 * float(reach) + float(margin)
-        return cls(obj.center, side, genome_dim, cell_size=cell_size)
+        return cls(obj.center, side, genome_dim, cell_size=cell_size, rank=rank)
 
     @property
     def cells(self) -> int:
@@ -134,7 +142,8 @@ class GridArchive:
     ) -> "AddResult":
         """Insert a batch in order; return per-row status (NEW, REPLACED, REJECTED, OUTSIDE) and gains.
 
-        ``labels`` needs ``valid``, ``success``, ``fitness``, ``robust``, ``quality`` (n,) arrays.
+        ``labels`` needs ``valid``, ``success``, ``fitness``, ``robust``, ``quality`` (n,) arrays, and
+        ``hold_estimate`` with ``rank="estimate"`` (NaN where unmeasured, as quality).
         """
         poses = np.asarray(poses, dtype=float)
         n = len(poses)
@@ -145,7 +154,10 @@ class GridArchive:
         fitness = np.asarray(labels["fitness"], np.int8)
         robust = np.asarray(labels["robust"], bool)
         quality = np.asarray(labels["quality"], float)
-        qkey = np.where(np.isnan(quality), -1.0, quality)
+        est = np.asarray(labels["hold_estimate"], float) if "hold_estimate" in labels else np.full(n, np.nan)
+        ranked = est if self.rank == "estimate" else quality
+        qkey = np.where(np.isnan(ranked), -1.0, ranked)
+        inc_rank = self.estimate if self.rank == "estimate" else self.quality
         g = np.full((n, self.genome_dim), np.nan) if genomes is None else np.asarray(genomes, float)
         ids = np.arange(n) if sample_ids is None else np.asarray(sample_ids, np.int64)
         status = np.zeros(n, np.int8)
@@ -163,7 +175,7 @@ class GridArchive:
             elif success[r] != self.success[c]:
                 win, st = bool(success[r]), REPLACED
             elif success[r]:
-                inc = (int(self.fitness[c]), int(self.robust[c]), -1.0 if np.isnan(self.quality[c]) else float(self.quality[c]))
+                inc = (int(self.fitness[c]), int(self.robust[c]), -1.0 if np.isnan(inc_rank[c]) else float(inc_rank[c]))
                 win, st = (int(fitness[r]), int(robust[r]), float(qkey[r])) > inc, REPLACED
             else:
                 win, st = bool(coin[r] < 0.5), REPLACED
@@ -176,6 +188,7 @@ class GridArchive:
                 self.fitness[c] = fitness[r]
                 self.robust[c] = robust[r]
                 self.quality[c] = quality[r]
+                self.estimate[c] = est[r]
                 self.genome[c] = g[r]
                 self.pose[c] = poses[r]
                 self.sample[c] = ids[r]

@@ -75,6 +75,11 @@ class Proposal:
 SELECTIONS = ("uniform", "scs", "curiosity", "robust")
 
 
+#: Under a sequential robust label, the hold estimate from which a cell's elite is a parent of the
+#: ``robust`` selector before it is certified (qdgset.search.archive, rank "estimate").
+HOLD_PARENT = 0.75
+
+
 @dataclass
 class ParentSelector:
     """How parents are drawn from the archive (see the module docstring)."""
@@ -97,7 +102,13 @@ class ParentSelector:
         if self.kind == "uniform":
             return occupied
         if self.kind == "robust":
-            rob = np.flatnonzero(archive.robust & has_genome)
+            good = archive.robust
+            if archive.rank == "estimate":
+                # a sequential label certifies few grasps and late: cells whose elite's hold estimate
+                # reaches HOLD_PARENT are parents too (each estimate is a posterior mean over its own
+                # re-trials, never one lucky run)
+                good = good | (np.nan_to_num(archive.estimate, nan=0.0) >= HOLD_PARENT)
+            rob = np.flatnonzero(good & has_genome)
             if len(rob) >= self.robust_threshold:
                 return rob
             succ = np.flatnonzero(archive.success & has_genome)

@@ -50,28 +50,33 @@ from qdgset.search.emitters import Proposal, Scheduler
 from qdgset.search.records import DR_POLICIES, Counters, GenerationReport, LoopSettings, SearchLog, SearchResult
 from qdgset.search.spaces import GenomeSpace
 from qdgset.sim.engine import TrialEngine
+from qdgset.sim.label import UNDECIDED, RobustRule, fit_prior
 from qdgset.sim.poses import check_poses
+
+#: The label columns the re-trials set (qdgset.search.loop.retrial_labels).
+RETRIAL_KEYS = ("robust", "quality", "dr_holds", "dr_trials", "hold_estimate", "hold_lower")
 
 # re-exported: the loop's settings and records live in qdgset.search.records
 __all__ = ["DR_POLICIES", "Counters", "GenerationReport", "LoopSettings", "Search", "SearchLog", "SearchResult", "retrial_labels"]
 
 
 def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
-    """``robust``, ``quality``, ``dr_holds``, ``dr_trials`` of poses known to have survived both
-    shakes, from ``k`` randomised re-trials each — the same values ``evaluate(poses, seed=seed,
-    dr_trials=k)`` gives them.
+    """``robust``, ``quality``, ``dr_holds``, ``dr_trials``, ``hold_estimate``, ``hold_lower`` of poses
+    known to have survived both shakes, from up to ``k`` randomised re-trials each — the same values
+    ``evaluate(poses, seed=seed, dr_trials=k)`` gives them.
 
-    ``early_exit``: run re-trial ``j`` only for the poses that held in re-trials ``0 .. j-1`` (and
-    stop a pose at its first drop). ``robust`` (held in all of the first ``robust_k``) is unchanged,
-    because re-trial ``j``'s noise depends only on (seed, pose, j); ``dr_trials`` is then the number
-    of re-trials actually run and ``quality`` = held / run.
+    ``early_exit``: run re-trial ``j`` only for the poses whose robust label is still undecided after
+    re-trials ``0 .. j-1`` (:attr:`TrialEngine.label_rule`: k of k stops at the first drop; the
+    sequential label as soon as it is decided). ``robust`` is unchanged, because re-trial ``j``'s
+    noise depends only on (seed, pose, j) and the rule reads re-trials in index order;
+    ``dr_trials`` is then the number of re-trials actually run and ``quality`` = held / run.
 
     Runs the engine's re-trial stage (``retrials`` of :class:`qdgset.sim.engine.TrialEngine`)
     directly, which skips re-running the nominal trial.
     """
     n = len(poses)
     fn = evaluator.retrials
-    kk = min(evaluator.robust_k, k)
+    rule = evaluator.label_rule
     if n:
         if early_exit:
             holds = np.zeros((n, k), bool)
@@ -83,19 +88,27 @@ def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int,
                 h = np.asarray(fn(poses[alive], seed, 1, j)[0], bool).reshape(-1)
                 holds[alive, j] = h
                 ran[alive] += 1
-                alive = alive[h]
+                st = rule.status(holds[alive].sum(axis=1), ran[alive])
+                alive = alive[st == UNDECIDED]
         else:
             holds = np.asarray(fn(poses, seed, k)[0], bool).reshape(n, k)
             ran = np.full(n, k, np.int16)
         held = holds.sum(axis=1)
+        # the decision reads the re-trials run, in order (those not run were never needed)
+        robust = np.zeros(n, bool)
+        for m in np.unique(ran):
+            rows = ran == m
+            robust[rows] = rule.decide(holds[rows, :m])[0]
         return {
-            "robust": holds[:, :kk].all(axis=1).astype(np.int8),
+            "robust": robust.astype(np.int8),
             "quality": held / np.maximum(ran, 1),
             "dr_holds": held.astype(np.int16),
             "dr_trials": ran,
+            "hold_estimate": rule.estimate(held, ran),
+            "hold_lower": rule.lower(held, ran),
         }
     return {"robust": np.zeros(0, np.int8), "quality": np.zeros(0), "dr_holds": np.zeros(0, np.int16),
-            "dr_trials": np.zeros(0, np.int16)}
+            "dr_trials": np.zeros(0, np.int16), "hold_estimate": np.zeros(0), "hold_lower": np.zeros(0)}
 
 
 class Search:
@@ -174,14 +187,16 @@ class Search:
         poses (outcomes do not depend on the slicing; it bounds memory: the engine builds one model
         copy per randomised re-trial of a slice)."""
         s = self.settings
-        k = s.robust_k
+        rule = self.ev.label_rule
+        sequential = rule.kind != "k-of-k"  # a sequential label takes its re-trial cap from the protocol
+        k = rule.trials_cap if sequential else s.robust_k
         step = max(1, int(s.eval_chunk))
 
         def sliced(fn, x: np.ndarray) -> dict:
             parts = [fn(x[a : a + step]) for a in range(0, len(x), step)]
             return {key: np.concatenate([np.asarray(p[key]) for p in parts]) for key in parts[0]}
 
-        if s.dr_policy == "success" or k == 0:
+        if k == 0 or (s.dr_policy == "success" and not sequential):
             labels = sliced(lambda x: self.ev.evaluate(x, seed=self.seed, dr_trials=k).labels(), poses)
             trials = 1 + labels["dr_trials"].astype(np.int64)  # the nominal trial and its re-trials
             self.counters.nominal_trials += len(poses)
@@ -190,12 +205,15 @@ class Search:
             labels = sliced(lambda x: self.ev.evaluate(x, seed=self.seed, dr_trials=0).labels(), poses)
             trials = np.ones(len(poses), np.int64)
             self.counters.nominal_trials += len(poses)
-            need = labels["fitness"] == 2
+            fit2 = labels["fitness"] == 2
+            # the reference policy under a sequential label: every success is tested, stopped when decided
+            need = np.asarray(labels["success"], bool) if s.dr_policy == "success" else fit2.copy()
             if s.dr_policy == "lazy":
                 need &= ~self.archive.robust[cells]
             labels["robust"] = np.zeros(len(poses), np.int8)
-            for key in ("quality", "dr_holds", "dr_trials"):
+            for key in RETRIAL_KEYS[1:]:
                 labels[key] = labels[key].copy()
+            early = s.dr_early_exit or sequential
             pending = np.flatnonzero(need)
             while len(pending):
                 if s.dr_policy == "lazy":
@@ -204,8 +222,9 @@ class Search:
                     idx = pending[np.sort(first)]
                 else:
                     idx = pending
-                l2 = sliced(lambda x: retrial_labels(self.ev, x, self.seed, k, early_exit=s.dr_early_exit), poses[idx])
-                for key in ("robust", "quality", "dr_holds", "dr_trials"):
+                l2 = sliced(lambda x: retrial_labels(self.ev, x, self.seed, k, early_exit=early), poses[idx])
+                l2["robust"] = (np.asarray(l2["robust"], bool) & fit2[idx]).astype(np.int8)
+                for key in RETRIAL_KEYS:
                     labels[key][idx] = l2[key]
                 trials[idx] += l2["dr_trials"].astype(np.int64)
                 self.counters.dr_retrials += int(l2["dr_trials"].sum())
@@ -356,25 +375,57 @@ class Search:
         return self._report(gen, evaluated)
 
     def _finalize(self, samples: dict) -> None:
-        """The final DR pass over the success archive (``final_dr`` > 0), on the frozen log."""
+        """The final DR pass over the success archive (``final_dr`` > 0), on the frozen log.
+
+        Under a sequential label an elite gets at least the re-trials its decision already took, so
+        that the pass never undoes a decision (re-trial j's noise is the same; more re-trials only
+        sharpen the estimate)."""
         k = self.settings.final_dr
         cells = self.archive.elites(success_only=True)
         if k <= 0 or len(cells) == 0:
             return
         rows = self.archive.sample[cells]
+        if self.ev.label_rule.kind != "k-of-k":
+            k = max(k, int(samples["labels"]["dr_trials"][rows].max()))
         step = max(1, int(self.settings.eval_chunk))
         parts = [self.ev.evaluate(self.archive.pose[cells[a : a + step]], seed=self.seed, dr_trials=k).labels() for a in range(0, len(cells), step)]
         lab = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
         new = np.maximum(lab["dr_trials"].astype(np.int64) - samples["labels"]["dr_trials"][rows], 0)
         self.counters.final_dr_retrials += int(new.sum())
         self.counters.evaluations_total += int(new.sum())
-        for key in ("robust", "quality", "dr_holds", "dr_trials"):
+        for key in RETRIAL_KEYS:
             samples["labels"][key][rows] = lab[key]
         samples["trials"][rows] += new
         self.archive.quality[cells] = lab["quality"]
+        self.archive.estimate[cells] = lab["hold_estimate"]
         self.archive.robust[cells] = lab["robust"].astype(bool)
         self._cell_dr[cells] = lab["dr_trials"]
         self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
+
+    def _object_prior(self, samples: dict) -> RobustRule:
+        """Under a sequential label, the object's own prior for the estimates (docs/protocols.md,
+        "The robust label"): a Beta prior fitted to every re-trial this search ran
+        (:func:`qdgset.sim.label.fit_prior`; the protocol's where fewer than 30 grasps were
+        re-tried) gives every row its ``hold_estimate`` and ``hold_lower``, calibrated to the
+        grasps this search proposes on this object. ``robust`` stays the sequential test's decision
+        under the protocol's prior: a fitted unimodal prior can sit just past the test's threshold
+        and would then take the label from every grasp at once (seen on the YCB Rubik's cube).
+        Returns the rule that labels the result's estimates; k of k returns the evaluator's."""
+        rule = self.ev.label_rule
+        if rule.kind == "k-of-k":
+            return rule
+        lab = samples["labels"]
+        h = np.asarray(lab["dr_holds"], np.int64)
+        n = np.asarray(lab["dr_trials"], np.int64)
+        a, b, used = fit_prior(h, n, (rule.prior_a, rule.prior_b))
+        if (a, b) == (rule.prior_a, rule.prior_b):
+            return rule
+        obj = rule.with_estimate_prior(a, b, f"object ({used} grasps)")
+        lab["hold_estimate"] = obj.estimate(h, n)
+        lab["hold_lower"] = obj.lower(h, n)
+        cells = self.archive.elites()
+        self.archive.estimate[cells] = lab["hold_estimate"][self.archive.sample[cells]]
+        return obj
 
     def run(self, progress: Callable[[GenerationReport], None] | None = None) -> SearchResult:
         if self._t0 is None:
@@ -385,6 +436,7 @@ class Search:
                 progress(rep)
         samples = self.log.freeze(self.archive.genome_dim)
         self._finalize(samples)
+        rule = self._object_prior(samples)
         elapsed = time.perf_counter() - self._t0
         proto = self.ev.protocol
         return SearchResult(
@@ -401,4 +453,5 @@ class Search:
             space=None if self.space is None else self.space.name,
             emitter_names=[e.name for e in self.scheduler.emitters],
             emitter_pulls=[int(x) for x in self.scheduler.pulls],
+            robust_label=rule.to_json(),
         )

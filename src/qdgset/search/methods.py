@@ -181,8 +181,10 @@ def build_search(
     )
     gripper = evaluator.gripper
     space = make_space(spec.space, obj, gripper=gripper) if spec.space else None
+    # under a sequential robust label elites are compared by their hold estimate (archive.py)
+    rank = "quality" if evaluator.label_rule.kind == "k-of-k" else "estimate"
     archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin,
-                                     reach=gripper.fingertip_z)
+                                     reach=gripper.fingertip_z, rank=rank)
     if spec.kind == "qd":
         emitters = [
             GaussianEmitter(space, ParentSelector(sel, threshold=spec.scs_threshold), np.asarray(sigma, float),

@@ -44,7 +44,10 @@ class LoopSettings:
 
 
 #: The label columns of every simulated sample (those of a grasp file's qdgset qualities).
-LABELS = ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials")
+LABELS = ("valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "hold_estimate", "hold_lower")
+
+#: The float-valued ones (NaN = not measured).
+FLOAT_LABELS = ("quality", "hold_estimate", "hold_lower")
 
 
 @dataclass
@@ -119,7 +122,7 @@ class SearchLog:
             "generation": cat(self.generation, (0,), np.int32),
             "emitter": cat(self.emitter, (0,), np.int64),
         }
-        out["labels"] = {k: cat(v, (0,), float if k == "quality" else np.int64) for k, v in self.labels.items()}
+        out["labels"] = {k: cat(v, (0,), float if k in FLOAT_LABELS else np.int64) for k, v in self.labels.items()}
         return out
 
 
@@ -140,6 +143,7 @@ class SearchResult:
     space: str | None
     emitter_names: list[str]
     emitter_pulls: list[int]
+    robust_label: str = ""  # the robust label's rule as JSON (qdgset.sim.label.RobustRule)
 
     def elite_rows(self) -> np.ndarray:
         """Rows of ``samples`` that are elites of the success archive (ascending cell order)."""

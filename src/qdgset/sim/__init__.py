@@ -9,13 +9,15 @@ Quick use::
     from qdgset.sim import Evaluator, get_protocol
 
     ev = Evaluator(prepare_object("mug.obj", mass=0.12))   # default protocol, compiled once
-    res = ev.evaluate(poses, seed=0, dr_trials=3)          # poses: (N,4,4) T_object_gripper
-    res.success, res.robust, res.quality                   # (N,) label arrays
+    res = ev.evaluate(poses, seed=0)                       # poses: (N,4,4) T_object_gripper
+    res.success, res.robust, res.hold_estimate             # (N,) label arrays
     get_protocol("qdg-shake@1")                            # the paper's reference trial
 
 Modules:
 
 - :mod:`~qdgset.sim.protocol` :class:`Protocol` (every setting that changes a label), the registry;
+- :mod:`~qdgset.sim.label` :class:`RobustRule`: the robust label (k of k, or the sequential Bayesian
+  test of qdg-shake@4), hold estimates and their lower bounds, an object's own prior;
 - :mod:`~qdgset.sim.scene` the MJCF of one object and the hand, compiled once per object;
 - :mod:`~qdgset.sim.collision` a vectorised, conservative pre-screen of the penetration query;
 - :mod:`~qdgset.sim.poses` pose checks, grasp keys, the object's state for a pose, slip at the pads;
@@ -39,6 +41,9 @@ _EXPORTS = {
     "PROTOCOLS": "protocol",
     "DEFAULT_PROTOCOL": "protocol",
     "get_protocol": "protocol",
+    "with_label": "protocol",
+    "RobustRule": "label",
+    "fit_prior": "label",
     "Scene": "scene",
     "build_scene": "scene",
     "PenetrationScreen": "collision",

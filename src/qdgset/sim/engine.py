@@ -23,6 +23,7 @@ import numpy as np
 
 from qdgset.grippers.spec import GripperSpec
 from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.label import RobustRule
 from qdgset.sim.protocol import Protocol
 from qdgset.sim.results import TrialResults
 
@@ -37,8 +38,10 @@ class TrialEngine(_TypingProtocol):
     obj: PreparedObject
     protocol: Protocol
     gripper: GripperSpec
-    #: re-trials a success must all hold to be robust (the first ``robust_k`` of its re-trials)
+    #: k of the k-of-k robust label (protocols @1-@3); a sequential label ignores it
     robust_k: int
+    #: the robust label's rule (qdgset.sim.label): the protocol's, with k = robust_k under k-of-k
+    label_rule: RobustRule
     #: trials (nominal or re-trial) whose simulation went unstable since the engine was built;
     #: such a trial counts as failed at the stage where it happened
     unstable_rollouts: int

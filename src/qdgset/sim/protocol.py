@@ -12,6 +12,10 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from qdgset.errors import ConfigError
+from qdgset.sim.label import RobustRule
+
+#: The robust label's settings (added with @4; not written for k-of-k protocols).
+_LABEL_KEYS = ("robust_rule", "robust_p0", "robust_confidence", "robust_prior", "robust_futility", "robust_max_trials")
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,18 @@ class Protocol:
     # grasps at the limit of the friction cone that MuJoCo (and a rigid-body analysis) drops.
     bullet_friction_anchor: bool = True
     extra: dict = field(default_factory=dict)
+    # ---- the robust label (qdgset.sim.label, docs/protocols.md "The robust label"), from @4 ----
+    # "k-of-k": robust = the first k re-trials all held (k is the caller's robust_k; @1-@3);
+    # "bayes": robust = P(hold probability >= robust_p0 | re-trials) >= robust_confidence under a
+    # Beta(robust_prior) prior, decided sequentially; given up below robust_futility or after
+    # robust_max_trials re-trials. Left out of the JSON of k-of-k protocols, so @1-@3's records
+    # are what they always were.
+    robust_rule: str = "k-of-k"
+    robust_p0: float = 0.8
+    robust_confidence: float = 0.9
+    robust_prior: tuple[float, float] = (0.5, 0.5)
+    robust_futility: float = 0.05
+    robust_max_trials: int = 20
 
     @property
     def id(self) -> str:
@@ -163,17 +179,33 @@ class Protocol:
             raise ConfigError(f"protocol {self.id}: timestep, close_time and shake_time must be positive")
         if self.gravity_frame not in ("object", "gripper"):
             raise ConfigError(f"protocol {self.id}: gravity_frame must be 'object' or 'gripper', got {self.gravity_frame!r}")
+        if self.robust_rule != "k-of-k":
+            self.label_rule()  # raises ConfigError on p0 / confidence outside (0, 1) and the like
         if min(self.gravity, self.hold_max_slip, self.solver_margin, self.hold_time, self.approach_gap, self.close_check) < 0:
             raise ConfigError(f"protocol {self.id}: gravity, hold_time, hold_max_slip, solver_margin, approach_gap and close_check must be ≥ 0")
         return self
 
+    def label_rule(self, robust_k: int | None = None) -> RobustRule:
+        """The robust label's rule under this protocol; ``robust_k`` is k of a k-of-k rule (default
+        3); a sequential rule takes every setting from the protocol and ignores it."""
+        if self.robust_rule == "k-of-k":
+            return RobustRule(kind="k-of-k", k=3 if robust_k is None else int(robust_k))
+        cap = self.robust_max_trials
+        return RobustRule(kind=self.robust_rule, p0=float(self.robust_p0), confidence=float(self.robust_confidence),
+                          prior_a=float(self.robust_prior[0]), prior_b=float(self.robust_prior[1]),
+                          futility=float(self.robust_futility), max_trials=cap)
+
     def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
+        d = asdict(self)
+        if self.robust_rule == "k-of-k":
+            for key in _LABEL_KEYS:
+                d.pop(key)
+        return json.dumps(d, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "Protocol":
         d = json.loads(text)
-        for key in ("dr_friction_range", "dr_mass_range", "gravity_dir"):
+        for key in ("dr_friction_range", "dr_mass_range", "gravity_dir", "robust_prior"):
             if key in d:
                 d[key] = tuple(d[key])
         return cls(**d)
@@ -215,6 +247,14 @@ QDG_SHAKE_2 = Protocol(
 #: on the YCB mug.
 QDG_SHAKE_3 = QDG_SHAKE_2.with_(version=3, hold_time=0.0, settle_time=0.01, close_check=0.01)
 
+#: qdg-shake@4: @3's trial, bit for bit, with the robust label that holds on re-test
+#: (docs/protocols.md, "The robust label"): robust = the hold probability under the randomised
+#: re-trials is at least 0.8 with posterior probability 0.9 (Jeffreys prior), decided by a
+#: sequential test that stops as soon as it is decided (a first drop ends it; a clean run of
+#: holds decides it in 6).
+QDG_SHAKE_4 = QDG_SHAKE_3.with_(version=4, robust_rule="bayes", robust_prior=(3.1, 1.4), robust_max_trials=15,
+                                dr_trials=15)
+
 #: Every protocol by ``name@version``; a bare name means its latest version.
 PROTOCOLS: dict[str, Protocol] = {}
 for _p in (
@@ -232,6 +272,9 @@ for _p in (
     QDG_SHAKE_3,
     QDG_SHAKE_3.with_(name="qdg-shake-fine", timestep=QDG_SHAKE_3.timestep / 2),
     QDG_SHAKE_3.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_3.timestep),
+    QDG_SHAKE_4,
+    QDG_SHAKE_4.with_(name="qdg-shake-fine", timestep=QDG_SHAKE_4.timestep / 2),
+    QDG_SHAKE_4.with_(name="qdg-shake-fast", timestep=2 * QDG_SHAKE_4.timestep),
 ):
     PROTOCOLS[_p.id] = _p
 LATEST: dict[str, Protocol] = {}
@@ -241,7 +284,7 @@ for _p in PROTOCOLS.values():
 
 #: The protocol every command uses unless told otherwise (``name@version``, so that a later
 #: version never silently changes what a stored configuration means).
-DEFAULT_PROTOCOL = QDG_SHAKE_3.id
+DEFAULT_PROTOCOL = QDG_SHAKE_4.id
 
 
 def get_protocol(name: str | Protocol) -> Protocol:
@@ -258,3 +301,26 @@ def get_protocol(name: str | Protocol) -> Protocol:
         have = ", ".join(sorted(k for k in PROTOCOLS if k.startswith(base + "@")))
         raise ConfigError(f"protocol {base} has no version {version!r}; known: {have}")
     return PROTOCOLS[key]
+
+
+def with_label(protocol: str | Protocol, p0: float | None = None, confidence: float | None = None) -> Protocol:
+    """``protocol`` with its robust label's ``p0`` and/or ``confidence`` changed (command-line
+    ``--p0``/``--confidence``); both must lie in (0, 1), and only a sequential label has them.
+    The protocol keeps its name; ``run/protocol_settings`` and ``run/robust_label`` record the values."""
+    proto = get_protocol(protocol)
+    if p0 is None and confidence is None:
+        return proto
+    if proto.robust_rule == "k-of-k":
+        raise ConfigError(f"protocol {proto.id} labels robust by k of k: --p0 and --confidence need a sequential "
+                          f"label (qdg-shake@4 or later)")
+    for name, v in (("--p0", p0), ("--confidence", confidence)):
+        if v is not None and not (0.0 < float(v) < 1.0):
+            raise ConfigError(f"{name} must lie strictly between 0 and 1, got {v}")
+    changes = {}
+    if p0 is not None:
+        changes["robust_p0"] = float(p0)
+    if confidence is not None:
+        changes["robust_confidence"] = float(confidence)
+    out = proto.with_(**changes)
+    out.validate()
+    return out

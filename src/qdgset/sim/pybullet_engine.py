@@ -84,6 +84,7 @@ from qdgset.sim.metrics import confusion
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, Protocol, get_protocol
 from qdgset.sim.randomise import dr_perturbations
 from qdgset.sim.poses import check_poses, object_weights, pose_keys, prepare_batch, slip
+from qdgset.sim.label import RobustRule
 from qdgset.sim.results import TrialResults, blank_outcomes, with_retrials
 
 #: Bullet's default collision margin of convex hulls (m); every hull is eroded by it.
@@ -650,6 +651,11 @@ class PyBulletEvaluator:
         return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
     # ------------------------------------------------------------------ public
+    @property
+    def label_rule(self) -> RobustRule:
+        """The robust label's rule: the protocol's, with k = ``robust_k`` under k-of-k (docs/protocols.md)."""
+        return self.protocol.label_rule(self.robust_k)
+
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
         """Run the full protocol on each ``T_object_gripper`` in ``poses`` (N,4,4); see ``Evaluator.evaluate``."""
         poses, ndr = prepare_batch(poses, dr_trials, self.protocol)
@@ -671,7 +677,7 @@ class PyBulletEvaluator:
             touched[i], success[i], fitness[i], steps[i], tim = self._trial(poses[i], weight=None if w is None else w[i])
             add(tim)
         return with_retrials(self.retrials, poses, valid, touched, success, fitness, steps,
-                             seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
+                             seed=seed, ndr=ndr, rule=self.label_rule, timings=timings)
 
     def perturbed_poses(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(n, ndr, 4, 4) perturbed ``T_object_gripper`` and the friction and mass factors (n, ndr)

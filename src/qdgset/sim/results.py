@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qdgset.sim.label import RobustRule
+
 
 @dataclass
 class TrialResults:
@@ -29,6 +31,13 @@ class TrialResults:
     steps: np.ndarray  # simulated timesteps spent on each pose (re-trials included)
     trials: np.ndarray  # simulated trials counted for the budget: 1 + re-trials
     timings: dict = field(default_factory=dict)
+    hold_estimate: np.ndarray | None = None  # posterior mean of the hold probability (qdgset.sim.label); NaN: not measured
+    hold_lower: np.ndarray | None = None  # its lower confidence bound; NaN where not measured
+
+    def __post_init__(self) -> None:
+        for name in ("hold_estimate", "hold_lower"):  # results built without them: not measured
+            if getattr(self, name) is None:
+                setattr(self, name, np.full(len(self.valid), np.nan))
 
     def __len__(self) -> int:
         return len(self.valid)
@@ -44,11 +53,14 @@ class TrialResults:
             "quality": self.quality.astype(np.float64),
             "dr_holds": self.dr_holds.astype(np.int16),
             "dr_trials": self.dr_trials.astype(np.int16),
+            "hold_estimate": self.hold_estimate.astype(np.float64),
+            "hold_lower": self.hold_lower.astype(np.float64),
         }
 
     @staticmethod
     def concatenate(parts: list["TrialResults"]) -> "TrialResults":
-        names = ["valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "steps", "trials"]
+        names = ["valid", "touched", "success", "fitness", "robust", "quality", "dr_holds", "dr_trials", "hold_estimate",
+                 "hold_lower", "steps", "trials"]
         out = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
         timings: dict = {}
         for p in parts:
@@ -74,7 +86,7 @@ def with_retrials(
     *,
     seed: int,
     ndr: int,
-    robust_k: int,
+    rule: RobustRule,
     timings: dict,
 ) -> TrialResults:
     """The end of every engine's ``evaluate``: ``ndr`` re-trials of each success through the
@@ -86,7 +98,7 @@ def with_retrials(
         t0 = time.perf_counter()
         holds, dr_steps = domain_randomised(poses[sidx], seed, ndr)
         timings["dr"] = time.perf_counter() - t0
-    return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, robust_k, timings)
+    return combine_results(valid, touched, success, fitness, steps, holds, dr_steps, rule, timings)
 
 
 def combine_results(
@@ -97,15 +109,19 @@ def combine_results(
     steps: np.ndarray,
     holds: np.ndarray | None,
     dr_steps: np.ndarray | None,
-    robust_k: int,
+    rule: RobustRule | int,
     timings: dict,
 ) -> TrialResults:
     """Labels of a batch from its nominal trials and the re-trials of its successes (any engine).
 
     ``holds`` is (n_success, ndr): whether each re-trial of each success (in index order) survived
     both shakes, or None when no re-trials ran; ``dr_steps`` the steps they cost per success.
-    ``robust`` = both shakes survived and the first ``robust_k`` re-trials held.
+    ``robust`` = both shakes survived and ``rule`` (a :class:`~qdgset.sim.label.RobustRule`; an int
+    k means k of k) decides robust on the re-trials in index order; quality, the hold estimate and
+    its lower bound use every re-trial run.
     """
+    if not isinstance(rule, RobustRule):
+        rule = RobustRule(kind="k-of-k", k=int(rule))
     n = len(valid)
     quality = np.full(n, np.nan)
     dr_holds = np.zeros(n, np.int16)
@@ -118,7 +134,7 @@ def combine_results(
         dr_holds[sidx] = holds.sum(axis=1)
         dr_count[sidx] = ndr
         quality[sidx] = holds.mean(axis=1)
-        robust_dr[sidx] = holds[:, : min(robust_k, ndr)].all(axis=1)
+        robust_dr[sidx] = rule.decide(holds)[0]
         steps[sidx] += dr_steps
     return TrialResults(
         valid=valid,
@@ -129,6 +145,8 @@ def combine_results(
         quality=quality,
         dr_holds=dr_holds,
         dr_trials=dr_count,
+        hold_estimate=rule.estimate(dr_holds, dr_count),
+        hold_lower=rule.lower(dr_holds, dr_count),
         steps=steps,
         trials=np.ones(n, np.int64) + dr_count,
         timings=timings,

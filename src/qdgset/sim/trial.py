@@ -39,6 +39,7 @@ from qdgset.grippers.spec import GripperSpec
 from qdgset.objects.prepare import PreparedObject
 from qdgset.sim.collision import PenetrationScreen
 from qdgset.sim.engine import route_mujoco_warnings
+from qdgset.sim.label import RobustRule
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, Protocol, get_protocol
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys, prepare_batch, slip
 from qdgset.sim.randomise import dr_perturbations
@@ -490,12 +491,17 @@ class Evaluator:
         return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
     # ------------------------------------------------------------------ public
+    @property
+    def label_rule(self) -> RobustRule:
+        """The robust label's rule: the protocol's, with k = ``robust_k`` under k-of-k (docs/protocols.md)."""
+        return self.protocol.label_rule(self.robust_k)
+
     def evaluate(self, poses: np.ndarray, *, seed: int = 0, dr_trials: int | None = None) -> TrialResults:
         """Run the full protocol on each ``T_object_gripper`` in ``poses`` (N,4,4).
 
         ``dr_trials``: randomised re-trials per success (None → the protocol's ``dr_trials``;
-        0 → none, quality stays NaN). ``robust`` = survived both shakes and held in all of the first
-        ``robust_k`` re-trials (only the shakes when no re-trials are run).
+        0 → none, quality stays NaN). ``robust`` = survived both shakes and robust by
+        :attr:`label_rule` on the re-trials (only the shakes when no re-trials are run).
         """
         poses, ndr = prepare_batch(poses, dr_trials, self.protocol)
         n = len(poses)
@@ -512,7 +518,7 @@ class Evaluator:
         for k, v in tim.items():
             timings[k] = timings.get(k, 0.0) + v
         return with_retrials(self.retrials, poses, valid, touched, success, fitness, steps,
-                             seed=seed, ndr=ndr, robust_k=self.robust_k, timings=timings)
+                             seed=seed, ndr=ndr, rule=self.label_rule, timings=timings)
 
     def retrials(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The engine contract's re-trials (:class:`qdgset.sim.engine.TrialEngine`): (n, ndr) holds (both shakes survived) and (n,) steps spent, for perturbed copies of each
@@ -524,6 +530,11 @@ class Evaluator:
         scaled in a model copy of each re-trial.
         """
         n = len(poses)
+        per = max(1, self.chunk // max(1, ndr))
+        if n > per:
+            # one model copy per re-trial: a slice at a time bounds memory (outcomes do not depend on it)
+            parts = [self.retrials(poses[a : a + per], seed, ndr, first) for a in range(0, n, per)]
+            return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
         keys = pose_keys(poses)
         pert = dr_perturbations(keys, seed, ndr, self.protocol, first)
         base = object_qpos(poses)

@@ -1,0 +1,262 @@
+"""The robust label: the rule that turns a grasp's randomised re-trials into ``robust`` (docs/protocols.md,
+"The robust label").
+
+Two rules, both sequential (re-trials are read in index order, and the rule says after each one
+whether the grasp is robust, not robust, or still undecided):
+
+- ``k-of-k`` (the QDGset paper's, protocols @1-@3): robust = the first ``k`` re-trials all held; a
+  drop decides "not robust" at once. With fewer than ``k`` re-trials run in all (``--dr 1``), the
+  ones run must all hold (as qdgset always did).
+- ``bayes`` (from ``qdg-shake@4``): the hold probability ``p`` of a grasp under the protocol's
+  randomisation gets a Beta(``prior``) prior; after ``h`` holds in ``n`` re-trials its posterior is
+  Beta(a + h, b + n - h). Robust = P(p ≥ ``p0`` | h, n) ≥ ``confidence``, decided at the first
+  re-trial where that holds; the test gives up (not robust) once P(p ≥ p0 | h, n) falls below
+  ``futility`` (a clear drop: one re-trial) or after ``max_trials`` re-trials. Because the decision
+  is a posterior probability given the re-trials themselves, choosing among many grasps by their
+  re-trials (what a search does) does not bias it, unlike a fixed k of k that a lucky grasp passes
+  (the winner's curse of QD in noisy domains, Flageat & Cully 2024).
+
+Both rules give every grasp with re-trials a **hold estimate** (the posterior mean of ``p``) and a
+**lower bound** (the posterior ``1 - confidence`` quantile); the k-of-k rule uses the Jeffreys
+prior Beta(0.5, 0.5) and confidence 0.9 for these.
+
+Every function is vectorised over grasps and depends only on each grasp's own counts, so labels
+never depend on the batch.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, replace
+from functools import cached_property
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+
+
+def _beta():
+    """scipy's Beta distribution, imported on first use (``qdgset --help`` reads this module)."""
+    from scipy.stats import beta
+
+    return beta
+
+#: The rules by name.
+RULES = ("k-of-k", "bayes")
+#: Decisions returned by :meth:`RobustRule.status`.
+UNDECIDED, ROBUST, NOT_ROBUST = 0, 1, -1
+
+
+@dataclass(frozen=True)
+class RobustRule:
+    """How ``robust`` is decided from re-trials (see the module docstring). Probabilities in (0, 1)."""
+
+    kind: str = "k-of-k"
+    k: int = 3
+    p0: float = 0.8
+    confidence: float = 0.9
+    prior_a: float = 0.5
+    prior_b: float = 0.5
+    futility: float = 0.05
+    max_trials: int = 20
+    version: int = 1
+    #: the prior of the estimates (hold_estimate, hold_lower) where it is not the decision's:
+    #: an object's own, fitted to the re-trials of its search (:func:`fit_prior`); None = the prior
+    estimate_prior: tuple[float, float] | None = None
+    #: where the estimates' prior comes from: "protocol" or "object (N grasps)"
+    prior_source: str = "protocol"
+
+    def __post_init__(self) -> None:
+        if self.kind not in RULES:
+            raise ConfigError(f"unknown robust label rule {self.kind!r}; known: {', '.join(RULES)}")
+        for name in ("p0", "confidence"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 < float(v) < 1.0):
+                raise ConfigError(f"robust label: {name} must lie strictly between 0 and 1, got {v!r}")
+        if not (0.0 <= self.futility < self.confidence):
+            raise ConfigError(f"robust label: futility must lie in [0, confidence), got {self.futility!r}")
+        if not (self.prior_a > 0 and self.prior_b > 0):
+            raise ConfigError(f"robust label: the Beta prior needs positive a and b, got {self.prior_a}, {self.prior_b}")
+        if self.kind == "k-of-k" and self.k < 0:
+            raise ConfigError(f"robust label: k must be ≥ 0, got {self.k}")
+        if self.kind == "bayes":
+            if self.max_trials < 1:
+                raise ConfigError(f"robust label: max_trials must be ≥ 1, got {self.max_trials}")
+            if self.min_trials > self.max_trials:
+                raise ConfigError(f"robust label: {self.min_trials} straight holds are needed for confidence "
+                                  f"{self.confidence} at p0 = {self.p0}, more than max_trials = {self.max_trials}")
+
+    # ------------------------------------------------------------------ identity
+    @property
+    def id(self) -> str:
+        """``kind@version`` with its settings, the value written to ``run/robust_label``."""
+        if self.kind == "k-of-k":
+            return f"k-of-k@{self.version}(k={self.k})"
+        est = "" if self.estimate_prior is None else \
+            f",estimates=Beta({self.estimate_prior[0]:.3g},{self.estimate_prior[1]:.3g}) from {self.prior_source}"
+        return (f"bayes@{self.version}(p0={self.p0:g},confidence={self.confidence:g},prior=Beta({self.prior_a:g},"
+                f"{self.prior_b:g}),futility={self.futility:g},max_trials={self.max_trials}{est})")
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "RobustRule":
+        d = json.loads(text)
+        if d.get("estimate_prior") is not None:
+            d["estimate_prior"] = tuple(d["estimate_prior"])
+        return cls(**d)
+
+    def with_estimate_prior(self, a: float, b: float, source: str) -> "RobustRule":
+        """The same decisions, with estimates under another Beta prior (an object's own, :func:`fit_prior`)."""
+        return replace(self, estimate_prior=(float(a), float(b)), prior_source=str(source))
+
+    def posterior(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
+        """P(hold probability ≥ p0 | holds of trials) under the decision's prior (the prior's where none ran)."""
+        h = np.asarray(holds, float)
+        n = np.asarray(trials, float)
+        return _beta().sf(self.p0, self.prior_a + h, self.prior_b + np.maximum(n - h, 0))
+
+    @property
+    def trials_cap(self) -> int:
+        """Re-trials the decision may take at most (k for k-of-k)."""
+        return int(self.k) if self.kind == "k-of-k" else int(self.max_trials)
+
+    @cached_property
+    def min_trials(self) -> int:
+        """Straight holds needed for a robust decision."""
+        if self.kind == "k-of-k":
+            return int(self.k)
+        n = 0
+        while _beta().sf(self.p0, self.prior_a + n, self.prior_b) < self.confidence:
+            n += 1
+            if n > 10_000:
+                break
+        return n
+
+    # ------------------------------------------------------------------ decisions
+    @cached_property
+    def _table(self) -> np.ndarray:
+        """(cap+1, cap+1) int8: status after h holds (column) in n re-trials (row)."""
+        cap = self.trials_cap
+        t = np.zeros((cap + 1, cap + 1), np.int8)
+        for n in range(cap + 1):
+            h = np.arange(n + 1)
+            if self.kind == "k-of-k":
+                s = np.where(h < n, NOT_ROBUST, np.where(n >= self.k, ROBUST, UNDECIDED))
+            else:
+                post = _beta().sf(self.p0, self.prior_a + h, self.prior_b + n - h)
+                s = np.where(post >= self.confidence, ROBUST, np.where(post < self.futility, NOT_ROBUST, UNDECIDED))
+                if n == cap:
+                    s = np.where(s == UNDECIDED, NOT_ROBUST, s)
+            t[n, : n + 1] = s
+        if self.kind == "bayes":
+            # curtailment: where no run of outcomes left before the cap can reach ROBUST, the test is
+            # decided already (NOT_ROBUST); the labels are those of the full test, in fewer re-trials
+            can = t[cap] == ROBUST
+            for n in range(cap - 1, -1, -1):
+                h = np.arange(n + 1)
+                reach = (t[n, : n + 1] == ROBUST) | ((t[n, : n + 1] == UNDECIDED) & (can[h] | can[h + 1]))
+                t[n, : n + 1] = np.where((t[n, : n + 1] == UNDECIDED) & ~reach, NOT_ROBUST, t[n, : n + 1])
+                can = np.zeros(cap + 1, bool)
+                can[: n + 1] = reach
+        return t
+
+    def status(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
+        """(n,) int8 decision after ``holds`` of ``trials`` re-trials: ROBUST, NOT_ROBUST or UNDECIDED."""
+        h = np.asarray(holds, np.int64).reshape(-1)
+        n = np.asarray(trials, np.int64).reshape(-1)
+        cap = self.trials_cap
+        out = np.zeros(len(n), np.int8)
+        inside = n <= cap
+        out[inside] = self._table[n[inside], h[inside]]
+        # past the cap (evaluate --dr N > cap): the decision was made by then; callers use decide()
+        return out
+
+    def decide(self, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Robust (n,) bool and the re-trials the decision took (n,) from ``holds`` (n, m), re-trials in
+        index order. Where the test is still undecided after the m given (m below the cap), the grasp
+        is not robust, except under k-of-k with m < k, where all m must hold (qdgset's ``--dr`` < k)."""
+        H = np.asarray(holds, bool)
+        n, m = H.shape
+        if n == 0:
+            return np.zeros(0, bool), np.zeros(0, np.int64)
+        if self.kind == "k-of-k" and m <= self.k:
+            robust = H.all(axis=1)
+            first_drop = np.where(H.all(axis=1), m, np.argmin(H, axis=1) + 1)
+            return robust, first_drop
+        cum = np.cumsum(H, axis=1)
+        mm = min(m, self.trials_cap)
+        st = np.stack([self.status(cum[:, j], np.full(n, j + 1)) for j in range(mm)], axis=1)
+        decided = st != UNDECIDED
+        any_dec = decided.any(axis=1)
+        first = np.where(any_dec, np.argmax(decided, axis=1), mm - 1)
+        robust = any_dec & (st[np.arange(n), first] == ROBUST)
+        return robust, first + 1
+
+    # ------------------------------------------------------------------ estimates
+    def _prior(self) -> tuple[float, float]:
+        if self.estimate_prior is not None:
+            return float(self.estimate_prior[0]), float(self.estimate_prior[1])
+        return float(self.prior_a), float(self.prior_b)
+
+    def estimate(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
+        """Posterior mean of the hold probability under the estimates' prior (NaN where no re-trial ran)."""
+        h = np.asarray(holds, float)
+        n = np.asarray(trials, float)
+        a, b = self._prior()
+        return np.where(n > 0, (a + h) / (a + b + np.maximum(n, 0)), np.nan)
+
+    def lower(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
+        """Posterior ``1 - confidence`` quantile of the hold probability under the estimates' prior (NaN
+        where none ran)."""
+        h = np.asarray(holds, float)
+        n = np.asarray(trials, float)
+        a, b = self._prior()
+        q = _beta().ppf(1.0 - self.confidence, a + h, b + np.maximum(n - h, 0))
+        return np.where(n > 0, q, np.nan)
+
+
+def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, float], *, min_grasps: int = 30
+              ) -> tuple[float, float, int]:
+    """The Beta(a, b) prior of hold probabilities that best explains many grasps' re-trials
+    (empirical Bayes: maximum likelihood of the beta-binomial model). ``holds``/``trials`` per grasp;
+    grasps without re-trials are left out. The likelihood of a sequence of re-trials does not depend
+    on the rule that decided when to stop them (it is ∏ p^h (1-p)^(n-h) whatever the stopping rule),
+    so grasps stopped at their first drop and grasps run to a decision enter alike. With fewer than
+    ``min_grasps`` grasps, or where the fit does not converge, ``fallback`` is returned. Returns
+    (a, b, grasps used). Deterministic: a fixed start and a gradient method."""
+    from scipy.optimize import minimize
+    from scipy.special import betaln
+
+    h = np.asarray(holds, float).reshape(-1)
+    n = np.asarray(trials, float).reshape(-1)
+    keep = n > 0
+    h, n = h[keep], n[keep]
+    if len(h) < min_grasps:
+        return float(fallback[0]), float(fallback[1]), int(len(h))
+
+    def nll(x: np.ndarray) -> float:
+        a, b = np.exp(x)
+        return float(-(betaln(a + h, b + n - h) - betaln(a, b)).sum())
+
+    res = minimize(nll, np.log(np.asarray(fallback, float)), method="L-BFGS-B", bounds=[(-4.0, 7.0), (-4.0, 7.0)])
+    if not res.success or not np.all(np.isfinite(res.x)):
+        return float(fallback[0]), float(fallback[1]), int(len(h))
+    a, b = np.exp(res.x)
+    return float(a), float(b), int(len(h))
+
+
+#: The paper's rule at k = 3.
+K_OF_K_3 = RobustRule()
+
+
+def rule_from_record(robust_label: str | None, robust_k: int | None) -> RobustRule:
+    """The rule of a stored result: its ``robust_label`` JSON, or k-of-k with the record's ``robust_k``
+    (every file written before labels were versioned)."""
+    if robust_label:
+        try:
+            return RobustRule.from_json(robust_label)
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"unreadable robust label record {robust_label[:80]!r}: {e}") from e
+    return RobustRule(kind="k-of-k", k=int(robust_k or 3))
