@@ -130,14 +130,15 @@ def test_the_normal_channel_sees_which_faces_face_the_pads():
 
 
 def test_a_model_file_from_before_the_normal_channel_still_loads(dataset, tmp_path):
-    m = train_model([dataset], label="robust", seed=0, max_trees=25)
+    m = train_model([dataset], label="robust", seed=0, max_trees=25, features=FeatureSpec(normals=False))
     path = m.save(tmp_path / "m.qdgm")
     with zipfile.ZipFile(path) as z:
-        meta, pkl = json.loads(z.read("meta.json")), z.read("model.pkl")
+        meta, arrays = json.loads(z.read("meta.json")), {n: z.read(n) for n in z.namelist() if n != "meta.json"}
     del meta["features"]["normals"], meta["features"]["context"], meta["features"]["input"], meta["features"]["views"]
     with zipfile.ZipFile(tmp_path / "old.qdgm", "w") as z:
         z.writestr("meta.json", json.dumps(meta))
-        z.writestr("model.pkl", pkl)
+        for n, data in arrays.items():
+            z.writestr(n, data)
     old = load_model(tmp_path / "old.qdgm").features
     assert old.normals is False and old.context is False and old.input == "mesh"
 

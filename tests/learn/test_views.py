@@ -134,10 +134,11 @@ def test_a_view_model_trains_round_trips_and_scores_a_camera_view(dataset, tmp_p
     assert main(["train", str(dataset), "--input", "view", "--views", "0", "--out", str(tmp_path / "n.qdgm")]) == 2
     # a model file whose feature spec names an unknown input is a corrupt file, in one line
     with zipfile.ZipFile(model) as z:
-        meta, pkl = json.loads(z.read("meta.json")), z.read("model.pkl")
+        meta, arrays = json.loads(z.read("meta.json")), {n: z.read(n) for n in z.namelist() if n != "meta.json"}
     meta["features"]["input"] = "photo"
     with zipfile.ZipFile(tmp_path / "odd.qdgm", "w") as z:
         z.writestr("meta.json", json.dumps(meta))
-        z.writestr("model.pkl", pkl)
+        for n, data in arrays.items():
+            z.writestr(n, data)
     with pytest.raises(ConfigError, match="corrupt model file"):
         load_model(tmp_path / "odd.qdgm")
