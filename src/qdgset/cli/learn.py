@@ -1,6 +1,8 @@
 """``qdgset train DATASET|GRASPS.h5 ... --out MODEL`` and ``qdgset score MODEL MESH|VIEWS.h5 POSES.npy
 --out SCORES.npy``: a grasp-success model learned from qdgset data, and its probabilities for any
-poses on any mesh or camera view (docs/learning.md).
+poses on any mesh or camera view (docs/learning.md). ``qdgset train --convert OLD --out NEW
+--trust-pickle`` rewrites a model file of the old pickled format in the current one (the only
+command that unpickles anything, and only with that flag).
 
 Imports of the learner, meshes and files are made inside the handlers: ``qdgset`` imports every
 CLI module to build its parser, and scikit-learn would add to ``qdgset --help``.
@@ -22,8 +24,10 @@ from qdgset.paths import check_output_file
 def register(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="learn a grasp-success model from datasets or grasp files",
                        description="Learn P(robust) of a grasp from the object's surface around the hand; objects are "
-                       "split into training and validation objects (never grasps), early stopping on the latter.")
-    t.add_argument("inputs", nargs="+", metavar="DATASET|GRASPS.h5", help="qdgset dataset folders or grasp files")
+                       "split into training and validation objects (never grasps), early stopping on the latter. "
+                       "With --convert OLD.qdgm --trust-pickle it trains nothing and rewrites a model file of the old "
+                       "pickled format in the current one.")
+    t.add_argument("inputs", nargs="*", metavar="DATASET|GRASPS.h5", help="qdgset dataset folders or grasp files")
     t.add_argument("--label", choices=["robust", "flex"], default="robust",
                    help="robust: qdgset's label (default); flex: ACRONYM's FleX label of imported ACRONYM files")
     t.add_argument("--seed", type=int, default=0, help="seed of the split, the subsample and the trees (default 0)")
@@ -35,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "point cloud per grasp, of --views rendered per object)")
     t.add_argument("--views", type=int, default=8, help="views rendered per object for --input view (default 8)")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.add_argument("--convert", default=None, metavar="OLD.qdgm",
+                   help="train nothing: rewrite a model file of the old format 1 (its estimator a pickle) in the "
+                        "current format (trees as arrays, loading runs no code); needs --trust-pickle")
+    t.add_argument("--trust-pickle", action="store_true",
+                   help="with --convert only: allow unpickling OLD.qdgm, which runs any code it holds; give it only "
+                        "for a file whose origin you trust")
     t.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.qdgm)")
     t.set_defaults(func=run_train)
 
@@ -51,6 +61,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    if args.convert is not None:
+        if args.inputs:
+            raise ConfigError("--convert takes no DATASET|GRASPS.h5 (it trains nothing)")
+        return run_convert(args)
+    if args.trust_pickle:
+        raise ConfigError("--trust-pickle goes with --convert only")
+    if not args.inputs:
+        raise ConfigError("give DATASET|GRASPS.h5 to train on (or --convert OLD.qdgm)")
     # lazy: see the module docstring
     from qdgset.learn.features import FeatureSpec
     from qdgset.pipeline.training import train_model
@@ -67,6 +85,22 @@ def run_train(args: argparse.Namespace) -> int:
     print(f"trained on {len(model.meta['train_objects'])} objects ({model.meta['train_grasps']:,} grasps), "
           f"{fitm['rounds']} trees; validation ROC AUC {auc} on {len(model.meta['val_objects'])} objects; "
           f"{time.perf_counter() - t0:.1f} s; wrote {out}")
+    return 0
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    """``train --convert OLD --out NEW [--trust-pickle]``: OLD is read (and refused without the flag)
+    before NEW's folder is checked or anything is written."""
+    from qdgset.learn.model import convert_pickled_model  # lazy: see the module docstring
+
+    if Path(args.out).suffix.lower() != ".qdgm":
+        raise ConfigError(f"--out {args.out}: expected a .qdgm file name")
+    if Path(args.out).resolve() == Path(args.convert).resolve():
+        raise ConfigError(f"--out {args.out}: give a new file, not the one converted")
+    model = convert_pickled_model(args.convert, trust_pickle=args.trust_pickle)
+    out = check_output_file(args.out, suffixes=(".qdgm",))
+    model.save(out)
+    print(f"converted {args.convert} ({model.estimator.n_trees} trees) to the current model format; wrote {out}")
     return 0
 
 

@@ -15,7 +15,9 @@ Modules:
 
 - :mod:`~qdgset.learn.features` :class:`GraspFeaturizer`, the surface in the gripper frame as a grid;
 - :mod:`~qdgset.learn.views` the camera-view input: one rendered view per grasp, :func:`grasp_features`;
-- :mod:`~qdgset.learn.model` :class:`GraspModel`, fitting with early stopping on objects, the model file.
+- :mod:`~qdgset.learn.model` :class:`GraspModel`, fitting with early stopping on objects, the model file;
+- :mod:`~qdgset.learn.trees` :class:`TreeEnsemble`, the boosted trees as checked arrays (a model file
+  holds no pickle: loading one runs no code).
 """
 
 from __future__ import annotations
@@ -29,7 +31,9 @@ _EXPORTS = {
     "grasp_features": "views",
     "GraspModel": "model",
     "load_model": "model",
+    "convert_pickled_model": "model",
     "fit": "model",
+    "TreeEnsemble": "trees",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
