@@ -506,7 +506,7 @@ def held_out_searches(objs: list[dict], model, work: Path, args: argparse.Namesp
                                       "use another --work folder or delete it")
                 records.append(rec)
                 if arm == "default" and seed == seeds[0]:
-                    z = np.load(npz)
+                    z = np.load(npz, allow_pickle=False)
                     samples[o["name"]] = {"mesh": o["mesh"], "poses": z["poses"], "robust": z["robust"]}
     return records, samples
 

@@ -86,7 +86,7 @@ def convex_parts(
     entry = cache / f"{key}.npz"
     if entry.exists():
         try:
-            with np.load(entry) as z:
+            with np.load(entry, allow_pickle=False) as z:  # a shared cache holds data only
                 counts = z["counts"]
                 verts = z["vertices"]
             splits = np.cumsum(counts)[:-1]
