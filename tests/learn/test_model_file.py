@@ -320,3 +320,12 @@ def test_an_estimator_that_is_not_a_binary_numeric_one_is_refused():
         TreeEnsemble.from_estimator(HistGradientBoostingClassifier())
     with pytest.raises(TreeError, match="not a HistGradientBoostingClassifier"):
         TreeEnsemble.from_estimator(object())
+    # made directly, an ensemble is checked as one read from a file: a root whose child is itself
+    from qdgset.learn.trees import NODE_DTYPE
+
+    nodes = np.zeros(1, NODE_DTYPE)
+    with pytest.raises(TreeError, match="later node"):
+        TreeEnsemble(nodes=nodes, offsets=np.array([0, 1]), baseline=np.zeros(1), classes=np.array([0, 1]), n_features=3)
+    nodes["is_leaf"] = 1
+    one = TreeEnsemble(nodes=nodes, offsets=np.array([0, 1]), baseline=np.zeros(1), classes=np.array([0, 1]), n_features=3)
+    assert np.array_equal(one.predict_proba(np.zeros((4, 3)))[:, 1], np.full(4, 0.5))

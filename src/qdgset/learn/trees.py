@@ -4,7 +4,7 @@
 A :class:`TreeEnsemble` is a fitted binary :class:`~sklearn.ensemble.HistGradientBoostingClassifier`
 reduced to what its probability needs: every tree's node array (one structured array
 :data:`NODE_DTYPE`, the trees one after the other, ``offsets`` where each begins), the baseline
-(log-odds before any tree) and the classes. :meth:`TreeEnsemble.from_arrays` checks every array
+(log-odds before any tree) and the classes. Making a :class:`TreeEnsemble` checks every array
 (dtype, shape, child and feature indices, finite values) so that a crafted file is refused in one
 line rather than read out of bounds or walked forever: a node's children come after it in its own
 tree, hence every walk ends within the tree's node count.
@@ -45,24 +45,23 @@ class TreeError(ValueError):
 
 @dataclass(eq=False)
 class TreeEnsemble:
-    """A binary boosted-tree classifier as arrays; build it with :meth:`from_arrays` (checked) or
-    :meth:`from_estimator`. ``predict_proba`` is the estimator's."""
+    """A binary boosted-tree classifier as arrays, checked when made (:class:`TreeError`); also
+    :meth:`from_arrays` and :meth:`from_estimator`. ``predict_proba`` is the estimator's."""
 
     nodes: np.ndarray  # (n_nodes,) NODE_DTYPE, the trees one after the other
     offsets: np.ndarray  # (n_trees + 1,) int64: tree t is nodes[offsets[t]:offsets[t + 1]]
     baseline: np.ndarray  # (1,) float64: the raw prediction (log-odds) before any tree
     classes: np.ndarray  # (2,) int64: [0, 1]; the probability is the second class's
     n_features: int
-    _predictors: list = field(default_factory=list, init=False, repr=False)
+    _predictors: list | None = field(default=None, init=False, repr=False)  # scikit-learn's, built on first use
 
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, Any], n_features: Any) -> "TreeEnsemble":
-        """The ensemble of ``arrays`` (:data:`ARRAYS`' names); :class:`TreeError` on anything that is
-        not exactly what :meth:`arrays` writes or not a valid set of trees over ``n_features`` columns."""
+    def __post_init__(self) -> None:
+        """Check every array (:class:`TreeError`): a TreeEnsemble that exists is safe to walk."""
+        n_features = self.n_features
         if isinstance(n_features, bool) or not isinstance(n_features, int) or not 1 <= n_features <= 1 << 24:
             raise TreeError(f"n_features must be a whole number from 1, got {n_features!r}")
         for name, dtype in ARRAYS.items():
-            a = arrays.get(name)
+            a = getattr(self, name)
             if not isinstance(a, np.ndarray):
                 raise TreeError(f"{name}: missing or not an array")
             if a.dtype != dtype:
@@ -71,8 +70,8 @@ class TreeEnsemble:
                 raise TreeError(f"{name}: dtype {got} is not {want}")
             if a.ndim != 1:
                 raise TreeError(f"{name}: {a.ndim} dimensions, not 1")
-        nodes, offsets = arrays["nodes"], arrays["offsets"]
-        baseline, classes = arrays["baseline"], arrays["classes"]
+            setattr(self, name, np.array(a, copy=True))  # the checked arrays are the ensemble's own
+        nodes, offsets, baseline, classes = self.nodes, self.offsets, self.baseline, self.classes
         if baseline.shape != (1,) or not np.isfinite(baseline).all():
             raise TreeError(f"baseline must be one finite number, got shape {baseline.shape}")
         if classes.shape != (2,) or classes.tolist() != [0, 1]:
@@ -99,8 +98,12 @@ class TreeEnsemble:
             raise TreeError(f"a split reads a feature outside 0 to {n_features - 1}")
         if np.isnan(nodes["num_threshold"][split]).any():
             raise TreeError("a split's threshold is NaN")
-        return cls(nodes=nodes.copy(), offsets=offsets.copy(), baseline=baseline.copy(), classes=classes.copy(),
-                   n_features=n_features)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, Any], n_features: Any) -> "TreeEnsemble":
+        """The ensemble of ``arrays`` (:data:`ARRAYS`' names); :class:`TreeError` on anything that is
+        not exactly what :meth:`arrays` writes or not a valid set of trees over ``n_features`` columns."""
+        return cls(**{name: arrays.get(name) for name in ARRAYS}, n_features=n_features)
 
     @classmethod
     def from_estimator(cls, est: Any) -> "TreeEnsemble":
@@ -168,18 +171,21 @@ class TreeEnsemble:
             from sklearn.utils._openmp_helpers import _openmp_effective_n_threads
         except ImportError:  # pragma: no cover - a scikit-learn whose internals moved
             return self.numpy_walk
-        if not self._predictors:
+        predictors = self._predictors
+        if predictors is None:  # built whole, then published: a second thread sees none or all of it
             empty = np.zeros((0, 8), dtype=np.uint32)
+            predictors = []
             for t in range(self.n_trees):
                 rec = np.zeros(len(self._tree(t)), dtype=PREDICTOR_RECORD_DTYPE)
                 for name in rec.dtype.names:
                     if name in NODE_DTYPE.names:
                         rec[name] = self._tree(t)[name]
-                self._predictors.append(TreePredictor(rec, empty, empty))
+                predictors.append(TreePredictor(rec, empty, empty))
+            self._predictors = predictors
         known = np.zeros((0, 8), dtype=np.uint32)
         f_idx = np.zeros(self.n_features, dtype=np.uint32)
         threads = _openmp_effective_n_threads()
-        return lambda t, X: self._predictors[t].predict(X, known, f_idx, threads)
+        return lambda t, X: predictors[t].predict(X, known, f_idx, threads)
 
     def numpy_walk(self, t: int, X: np.ndarray) -> np.ndarray:
         """(N,) tree ``t``'s leaf value for each row of ``X`` (float64), in numpy: the same
