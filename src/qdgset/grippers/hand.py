@@ -1,0 +1,811 @@
+"""Multi-finger hands as data: a publisher's MJCF, URDF or xacro model plus a small YAML
+(docs/grippers.md, "Hands").
+
+The YAML names the palm body, the grasp frame relative to the palm, the fingers, the actuated
+joints, each joint's torque limit and its source, the pre-shape (open joint values) and named
+synergies (joints with open and closed targets); :func:`load_hand` reads it and the model into a
+:class:`HandSpec`. What the loader does to the model (each step printed by ``qdgset gripper check``):
+
+- only the palm body and what it carries are kept, with the palm at the origin of the hand model;
+  actuators, sensors, keyframes and the model's own options are dropped (the trial adds its own);
+- meshes are read once (trimesh) and stored in the model, so the hand needs no files afterwards;
+  a missing mesh used only by visual geoms (``contype = conaffinity = 0``) is skipped with a note,
+  a missing collision mesh is an error; the YAML's ``meshes`` maps a mesh file to another (a
+  COLLADA ``.dae`` to the package's STL twin: MuJoCo cannot read DAE);
+- every body's mass and inertia are read from the model compiled *with* its visual geometry
+  (visual meshes carry the Allegro's mass) and set explicitly; then the visual geoms are dropped;
+- a body named in ``masses`` gets that mass (kg) and the inertia of its collision geometry's convex
+  hull at uniform density; a moving body left without mass gets it from its collision hull at
+  ``density`` (kg/m³); both are stated in :attr:`HandSpec.notes`.
+
+Frames: ``G`` is the hand's grasp frame (origin on the palm face, ``+z`` the approach direction,
+``+x`` the axis the rotation shake turns about); joint values are radians (or metres for slides).
+Nothing here imports a layer above :mod:`qdgset.objects`.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import functools
+import io
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from qdgset.errors import ConfigError
+
+_REQUIRED = ("name", "model", "palm", "frame", "effort")
+_KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
+                           "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits"}
+
+
+class HandError(ConfigError):
+    """A hand YAML or model that cannot be used (one line; the CLI exits with status 2)."""
+
+
+@dataclass(frozen=True)
+class Finger:
+    """One finger: its name, the body at its root (a child of the palm) and the bodies it moves."""
+
+    name: str
+    root: str
+    bodies: tuple[str, ...]
+    joints: tuple[str, ...]  # the actuated joints that move it
+
+
+@dataclass(frozen=True)
+class Synergy:
+    """A named closing motion: ``joints`` go from ``open`` to ``closed`` (rad); other joints stay at the pre-shape."""
+
+    name: str
+    joints: tuple[str, ...]
+    open: tuple[float, ...]
+    closed: tuple[float, ...]
+    fingers: tuple[str, ...]
+    derived: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class HandSpec:
+    """A hand as data: its cleaned MuJoCo model (palm at the origin, collision geometry only,
+    explicit inertials, mimic joints as joint equalities) and what the YAML says about it."""
+
+    name: str
+    type: str
+    description: str
+    path: Path  # the YAML file
+    model_path: Path
+    palm: str
+    T_palm_G: np.ndarray  # the grasp frame in the palm body's frame (4,4; m)
+    joints: tuple[str, ...]  # actuated joints, in the order of every joint vector
+    ranges: np.ndarray  # (n,2) rad
+    effort: np.ndarray  # (n,) N·m (N for slides): the actuator's force limit
+    effort_source: tuple[str, ...]
+    preshape: np.ndarray  # (n,) open joint values
+    fingers: tuple[Finger, ...]
+    thumb: str | None
+    opposition: tuple[tuple[str, str], ...]  # finger pairs that can hold from opposite sides
+    synergies: tuple[Synergy, ...]
+    mass: float  # kg, the whole hand as the trial simulates it
+    sources: dict = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    _xml: str = ""  # the cleaned hand, MJCF; meshes inline
+
+    @property
+    def T_G_palm(self) -> np.ndarray:
+        return np.linalg.inv(self.T_palm_G)
+
+    def mjspec(self):
+        """A fresh :class:`mujoco.MjSpec` of the cleaned hand (palm body at the origin)."""
+        import mujoco
+
+        return mujoco.MjSpec.from_string(self._xml)
+
+    @functools.cached_property
+    def model(self):
+        """The cleaned hand compiled alone (for kinematic queries; the trial compiles its own scene)."""
+        return self.mjspec().compile()
+
+    def synergy(self, which: int | str) -> Synergy:
+        if isinstance(which, str):
+            for s in self.synergies:
+                if s.name == which:
+                    return s
+            raise ConfigError(f"hand {self.name}: no synergy {which!r} (synergies: {', '.join(s.name for s in self.synergies)})")
+        if not 0 <= int(which) < len(self.synergies):
+            raise ConfigError(f"hand {self.name}: synergy index {which} out of range 0..{len(self.synergies) - 1}")
+        return self.synergies[int(which)]
+
+    def targets(self, which: int | str, t: float = 1.0) -> np.ndarray:
+        """Actuated joint values (n,) of synergy ``which`` a fraction ``t`` of the way from open to closed."""
+        s = self.synergy(which)
+        q = self.preshape.copy()
+        for j, a, b in zip(s.joints, s.open, s.closed):
+            q[self.joints.index(j)] = a + t * (b - a)
+        return q
+
+    def qpos(self, q: np.ndarray) -> np.ndarray:
+        """The hand model's full qpos for actuated joint values ``q`` (mimic joints follow)."""
+        return full_qpos(self.model, self.joints, q)
+
+    def geom_points(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Collision geometry points in the grasp frame ``G`` (m) per finger name (and ``palm``) at ``q``."""
+        import mujoco
+
+        from qdgset.grippers.load import _geom_points
+
+        m = self.model
+        d = mujoco.MjData(m)
+        d.qpos[:] = self.qpos(q)
+        mujoco.mj_kinematics(m, d)
+        T = self.T_G_palm
+        owner = _body_owner(m, self.fingers)
+        out: dict[str, list[np.ndarray]] = {}
+        for g in range(m.ngeom):
+            pts = _geom_points(m, d, [g])
+            out.setdefault(owner.get(int(m.geom_bodyid[g]), "palm"), []).append(pts @ T[:3, :3].T + T[:3, 3])
+        return {k: np.concatenate(v) for k, v in out.items()}
+
+    def fingertips(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Per finger, its collision point farthest from the finger's root, in ``G`` (m)."""
+        import mujoco
+
+        m = self.model
+        d = mujoco.MjData(m)
+        d.qpos[:] = self.qpos(q)
+        mujoco.mj_kinematics(m, d)
+        pts = self.geom_points(q)
+        out = {}
+        for f in self.fingers:
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.root)
+            root = self.T_G_palm[:3, :3] @ d.xpos[b] + self.T_G_palm[:3, 3]
+            p = pts[f.name]
+            out[f.name] = p[np.argmax(np.linalg.norm(p - root, axis=1))]
+        return out
+
+    @functools.cached_property
+    def span(self) -> float:
+        """The widest gap (m) between the fingertips of an opposing pair at the pre-shape."""
+        tips = self.fingertips(self.preshape)
+        return float(max(np.linalg.norm(tips[a] - tips[b]) for a, b in self.opposition))
+
+    @functools.cached_property
+    def reach(self) -> float:
+        """How far (m) the hand reaches ahead of the grasp frame's origin along approach (+z), at the
+        pre-shape or along any synergy (the farthest collision point)."""
+        zs = [max(p[:, 2].max() for p in self.geom_points(self.preshape).values())]
+        for s in self.synergies:
+            for t in (0.5, 1.0):
+                zs.append(max(p[:, 2].max() for p in self.geom_points(self.targets(s.name, t)).values()))
+        return float(max(zs))
+
+    def summary(self) -> dict:
+        """What ``qdgset gripper check`` prints, as plain data."""
+        return {
+            "name": self.name, "type": self.type, "description": self.description, "kind": "hand",
+            "palm": self.palm, "mass_kg": self.mass, "span_m": self.span, "reach_m": self.reach,
+            "thumb": self.thumb, "opposition": [list(p) for p in self.opposition],
+            "fingers": {f.name: list(f.joints) for f in self.fingers},
+            "joints": [{"name": j, "range": self.ranges[i].tolist(), "preshape": float(self.preshape[i]),
+                        "effort": float(self.effort[i]), "effort_source": self.effort_source[i]}
+                       for i, j in enumerate(self.joints)],
+            "synergies": [{"name": s.name, "fingers": list(s.fingers), "derived": s.derived,
+                           "joints": {j: [a, b] for j, a, b in zip(s.joints, s.open, s.closed)}} for s in self.synergies],
+            "sources": dict(self.sources), "notes": list(self.notes),
+        }
+
+
+# --------------------------------------------------------------------------- helpers on models
+def mimics(model) -> dict[int, tuple[int, float, float]]:
+    """Mimic joints: joint id → (the joint it follows, offset, multiplier), from joint equalities."""
+    from qdgset.grippers.load import _mimics
+
+    return _mimics(model)
+
+
+def full_qpos(model, joints: tuple[str, ...], q: np.ndarray, qpos0: np.ndarray | None = None) -> np.ndarray:
+    """qpos of ``model`` with the named joints at ``q`` and every mimic joint following its leader."""
+    import mujoco
+
+    out = (model.qpos0 if qpos0 is None else qpos0).copy()
+    for name, v in zip(joints, np.asarray(q, float)):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        out[model.jnt_qposadr[j]] = v
+    mm = mimics(model)
+    for _ in range(4):  # chains of mimics
+        for j, (lead, c0, c1) in mm.items():
+            a, b = model.jnt_qposadr[j], model.jnt_qposadr[lead]
+            out[a] = model.qpos0[a] + c0 + c1 * (out[b] - model.qpos0[b])
+    return out
+
+
+def _descendants(model, body: int) -> list[int]:
+    out = [body]
+    for b in range(body + 1, model.nbody):
+        if int(model.body_parentid[b]) in out:
+            out.append(b)
+    return out
+
+
+def _body_owner(model, fingers: tuple[Finger, ...]) -> dict[int, str]:
+    import mujoco
+
+    own = {}
+    for f in fingers:
+        for name in f.bodies:
+            own[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)] = f.name
+    return own
+
+
+# --------------------------------------------------------------------------- reading the model
+def _read_mesh(path: Path):
+    import trimesh
+
+    try:
+        m = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many kinds for unreadable files
+        raise HandError(f"{path}: cannot read this mesh ({type(exc).__name__}: {exc})") from None
+    if len(m.vertices) < 4 or len(m.faces) < 1:
+        raise HandError(f"{path}: an empty mesh")
+    return m
+
+
+def _mesh_map(doc: dict, p: Path) -> dict[str, Path]:
+    v = doc.get("meshes") or {}
+    if not isinstance(v, dict) or not all(isinstance(k, str) and isinstance(x, str) for k, x in v.items()):
+        raise HandError(f"{p}: field 'meshes' must map mesh file names to replacement files (relative to the model's package or this file)")
+    return dict(v)
+
+
+def _urdf_source(path: Path, doc: dict, p: Path, packages: dict[str, Path]):
+    """The MjSpec of a URDF/xacro hand, the palm link as its root, DAE meshes mapped by ``meshes``."""
+    import mujoco
+
+    from qdgset.grippers.load import _urdf_with_assets
+    from qdgset.grippers.ros import compile_xacro, is_xacro
+
+    if is_xacro(path):
+        text = compile_xacro(path, doc.get("args"), packages, p)
+    else:
+        text = path.read_text()
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise HandError(f"{path}: not valid XML ({exc})") from None
+    palm = str(doc["palm"])
+    links = {ln.get("name") for ln in root.findall("link")}
+    if palm not in links:
+        raise HandError(f"{p}: field 'palm': no link {palm!r} in {path.name} (links: {', '.join(sorted(links)[:12])}, ...)")
+    # Keep the palm and what it carries: the palm becomes the model's root.
+    children: dict[str, list[ET.Element]] = {}
+    for j in root.findall("joint"):
+        children.setdefault(j.find("parent").get("link"), []).append(j)
+    keep, todo = {palm}, [palm]
+    while todo:
+        for j in children.get(todo.pop(), []):
+            c = j.find("child").get("link")
+            keep.add(c)
+            todo.append(c)
+    for el in list(root):
+        if el.tag == "link" and el.get("name") not in keep:
+            root.remove(el)
+        elif el.tag == "joint" and (el.find("child").get("link") not in keep or el.find("parent").get("link") not in keep):
+            root.remove(el)
+        elif el.tag in ("gazebo", "transmission"):
+            root.remove(el)
+    remap = _mesh_map(doc, p)
+    for mesh in root.iter("mesh"):
+        fn = mesh.get("filename") or ""
+        for src, dst in remap.items():
+            if fn.endswith(src):
+                mesh.set("filename", fn[: len(fn) - len(src)] + dst)
+    xml, assets = _urdf_with_assets(root, path, packages)
+    try:
+        return mujoco.MjSpec.from_string(xml, assets=assets), assets
+    except Exception as exc:
+        raise HandError(f"{path}: MuJoCo cannot compile this model ({str(exc).strip().splitlines()[0]})") from None
+
+
+def _mjcf_source(path: Path, doc: dict, p: Path):
+    """The MjSpec of an MJCF hand with its mesh files read (missing visual meshes skipped)."""
+    import mujoco
+
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:
+        raise HandError(f"{path}: MuJoCo cannot parse this model ({str(exc).strip().splitlines()[0]})") from None
+    meshdir = path.parent / (spec.meshdir or "")
+    remap = _mesh_map(doc, p)
+    notes = []
+    for mesh in list(spec.meshes):
+        if not mesh.file:
+            continue
+        f = meshdir / remap.get(mesh.file, mesh.file)
+        mname = mesh.name or Path(mesh.file).stem
+        users = [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH and g.meshname == mname]
+        if not f.is_file():
+            if any(g.contype or g.conaffinity for g in users):
+                raise HandError(f"{p}: collision mesh {mesh.file!r} not found at {f}")
+            for g in users:
+                spec.delete(g)
+            notes.append(f"visual mesh {mesh.file} missing: skipped")
+            spec.delete(mesh)
+            continue
+        tm = _read_mesh(f)
+        mesh.name = mname
+        mesh.file = ""
+        mesh.uservert = np.asarray(tm.vertices, float).ravel()
+        mesh.userface = np.asarray(tm.faces, np.int32).ravel()
+    palm = spec.body(str(doc["palm"]))
+    if palm is None:
+        names = [b.name for b in spec.bodies if b.name]
+        raise HandError(f"{p}: field 'palm': no body {doc['palm']!r} in {path.name} (bodies: {', '.join(names[:12])}, ...)")
+    if palm.parent.name != "world":
+        raise HandError(f"{p}: field 'palm': body {doc['palm']!r} must be a child of <worldbody> in an MJCF model")
+    for b in list(spec.worldbody.bodies):
+        if b.name != palm.name:
+            spec.delete(b)
+    for g in list(spec.worldbody.geoms):
+        spec.delete(g)
+    return spec, notes
+
+
+def _inline_assets(spec, assets: dict[str, bytes]) -> None:
+    """URDF meshes given as STL assets → vertices and faces in the spec."""
+    import trimesh
+
+    for mesh in spec.meshes:
+        if mesh.file and mesh.file in assets:
+            tm = trimesh.load(io.BytesIO(assets[mesh.file]), file_type="stl", force="mesh")
+            mesh.file = ""
+            mesh.uservert = np.asarray(tm.vertices, float).ravel()
+            mesh.userface = np.asarray(tm.faces, np.int32).ravel()
+
+
+def _hull_inertia(points_body: np.ndarray, mass: float | None, density: float):
+    """(mass, com, principal inertia, quat wxyz) of the convex hull of points (body frame) at uniform
+    density; ``mass`` given → that mass, else ``density`` × volume."""
+    import mujoco
+    import trimesh
+
+    hull = trimesh.convex.convex_hull(points_body)
+    vol = float(hull.volume)
+    if vol <= 0:
+        return None
+    m = float(mass) if mass is not None else density * vol
+    hull.density = m / vol
+    I = np.asarray(hull.moment_inertia, float)  # about the centre of mass, body axes
+    w, V = np.linalg.eigh(I)
+    if np.linalg.det(V) < 0:
+        V[:, 0] = -V[:, 0]
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(V).ravel())
+    return m, np.asarray(hull.center_mass, float), np.maximum(w, 1e-10), q
+
+
+def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
+    """Drop actuators and the rest; masses and inertias made explicit (read with visuals), visual
+    geoms dropped, masses from the YAML or from collision geometry. Returns the spec and notes."""
+    import mujoco
+
+    from qdgset.grippers.load import _geom_points
+
+    notes: list[str] = []
+    for coll in (spec.actuators, spec.sensors, spec.keys, spec.tendons, spec.excludes, spec.pairs):
+        for el in list(coll):
+            spec.delete(el)
+    for b in spec.bodies:  # sites and cameras do nothing in a trial
+        for el in list(b.sites) + list(b.cameras) + list(b.lights):
+            spec.delete(el)
+    palm = spec.body(str(doc["palm"]))
+    palm.pos = [0.0, 0.0, 0.0]
+    palm.quat = [1.0, 0.0, 0.0, 0.0]
+    spec.compiler.boundmass = 1e-6
+    spec.compiler.boundinertia = 1e-9
+    try:
+        full = spec.compile()
+    except Exception as exc:
+        raise HandError(f"{p}: MuJoCo cannot compile the hand ({str(exc).strip().splitlines()[0]})") from None
+    total_with_visual = float(full.body_mass[1:].sum())
+    visual = [g for g in spec.geoms if not g.contype and not g.conaffinity]
+    masses = doc.get("masses") or {}
+    if not isinstance(masses, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in masses.values()):
+        raise HandError(f"{p}: field 'masses' must map body names to masses in kg (> 0)")
+    density = doc.get("density", 1000.0)
+    if isinstance(density, bool) or not isinstance(density, (int, float)) or density <= 0:
+        raise HandError(f"{p}: field 'density' must be a positive number (kg/m³)")
+    for name in masses:
+        if spec.body(name) is None:
+            raise HandError(f"{p}: field 'masses': no body {name!r} in the hand")
+    data = mujoco.MjData(full)
+    mujoco.mj_kinematics(full, data)
+    collision = [g for g in range(full.ngeom) if full.geom_contype[g] or full.geom_conaffinity[g]]
+    for b in spec.bodies:
+        if b.name == "world":
+            continue
+        i = mujoco.mj_name2id(full, mujoco.mjtObj.mjOBJ_BODY, b.name)
+        geoms = [g for g in collision if full.geom_bodyid[g] == i]
+        m = float(full.body_mass[i])
+        given = masses.get(b.name)
+        moving = i in _moving(full)
+        if given is not None or (m <= 1e-6 and moving and geoms):
+            pts = _geom_points(full, data, geoms)
+            R, t = data.xmat[i].reshape(3, 3), data.xpos[i]
+            res = _hull_inertia((pts - t) @ R, given, float(density)) if len(pts) >= 4 else None
+            if res is None:
+                raise HandError(f"{p}: body {b.name!r} needs a mass but has no collision geometry with volume: give its inertia in the model")
+            mass, com, inertia, quat = res
+            if given is not None:
+                notes.append(f"{b.name}: mass {mass:.4g} kg from the YAML, inertia from its collision hull at uniform density "
+                             f"(the model's: {m:.4g} kg)")
+            else:
+                notes.append(f"{b.name}: no mass in the model: {mass:.4g} kg from its collision hull at {density:g} kg/m³")
+        else:
+            mass, com, inertia, quat = m, full.body_ipos[i].copy(), full.body_inertia[i].copy(), full.body_iquat[i].copy()
+        b.explicitinertial = True
+        b.mass = mass
+        b.ipos = com
+        b.iquat = quat
+        b.inertia = inertia
+        b.fullinertia = [np.nan] * 6
+    for g in visual:
+        spec.delete(g)
+    if visual:
+        notes.append(f"{len(visual)} visual geoms dropped (never collide); their bodies keep the mass and inertia the model "
+                     f"compiles with them ({total_with_visual:.4g} kg in all)")
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    # Bodies that hold nothing (a URDF's sensor frames): dropped.
+    changed = True
+    while changed:
+        changed = False
+        for b in list(spec.bodies):
+            if (b.name != "world" and b.name != palm.name and not list(b.bodies) and not list(b.geoms)
+                    and not list(b.joints) and b.mass <= 1e-6):
+                spec.delete(b)
+                changed = True
+    return spec, notes
+
+
+def _moving(model) -> set[int]:
+    out = set()
+    for b in range(1, model.nbody):
+        c = b
+        while c:
+            if model.body_jntnum[c]:
+                out.add(b)
+                break
+            c = int(model.body_parentid[c])
+    return out
+
+
+# --------------------------------------------------------------------------- the YAML
+def _num(v, what: str, p: Path) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise HandError(f"{p}: {what} must be a number, got {v!r}")
+    return float(v)
+
+
+def _expand(patterns, joints: tuple[str, ...], what: str, p: Path) -> list[str]:
+    """Joint names or glob patterns (``ffj*``) → actuated joint names; an unmatched name is an error."""
+    out = []
+    for pat in patterns:
+        hit = [j for j in joints if fnmatch.fnmatchcase(j, str(pat))]
+        if not hit:
+            raise HandError(f"{p}: {what}: no actuated joint {pat!r} (joints: {', '.join(joints)})")
+        out += [j for j in hit if j not in out]
+    return out
+
+
+def _per_joint(v, joints: tuple[str, ...], what: str, p: Path) -> dict[str, object]:
+    """A mapping joint name/glob → value, expanded (later entries win)."""
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise HandError(f"{p}: field {what!r} must map joint names (or patterns) to values")
+    out = {}
+    for pat, x in v.items():
+        for j in _expand([pat], joints, f"field {what!r}", p):
+            out[j] = x
+    return out
+
+
+def load_hand(path: str | os.PathLike) -> HandSpec:
+    """Read a hand YAML and its model. Raises :class:`HandError` (one line) on anything wrong."""
+    st = Path(path).resolve()
+    if not st.is_file():
+        raise HandError(f"{path}: hand file not found")
+    s = st.stat()
+    return _cached(str(st), s.st_mtime_ns, s.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached(path: str, mtime_ns: int, size: int) -> HandSpec:
+    return _load(Path(path))
+
+
+def is_hand_file(path: str | os.PathLike) -> bool:
+    """True for a YAML file that describes a hand (it has the ``synergies``, ``effort`` or ``thumb``
+    field a gripper spec lacks, or ``kind: hand``)."""
+    p = Path(path)
+    if p.suffix.lower() not in (".yaml", ".yml") or not p.is_file():
+        return False
+    import yaml
+
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError:
+        return False
+    return isinstance(doc, dict) and ("effort" in doc or "synergies" in doc or "preshape" in doc)
+
+
+def _model_path(doc: dict, p: Path, packages: dict[str, Path]) -> Path:
+    from qdgset.grippers.ros import resolve_package_url
+
+    m = doc["model"]
+    if not (isinstance(m, str) and m):
+        raise HandError(f"{p}: field 'model' must be a file name")
+    m = os.path.expandvars(m)
+    if "$" in m:
+        raise HandError(f"{p}: field 'model': {doc['model']!r} names an environment variable that is not set")
+    if m.startswith("package://"):
+        return resolve_package_url(m, packages, f"{p}: field 'model'").resolve()
+    f = (p.parent / os.path.expanduser(m)).resolve()
+    if not f.is_file():
+        raise HandError(f"{p}: field 'model': {f} not found")
+    return f
+
+
+def _load(p: Path) -> HandSpec:
+    import mujoco
+    import yaml
+
+    from qdgset.grippers.load import _grasp_frame
+    from qdgset.grippers.ros import package_folders, package_root
+
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise HandError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise HandError(f"{p}: a hand file is a YAML mapping (name, model, palm, frame, effort, ...)")
+    missing = [k for k in _REQUIRED if k not in doc]
+    if missing:
+        raise HandError(f"{p}: hand file lacks field {missing[0]!r} (required: {', '.join(_REQUIRED)})")
+    unknown = sorted(set(doc) - _KNOWN)
+    if unknown:
+        raise HandError(f"{p}: unknown hand field {unknown[0]!r} (known: {', '.join(sorted(_KNOWN))})")
+    pk = doc.get("packages")
+    if isinstance(pk, dict):
+        pk = {k: os.path.expandvars(v) if isinstance(v, str) else v for k, v in pk.items()}
+    packages = package_folders(pk, p)
+    model_path = _model_path(doc, p, packages)
+    own = package_root(model_path)
+    if own is not None and own[0] not in packages:
+        packages[own[0]] = own[1]
+    frame = doc["frame"]
+    if not isinstance(frame, dict) or set(frame) - {"origin", "approach", "closing"}:
+        raise HandError(f"{p}: field 'frame' must be a mapping with origin, approach and closing")
+    T_palm_G = _grasp_frame(frame, p)
+
+    notes: list[str] = []
+    suffix = model_path.suffix.lower()
+    if suffix in (".urdf", ".xacro"):
+        spec, assets = _urdf_source(model_path, doc, p, packages)
+        _inline_assets(spec, assets)
+    elif suffix == ".xml":
+        spec, notes = _mjcf_source(model_path, doc, p)
+    else:
+        raise HandError(f"{p}: field 'model': {model_path.name} is neither MJCF (.xml) nor URDF (.urdf, .xacro)")
+    spec, more = _clean(spec, doc, p)
+    notes += more
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise HandError(f"{p}: MuJoCo cannot compile the hand ({str(exc).strip().splitlines()[0]})") from None
+    xml = spec.to_xml()
+
+    # Joints: every hinge or slide that is not a mimic, unless the YAML lists them.
+    mm = mimics(model)
+    all_joints = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)
+                       if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)) and j not in mm)
+    if "joints" in doc:
+        js = doc["joints"]
+        if not (isinstance(js, list) and js and all(isinstance(x, str) for x in js)):
+            raise HandError(f"{p}: field 'joints' must list the actuated joints' names")
+        names = []
+        for x in js:
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, x) < 0:
+                raise HandError(f"{p}: field 'joints': the model has no joint {x!r} (joints: {', '.join(all_joints)})")
+            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, x)
+            if j in mm:
+                raise HandError(f"{p}: field 'joints': {x!r} follows another joint (a mimic): list the joint it follows")
+            names.append(x)
+        joints = tuple(names)
+    else:
+        joints = all_joints
+    if not joints:
+        raise HandError(f"{p}: the hand has no actuated joints")
+    jid = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in joints]
+    ranges = np.array([model.jnt_range[j] if model.jnt_limited[j] else (np.nan, np.nan) for j in jid], float)
+    for j, r in _per_joint(doc.get("limits"), joints, "limits", p).items():
+        if not (isinstance(r, list) and len(r) == 2 and r[0] < r[1]):
+            raise HandError(f"{p}: field 'limits': {j} must be [lower, upper]")
+        ranges[joints.index(j)] = [_num(r[0], "a limit", p), _num(r[1], "a limit", p)]
+    for j, r in zip(joints, ranges):
+        if not np.all(np.isfinite(r)) or r[1] <= r[0]:
+            raise HandError(f"{p}: joint {j!r} has no range in the model: give it in field 'limits'")
+
+    # Effort: every actuated joint needs one, with its source.
+    eff = _per_joint(doc["effort"], joints, "effort", p)
+    effort, effort_src = [], []
+    for j in joints:
+        if j not in eff:
+            raise HandError(f"{p}: field 'effort' gives no torque limit for joint {j!r} (each joint needs [value, source])")
+        v = eff[j]
+        if not (isinstance(v, list) and len(v) == 2 and isinstance(v[1], str) and v[1].strip()):
+            raise HandError(f"{p}: field 'effort': {j} must be [value, 'where the value comes from'], got {v!r}")
+        x = _num(v[0], f"field 'effort': {j}", p)
+        if x <= 0:
+            raise HandError(f"{p}: field 'effort': {j} must be positive")
+        effort.append(x)
+        effort_src.append(" ".join(v[1].split()))
+
+    # Pre-shape: YAML values, else the model's reference pose clipped into range.
+    pre = np.clip(np.array([model.qpos0[model.jnt_qposadr[j]] for j in jid]), ranges[:, 0], ranges[:, 1])
+    for j, v in _per_joint(doc.get("preshape"), joints, "preshape", p).items():
+        pre[joints.index(j)] = _num(v, f"field 'preshape': {j}", p)
+    bad = [j for j, v, r in zip(joints, pre, ranges) if not r[0] - 1e-9 <= v <= r[1] + 1e-9]
+    if bad:
+        i = joints.index(bad[0])
+        raise HandError(f"{p}: field 'preshape': {bad[0]} = {pre[i]:g} lies outside its range [{ranges[i][0]:g}, {ranges[i][1]:g}]")
+
+    fingers = _fingers(model, doc, p, str(doc["palm"]), joints)
+    if len(fingers) < 2:
+        raise HandError(f"{p}: a hand needs at least two fingers that can oppose each other; this one has {len(fingers)}")
+    thumb = doc.get("thumb")
+    names = [f.name for f in fingers]
+    if thumb is not None and thumb not in names:
+        raise HandError(f"{p}: field 'thumb': no finger {thumb!r} (fingers: {', '.join(names)})")
+    opposition = tuple((thumb, n) for n in names if n != thumb) if thumb else tuple(
+        (a, b) for i, a in enumerate(names) for b in names[i + 1:])
+    closed = _per_joint(doc.get("closed"), joints, "closed", p)
+    synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model)
+    spec_ = HandSpec(
+        name=str(doc["name"]), type=str(doc.get("type", doc["name"])), description=str(doc.get("description", "")),
+        path=p, model_path=model_path, palm=str(doc["palm"]), T_palm_G=T_palm_G, joints=joints, ranges=ranges,
+        effort=np.array(effort), effort_source=tuple(effort_src), preshape=pre, fingers=fingers, thumb=thumb,
+        opposition=opposition, synergies=synergies, mass=float(model.body_mass[1:].sum()),
+        sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
+        notes=tuple(notes) + tuple(str(n) for n in (doc.get("notes") or [])), _xml=xml,
+    )
+    return spec_
+
+
+def _fingers(model, doc: dict, p: Path, palm: str, joints: tuple[str, ...]) -> tuple[Finger, ...]:
+    """Fingers: each body carried by the palm (directly or through fixed bodies) with joints below
+    it; named by the YAML's ``fingers`` (name → root body), else by their root bodies."""
+    import mujoco
+
+    pb = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, palm)
+    jb = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j): j for j in joints}
+    roots = []
+
+    def walk(b: int) -> None:
+        for c in range(1, model.nbody):
+            if int(model.body_parentid[c]) != b or c == b:
+                continue
+            sub = _descendants(model, c)
+            if model.body_jntnum[c]:
+                roots.append(c)
+            elif any(model.body_jntnum[x] for x in sub):
+                walk(c)
+
+    walk(pb)
+    given = doc.get("fingers")
+    if given is not None and not (isinstance(given, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in given.items())):
+        raise HandError(f"{p}: field 'fingers' must map finger names to their root bodies (the first body a finger joint moves)")
+    by_body = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, r): r for r in roots}
+    names = {}
+    for fname, body in (given or {}).items():
+        if body not in by_body:
+            raise HandError(f"{p}: field 'fingers': {fname}: {body!r} is not a finger's root body (roots: {', '.join(by_body)})")
+        names[body] = fname
+    out = []
+    for r in roots:
+        bname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, r)
+        sub = _descendants(model, r)
+        fj = tuple(n for j, n in jb.items() if int(model.jnt_bodyid[j]) in sub)
+        if not fj:
+            continue
+        out.append(Finger(names.get(bname, bname), bname,
+                          tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in sub), fj))
+    return tuple(out)
+
+
+def _closing_target(model, joints, ranges, pre, j: str, finger: Finger, centre: np.ndarray) -> float:
+    """A joint's closed value when the YAML gives none: the end of its range that brings its
+    fingertip nearer the hand's grasp centre (palm frame), or the pre-shape if neither end does by 5 mm."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    i = joints.index(j)
+    tipb = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, finger.bodies[-1])
+
+    def dist(v: float) -> float:
+        q = pre.copy()
+        q[i] = v
+        d.qpos[:] = full_qpos(model, joints, q)
+        mujoco.mj_kinematics(model, d)
+        return float(np.linalg.norm(d.xpos[tipb] - centre))
+
+    base = dist(pre[i])
+    best = min(ranges[i], key=dist)
+    return float(best) if dist(best) < base - 0.005 else float(pre[i])
+
+
+def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tuple[Synergy, ...]:
+    import mujoco
+
+    given = doc.get("synergies")
+    out = []
+    fj = {f.name: f for f in fingers}
+    if given is not None:
+        if not (isinstance(given, dict) and given):
+            raise HandError(f"{p}: field 'synergies' must map synergy names to their joints")
+        for name, js in given.items():
+            if not isinstance(js, dict) or not js:
+                raise HandError(f"{p}: synergy {name!r} has no joints (give joint: [open, closed] for each)")
+            jm = _per_joint(js, joints, f"synergies.{name}", p)
+            names, o, c = [], [], []
+            for j, v in jm.items():
+                i = joints.index(j)
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    v = [float(pre[i]), float(v)]
+                if not (isinstance(v, list) and len(v) == 2):
+                    raise HandError(f"{p}: synergy {name!r}: {j} must be [open, closed] or a closed value")
+                a, b = _num(v[0], f"synergy {name!r}: {j}", p), _num(v[1], f"synergy {name!r}: {j}", p)
+                for x in (a, b):
+                    if not ranges[i][0] - 1e-9 <= x <= ranges[i][1] + 1e-9:
+                        raise HandError(f"{p}: synergy {name!r}: {j} = {x:g} lies outside its range [{ranges[i][0]:g}, {ranges[i][1]:g}]")
+                names.append(j)
+                o.append(a)
+                c.append(b)
+            fs = tuple(f.name for f in fingers if set(f.joints) & set(names))
+            out.append(Synergy(str(name), tuple(names), tuple(o), tuple(c), fs))
+        return tuple(out)
+    # Derived: thumb + index, thumb + middle, thumb + index + middle, all; no thumb: all fingers.
+    d = mujoco.MjData(model)
+    d.qpos[:] = full_qpos(model, joints, pre)
+    mujoco.mj_kinematics(model, d)
+    root = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.root)].copy() for f in fingers}
+    tips = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.bodies[-1])].copy() for f in fingers}
+    centre = np.mean(list(tips.values()), axis=0)
+    target = dict(closed)
+    for f in fingers:
+        for j in f.joints:
+            if j not in target:
+                target[j] = _closing_target(model, joints, ranges, pre, j, f, centre)
+    groups: list[tuple[str, tuple[str, ...]]] = []
+    if thumb:
+        others = [f.name for f in fingers if f.name != thumb]
+        order = sorted(others, key=lambda n: np.linalg.norm(root[n] - root[thumb]))
+        index = "index" if "index" in others else order[0]
+        middle = "middle" if "middle" in others else (next((n for n in order if n != index), None))
+        groups.append(("pinch", (thumb, index)))
+        if middle:
+            groups.append(("pinch_middle", (thumb, middle)))
+            groups.append(("tripod", (thumb, index, middle)))
+        if len(fingers) > 3 or not middle:
+            groups.append(("power", tuple(f.name for f in fingers)))
+    else:
+        groups.append(("all", tuple(f.name for f in fingers)))
+    for name, fs in groups:
+        js = [j for n in fs for j in fj[n].joints if abs(target[j] - pre[joints.index(j)]) > 1e-9]
+        if not js:
+            raise HandError(f"{p}: derived synergy {name!r} moves no joint: give 'closed' values or 'synergies'")
+        out.append(Synergy(name, tuple(js), tuple(float(pre[joints.index(j)]) for j in js),
+                           tuple(float(target[j]) for j in js), fs, derived=True))
+    return tuple(out)
