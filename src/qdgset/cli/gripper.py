@@ -31,9 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_check(args: argparse.Namespace) -> int:
     # lazy: see the module docstring
+    from qdgset.grippers.hand import is_hand_file
     from qdgset.grippers.load import load_gripper
     from qdgset.report.gripper_figure import gripper_figure
 
+    if is_hand_file(args.spec):
+        return run_hand_check(args)
     spec = load_gripper(args.spec)
     out = check_output_file(args.out or f"{spec.name}.png", suffixes=(".png",))
     s = spec.summary()
@@ -66,6 +69,39 @@ def run_check(args: argparse.Namespace) -> int:
         for note in s.get("notes", []):
             print(f"  note: {note}")
     gripper_figure(spec, out)
+    print(f"wrote {out}")
+    return 0
+
+
+def run_hand_check(args: argparse.Namespace) -> int:
+    """``gripper check`` for a multi-finger hand's YAML (docs/grippers.md, "Hands")."""
+    from qdgset.grippers.hand import load_hand
+    from qdgset.report.hand_figure import hand_figure
+
+    hand = load_hand(args.spec)
+    out = check_output_file(args.out or f"{hand.name}.png", suffixes=(".png",))
+    s = hand.summary()
+    if args.json:
+        print(json.dumps(s, indent=1))
+    else:
+        print(f"{hand.name} ({s['type']}): {s['description']}")
+        print(f"  hand: {len(hand.fingers)} fingers, {len(hand.joints)} actuated joints, {hand.mass:.4g} kg; span "
+              f"{hand.span * 1000:.0f} mm (widest opposing fingertips at the pre-shape), reach {hand.reach * 1000:.0f} mm "
+              "(ahead of the grasp frame's origin along approach)")
+        print(f"  opposition: {', '.join(a + '+' + b for a, b in hand.opposition)}" + (f" (thumb: {hand.thumb})" if hand.thumb else " (no thumb)"))
+        for f in hand.fingers:
+            print(f"  finger {f.name}: root {f.root}, joints {', '.join(f.joints)}")
+        for j in s["joints"]:
+            print(f"  joint {j['name']}: range [{j['range'][0]:.3g}, {j['range'][1]:.3g}], pre-shape {j['preshape']:.3g}, "
+                  f"effort {j['effort']:g} ({j['effort_source']})")
+        for syn in hand.synergies:
+            moves = ", ".join(f"{n} {a:.3g}→{b:.3g}" for n, a, b in zip(syn.joints, syn.open, syn.closed))
+            print(f"  synergy {syn.name}{' (derived)' if syn.derived else ''}: fingers {'+'.join(syn.fingers)}; {moves}")
+        for k, v in s["sources"].items():
+            print(f"  source, {k}: {v}")
+        for note in s["notes"]:
+            print(f"  note: {note}")
+    hand_figure(hand, out)
     print(f"wrote {out}")
     return 0
 

@@ -18,7 +18,8 @@ the scene is ``G`` at the start of the trial):
    ``settle_time``; no gravity;
 3. success = at least two fingers of an opposing pair (the thumb and another finger; any two
    fingers of a hand without a thumb) touch the object (within ``contact_dist``) from opposite
-   sides: the mean contact normals of the two fingers point against each other (dot < 0);
+   sides: the mean contact normals of the two fingers, projected on the hand's x-y plane (the
+   approach axis left out), point against each other (dot < 0);
 4. gravity on the object (in the object frame, as qdg-shake@3) and the two shakes of
    qdg-shake@3: ±2.08 cm along approach in 0.25 s, then ±15.6° about the hand's x axis in 0.25 s,
    4 checks each; held = still a success at every check; fitness = shakes survived (0, 1, 2);
@@ -170,6 +171,9 @@ def build_hand_model(obj: PreparedObject, hand: HandSpec, p: HandProtocol) -> mu
     hr.add_joint(name="shake_rx", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0], pos=[0, 0, p.rotation_pivot_z],
                  armature=0.001, damping=[kv_rx, 0, 0])
     hs = hand.mjspec()
+    for name in ("impratio", "integrator", "cone", "timestep", "iterations", "tolerance", "noslip_iterations",
+                 "ccd_iterations", "disableflags", "enableflags", "gravity"):
+        setattr(hs.option, name, getattr(o, name))  # the scene's options (a model's own would conflict)
     eff = dict(zip(hand.joints, hand.effort))
     for g in hs.geoms:
         g.contype, g.conaffinity, g.condim, g.priority = 1, 2, 4, 0
@@ -238,6 +242,7 @@ class HandEvaluator:
             b = int(m.geom_bodyid[g])
             if b in hand_bodies:
                 self._finger[g] = body_finger.get(b, -1)
+        self._palm_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PREFIX + self.hand.palm)
         names = [f.name for f in self.hand.fingers]
         self._pairs = np.array([(names.index(a), names.index(b)) for a, b in self.hand.opposition], np.int64)
         # Hand joints in the scene: qpos of the hand model maps joint by joint.
@@ -370,6 +375,10 @@ class HandEvaluator:
             use = (hand_first | hand_second) & (fid >= 0)
             sums = np.zeros((nf, 3))
             np.add.at(sums, fid[use], normal[use])
+            # Opposition across the grasp: normals in the hand's x-y plane (the approach axis, the hand's
+            # z at the trial's start, left out: fingers pressing an object onto the palm still oppose).
+            Rh = d.xmat[self._palm_body].reshape(3, 3) @ self.hand.T_palm_G[:3, :3]
+            sums -= np.outer(sums @ Rh[:, 2], Rh[:, 2])
             fingers[i] = np.bincount(fid[use], minlength=nf)[:nf] > 0
             n = sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
             a, b = self._pairs[:, 0], self._pairs[:, 1]
