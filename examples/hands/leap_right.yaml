@@ -20,9 +20,8 @@ synergies:
     if_mcp: [0, 0.9]
     if_pip: [0, 0.6]
     if_dip: [0, 0.4]
-    th_cmc: [1.0, 1.2]
-    th_mcp: [0, 1.2]
-    th_ipl: [0, 0.5]
+    th_cmc: [1.0, 1.75]
+    th_mcp: [0, 0.8]
   pinch_middle:
     mf_mcp: [0, 0.9]
     mf_pip: [0, 0.6]

@@ -92,7 +92,7 @@ class HandSpec:
     mass: float  # kg, the whole hand as the trial simulates it
     sources: dict = field(default_factory=dict)
     notes: tuple[str, ...] = ()
-    _xml: str = ""  # the cleaned hand, MJCF; meshes inline
+    _xml: str = field(default="", repr=False)  # the cleaned hand, MJCF; meshes inline
 
     @property
     def T_G_palm(self) -> np.ndarray:
@@ -726,8 +726,9 @@ def _fingers(model, doc: dict, p: Path, palm: str, joints: tuple[str, ...]) -> t
 
 
 def _closing_target(model, joints, ranges, pre, j: str, finger: Finger, centre: np.ndarray) -> float:
-    """A joint's closed value when the YAML gives none: the end of its range that brings its
-    fingertip nearer the hand's grasp centre (palm frame), or the pre-shape if neither end does by 5 mm."""
+    """A joint's closed value when the YAML gives none: the end of its range towards which a small
+    step (a tenth of the range) from the pre-shape brings the fingertip nearer the centre of the
+    fingertips (by 2 mm or more); the pre-shape value where neither direction does."""
     import mujoco
 
     d = mujoco.MjData(model)
@@ -736,14 +737,16 @@ def _closing_target(model, joints, ranges, pre, j: str, finger: Finger, centre: 
 
     def dist(v: float) -> float:
         q = pre.copy()
-        q[i] = v
+        q[i] = np.clip(v, *ranges[i])
         d.qpos[:] = full_qpos(model, joints, q)
         mujoco.mj_kinematics(model, d)
         return float(np.linalg.norm(d.xpos[tipb] - centre))
 
-    base = dist(pre[i])
-    best = min(ranges[i], key=dist)
-    return float(best) if dist(best) < base - 0.005 else float(pre[i])
+    step = 0.1 * float(ranges[i][1] - ranges[i][0])
+    base, down, up = dist(pre[i]), dist(pre[i] - step), dist(pre[i] + step)
+    if min(down, up) > base - 0.002:
+        return float(pre[i])
+    return float(ranges[i][0] if down < up else ranges[i][1])
 
 
 def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tuple[Synergy, ...]:
@@ -798,7 +801,7 @@ def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tu
         if middle:
             groups.append(("pinch_middle", (thumb, middle)))
             groups.append(("tripod", (thumb, index, middle)))
-        if len(fingers) > 3 or not middle:
+        if len(fingers) > 3:
             groups.append(("power", tuple(f.name for f in fingers)))
     else:
         groups.append(("all", tuple(f.name for f in fingers)))

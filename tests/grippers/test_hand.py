@@ -1,0 +1,135 @@
+"""Hands as data (docs/grippers.md, "Hands"): the three shipped hands load as their publishers
+ship them; bad YAMLs and models fail in one line (exit status 2 from the CLI), writing nothing."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qdgset.grippers.hand import HandError, load_hand
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hands_helpers import hand_yaml  # noqa: E402
+
+TOY = """<mujoco model="toy_hand">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.04 0.04 0.01"/>
+      {fingers}
+    </body>
+  </worldbody>
+</mujoco>"""
+FINGER = """<body name="{n}_base" pos="{x} 0 0.01">
+        <joint name="{n}_j" axis="0 1 0" range="{lo} {hi}"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.06" size="0.008" mass="0.02"/>
+        <body name="{n}_tip" pos="0 0 0.06"><geom type="sphere" size="0.009" mass="0.005"/></body>
+      </body>"""
+TOY_YAML = """name: toy
+model: toy.xml
+palm: palm
+frame: {{origin: [0, 0, 0.01], approach: [0, 0, 1], closing: [1, 0, 0]}}
+effort: {{"*": [0.5, "assumed"]}}
+{extra}
+"""
+
+
+def toy(tmp_path: Path, fingers=(("thumb", -0.03, -0.2, 1.2), ("index", 0.03, -1.2, 0.2)), extra: str = "thumb: thumb_base") -> Path:
+    xml = TOY.format(fingers="".join(FINGER.format(n=n, x=x, lo=lo, hi=hi) for n, x, lo, hi in fingers))
+    (tmp_path / "toy.xml").write_text(xml)
+    p = tmp_path / "toy.yaml"
+    p.write_text(TOY_YAML.format(extra=extra))
+    return p
+
+
+def test_toy_hand_derives_synergies(tmp_path):
+    h = load_hand(toy(tmp_path))
+    assert [f.name for f in h.fingers] == ["thumb_base", "index_base"]
+    assert h.opposition == (("thumb_base", "index_base"),)
+    (s,) = h.synergies
+    assert s.derived and s.name == "pinch" and set(s.fingers) == {"thumb_base", "index_base"}
+    # each finger closes towards the other: the thumb (at -x) to +1.2 rad about y, the index (at +x) to -1.2
+    closed = dict(zip(s.joints, s.closed))
+    assert closed["thumb_j"] == pytest.approx(1.2) and closed["index_j"] == pytest.approx(-1.2)
+    assert h.mass == pytest.approx(h.model.body_mass.sum())
+
+
+@pytest.mark.parametrize("extra, says", [
+    ("thumb: thumb_base\nsynergies: {grip: {nope_j: [0, 1]}}", "no actuated joint 'nope_j'"),
+    ("thumb: thumb_base\nsynergies: {grip: {}}", "has no joints"),
+    ("thumb: thumb_base\njoints: [thumb_j, ghost]", "no joint 'ghost'"),
+    ("thumb: pinky", "no finger 'pinky'"),
+    ("thumb: thumb_base\npreshape: {index_j: 3}", "outside its range"),
+    ("thumb: thumb_base\ncolour: red", "unknown hand field 'colour'"),
+])
+def test_bad_yaml_is_one_line(tmp_path, extra, says):
+    with pytest.raises(HandError, match=says) as e:
+        load_hand(toy(tmp_path, extra=extra))
+    assert "\n" not in str(e.value)
+
+
+def test_one_finger_hand_is_refused(tmp_path):
+    with pytest.raises(HandError, match="at least two fingers"):
+        load_hand(toy(tmp_path, fingers=(("index", 0.03, -1.2, 0.2),), extra=""))
+
+
+def test_model_that_does_not_compile(tmp_path):
+    p = toy(tmp_path)
+    (tmp_path / "toy.xml").write_text("<mujoco><worldbody><body name='palm'><geom type='box' size='-1'/></body></worldbody>")
+    with pytest.raises(HandError) as e:
+        load_hand(p)
+    assert "\n" not in str(e.value)
+
+
+def test_cli_refuses_with_status_2_and_writes_nothing(tmp_path):
+    p = toy(tmp_path, extra="synergies: {grip: {nope_j: [0, 1]}}")
+    out = tmp_path / "hand.png"
+    r = subprocess.run([sys.executable, "-m", "qdgset", "gripper", "check", str(p), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "nope_j" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_check_draws_a_toy_hand(tmp_path):
+    out = tmp_path / "hand.png"
+    r = subprocess.run([sys.executable, "-m", "qdgset", "gripper", "check", str(toy(tmp_path)), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "synergy pinch (derived)" in r.stdout and "span" in r.stdout and out.stat().st_size > 1000
+
+
+# ------------------------------------------------------------------ the shipped hands
+def test_allegro_keeps_the_visual_mass(tmp_path):
+    h = load_hand(hand_yaml("allegro_right", tmp_path))
+    assert h.mass == pytest.approx(0.6445, abs=5e-4)  # the visual STLs' mass, kept
+    assert h.model.ngeom == 21 and not any(h.model.geom_contype == 0)  # visual geoms dropped
+    assert [s.name for s in h.synergies] == ["pinch", "pinch_middle", "tripod", "power"]
+    assert h.thumb == "thumb" and len(h.joints) == 16 and np.all(h.effort == 0.7)
+
+
+def test_leap_skips_its_missing_visual_meshes(tmp_path):
+    h = load_hand(hand_yaml("leap_right", tmp_path))
+    assert h.mass == pytest.approx(0.746, abs=1e-3)
+    assert sum("missing: skipped" in n for n in h.notes) == 8
+    assert len(h.fingers) == 4
+
+
+def test_barrett_reads_the_xacro_with_stl_twins(tmp_path):
+    h = load_hand(hand_yaml("barrett_bh280", tmp_path))
+    assert h.joints == ("bh_j11_joint", "bh_j12_joint", "bh_j22_joint", "bh_j32_joint")
+    assert h.thumb is None and len(h.opposition) == 3
+    assert h.mass == pytest.approx(1.8)
+    assert h.model.body_inertia[1:].max() < 0.01  # from the hulls, not the URDF's 1 and 0.01 kg·m²
+    # the distal joints and the second spread joint follow (mimics)
+    assert h.model.neq == 4
+
+
+def test_barrett_without_the_mesh_map_names_the_dae(tmp_path):
+    p = hand_yaml("barrett_bh280", tmp_path, **{"  meshes/palm_280.dae: meshes/stl/palm_280.stl\n": ""})
+    with pytest.raises(Exception, match="palm_280.dae"):
+        load_hand(p)
