@@ -135,8 +135,6 @@ class HandSpec:
         """Collision geometry points in the grasp frame ``G`` (m) per finger name (and ``palm``) at ``q``."""
         import mujoco
 
-        from qdgset.grippers.load import _geom_points
-
         m = self.model
         d = mujoco.MjData(m)
         d.qpos[:] = self.qpos(q)
@@ -220,6 +218,35 @@ def full_qpos(model, joints: tuple[str, ...], q: np.ndarray, qpos0: np.ndarray |
             a, b = model.jnt_qposadr[j], model.jnt_qposadr[lead]
             out[a] = model.qpos0[a] + c0 + c1 * (out[b] - model.qpos0[b])
     return out
+
+
+def _geom_points(model, data, geoms: list[int]) -> np.ndarray:
+    """Points (world frame, m) covering the geoms: mesh vertices, box corners, rings on round primitives."""
+    import mujoco
+
+    G = mujoco.mjtGeom
+    pts = []
+    u = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ring = np.stack([np.cos(u), np.sin(u), np.zeros_like(u)], 1)
+    for g in geoms:
+        typ, s = int(model.geom_type[g]), model.geom_size[g]  # int: numpy ints are never `in` a tuple of enums
+        if typ == int(G.mjGEOM_MESH):
+            mid = model.geom_dataid[g]
+            a, n = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+            local = model.mesh_vert[a:a + n].astype(float)
+        elif typ == int(G.mjGEOM_BOX):
+            local = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float) * s
+        elif typ in (int(G.mjGEOM_SPHERE), int(G.mjGEOM_ELLIPSOID)):
+            r = s[:3] if typ == int(G.mjGEOM_ELLIPSOID) else np.full(3, s[0])
+            local = np.concatenate([ring, ring[:, [0, 2, 1]], ring[:, [2, 0, 1]]]) * r
+        elif typ in (int(G.mjGEOM_CAPSULE), int(G.mjGEOM_CYLINDER)):
+            h = s[1] + (s[0] if typ == int(G.mjGEOM_CAPSULE) else 0.0)
+            local = np.concatenate([ring * s[0] + [0, 0, h], ring * s[0] - [0, 0, h], ring * s[0] + [0, 0, s[1]],
+                                    ring * s[0] - [0, 0, s[1]]])
+        else:
+            continue
+        pts.append(local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
 
 
 def _descendants(model, body: int) -> list[int]:
@@ -390,8 +417,6 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     """Drop actuators and the rest; masses and inertias made explicit (read with visuals), visual
     geoms dropped, masses from the YAML or from collision geometry. Returns the spec and notes."""
     import mujoco
-
-    from qdgset.grippers.load import _geom_points
 
     notes: list[str] = []
     for coll in (spec.actuators, spec.sensors, spec.keys, spec.tendons, spec.excludes, spec.pairs):
