@@ -1,0 +1,119 @@
+"""qdg-hand@1 on the three shipped hands (skipped where /work/shared/hands is absent): physical cases
+and determinism (docs/protocols.md, "Hands")."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from qdgset.grippers.hand import load_hand
+from qdgset.objects.prepare import prepare_object
+from qdgset.sim.hand_trial import QDG_HAND_1, HandEvaluator
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hands_helpers import hand_yaml  # noqa: E402
+
+NAMES = ["allegro_right", "leap_right", "barrett_bh280"]
+#: Where each hand holds a 35-40 mm sphere in a power grasp (the object's centre in G, m) and with which synergy.
+POWER = {"allegro_right": ((0.04, 0, 0.04), 0.035, "power"), "leap_right": ((0.04, 0, 0.04), 0.035, "power"),
+         "barrett_bh280": ((0, 0, 0.045), 0.04, "all")}
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def hand(request, tmp_path_factory):
+    return load_hand(hand_yaml(request.param, tmp_path_factory.mktemp(request.param)))
+
+
+def at(centre) -> np.ndarray:
+    """T_object_handframe for an object whose frame sits at ``centre`` (G), axes aligned."""
+    T = np.eye(4)
+    T[:3, 3] = -np.asarray(centre, float)
+    return T[None]
+
+
+def run(hand, mesh, centre, synergy, *, mass=0.1, friction=1.0, **kw):
+    ev = HandEvaluator(prepare_object(mesh, mass=mass, friction=friction, name="obj"), hand)
+    return ev.evaluate(at(centre), [s.name for s in hand.synergies].index(synergy), dr_trials=0, **kw)
+
+
+def test_sphere_held_in_a_power_grasp(hand):
+    centre, r, syn = POWER[hand.name]
+    res = run(hand, trimesh.creation.icosphere(radius=r, subdivisions=2), centre, syn)
+    assert res.valid[0] and res.success[0] and res.fitness[0] == 2
+    assert res.q_grasp.shape == (1, len(hand.joints))
+    # the fingers came to rest before their commanded targets: the object stopped them
+    moved = [hand.joints.index(j) for j in hand.synergy(syn).joints]
+    assert np.any(np.abs(res.q_squeeze[0, moved] - res.q_grasp[0, moved]) > 0.1)
+
+
+def pinch_case(hand):
+    """(centre, extents, synergy) of a box pinched between the thumb and index (two Barrett fingers)."""
+    if hand.thumb:  # thumb against index: a box spanning the gap between their tips when closed
+        tips = hand.fingertips(hand.targets("pinch"))
+        a, b = tips["thumb"], tips["index"]
+        centre, ext, syn = 0.5 * (a + b), np.maximum(np.abs(a - b) + 0.012, 0.02), "pinch"
+    else:  # two Barrett fingers from opposite sides
+        centre, ext, syn = (0, 0, 0.05), np.array([0.04, 0.05, 0.04]), "all"
+    return centre, ext, syn
+
+
+def test_box_pinched(hand):
+    centre, ext, syn = pinch_case(hand)
+    res = run(hand, trimesh.creation.box(extents=ext), centre, syn, mass=0.03)
+    assert res.valid[0] and res.success[0], (res.touched, res.fitness)
+
+
+def test_wider_than_the_span_is_never_a_success(hand):
+    r = 0.6 * hand.span + 0.05  # a sphere wider than the widest opposing fingertips, resting on the palm face
+    for syn in hand.synergies:
+        res = run(hand, trimesh.creation.icosphere(radius=r, subdivisions=2), (0, 0, r + 0.002), syn.name)
+        assert not res.success[0], syn.name
+
+
+def test_out_of_reach_never_touches(hand):
+    res = run(hand, trimesh.creation.icosphere(radius=0.03, subdivisions=1), (0, 0, hand.reach + 0.1), hand.synergies[0].name)
+    assert res.valid[0] and not res.touched[0] and not res.success[0] and res.fitness[0] == 0
+
+
+def test_penetrating_pose_is_invalid(hand):
+    res = run(hand, trimesh.creation.icosphere(radius=0.03, subdivisions=1), (0, 0, 0), hand.synergies[0].name)
+    assert not res.valid[0] and res.steps[0] == 0
+
+
+def test_heavy_slippery_object_is_dropped(hand):
+    # the pinched box again, 100 times heavier and nearly frictionless (a wrapped sphere is caged and
+    # stays held whatever its friction: not this case)
+    if hand.thumb is None:
+        pytest.xfail("the Barrett's three curled fingers cage the box against the palm: held at any friction (a "
+                     "fingertip-only Barrett case is still to be found)")
+    centre, ext, syn = pinch_case(hand)
+    res = run(hand, trimesh.creation.box(extents=ext), centre, syn, mass=3.0, friction=0.05)
+    assert res.fitness[0] < 2
+
+
+@pytest.mark.slow
+def test_deterministic_whatever_the_batch(hand):
+    centre, r, syn = POWER[hand.name]
+    obj = prepare_object(trimesh.creation.icosphere(radius=r, subdivisions=2), mass=0.1, name="obj")
+    rng = np.random.default_rng(0)
+    poses = np.repeat(at(centre), 4, axis=0)
+    poses[:, :3, 3] += rng.normal(0, 0.004, (4, 3))
+    k = [s.name for s in hand.synergies].index(syn)
+    a = HandEvaluator(obj, hand).evaluate(poses, k, seed=3, dr_trials=2)
+    b = HandEvaluator(obj, hand, threads=2, chunk=1).evaluate(poses[::-1], k, seed=3, dr_trials=2)
+    for f in ("valid", "touched", "success", "fitness", "dr_holds", "dr_trials", "q_grasp", "steps"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f)[::-1], err_msg=f)
+    # re-trial j's noise does not depend on which first asks for it
+    ev = HandEvaluator(obj, hand)
+    h2, _ = ev.retrials(poses[:1], k, 3, 2)
+    h1, _ = ev.retrials(poses[:1], k, 3, 1, first=1)
+    assert h2[0, 1] == h1[0, 0]
+
+
+def test_protocol_is_named_and_versioned():
+    assert QDG_HAND_1.id == "qdg-hand@1"
+    assert (QDG_HAND_1.shake_distance, QDG_HAND_1.shake_time, QDG_HAND_1.shake_checks) == (0.0208, 0.25, 4)
