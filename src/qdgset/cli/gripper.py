@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_check(args: argparse.Namespace) -> int:
     # lazy: see the module docstring
-    from qdgset.grippers.hand import is_hand_file
+    from qdgset.grippers.hand import is_hand_file  # lazy: see the module docstring
     from qdgset.grippers.load import load_gripper
     from qdgset.report.gripper_figure import gripper_figure
 
@@ -75,8 +75,8 @@ def run_check(args: argparse.Namespace) -> int:
 
 def run_hand_check(args: argparse.Namespace) -> int:
     """``gripper check`` for a multi-finger hand's YAML (docs/grippers.md, "Hands")."""
-    from qdgset.grippers.hand import load_hand
-    from qdgset.report.hand_figure import hand_figure
+    from qdgset.grippers.hand import load_hand  # lazy: see the module docstring
+    from qdgset.report.hand_figure import hand_figure  # lazy: see the module docstring
 
     hand = load_hand(args.spec)
     out = check_output_file(args.out or f"{hand.name}.png", suffixes=(".png",))

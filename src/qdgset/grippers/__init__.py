@@ -23,6 +23,8 @@ Modules:
 - :mod:`~qdgset.grippers.ros` ROS description packages: ``package.xml``, ``package://`` URLs, xacro;
 - :mod:`~qdgset.grippers.retarget` :func:`map_poses`, one gripper's grasps as another's poses;
 - :mod:`~qdgset.grippers.panda` the Panda hand: offsets, masses, collision hulls, :func:`grasp_pose`;
+- :mod:`~qdgset.grippers.hand` :class:`HandSpec`, :func:`load_hand`: a multi-finger hand from its
+  publisher's MJCF, URDF or xacro package and a YAML (docs/grippers.md, "Hands");
 - :mod:`~qdgset.grippers.sampling` :func:`demo_poses`, poses scattered around a mesh for demos,
   benchmarks and tests (the search's samplers are in :mod:`qdgset.search.baselines`).
 """

@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.errors import ConfigError
+from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets
+from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, package_root, resolve_package_url
 
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
 _KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
@@ -199,7 +201,6 @@ class HandSpec:
 # --------------------------------------------------------------------------- helpers on models
 def mimics(model) -> dict[int, tuple[int, float, float]]:
     """Mimic joints: joint id → (the joint it follows, offset, multiplier), from joint equalities."""
-    from qdgset.grippers.load import _mimics
 
     return _mimics(model)
 
@@ -291,8 +292,6 @@ def _urdf_source(path: Path, doc: dict, p: Path, packages: dict[str, Path]):
     """The MjSpec of a URDF/xacro hand, the palm link as its root, DAE meshes mapped by ``meshes``."""
     import mujoco
 
-    from qdgset.grippers.load import _urdf_with_assets
-    from qdgset.grippers.ros import compile_xacro, is_xacro
 
     if is_xacro(path):
         text = compile_xacro(path, doc.get("args"), packages, p)
@@ -567,7 +566,6 @@ def is_hand_file(path: str | os.PathLike) -> bool:
 
 
 def _model_path(doc: dict, p: Path, packages: dict[str, Path]) -> Path:
-    from qdgset.grippers.ros import resolve_package_url
 
     m = doc["model"]
     if not (isinstance(m, str) and m):
@@ -587,8 +585,6 @@ def _load(p: Path) -> HandSpec:
     import mujoco
     import yaml
 
-    from qdgset.grippers.load import _grasp_frame
-    from qdgset.grippers.ros import package_folders, package_root
 
     try:
         doc = yaml.safe_load(p.read_text())

@@ -18,6 +18,7 @@ Modules: :mod:`~qdgset.report.build` (the page), :mod:`~qdgset.report.figures` (
 :mod:`~qdgset.report.data` (what is read from a dataset), :mod:`~qdgset.report.history`
 (per-generation search history), :mod:`~qdgset.report.glyph` (gripper line glyphs),
 :mod:`~qdgset.report.gripper_figure` (a gripper spec open and shut, for ``qdgset gripper check``),
+:mod:`~qdgset.report.hand_figure` (a hand open and closed per synergy, the same for a hand),
 :mod:`~qdgset.report.viewer` and :mod:`~qdgset.report.render`.
 
 Layer: above dataset (docs/api.md, "Layers"); it reads datasets and does not import search or

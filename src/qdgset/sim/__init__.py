@@ -26,6 +26,7 @@ Modules:
   and the pipeline may call), and the routing of MuJoCo's warnings;
 - :mod:`~qdgset.sim.trial` :class:`Evaluator`: batched, deterministic trials with ``mujoco.rollout``;
 - :mod:`~qdgset.sim.randomise` re-trial noise drawn per (seed, grasp, re-trial);
+- :mod:`~qdgset.sim.hand_trial` :class:`HandEvaluator`, the ``qdg-hand@1`` trial of a multi-finger hand;
 - :mod:`~qdgset.sim.pybullet_engine` :class:`PyBulletEvaluator`, the same trial on PyBullet;
 - :mod:`~qdgset.sim.metrics` confusion counts and Cohen's kappa between two label sets.
 
