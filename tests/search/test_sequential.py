@@ -16,53 +16,55 @@ def _run(ev, method=DEFAULT_METHOD, budget=600, seed=0, batch_size=100, **kw):
     return build_search(method, ev, budget=budget, seed=seed, batch_size=batch_size, **kw).run()
 
 
-def test_every_robust_grasp_passed_the_test_and_every_test_stopped_when_decided(box_evaluator_seq):
+def test_every_robust_grasp_passed_the_test_and_the_retrials_are_counted(box_evaluator_seq):
     ev = box_evaluator_seq
     res = _run(ev, budget=800)
     lab = res.samples["labels"]
-    rule = ev.label_rule
+    rule = RobustRule.from_json(res.robust_label)  # the object's prior the search ended with
     tested = lab["dr_trials"] > 0
-    assert tested.any() and (lab["robust"] == 1).any()
-    # robust rows: a clean run of the holds the confidence needs (the test stops there)
     rob = lab["robust"] == 1
-    assert np.all(lab["dr_holds"][rob] == lab["dr_trials"][rob])
-    assert np.all(lab["dr_trials"][rob] == rule.min_trials)
-    # every test ended with a decision, where it was decided: no re-trial past it
-    st = rule.status(lab["dr_holds"][tested], lab["dr_trials"][tested])
-    assert np.all(st != 0)
-    assert np.all((st == ROBUST) == (lab["robust"][tested] == 1))
+    assert tested.any() and rob.any()
+    assert np.all(rule.status(lab["dr_holds"][rob], lab["dr_trials"][rob]) == ROBUST)
+    assert np.all(lab["dr_trials"] <= rule.trials_cap) and np.all(lab["fitness"][rob] == 2)
+    # a test that lost a re-trial stops there or soon after: most end at their first drop
     dropped = tested & ~rob
-    assert np.all(lab["dr_holds"][dropped] == lab["dr_trials"][dropped] - 1)  # stopped at the first drop
-    # the counters count exactly those re-trials
-    assert res.counters.dr_retrials == int(lab["dr_trials"].sum())
-    assert res.counters.evaluations_total == int(res.samples["trials"].sum())
+    assert np.mean(lab["dr_holds"][dropped] == lab["dr_trials"][dropped] - 1) > 0.8
+    c = res.counters
+    assert c.dr_retrials + c.final_dr_retrials == int(lab["dr_trials"].sum())
+    assert c.evaluations_total == int(res.samples["trials"].sum())
 
 
-def test_the_same_labels_as_the_full_test(box_evaluator_seq):
+def test_stopping_when_decided_gives_the_labels_of_the_full_test(box_evaluator_seq):
     """Stopping each grasp's re-trials when its test is decided changes no label: running all of
-    them and reading them in order gives the same decisions."""
+    them and reading them in order gives the same decisions (re-trial j's noise is the same)."""
     ev = box_evaluator_seq
-    res = _run(ev, budget=500)
+    res = _run(ev, budget=400)
     lab = res.samples["labels"]
-    rows = np.flatnonzero(lab["dr_trials"] > 0)[:40]
-    poses = res.samples["poses"][rows]
-    full = retrial_labels(ev, poses, res.seed, ev.label_rule.trials_cap, early_exit=False)
-    np.testing.assert_array_equal(full["robust"], lab["robust"][rows])
+    poses = res.samples["poses"][np.flatnonzero(lab["fitness"] == 2)[:40]]
+    k = ev.label_rule.trials_cap
+    early = retrial_labels(ev, poses, 5, k, early_exit=True)
+    full = retrial_labels(ev, poses, 5, k, early_exit=False)
+    np.testing.assert_array_equal(early["robust"], full["robust"])
+    assert early["dr_trials"].sum() < full["dr_trials"].sum()
 
 
-def test_estimates_use_the_objects_prior_and_are_recorded(box_evaluator_seq):
+def test_the_objects_prior_labels_every_robust_grasp_and_is_recorded(box_evaluator_seq):
+    """After the search, every grasp labelled robust is robust under the object's own prior (fitted
+    to all the search's re-trials), its estimates come from that prior, and the record says so."""
     ev = box_evaluator_seq
     res = _run(ev, budget=800)
     rule = RobustRule.from_json(res.robust_label)
     lab = res.samples["labels"]
     tested = lab["dr_trials"] > 0
-    if tested.sum() >= 30:
-        assert rule.estimate_prior is not None and rule.prior_source.startswith("object")
+    assert tested.sum() >= 30 and rule.prior_source == f"object ({int(tested.sum())} grasps)"
+    assert (rule.prior_a, rule.prior_b) != tuple(ev.protocol.robust_prior)
     np.testing.assert_allclose(lab["hold_estimate"][tested], rule.estimate(lab["dr_holds"], lab["dr_trials"])[tested])
     assert np.isnan(lab["hold_estimate"][~tested]).all() and np.isnan(lab["hold_lower"][~tested]).all()
     assert np.all(lab["hold_lower"][tested] < lab["hold_estimate"][tested])
-    # decisions stay the protocol's (not the object prior's)
-    assert (rule.prior_a, rule.prior_b) == tuple(ev.protocol.robust_prior)
+    rob = lab["robust"] == 1
+    assert np.all(rule.posterior(lab["dr_holds"][rob], lab["dr_trials"][rob]) >= rule.confidence)
+    assert np.all(res.samples["trials"] == 1 + lab["dr_trials"])  # the settling re-trials are counted
+    assert res.counters.evaluations_total == int(res.samples["trials"].sum())
     cells = res.archive.elites()
     np.testing.assert_allclose(res.archive.estimate[cells], lab["hold_estimate"][res.archive.sample[cells]], equal_nan=True)
     assert json.loads(res.robust_label)["kind"] == "bayes"

@@ -90,10 +90,13 @@ def test_fit_prior_recovers_a_population_and_ignores_the_stopping_rule():
     assert used == 4000 and abs(a / (a + b) - 2 / 3) < 0.03 and 1.4 < a < 2.8
     assert fit_prior(h, took, (3.1, 1.4)) == (a, b, used)  # deterministic
     assert fit_prior(h[:10], took[:10], (3.1, 1.4)) == (3.1, 1.4, 10)  # too few grasps: the fallback
-    r = QDG_SHAKE_4.label_rule().with_estimate_prior(a, b, "object (4000 grasps)")
+    r = QDG_SHAKE_4.label_rule().with_prior(a, b, "object (4000 grasps)")
     np.testing.assert_allclose(r.estimate(h, took), (a + h) / (a + b + took))
-    assert r.decide(holds)[0].tolist() == QDG_SHAKE_4.label_rule().decide(holds)[0].tolist()  # decisions unchanged
-    assert RobustRule.from_json(r.to_json()) == r
+    assert RobustRule.from_json(r.to_json()) == r and "from object (4000 grasps)" in r.id
+    # an object's prior may put "robust" out of reach within the cap: a finding, not an error
+    hopeless = QDG_SHAKE_4.label_rule().with_prior(20.0, 8.0, "object (600 grasps)")
+    assert hopeless.min_trials > hopeless.max_trials
+    assert (hopeless.status(np.array([1]), np.array([1])) == NOT_ROBUST).all()
 
 
 def test_estimate_and_lower_bound():

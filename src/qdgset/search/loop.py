@@ -50,7 +50,7 @@ from qdgset.search.emitters import Proposal, Scheduler
 from qdgset.search.records import DR_POLICIES, Counters, GenerationReport, LoopSettings, SearchLog, SearchResult
 from qdgset.search.spaces import GenomeSpace
 from qdgset.sim.engine import TrialEngine
-from qdgset.sim.label import UNDECIDED, RobustRule, fit_prior
+from qdgset.sim.label import ROBUST, UNDECIDED, RobustRule, fit_prior
 from qdgset.sim.poses import check_poses
 
 #: The label columns the re-trials set (qdgset.search.loop.retrial_labels).
@@ -60,7 +60,8 @@ RETRIAL_KEYS = ("robust", "quality", "dr_holds", "dr_trials", "hold_estimate", "
 __all__ = ["DR_POLICIES", "Counters", "GenerationReport", "LoopSettings", "Search", "SearchLog", "SearchResult", "retrial_labels"]
 
 
-def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False) -> dict[str, np.ndarray]:
+def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int, *, early_exit: bool = False,
+                   rule: RobustRule | None = None) -> dict[str, np.ndarray]:
     """``robust``, ``quality``, ``dr_holds``, ``dr_trials``, ``hold_estimate``, ``hold_lower`` of poses
     known to have survived both shakes, from up to ``k`` randomised re-trials each — the same values
     ``evaluate(poses, seed=seed, dr_trials=k)`` gives them.
@@ -72,11 +73,12 @@ def retrial_labels(evaluator: TrialEngine, poses: np.ndarray, seed: int, k: int,
     ``dr_trials`` is then the number of re-trials actually run and ``quality`` = held / run.
 
     Runs the engine's re-trial stage (``retrials`` of :class:`qdgset.sim.engine.TrialEngine`)
-    directly, which skips re-running the nominal trial.
+    directly, which skips re-running the nominal trial. ``rule``: the label's rule (default the
+    engine's; a search passes its object's prior, :meth:`Search._refit`).
     """
     n = len(poses)
     fn = evaluator.retrials
-    rule = evaluator.label_rule
+    rule = evaluator.label_rule if rule is None else rule
     if n:
         if early_exit:
             holds = np.zeros((n, k), bool)
@@ -163,6 +165,9 @@ class Search:
         self._done = False
         self._cell_dr = np.zeros(archive.cells, np.int64)  # re-trials already run for each cell's elite
         self._unstable0 = int(evaluator.unstable_rollouts)  # the engine's count when this search began
+        #: the robust label's rule: the engine's, and under a sequential label its object's own prior
+        #: once enough grasps were re-tried (:meth:`_refit`)
+        self.rule: RobustRule = evaluator.label_rule
 
     # ------------------------------------------------------------------ budget
     @property
@@ -187,7 +192,7 @@ class Search:
         poses (outcomes do not depend on the slicing; it bounds memory: the engine builds one model
         copy per randomised re-trial of a slice)."""
         s = self.settings
-        rule = self.ev.label_rule
+        rule = self.rule
         sequential = rule.kind != "k-of-k"  # a sequential label takes its re-trial cap from the protocol
         k = rule.trials_cap if sequential else s.robust_k
         step = max(1, int(s.eval_chunk))
@@ -222,7 +227,7 @@ class Search:
                     idx = pending[np.sort(first)]
                 else:
                     idx = pending
-                l2 = sliced(lambda x: retrial_labels(self.ev, x, self.seed, k, early_exit=early), poses[idx])
+                l2 = sliced(lambda x: retrial_labels(self.ev, x, self.seed, k, early_exit=early, rule=rule), poses[idx])
                 l2["robust"] = (np.asarray(l2["robust"], bool) & fit2[idx]).astype(np.int8)
                 for key in RETRIAL_KEYS:
                     labels[key][idx] = l2[key]
@@ -359,6 +364,7 @@ class Search:
         if remaining <= 0:
             self._done = True
             return None
+        self._refit()
         last = self.history[-1] if self.history else None
         cost = 1.0
         if last is not None and last.evaluated and len(self.history) >= 2:
@@ -402,30 +408,78 @@ class Search:
         self._cell_dr[cells] = lab["dr_trials"]
         self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
 
-    def _object_prior(self, samples: dict) -> RobustRule:
-        """Under a sequential label, the object's own prior for the estimates (docs/protocols.md,
-        "The robust label"): a Beta prior fitted to every re-trial this search ran
-        (:func:`qdgset.sim.label.fit_prior`; the protocol's where fewer than 30 grasps were
-        re-tried) gives every row its ``hold_estimate`` and ``hold_lower``, calibrated to the
-        grasps this search proposes on this object. ``robust`` stays the sequential test's decision
-        under the protocol's prior: a fitted unimodal prior can sit just past the test's threshold
-        and would then take the label from every grasp at once (seen on the YCB Rubik's cube).
-        Returns the rule that labels the result's estimates; k of k returns the evaluator's."""
-        rule = self.ev.label_rule
-        if rule.kind == "k-of-k":
-            return rule
+    def _refit(self, holds: np.ndarray | None = None, trials: np.ndarray | None = None) -> None:
+        """Under a sequential label, the object's own prior (docs/protocols.md, "The robust label"):
+        a Beta prior fitted to every re-trial this search has run so far
+        (:func:`qdgset.sim.label.fit_prior`; the protocol's until 30 grasps were re-tried). Called
+        before every generation, so a search's decisions depend only on its own history."""
+        base = self.ev.label_rule
+        if base.kind == "k-of-k":
+            return
+        if holds is None:
+            holds = np.concatenate(self.log.labels["dr_holds"]) if self.log.labels["dr_holds"] else np.zeros(0)
+            trials = np.concatenate(self.log.labels["dr_trials"]) if self.log.labels["dr_trials"] else np.zeros(0)
+        a, b, used = fit_prior(holds, trials, (base.prior_a, base.prior_b))
+        if (a, b) != (base.prior_a, base.prior_b):
+            self.rule = base.with_prior(a, b, f"object ({used} grasps)")
+
+    def _settle(self, samples: dict) -> None:
+        """The end of a search under a sequential label: the object's prior fitted to all its
+        re-trials, and every grasp labelled robust re-tested under it before it is written as robust.
+        A grasp decided under an earlier prior whose test is still open under this one gets its next
+        re-trials (j = n, n+1, ..., the same noise any run of re-trial j gets) until the test decides
+        or reaches its cap; one the final prior decides against loses the label. Every row's hold
+        estimate and bound then come from the final prior; the archive follows. These re-trials are
+        counted like any other (``final_dr_retrials``)."""
+        if self.ev.label_rule.kind == "k-of-k":
+            return
         lab = samples["labels"]
-        h = np.asarray(lab["dr_holds"], np.int64)
-        n = np.asarray(lab["dr_trials"], np.int64)
-        a, b, used = fit_prior(h, n, (rule.prior_a, rule.prior_b))
-        if (a, b) == (rule.prior_a, rule.prior_b):
-            return rule
-        obj = rule.with_estimate_prior(a, b, f"object ({used} grasps)")
-        lab["hold_estimate"] = obj.estimate(h, n)
-        lab["hold_lower"] = obj.lower(h, n)
+        self._refit(np.asarray(lab["dr_holds"]), np.asarray(lab["dr_trials"]))
+        rule = self.rule
+        h = np.asarray(lab["dr_holds"], np.int64).copy()
+        n = np.asarray(lab["dr_trials"], np.int64).copy()
+        rob = np.flatnonzero(np.asarray(lab["robust"]) == 1)
+        st = rule.status(h[rob], n[rob])
+        open_ = rob[(st == UNDECIDED) & (n[rob] < rule.trials_cap)]
+        extra = np.zeros(len(n), np.int64)
+        while len(open_):
+            held = self._next_retrials(samples["poses"], open_, n)
+            h[open_] += held
+            n[open_] += 1
+            extra[open_] += 1
+            st = rule.status(h[open_], n[open_])
+            open_ = open_[st == UNDECIDED]
+        robust = np.asarray(lab["robust"]).astype(bool)
+        robust[rob] = rule.status(h[rob], n[rob]) == ROBUST
+        lab["robust"] = robust.astype(np.asarray(lab["robust"]).dtype)
+        lab["dr_holds"] = h.astype(np.asarray(lab["dr_holds"]).dtype)
+        lab["dr_trials"] = n.astype(np.asarray(lab["dr_trials"]).dtype)
+        tested = n > 0
+        lab["quality"] = np.where(tested, h / np.maximum(n, 1), lab["quality"])
+        lab["hold_estimate"] = rule.estimate(h, n)
+        lab["hold_lower"] = rule.lower(h, n)
+        samples["trials"] = samples["trials"] + extra
+        self.counters.final_dr_retrials += int(extra.sum())
+        self.counters.evaluations_total += int(extra.sum())
         cells = self.archive.elites()
-        self.archive.estimate[cells] = lab["hold_estimate"][self.archive.sample[cells]]
-        return obj
+        rows = self.archive.sample[cells]
+        self.archive.robust[cells] = robust[rows]
+        self.archive.estimate[cells] = lab["hold_estimate"][rows]
+        self.archive.quality[cells] = lab["quality"][rows]
+        self._cell_dr[cells] = n[rows]
+        self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
+
+    def _next_retrials(self, poses: np.ndarray, rows: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """Whether each of ``rows`` held its next re-trial (index ``n[row]``), in slices of poses that
+        share that index."""
+        out = np.zeros(len(rows), bool)
+        step = max(1, int(self.settings.eval_chunk))
+        for j in np.unique(n[rows]):
+            at = np.flatnonzero(n[rows] == j)
+            for a in range(0, len(at), step):
+                sl = at[a : a + step]
+                out[sl] = np.asarray(self.ev.retrials(poses[rows[sl]], self.seed, 1, int(j))[0], bool).reshape(-1)
+        return out
 
     def run(self, progress: Callable[[GenerationReport], None] | None = None) -> SearchResult:
         if self._t0 is None:
@@ -436,7 +490,7 @@ class Search:
                 progress(rep)
         samples = self.log.freeze(self.archive.genome_dim)
         self._finalize(samples)
-        rule = self._object_prior(samples)
+        self._settle(samples)
         elapsed = time.perf_counter() - self._t0
         proto = self.ev.protocol
         return SearchResult(
@@ -453,5 +507,5 @@ class Search:
             space=None if self.space is None else self.space.name,
             emitter_names=[e.name for e in self.scheduler.emitters],
             emitter_pulls=[int(x) for x in self.scheduler.pulls],
-            robust_label=rule.to_json(),
+            robust_label=self.rule.to_json(),
         )

@@ -60,10 +60,8 @@ class RobustRule:
     futility: float = 0.05
     max_trials: int = 20
     version: int = 1
-    #: the prior of the estimates (hold_estimate, hold_lower) where it is not the decision's:
-    #: an object's own, fitted to the re-trials of its search (:func:`fit_prior`); None = the prior
-    estimate_prior: tuple[float, float] | None = None
-    #: where the estimates' prior comes from: "protocol" or "object (N grasps)"
+    #: where the prior comes from: "protocol" (its settings) or "object (N grasps)" (fitted to the
+    #: re-trials of one object's search, :func:`fit_prior`)
     prior_source: str = "protocol"
 
     def __post_init__(self) -> None:
@@ -82,7 +80,8 @@ class RobustRule:
         if self.kind == "bayes":
             if self.max_trials < 1:
                 raise ConfigError(f"robust label: max_trials must be ≥ 1, got {self.max_trials}")
-            if self.min_trials > self.max_trials:
+            # an object's own prior may put "robust" out of reach within the cap: that is a finding
+            if self.prior_source == "protocol" and self.min_trials > self.max_trials:
                 raise ConfigError(f"robust label: {self.min_trials} straight holds are needed for confidence "
                                   f"{self.confidence} at p0 = {self.p0}, more than max_trials = {self.max_trials}")
 
@@ -92,27 +91,22 @@ class RobustRule:
         """``kind@version`` with its settings, the value written to ``run/robust_label``."""
         if self.kind == "k-of-k":
             return f"k-of-k@{self.version}(k={self.k})"
-        est = "" if self.estimate_prior is None else \
-            f",estimates=Beta({self.estimate_prior[0]:.3g},{self.estimate_prior[1]:.3g}) from {self.prior_source}"
-        return (f"bayes@{self.version}(p0={self.p0:g},confidence={self.confidence:g},prior=Beta({self.prior_a:g},"
-                f"{self.prior_b:g}),futility={self.futility:g},max_trials={self.max_trials}{est})")
+        return (f"bayes@{self.version}(p0={self.p0:g},confidence={self.confidence:g},prior=Beta({self.prior_a:.3g},"
+                f"{self.prior_b:.3g}) from {self.prior_source},futility={self.futility:g},max_trials={self.max_trials})")
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "RobustRule":
-        d = json.loads(text)
-        if d.get("estimate_prior") is not None:
-            d["estimate_prior"] = tuple(d["estimate_prior"])
-        return cls(**d)
+        return cls(**json.loads(text))
 
-    def with_estimate_prior(self, a: float, b: float, source: str) -> "RobustRule":
-        """The same decisions, with estimates under another Beta prior (an object's own, :func:`fit_prior`)."""
-        return replace(self, estimate_prior=(float(a), float(b)), prior_source=str(source))
+    def with_prior(self, a: float, b: float, source: str) -> "RobustRule":
+        """The same rule under another Beta prior (an object's own, :func:`fit_prior`)."""
+        return replace(self, prior_a=float(a), prior_b=float(b), prior_source=str(source))
 
     def posterior(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
-        """P(hold probability ≥ p0 | holds of trials) under the decision's prior (the prior's where none ran)."""
+        """P(hold probability ≥ p0 | holds of trials) (the prior's where none ran)."""
         h = np.asarray(holds, float)
         n = np.asarray(trials, float)
         return _beta().sf(self.p0, self.prior_a + h, self.prior_b + np.maximum(n - h, 0))
@@ -124,15 +118,13 @@ class RobustRule:
 
     @cached_property
     def min_trials(self) -> int:
-        """Straight holds needed for a robust decision."""
+        """Straight holds needed for a robust decision (a large number where no run of holds within
+        1,000 re-trials reaches the confidence: an object's prior may make "robust" unreachable)."""
         if self.kind == "k-of-k":
             return int(self.k)
-        n = 0
-        while _beta().sf(self.p0, self.prior_a + n, self.prior_b) < self.confidence:
-            n += 1
-            if n > 10_000:
-                break
-        return n
+        n = np.arange(1001)
+        ok = _beta().sf(self.p0, self.prior_a + n, self.prior_b) >= self.confidence
+        return int(np.argmax(ok)) if ok.any() else 10**6
 
     # ------------------------------------------------------------------ decisions
     @cached_property
@@ -170,7 +162,13 @@ class RobustRule:
         out = np.zeros(len(n), np.int8)
         inside = n <= cap
         out[inside] = self._table[n[inside], h[inside]]
-        # past the cap (evaluate --dr N > cap): the decision was made by then; callers use decide()
+        # past the cap (more re-trials ran, e.g. a final quality pass): the posterior on all of them
+        past = ~inside
+        if past.any():
+            if self.kind == "k-of-k":
+                out[past] = np.where(h[past] == n[past], ROBUST, NOT_ROBUST)
+            else:
+                out[past] = np.where(self.posterior(h[past], n[past]) >= self.confidence, ROBUST, NOT_ROBUST)
         return out
 
     def decide(self, holds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -196,20 +194,17 @@ class RobustRule:
 
     # ------------------------------------------------------------------ estimates
     def _prior(self) -> tuple[float, float]:
-        if self.estimate_prior is not None:
-            return float(self.estimate_prior[0]), float(self.estimate_prior[1])
         return float(self.prior_a), float(self.prior_b)
 
     def estimate(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
-        """Posterior mean of the hold probability under the estimates' prior (NaN where no re-trial ran)."""
+        """Posterior mean of the hold probability (NaN where no re-trial ran)."""
         h = np.asarray(holds, float)
         n = np.asarray(trials, float)
         a, b = self._prior()
         return np.where(n > 0, (a + h) / (a + b + np.maximum(n, 0)), np.nan)
 
     def lower(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
-        """Posterior ``1 - confidence`` quantile of the hold probability under the estimates' prior (NaN
-        where none ran)."""
+        """Posterior ``1 - confidence`` quantile of the hold probability (NaN where none ran)."""
         h = np.asarray(holds, float)
         n = np.asarray(trials, float)
         a, b = self._prior()
