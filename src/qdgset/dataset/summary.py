@@ -8,6 +8,9 @@ figures need beyond the catalog's counts:
   their ``counts`` (exact float64 values, so shares and means are those of the arrays), or, where an
   object has more than :data:`MAX_LEVELS` distinct values, ``hist`` (counts on :data:`QUALITY_EDGES`),
   ``n`` and ``sum``;
+- ``hold``: the same for the hold estimates of the successes (``hold_estimate``, the posterior mean
+  of the hold probability, docs/protocols.md "The robust label"), only where the file carries them
+  (:func:`hold_summary`; files written before have none, and summaries of version 1 never have it);
 - ``history``: the per-generation search history of ``run/history`` (JSON records) or ``run/history_*``
   (arrays), as columns named in :data:`HISTORY_ALIASES` (at most :data:`MAX_HISTORY_ROWS` rows, evenly
   thinned, the last kept), or None;
@@ -27,10 +30,12 @@ import numpy as np
 
 from qdgset.dataset.grasps import GraspSet
 
-SUMMARY_VERSION = 1
+#: 2: ``hold`` where the file has hold estimates (a version-2 summary without it: the file has none);
+#: 1: no ``hold`` whatever the file holds.
+SUMMARY_VERSION = 2
 #: An object's qualities are stored as exact levels up to this many distinct values.
 MAX_LEVELS = 64
-#: Bin edges of the quality histogram (0-1 in steps of 0.05), as the report draws it.
+#: Bin edges of the quality (and hold estimate) histogram (0-1 in steps of 0.05), as the report draws it.
 QUALITY_EDGES = np.linspace(0.0, 1.0, 21)
 #: History rows kept per object.
 MAX_HISTORY_ROWS = 64
@@ -45,7 +50,8 @@ _HISTORY_NAMES = {a for names in HISTORY_ALIASES.values() for a in names}
 
 
 def quality_summary(quality: np.ndarray, success: np.ndarray) -> dict[str, Any]:
-    """The measured qualities of the successes (see the module docstring)."""
+    """The measured values of a [0, 1] label over the successes (NaN left out): the qualities, or the
+    hold estimates (see the module docstring)."""
     q = np.asarray(quality, dtype=float)[np.asarray(success).astype(bool)]
     q = q[np.isfinite(q)]
     levels, counts = np.unique(q, return_counts=True)
@@ -53,6 +59,13 @@ def quality_summary(quality: np.ndarray, success: np.ndarray) -> dict[str, Any]:
         return {"levels": levels.tolist(), "counts": counts.tolist()}
     hist, _ = np.histogram(q, bins=QUALITY_EDGES)
     return {"hist": hist.tolist(), "n": int(q.size), "sum": float(q.sum())}
+
+
+def hold_summary(labels: Mapping[str, np.ndarray]) -> dict[str, Any] | None:
+    """:func:`quality_summary` of the successes' ``hold_estimate``, or None where ``labels`` has none."""
+    if "hold_estimate" not in labels:
+        return None
+    return quality_summary(labels["hold_estimate"], labels["success"])
 
 
 def transfer_carried_over(info: Any) -> int | None:
@@ -133,12 +146,16 @@ def history_columns(run: Mapping[str, Any]) -> dict[str, list] | None:
 
 def grasp_summary(g: GraspSet) -> dict[str, Any]:
     """The report's per-object summary of a grasp set (module docstring)."""
-    return {
+    out: dict[str, Any] = {
         "v": SUMMARY_VERSION,
         "quality": quality_summary(g.labels["quality"], g.labels["success"]),
-        "history": history_columns(g.run),
-        "transferred": run_transferred(g.run),
     }
+    hold = hold_summary(g.labels)
+    if hold is not None:
+        out["hold"] = hold
+    out["history"] = history_columns(g.run)
+    out["transferred"] = run_transferred(g.run)
+    return out
 
 
 def summary_json(g: GraspSet) -> str:
