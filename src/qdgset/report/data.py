@@ -1,7 +1,7 @@
 """What the report, the viewer and ``show-grasp`` read from a dataset folder or a grasp file.
 
 The report needs per-object numbers (catalog counts, sizes, rescale factors, lineage), each
-object's quality levels, search history and transferred grasps, and, for a sample of objects, the
+object's quality levels (and hold estimate levels, where recorded), search history and transferred grasps, and, for a sample of objects, the
 wrist positions of the archive maps. All but the sample come from the catalog: its rows and the
 per-object summaries written with them (``summary_json``, :mod:`qdgset.dataset.summary`), so a
 40,000-object dataset is drawn without opening its grasp files (docs/scale.md). Rows without a
@@ -18,7 +18,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -26,12 +26,17 @@ from qdgset.dataset.catalog import ObjectRecord, open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import mesh_size
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
-from qdgset.dataset.summary import QUALITY_EDGES, quality_summary, run_transferred
+from qdgset.dataset.summary import QUALITY_EDGES, hold_summary, quality_summary, run_transferred
 from qdgset.dataset.summary import transfer_carried_over as transfer_carried_over  # re-exported: its old home
 from qdgset.grippers.retarget import file_gripper
 from qdgset.report.history import SEARCHED, History, LogIndex, find_history, from_columns
 
 _OURS = "grasps/qualities/qdgset"
+
+#: The [0, 1] labels of the successes whose distributions the report draws (keys of the per-object
+#: summary): the DR quality, and the hold estimate (``hold_estimate``, where the files carry it).
+Label = Literal["quality", "hold"]
+LABELS: tuple[Label, ...] = ("quality", "hold")
 
 #: Keys of a catalog row's ``extra`` (or the catalog meta) that record an isotropic rescale factor.
 RESCALE_FACTOR_KEYS = ("rescale_factor", "size_factor", "rescale")
@@ -51,6 +56,13 @@ class ObjectStats:
     quality_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     quality_hist: np.ndarray | None = None
     quality_sum: float = 0.0
+    # the same for the hold estimates of the successes (posterior means, NaN dropped); none where the
+    # file carries no hold_estimate
+    hold_levels: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hold_counts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    hold_hist: np.ndarray | None = None
+    hold_sum: float = 0.0
+    hold_unknown: bool = False  # its catalog summary predates hold estimates (version 1): none read
     size_after: float | None = None  # bounding-box diagonal (m) of the mesh the grasps refer to
     size_before: float | None = None  # before rescaling, where a factor is recorded
     rescale_factor: float | None = None
@@ -62,27 +74,51 @@ class ObjectStats:
     def name(self) -> str:
         return self.record.name
 
+    def levels(self, label: Label = "quality") -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float]:
+        """(levels, counts, histogram or None, sum) of a label's measured values over the successes."""
+        return (getattr(self, f"{label}_levels"), getattr(self, f"{label}_counts"), getattr(self, f"{label}_hist"),
+                getattr(self, f"{label}_sum"))
+
+    def label_n(self, label: Label = "quality") -> int:
+        """Measured values of a label over the successes."""
+        _lv, counts, hist, _s = self.levels(label)
+        return int(counts.sum()) if hist is None else int(hist.sum())
+
+    def values(self, label: Label = "quality") -> np.ndarray:
+        """A label's measured values as one array (levels repeated; bin centres for a histogram)."""
+        lv, counts, hist, _s = self.levels(label)
+        if hist is not None:
+            return np.repeat((QUALITY_EDGES[:-1] + QUALITY_EDGES[1:]) / 2, hist)
+        return np.repeat(lv, counts)
+
     @property
     def quality_n(self) -> int:
         """Measured qualities of the successes."""
-        return int(self.quality_counts.sum()) if self.quality_hist is None else int(self.quality_hist.sum())
+        return self.label_n("quality")
+
+    @property
+    def hold_n(self) -> int:
+        """Measured hold estimates of the successes."""
+        return self.label_n("hold")
 
     @property
     def quality(self) -> np.ndarray:
         """The measured qualities as one array (levels repeated; bin centres for a histogram)."""
-        if self.quality_hist is not None:
-            return np.repeat((QUALITY_EDGES[:-1] + QUALITY_EDGES[1:]) / 2, self.quality_hist)
-        return np.repeat(self.quality_levels, self.quality_counts)
+        return self.values("quality")
 
-    def set_quality(self, summary: dict[str, Any]) -> None:
-        """Take the ``quality`` part of a per-object summary (:func:`qdgset.dataset.summary.quality_summary`)."""
+    def set_quality(self, summary: dict[str, Any], label: Label = "quality") -> None:
+        """Take the ``quality`` (or, with ``label="hold"``, the ``hold``) part of a per-object summary
+        (:func:`qdgset.dataset.summary.quality_summary`)."""
         if "hist" in summary:
-            self.quality_hist = np.asarray(summary["hist"], dtype=np.int64)
-            self.quality_sum = float(summary.get("sum", 0.0))
+            setattr(self, f"{label}_hist", np.asarray(summary["hist"], dtype=np.int64))
+            setattr(self, f"{label}_sum", float(summary.get("sum", 0.0)))
         else:
-            self.quality_levels = np.asarray(summary.get("levels", []), dtype=float)
-            self.quality_counts = np.asarray(summary.get("counts", []), dtype=np.int64)
-            self.quality_sum = float(np.dot(self.quality_levels, self.quality_counts))
+            lv = np.asarray(summary.get("levels", []), dtype=float)
+            counts = np.asarray(summary.get("counts", []), dtype=np.int64)
+            setattr(self, f"{label}_hist", None)
+            setattr(self, f"{label}_levels", lv)
+            setattr(self, f"{label}_counts", counts)
+            setattr(self, f"{label}_sum", float(np.dot(lv, counts)))
 
     @property
     def source(self) -> str:
@@ -196,8 +232,9 @@ def _rescale_of(rec: ObjectRecord, meta_factors: dict[str, float], meta_before: 
     return factor, before
 
 
-def _read_labels(path: Path) -> tuple[dict[str, Any], int | None, dict[str, Any]]:
-    """(quality summary of the measured successes, transferred successes if recorded, run attributes)."""
+def _read_labels(path: Path) -> tuple[dict[str, Any], dict[str, Any] | None, int | None, dict[str, Any]]:
+    """(quality summary of the measured successes, hold summary or None where the file has no
+    ``hold_estimate``, transferred successes if recorded, run attributes)."""
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -206,6 +243,12 @@ def _read_labels(path: Path) -> tuple[dict[str, Any], int | None, dict[str, Any]
         if quality.shape != success.shape:
             raise DatasetError(f"{path}: quality and success have different lengths")
         q = quality_summary(quality, success)
+        labels = {"success": success}
+        if f"{_OURS}/hold_estimate" in f:
+            labels["hold_estimate"] = np.asarray(f[f"{_OURS}/hold_estimate"][()], dtype=float)
+            if labels["hold_estimate"].shape != success.shape:
+                raise DatasetError(f"{path}: hold_estimate and success have different lengths")
+        hold = hold_summary(labels)
         run = {k: _py(v) for k, v in f["run"].attrs.items()} if "run" in f else {}
         transferred = None
         for key in ("bootstrap", "transferred"):
@@ -217,7 +260,7 @@ def _read_labels(path: Path) -> tuple[dict[str, Any], int | None, dict[str, Any]
                 break
     if transferred is None:
         transferred = run_transferred(run)
-    return q, transferred, run
+    return q, hold, transferred, run
 
 
 def recorded_transfer_threshold(s: "DatasetSummary") -> int | None:
@@ -291,14 +334,20 @@ def collect(dataset_dir: str | os.PathLike, *, read_files: bool = True) -> Datas
 
 
 def _object_labels(o: ObjectStats, rec: ObjectRecord, logs: LogIndex | None, out: DatasetSummary) -> None:
-    """An object's qualities, transferred grasps and history: from its catalog summary where the
-    row has one, else from its grasp file (a broken file becomes a warning)."""
+    """An object's qualities, hold estimates, transferred grasps and history: from its catalog
+    summary where the row has one, else from its grasp file (a broken file becomes a warning). A
+    summary of version 1 has no hold estimates whatever the file holds: the object is marked
+    ``hold_unknown`` rather than its file opened (the report stays catalog-only, docs/scale.md)."""
     try:
         summary = rec.summary
     except ValueError:
         summary = None
     if summary is not None and isinstance(summary.get("quality"), dict):
         o.set_quality(summary["quality"])
+        if isinstance(summary.get("hold"), dict):
+            o.set_quality(summary["hold"], "hold")
+        elif _version(summary) < 2:
+            o.hold_unknown = True
         if o.transfer_successes is None:
             o.transfer_successes = summary.get("transferred")
         cols = summary.get("history")
@@ -309,14 +358,24 @@ def _object_labels(o: ObjectStats, rec: ObjectRecord, logs: LogIndex | None, out
         return
     run: dict[str, Any] = {}
     try:
-        q, transferred, run = _read_labels(o.grasp_path)
+        q, hold, transferred, run = _read_labels(o.grasp_path)
         o.set_quality(q)
+        if hold is not None:
+            o.set_quality(hold, "hold")
         if o.transfer_successes is None:
             o.transfer_successes = transferred
     except Exception as exc:  # noqa: BLE001 - any unreadable file becomes a warning
         o.error = f"{type(exc).__name__}: {exc}"
         out.warnings.append(f"{rec.name}: cannot read {o.grasp_path.name} ({o.error})")
     o.history = find_history(logs, rec.name, o.grasp_path if o.error is None else None, run)
+
+
+def _version(summary: dict[str, Any]) -> int:
+    """A per-object summary's version (``v``; 1 where unreadable)."""
+    try:
+        return int(summary.get("v", 1))
+    except (TypeError, ValueError):
+        return 1
 
 
 # --------------------------------------------------------------------------------------------
