@@ -4,13 +4,14 @@ Every function returns a :class:`matplotlib.figure.Figure` whose panels are titl
 carry labels with units. Where the dataset does not record what a panel needs, the panel stays
 (titled and labelled, so the reader sees what would be there) and says "not recorded" and why.
 
-One job, a little over 450 lines: one short function per figure of the report (objects, grasps,
+One job, about 600 lines: one short function per figure of the report (objects, grasps,
 archive maps), sharing the colours, figure size and "not recorded" panels defined at the top.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -18,7 +19,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from qdgset.dataset.summary import QUALITY_EDGES
-from qdgset.report.data import DatasetSummary, ObjectStats
+from qdgset.report.data import DatasetSummary, Label, ObjectStats
 from qdgset.report.glyph import colormap, placed_segments
 
 CORE_COLOR = "tab:red"
@@ -238,34 +239,72 @@ def grasps_per_object(s: DatasetSummary) -> Figure:
     return fig
 
 
-def _quality_group(objs: Sequence[ObjectStats], levels: np.ndarray | None) -> tuple[int, float, np.ndarray]:
-    """(measured qualities, their sum, counts per level, or per QUALITY_EDGES bin when ``levels`` is None)
-    of a group of objects, from their per-object level counts or histograms."""
-    n = sum(o.quality_n for o in objs)
-    total = sum(o.quality_sum for o in objs)
+class LabelText(NamedTuple):
+    """How :func:`label_core_vs_augmented` names a label of the successes."""
+
+    panel: str  # panel title, before the source
+    title: str  # title of the figure's single panel where nothing is recorded
+    axis: str  # x axis label
+    empty: str  # what that panel says
+    bars: bool  # levels drawn as bars where few (else always binned)
+
+
+#: Qualities of k re-trials lie on 0, 1/k, ..., 1; hold estimates (posterior means under each
+#: object's prior) on no common grid, so they are always binned.
+LABEL_TEXT: dict[str, LabelText] = {
+    "quality": LabelText("grasp quality", "grasp quality, core vs augmented", "grasp quality (DR success fraction, 0-1)",
+                         "no measured qualities (quality is NaN\nwhere domain randomisation did not run)", True),
+    "hold": LabelText("hold estimate", "hold estimates, core vs augmented",
+                      "hold estimate (posterior mean of the hold probability, 0-1)",
+                      "no hold estimates (grasp files written before\nqdg-shake@4 carry none; NaN where no re-trial ran)",
+                      False),
+}
+
+
+def _quality_group(objs: Sequence[ObjectStats], levels: np.ndarray | None,
+                   label: Label = "quality") -> tuple[int, float, np.ndarray]:
+    """(measured values of ``label``, their sum, counts per level, or per QUALITY_EDGES bin when
+    ``levels`` is None) of a group of objects, from their per-object level counts or histograms."""
+    n = sum(o.label_n(label) for o in objs)
+    total = sum(o.levels(label)[3] for o in objs)
     if levels is not None:
         counts = np.zeros(levels.size)
         for o in objs:
-            for lv, c in zip(o.quality_levels, o.quality_counts):
+            lvs, cs, _h, _s = o.levels(label)
+            for lv, c in zip(lvs, cs):
                 counts += c * (np.abs(lv - levels) < 1e-6)
         return n, total, counts
     counts = np.zeros(len(QUALITY_EDGES) - 1)
     for o in objs:
-        if o.quality_hist is not None:
-            counts += o.quality_hist
-        elif o.quality_levels.size:
-            counts += np.histogram(o.quality_levels, bins=QUALITY_EDGES, weights=o.quality_counts)[0]
+        lvs, cs, hist, _s = o.levels(label)
+        if hist is not None:
+            counts += hist
+        elif lvs.size:
+            counts += np.histogram(lvs, bins=QUALITY_EDGES, weights=cs)[0]
     return n, total, counts
 
 
 def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
     """Quality distributions of the successes, core against augmented objects, per source (from
     the per-object level counts the catalog stores, not the grasp files)."""
-    objs = [o for o in s.done() if o.quality_n]
+    return label_core_vs_augmented(s, "quality", max_panels)
+
+
+def hold_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
+    """Hold estimate distributions of the successes, core against augmented objects, per source;
+    "not recorded" where no object has hold estimates (files written before ``qdg-shake@4``)."""
+    return label_core_vs_augmented(s, "hold", max_panels)
+
+
+def label_core_vs_augmented(s: DatasetSummary, label: Label = "quality", max_panels: int = 6) -> Figure:
+    """Distributions of a [0, 1] label of the successes (``quality`` or ``hold``), core against
+    augmented objects, per source, from the per-object level counts the catalog stores."""
+    what, empty_title, xlabel, empty, bars = LABEL_TEXT[label]
+    objs = [o for o in s.done() if o.label_n(label)]
     srcs = _sources(objs)
     if len(srcs) > max_panels:
         # the sources with most measured grasps get a panel each; the rest share one
-        counts = {k: sum(o.quality_n for o in objs if o.source == k) for k in srcs}
+        counts = {k: sum(o.label_n(label) for o in objs if o.source == k) for k in srcs}
         keep = sorted(srcs, key=lambda k: -counts[k])[: max_panels - 1]
         panels = [(k, [k]) for k in sorted(keep)] + [("other sources", [k for k in srcs if k not in keep])]
     else:
@@ -276,26 +315,29 @@ def quality_core_vs_augmented(s: DatasetSummary, max_panels: int = 6) -> Figure:
     edges = QUALITY_EDGES
     if not panels:
         ax = axes[0]
-        ax.set_title("grasp quality, core vs augmented")
-        ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
+        ax.set_title(empty_title)
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("share of successful grasps (fraction per bin)")
-        not_recorded(ax, "no measured qualities (quality is NaN\nwhere domain randomisation did not run)")
+        unknown = sum(o.hold_unknown for o in s.done()) if label == "hold" else 0
+        if unknown:
+            empty += f"\n({unknown} objects' catalog summaries predate hold estimates)"
+        not_recorded(ax, empty)
         return fig
     # k DR re-trials give qualities on the levels 0, 1/k, ..., 1: bars on those levels read better
-    hist_only = any(o.quality_hist is not None for o in objs)
-    levels = None if hist_only else np.unique(np.round(np.concatenate([o.quality_levels for o in objs]), 6))
+    hist_only = not bars or any(o.levels(label)[2] is not None for o in objs)
+    levels = None if hist_only else np.unique(np.round(np.concatenate([o.levels(label)[0] for o in objs]), 6))
     discrete = levels is not None and levels.size <= 12
     for ax, (title, members) in zip(axes, panels):
-        ax.set_title(f"grasp quality: {title}", fontsize=10)
-        ax.set_xlabel("grasp quality (DR success fraction, 0-1)")
+        ax.set_title(f"{what}: {title}", fontsize=10)
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("share of successful grasps (fraction per bin)" if not discrete else
                       "share of successful grasps (fraction per level)")
-        groups = [(aug, color, label, _quality_group(sel, levels if discrete else None))
-                  for aug, color, label in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented"))
+        groups = [(aug, color, name, _quality_group(sel, levels if discrete else None, label))
+                  for aug, color, name in ((False, CORE_COLOR, "core"), (True, AUG_COLOR, "augmented"))
                   if (sel := [o for o in objs if o.source in members and o.augmented == aug])]
         width = 0.8 * (float(np.diff(levels).min()) if discrete and levels.size > 1 else 0.2) / max(1, len(groups))
-        for k, (aug, color, label, (qn, qsum, counts)) in enumerate(groups):
-            text = f"{label} ({qn} grasps, mean {qsum / qn:.2f})"
+        for k, (aug, color, name, (qn, qsum, counts)) in enumerate(groups):
+            text = f"{name} ({qn} grasps, mean {qsum / qn:.2f})"
             if discrete:
                 off = (k - (len(groups) - 1) / 2) * width
                 ax.bar(levels + off, counts / qn, width=width, color=color, alpha=0.75, label=text)
