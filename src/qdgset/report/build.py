@@ -162,6 +162,13 @@ def build_report(
         "Distribution of the domain-randomisation quality of the successful grasps, core objects against "
         "their augmentations, per source (grasps with unmeasured quality are left out).",
         lambda: F.quality_core_vs_augmented(s))
+    add("hold_core_vs_augmented", "Hold estimates, core vs augmented",
+        "Distribution of the hold estimates of the successful grasps (hold_estimate: the posterior mean of a "
+        "grasp's probability to hold under the randomised re-trials, the robust label's evidence, "
+        "docs/protocols.md), core objects against their augmentations, per source. Grasps without re-trials "
+        "(NaN) are left out; grasp files written before qdg-shake@4 carry no hold estimates: "
+        "'not recorded'.",
+        lambda: F.hold_core_vs_augmented(s))
     add("transfer_success", "Transfer success",
         f"A transfer (core object's grasps re-evaluated on an augmented object) is successful when at least "
         f"{transfer_threshold} grasps succeed on the augmented object. Right: successes per augmented object; "
@@ -228,6 +235,8 @@ def _totals(s: DatasetSummary) -> dict[str, Any]:
         "evaluations": int(sum(o.record.evaluations or 0 for o in done)),
         "sources": s.sources(),
         "objects_with_history": sum(o.history is not None for o in done),
+        "objects_with_hold_estimates": sum(o.hold_n > 0 for o in done),
+        "objects_hold_unknown": sum(o.hold_unknown for o in done),
     }
 
 
@@ -373,6 +382,12 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
     else:
         parts.append("<li>Per-generation search history: not recorded. Looked in: "
                      + "; ".join(f"<code>{esc(w)}</code>" for w in s.history_searched) + ".</li>")
+    note = (f"Hold estimates recorded for {tot['objects_with_hold_estimates']} of {tot['done']} finished objects"
+            if tot["objects_with_hold_estimates"] else "Hold estimates: not recorded")
+    if tot["objects_hold_unknown"]:
+        note += (f"; the catalog summaries of {tot['objects_hold_unknown']} objects predate hold estimates "
+                 "(summary version 1), so theirs are not drawn")
+    parts.append(f"<li>{esc(note)}.</li>")
     n_rescaled = sum(o.rescale_factor is not None for o in s.objects)
     parts.append(f"<li>Rescale factors recorded for {n_rescaled} of {tot['objects']} objects.</li>")
     parts.append("</ul>")
