@@ -32,7 +32,11 @@ def surface_grasps(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator) -> n
 
 
 def synth_grasps(mesh: trimesh.Trimesh, n: int, *, seed: int, p_success: float = 0.6, history: bool = False,
-                 **run) -> GraspSet:
+                 hold: str | None = None, **run) -> GraspSet:
+    """Fake labels on surface poses. ``hold``: None, no hold estimates (a file written before
+    qdg-shake@4); "levels", the posterior mean (h + 1) / 12 of the 10 re-trials under a uniform
+    prior; "continuous", distinct values (more than the summary keeps as levels). NaN where the
+    quality is NaN (no re-trial ran)."""
     rng = np.random.default_rng(seed)
     t = surface_grasps(mesh, n, rng)
     valid = rng.random(n) < 0.9
@@ -44,6 +48,10 @@ def synth_grasps(mesh: trimesh.Trimesh, n: int, *, seed: int, p_success: float =
     quality = np.where(success, holds / 10.0, np.nan)
     quality[np.flatnonzero(success)[:3]] = np.nan  # a few successes without measured quality
     labels = dict(valid=valid, touched=touched, success=success, fitness=fitness, robust=robust, quality=quality)
+    if hold is not None:
+        est = (holds + 1) / 12.0 if hold == "levels" else np.random.default_rng(seed + 1000).uniform(0.05, 0.95, n)
+        labels["hold_estimate"] = np.where(np.isfinite(quality), est, np.nan)
+        labels["hold_lower"] = np.where(np.isfinite(quality), 0.5 * est, np.nan)
     r = dict(method="contact-me-scs", protocol="qdg-shake@1", seed=seed, code_version="test",
              evaluations_total=int(20 * n), evaluations_valid_first=int(4 * n), elapsed_s=3.0)
     if history:

@@ -23,7 +23,7 @@ from qdgset.report.history import LogIndex, find_history, from_records
 from ._synth import synth_grasps
 
 MAIN_FIGURES = ("objects_per_source", "core_vs_augmented", "object_sizes", "grasps_per_object",
-                "quality_core_vs_augmented", "transfer_success", "sample_efficiency")
+                "quality_core_vs_augmented", "hold_core_vs_augmented", "transfer_success", "sample_efficiency")
 
 
 def _png_ok(path: Path) -> None:
@@ -79,7 +79,8 @@ def _axes_of(fig):
 def test_every_panel_is_titled_and_labelled_with_units(synth_dataset):
     s = collect(synth_dataset)
     figs = [F.objects_per_source(s), F.core_vs_augmented(s), F.object_sizes(s), F.grasps_per_object(s),
-            F.quality_core_vs_augmented(s), F.transfer_success(s, 100), F.sample_efficiency(s)]
+            F.quality_core_vs_augmented(s), F.hold_core_vs_augmented(s), F.transfer_success(s, 100),
+            F.sample_efficiency(s)]
     o = s.by_name()["ycb_box"]
     from qdgset.report.data import load_mesh_arrays, read_descriptors
 
@@ -147,7 +148,8 @@ def test_report_degrades_when_nothing_optional_is_recorded(tmp_path):
     for key in MAIN_FIGURES:
         _png_ok(html.parent / f"{key}.png")
     s = collect(root)
-    for fig in (F.sample_efficiency(s), F.transfer_success(s), F.quality_core_vs_augmented(s)):
+    for fig in (F.sample_efficiency(s), F.transfer_success(s), F.quality_core_vs_augmented(s),
+                F.hold_core_vs_augmented(s)):
         assert any(ax.get_gid() == "not-recorded" for ax in fig.axes)
     # nothing rescaled: one panel of the stored sizes, not an empty "before" box (issue 9, item 6)
     sizes = F.object_sizes(s)
