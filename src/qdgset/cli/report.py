@@ -23,8 +23,8 @@ def register(subparsers: Any) -> None:
         "report",
         help="write figures and a self-contained HTML page about a dataset",
         description="Write PNG figures (objects per source, core/augmented share, object sizes before/after "
-        "rescaling, grasps per object, quality core vs augmented, transfer success, sample efficiency, "
-        "per-object archive maps) and one HTML page embedding them (no network needed to open it).",
+        "rescaling, grasps per object, quality and hold estimates core vs augmented, transfer success, sample "
+        "efficiency, per-object archive maps) and one HTML page embedding them (no network needed to open it).",
     )
     p.add_argument("dataset", metavar="DATASET", type=Path)
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default DATASET/report)")
