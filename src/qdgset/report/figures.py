@@ -255,7 +255,7 @@ LABEL_TEXT: dict[str, LabelText] = {
     "quality": LabelText("grasp quality", "grasp quality, core vs augmented", "grasp quality (DR success fraction, 0-1)",
                          "no measured qualities (quality is NaN\nwhere domain randomisation did not run)", True),
     "hold": LabelText("hold estimate", "hold estimates, core vs augmented",
-                      "hold estimate (posterior mean of the hold probability, 0-1)",
+                      "hold estimate (posterior mean of the\nhold probability, 0-1)",
                       "no hold estimates (grasp files written before\nqdg-shake@4 carry none; NaN where no re-trial ran)",
                       False),
 }
