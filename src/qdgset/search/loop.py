@@ -27,6 +27,13 @@ re-trials; the nominal trial is deterministic, so its repeat is not counted agai
 ``robust`` labels are those of the full set, only fewer re-trials are spent and counted, and
 ``quality`` is the fraction held of the re-trials run (see :func:`retrial_labels`).
 
+Under a sequential robust label (``qdg-shake@4``, :mod:`qdgset.sim.label`) a grasp's re-trials
+always stop when its test is decided (whatever ``dr_early_exit`` says), ``dr_policy="success"``
+tests every success that way, and the search decides with its object's own prior, fitted to its
+re-trials before every generation (:meth:`Search._refit`); at the end every grasp labelled robust
+is re-tested under the final prior before it is written (:meth:`Search._settle`, counted as
+``final_dr_retrials``, which may take the total a few re-trials past the budget).
+
 ``insert_chunk`` > 0 screens, simulates and inserts a generation in chunks of that many rows, each
 chunk screened against the archive the previous chunks left (0: the whole generation at once).
 

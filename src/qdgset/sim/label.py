@@ -11,23 +11,25 @@ whether the grasp is robust, not robust, or still undecided):
   randomisation gets a Beta(``prior``) prior; after ``h`` holds in ``n`` re-trials its posterior is
   Beta(a + h, b + n - h). Robust = P(p ≥ ``p0`` | h, n) ≥ ``confidence``, decided at the first
   re-trial where that holds; the test gives up (not robust) once P(p ≥ p0 | h, n) falls below
-  ``futility`` (a clear drop: one re-trial) or after ``max_trials`` re-trials. Because the decision
-  is a posterior probability given the re-trials themselves, choosing among many grasps by their
-  re-trials (what a search does) does not bias it, unlike a fixed k of k that a lucky grasp passes
-  (the winner's curse of QD in noisy domains, Flageat & Cully 2024).
+  ``futility``, or as soon as no run of outcomes left before ``max_trials`` can reach "robust"
+  (curtailment: under @4's prior a drop before the 11th re-trial decides at once). Because the
+  decision is a posterior probability given the re-trials themselves, choosing among many grasps
+  by their re-trials (what a search does) does not bias it as long as the prior describes the
+  grasps tried, unlike a fixed k of k that a lucky grasp passes (the winner's curse of QD in noisy
+  domains, Flageat & Cully 2024); a search therefore fits its object's own prior (:func:`fit_prior`).
 
 Both rules give every grasp with re-trials a **hold estimate** (the posterior mean of ``p``) and a
 **lower bound** (the posterior ``1 - confidence`` quantile); the k-of-k rule uses the Jeffreys
 prior Beta(0.5, 0.5) and confidence 0.9 for these.
 
-Every function is vectorised over grasps and depends only on each grasp's own counts, so labels
-never depend on the batch.
+Every function is vectorised over grasps and depends only on each grasp's own counts (and the
+prior), so labels never depend on the batch.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -40,6 +42,7 @@ def _beta():
     from scipy.stats import beta
 
     return beta
+
 
 #: The rules by name.
 RULES = ("k-of-k", "bayes")
@@ -99,7 +102,10 @@ class RobustRule:
 
     @classmethod
     def from_json(cls, text: str) -> "RobustRule":
-        return cls(**json.loads(text))
+        """The rule of a record; keys this version does not know are left out (a record is data)."""
+        d = json.loads(text)
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
 
     def with_prior(self, a: float, b: float, source: str) -> "RobustRule":
         """The same rule under another Beta prior (an object's own, :func:`fit_prior`)."""
