@@ -27,6 +27,8 @@ effort:
   "bh_j32_joint": [1.5, "assumed: as bh_j12_joint"]
   "bh_j11_joint": [1.0, "assumed: the spread is held, not used to close"]
 preshape: {bh_j11_joint: 0}   # fingers 1 and 2 side by side, opposite finger 3, all straight
+# The spread: the search sets it per grasp within its range (a gene of its own) and holds it while closing.
+spread: bh_j11_joint
 synergies:
   all:
     bh_j12_joint: [0, 2.0]

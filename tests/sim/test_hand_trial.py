@@ -12,7 +12,9 @@ import trimesh
 
 from qdgset.grippers.hand import load_hand
 from qdgset.objects.prepare import prepare_object
-from qdgset.sim.hand_trial import QDG_HAND_1, HandEvaluator
+from qdgset.sim.engine import TrialEngine
+from qdgset.sim.hand_trial import DEFAULT_HAND_PROTOCOL, QDG_HAND_1, QDG_HAND_2, HandEvaluator
+from qdgset.sim.protocol import QDG_SHAKE_4
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from hands_helpers import hand_yaml  # noqa: E402
@@ -109,11 +111,42 @@ def test_deterministic_whatever_the_batch(hand):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f)[::-1], err_msg=f)
     # re-trial j's noise does not depend on which first asks for it
     ev = HandEvaluator(obj, hand)
-    h2, _ = ev.retrials(poses[:1], k, 3, 2)
-    h1, _ = ev.retrials(poses[:1], k, 3, 1, first=1)
+    h2, _ = ev.retrials(poses[:1], 3, 2, synergy=k)
+    h1, _ = ev.retrials(poses[:1], 3, 1, first=1, synergy=k)
     assert h2[0, 1] == h1[0, 0]
 
 
 def test_protocol_is_named_and_versioned():
     assert QDG_HAND_1.id == "qdg-hand@1"
     assert (QDG_HAND_1.shake_distance, QDG_HAND_1.shake_time, QDG_HAND_1.shake_checks) == (0.0208, 0.25, 4)
+
+
+def test_hand_protocol_2_has_the_sequential_label():
+    assert DEFAULT_HAND_PROTOCOL == QDG_HAND_2.id == "qdg-hand@2"
+    assert QDG_HAND_1.label_rule(3).kind == "k-of-k"
+    assert QDG_HAND_2.label_rule() == QDG_SHAKE_4.label_rule()
+    # @2's trial is @1's: only the label settings (and the re-trial cap) differ
+    same = {k for k in vars(QDG_HAND_1) if getattr(QDG_HAND_1, k) == getattr(QDG_HAND_2, k)}
+    assert set(vars(QDG_HAND_1)) - same == {"version", "dr_trials", "robust_rule", "robust_prior", "robust_max_trials"}
+
+
+def test_engine_contract_and_assigned_synergies(tmp_path):
+    hand = load_hand(hand_yaml("allegro_right", tmp_path))
+    centre, r, syn = POWER[hand.name]
+    ev = HandEvaluator(prepare_object(trimesh.creation.icosphere(radius=r, subdivisions=2), mass=0.1, name="obj"), hand)
+    assert isinstance(ev, TrialEngine) and ev.gripper is hand and ev.label_rule.kind == "bayes"
+    k = [s.name for s in hand.synergies].index(syn)
+    poses = np.concatenate([at(centre), at((0.3, 0, 0.04))])  # held; out of reach
+    with pytest.raises(Exception, match="no synergy"):
+        ev.evaluate(poses, dr_trials=0)
+    ev.assign(poses, np.array([k, 0]))
+    ev.assign(poses, np.array([0, 0]))  # the first assignment wins
+    res = ev.evaluate(poses, dr_trials=0)  # the search's call: the synergy comes with the pose
+    np.testing.assert_array_equal(res.synergy, [k, 0])
+    assert res.success[0] and not res.touched[1]
+    lab = res.labels()
+    assert set(lab) >= {"valid", "robust", "hold_estimate", "hold_lower"} and lab["fitness"][0] == 2
+    rec = ev.joint_record(poses)
+    np.testing.assert_array_equal(rec["grasp_qpos"], res.q_grasp)
+    np.testing.assert_array_equal(rec["squeeze_qpos"], res.q_squeeze)
+    assert not ev.collides(poses).any()

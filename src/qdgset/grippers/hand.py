@@ -41,7 +41,8 @@ from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, packag
 
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
 _KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
-                           "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits"}
+                           "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits",
+                           "spread"}
 
 
 class HandError(ConfigError):
@@ -92,6 +93,9 @@ class HandSpec:
     opposition: tuple[tuple[str, str], ...]  # finger pairs that can hold from opposite sides
     synergies: tuple[Synergy, ...]
     mass: float  # kg, the whole hand as the trial simulates it
+    #: an actuated joint the search sets per grasp within its range (Barrett's finger spread) and
+    #: holds while closing; None: every grasp opens at the pre-shape
+    spread: str | None = None
     sources: dict = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     _xml: str = field(default="", repr=False)  # the cleaned hand, MJCF; meshes inline
@@ -694,11 +698,18 @@ def _load(p: Path) -> HandSpec:
         (a, b) for i, a in enumerate(names) for b in names[i + 1:])
     closed = _per_joint(doc.get("closed"), joints, "closed", p)
     synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model)
+    spread = doc.get("spread")
+    if spread is not None:
+        if not isinstance(spread, str) or spread not in joints:
+            raise HandError(f"{p}: field 'spread': {spread!r} is not an actuated joint (joints: {', '.join(joints)})")
+        used = [s.name for s in synergies if spread in s.joints]
+        if used:
+            raise HandError(f"{p}: field 'spread': {spread} is moved by synergy {used[0]!r}; a spread joint is held while closing")
     spec_ = HandSpec(
         name=str(doc["name"]), type=str(doc.get("type", doc["name"])), description=str(doc.get("description", "")),
         path=p, model_path=model_path, palm=str(doc["palm"]), T_palm_G=T_palm_G, joints=joints, ranges=ranges,
         effort=np.array(effort), effort_source=tuple(effort_src), preshape=pre, fingers=fingers, thumb=thumb,
-        opposition=opposition, synergies=synergies, mass=float(model.body_mass[1:].sum()),
+        opposition=opposition, synergies=synergies, mass=float(model.body_mass[1:].sum()), spread=spread,
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
         notes=tuple(notes) + tuple(str(n) for n in (doc.get("notes") or [])), _xml=xml,
     )

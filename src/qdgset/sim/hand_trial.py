@@ -45,9 +45,11 @@ from mujoco import rollout as mj_rollout
 from qdgset.errors import ConfigError
 from qdgset.grippers.hand import HandSpec, full_qpos, load_hand
 from qdgset.objects.prepare import PreparedObject
+from qdgset.sim.label import RobustRule
 from qdgset.sim.poses import check_poses, mat2quat, object_qpos, object_weights, pose_keys
-from qdgset.sim.protocol import QDG_SHAKE_3, Protocol
+from qdgset.sim.protocol import _LABEL_KEYS, QDG_SHAKE_3, QDG_SHAKE_4, Protocol
 from qdgset.sim.randomise import dr_perturbations
+from qdgset.sim.results import TrialResults, blank_outcomes, with_retrials
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL_FORCE = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
@@ -77,10 +79,15 @@ def _hand_protocol(**changes) -> HandProtocol:
     return HandProtocol(**base)
 
 
-#: qdg-hand@1: qdg-shake@3's physics and shakes, closing by synergy (docs/protocols.md, "Hands").
+#: qdg-hand@1: qdg-shake@3's physics and shakes, closing by synergy (docs/protocols.md, "Hands");
+#: robust = k of k re-trials held (k = the engine's ``robust_k``), as qdg-shake@3.
 QDG_HAND_1 = _hand_protocol()
-HAND_PROTOCOLS: dict[str, HandProtocol] = {QDG_HAND_1.id: QDG_HAND_1}
-DEFAULT_HAND_PROTOCOL = QDG_HAND_1.id
+#: qdg-hand@2: @1's trial, bit for bit, with qdg-shake@4's robust label (the sequential Bayesian
+#: test: P(hold probability >= 0.8 | re-trials) >= 0.9, the same prior, cap and futility bound).
+QDG_HAND_2 = QDG_HAND_1.with_(version=2, dr_trials=QDG_SHAKE_4.dr_trials,
+                              **{k: getattr(QDG_SHAKE_4, k) for k in _LABEL_KEYS})
+HAND_PROTOCOLS: dict[str, HandProtocol] = {p.id: p for p in (QDG_HAND_1, QDG_HAND_2)}
+DEFAULT_HAND_PROTOCOL = QDG_HAND_2.id
 
 
 def get_hand_protocol(name: str | HandProtocol) -> HandProtocol:
@@ -94,28 +101,16 @@ def get_hand_protocol(name: str | HandProtocol) -> HandProtocol:
 
 
 @dataclass
-class HandResults:
-    """Labels per grasp (N,) and joint vectors (N, n_joints; the hand's actuated joints in
-    :attr:`HandSpec.joints` order, rad): ``q_pregrasp`` the pre-shape, ``q_grasp`` where the joints
-    came to rest after closing, ``q_squeeze`` the commanded (closed) targets."""
+class HandResults(TrialResults):
+    """The label columns of :class:`~qdgset.sim.results.TrialResults` plus, per grasp, its synergy
+    index and joint vectors (N, n_joints; the hand's actuated joints in :attr:`HandSpec.joints`
+    order, rad): ``q_pregrasp`` the pre-shape (open), ``q_grasp`` where the joints came to rest
+    after closing (the pre-shape where nothing was simulated), ``q_squeeze`` the commanded targets."""
 
-    valid: np.ndarray
-    touched: np.ndarray
-    success: np.ndarray
-    fitness: np.ndarray
-    dr_holds: np.ndarray  # (N,) re-trials held through both shakes
-    dr_trials: np.ndarray  # (N,) re-trials run (0 where the grasp failed)
-    q_pregrasp: np.ndarray
-    q_grasp: np.ndarray
-    q_squeeze: np.ndarray
-    steps: np.ndarray
-    timings: dict = field(default_factory=dict)
-
-    @property
-    def quality(self) -> np.ndarray:
-        """Share of re-trials held (NaN where none ran)."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self.dr_trials > 0, self.dr_holds / np.maximum(self.dr_trials, 1), np.nan)
+    synergy: np.ndarray | None = None
+    q_pregrasp: np.ndarray | None = None
+    q_grasp: np.ndarray | None = None
+    q_squeeze: np.ndarray | None = None
 
 
 def _stable(before: np.ndarray, after: np.ndarray, nsteps: int, dt: float) -> np.ndarray:
@@ -218,12 +213,19 @@ class HandEvaluator:
     """Judges hand grasps on one object under one hand protocol (compile once, evaluate many batches)."""
 
     def __init__(self, obj: PreparedObject, hand: HandSpec | str, protocol: str | HandProtocol = DEFAULT_HAND_PROTOCOL,
-                 *, threads: int = 1, chunk: int = 128) -> None:
+                 *, threads: int = 1, chunk: int = 128, robust_k: int = 3) -> None:
         if threads < 1:
             raise ConfigError(f"threads must be ≥ 1, got {threads}")
         self.obj = obj
         self.hand = hand if isinstance(hand, HandSpec) else load_hand(hand)
+        #: the engine contract's name for the hand (qdgset.sim.engine.TrialEngine)
+        self.gripper = self.hand
+        self.robust_k = int(robust_k)
         self.protocol = get_hand_protocol(protocol).validate()
+        #: each pose's hand configuration (synergy index, spread value), by pose key: see :meth:`assign`
+        self._book: dict[int, tuple[int, float]] = {}
+        self._rest: dict[int, np.ndarray] = {}  # where the joints came to rest, by pose key (last nominal trial)
+        self._spread = None if self.hand.spread is None else self.hand.joints.index(self.hand.spread)
         self.threads, self.chunk = int(threads), int(chunk)
         self.model = m = build_hand_model(obj, self.hand, self.protocol)
         J = mujoco.mjtObj.mjOBJ_JOINT
@@ -269,26 +271,96 @@ class HandEvaluator:
         self._setconst_data = mujoco.MjData(m)
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
-        self._base_qpos = m.qpos0.copy()
-        self._base_qpos[self._hand_qadr] = self.hand.qpos(self.hand.preshape)
         self.unstable_rollouts = 0
 
+    @property
+    def label_rule(self) -> RobustRule:
+        """The robust label's rule: the protocol's (k of k with k = ``robust_k`` under qdg-hand@1)."""
+        return self.protocol.label_rule(self.robust_k)
+
+    # ------------------------------------------------------------------ hand configurations
+    def assign(self, poses: np.ndarray, synergy: np.ndarray, spread: np.ndarray | None = None) -> None:
+        """Give each pose (T_object_handframe, N×4×4) its hand configuration: the synergy index and,
+        for a hand with a spread joint, the spread value (rad; NaN or None: the pre-shape's).
+
+        Keyed by the pose's bytes (:func:`~qdgset.sim.poses.pose_keys`, the key of its noise streams
+        too); the first assignment of a pose wins, so a pose's labels always describe the
+        configuration it was first given. The search's genome → pose decoding and the samplers call
+        this (docs/method.md, "Hands in the search"); :meth:`evaluate` and :meth:`retrials` read it."""
+        poses = check_poses(poses)
+        n = len(poses)
+        syn = self._synergy_array(synergy, n)
+        sp = np.full(n, np.nan) if spread is None else np.broadcast_to(np.asarray(spread, float), (n,))
+        for key, k, v in zip(pose_keys(poses).tolist(), syn.tolist(), sp.tolist()):
+            self._book.setdefault(key, (int(k), float(v)))
+
+    def configuration(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(synergy (N,) int, spread (N,) rad, NaN = the pre-shape's) of poses given by :meth:`assign`;
+        ConfigError for a pose that was never given one."""
+        keys = pose_keys(check_poses(poses)).tolist()
+        missing = [i for i, k in enumerate(keys) if k not in self._book]
+        if missing:
+            raise ConfigError(f"hand {self.hand.name}: {len(missing)} poses have no synergy (first: index {missing[0]}); "
+                              "give synergy= or assign() them first")
+        rows = [self._book[k] for k in keys]
+        return (np.array([r[0] for r in rows], np.int64).reshape(-1),
+                np.array([r[1] for r in rows], float).reshape(-1))
+
+    def _resolve(self, poses: np.ndarray, synergy, spread) -> tuple[np.ndarray, np.ndarray]:
+        """(synergy, spread) per pose: given explicitly, else from :meth:`assign`."""
+        n = len(poses)
+        if synergy is None:
+            return self.configuration(poses)
+        sp = np.full(n, np.nan) if spread is None else np.broadcast_to(np.asarray(spread, float), (n,)).copy()
+        return self._synergy_array(synergy, n), sp
+
+    def pregrasp(self, spread: np.ndarray) -> np.ndarray:
+        """(n, n_joints) open joint values: the pre-shape, with the spread joint at ``spread`` (NaN: kept)."""
+        q = np.tile(self.hand.preshape, (len(spread), 1))
+        if self._spread is not None:
+            lo, hi = self.hand.ranges[self._spread]
+            q[:, self._spread] = np.where(np.isnan(spread), q[:, self._spread], np.clip(spread, lo, hi))
+        return q
+
+    def joint_record(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+        """The file's per-grasp hand data of assigned poses (docs/file-format.md, "Hands"):
+        ``synergy`` (N,), ``pregrasp_qpos``, ``grasp_qpos`` (NaN rows where no nominal trial of the
+        pose was simulated) and ``squeeze_qpos`` (N, n_joints; rad, :attr:`HandSpec.joints` order)."""
+        poses = check_poses(poses)
+        syn, sp = self.configuration(poses)
+        nj = len(self.hand.joints)
+        rest = np.array([self._rest.get(k, np.full(nj, np.nan)) for k in pose_keys(poses).tolist()]).reshape(-1, nj)
+        return {"synergy": syn, "pregrasp_qpos": self.pregrasp(sp), "grasp_qpos": rest,
+                "squeeze_qpos": self._targets(syn, sp)}
+
     # ------------------------------------------------------------------ states and controls
-    def _states(self, qpos_obj: np.ndarray) -> np.ndarray:
+    def _states(self, qpos_obj: np.ndarray, q_open: np.ndarray) -> np.ndarray:
+        """Initial states: the object at ``qpos_obj`` (n,7), the hand's joints at ``q_open`` (n, n_joints)."""
         m, d = self.model, self._datas[0]
         mujoco.mj_resetData(m, d)
-        d.qpos[:] = self._base_qpos
         st = np.empty(self._nstate)
-        mujoco.mj_getState(m, d, st, _STATE)
-        out = np.repeat(st[None], len(qpos_obj), axis=0)
+        out = np.empty((len(qpos_obj), self._nstate))
+        uniq, inv = np.unique(q_open, axis=0, return_inverse=True)
+        for u, q in enumerate(uniq):
+            d.qpos[:] = self._scene_qpos(q)
+            mujoco.mj_getState(m, d, st, _STATE)
+            out[inv.reshape(-1) == u] = st
         sl = self._obj_qpos
         out[:, 1 + sl.start: 1 + sl.stop] = qpos_obj
         return out
 
-    def _targets(self, synergy: np.ndarray) -> np.ndarray:
-        """(n, n_joints) commanded closed targets per grasp."""
+    def _scene_qpos(self, q_open: np.ndarray) -> np.ndarray:
+        q = self.model.qpos0.copy()
+        q[self._hand_qadr] = self.hand.qpos(q_open)
+        return q
+
+    def _targets(self, synergy: np.ndarray, spread: np.ndarray | None = None) -> np.ndarray:
+        """(n, n_joints) commanded closed targets per grasp (the spread joint held at its open value)."""
         table = np.stack([self.hand.targets(k) for k in range(len(self.hand.synergies))])
-        return table[synergy]
+        out = table[synergy]
+        if self._spread is not None and spread is not None:
+            out[:, self._spread] = self.pregrasp(spread)[:, self._spread]
+        return out
 
     def _controls(self, targets: np.ndarray, nstep: int, stage: str | None = None) -> np.ndarray:
         """(n, nstep, nu): the hand's joint targets held; the root servo's shake when ``stage``."""
@@ -327,13 +399,19 @@ class HandEvaluator:
         return out
 
     # ------------------------------------------------------------------ queries
-    def penetrates(self, qpos_obj: np.ndarray) -> np.ndarray:
-        """True where the hand at its pre-shape cuts into the object deeper than ``penetration_tol``."""
+    def penetrates(self, qpos_obj: np.ndarray, q_open: np.ndarray | None = None) -> np.ndarray:
+        """True where the hand open at ``q_open`` (n, n_joints; default its pre-shape) cuts into
+        the object at ``qpos_obj`` (n,7) deeper than ``penetration_tol``."""
         m, d = self._pen_model, self._pen_data
         tol = -self.protocol.penetration_tol
         out = np.zeros(len(qpos_obj), bool)
+        if q_open is None:
+            q_open = np.tile(self.hand.preshape, (len(qpos_obj), 1))
+        uniq, inv = np.unique(q_open, axis=0, return_inverse=True)
+        bases = [self._scene_qpos(u) for u in uniq]
+        inv = inv.reshape(-1)
         for i, q in enumerate(qpos_obj):
-            d.qpos[:] = self._base_qpos
+            d.qpos[:] = bases[inv[i]]
             d.qpos[self._obj_qpos] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
@@ -451,57 +529,65 @@ class HandEvaluator:
                               f"({', '.join(x.name for x in self.hand.synergies)})")
         return s
 
-    # ------------------------------------------------------------------ public
-    def evaluate(self, poses: np.ndarray, synergy: np.ndarray | int = 0, *, seed: int = 0,
-                 dr_trials: int | None = None) -> HandResults:
-        """Run qdg-hand on each ``T_object_handframe`` (N,4,4) with synergy index ``synergy`` (N,)."""
+    # ------------------------------------------------------------------ public (the engine contract)
+    def evaluate(self, poses: np.ndarray, synergy: np.ndarray | int | None = None, *, seed: int = 0,
+                 dr_trials: int | None = None, spread: np.ndarray | float | None = None) -> HandResults:
+        """Every label of each ``T_object_handframe`` (N,4,4): collision query, nominal trial,
+        ``dr_trials`` re-trials per success, labelled by the protocol's robust rule
+        (:func:`~qdgset.sim.results.with_retrials`). ``synergy`` (N,) / ``spread`` (N,) rad: the
+        hand configuration per pose; None: the one :meth:`assign` gave it."""
         poses = check_poses(poses)
         n = len(poses)
         ndr = self.protocol.dr_trials if dr_trials is None else int(dr_trials)
         if ndr < 0:
             raise ConfigError(f"dr_trials must be ≥ 0, got {ndr}")
-        syn = self._synergy_array(synergy, n)
+        syn, sp = self._resolve(poses, synergy, spread)
         t0 = time.perf_counter()
         q = object_qpos(poses)
-        valid = ~self.penetrates(q)
-        targets = self._targets(syn)
-        nj = len(self.hand.joints)
-        touched = np.zeros(n, bool)
-        success = np.zeros(n, bool)
-        fitness = np.zeros(n, np.int64)
-        steps = np.zeros(n, np.int64)
-        q_grasp = np.tile(self.hand.preshape, (n, 1))
+        q_open = self.pregrasp(sp)
+        valid = ~self.penetrates(q, q_open)
+        targets = self._targets(syn, sp)
+        touched, success, fitness, steps = blank_outcomes(n)
+        q_grasp = q_open.copy()
         ok = np.flatnonzero(valid)
         t1 = time.perf_counter()
         if len(ok):
-            tch, suc, fit, stp, grasp = self._run(self._states(q[ok]), targets[ok], None, self.weights(poses[ok]))
+            tch, suc, fit, stp, grasp = self._run(self._states(q[ok], q_open[ok]), targets[ok], None, self.weights(poses[ok]))
             touched[ok], success[ok], fitness[ok], steps[ok] = tch, suc, fit, stp
             q_grasp[ok] = grasp[:, 1 + self._act_qadr]
-        t2 = time.perf_counter()
-        holds = np.zeros(n, np.int64)
-        trials = np.zeros(n, np.int64)
-        good = np.flatnonzero(success)
-        if ndr and len(good):
-            h, s2 = self.retrials(poses[good], syn[good], seed, ndr)
-            holds[good] = h.sum(axis=1)
-            trials[good] = ndr
-            steps[good] += s2
-        t3 = time.perf_counter()
-        return HandResults(valid, touched, success, fitness, holds, trials, np.tile(self.hand.preshape, (n, 1)),
-                           q_grasp, targets, steps, {"query": t1 - t0, "trial": t2 - t1, "retrials": t3 - t2})
+        for key, row in zip(pose_keys(poses).tolist(), q_grasp):
+            self._rest[key] = row
+        timings = {"query": t1 - t0, "trial": time.perf_counter() - t1}
+        res = with_retrials(lambda p, s, k: self._retrials(p, syn[success], sp[success], s, k), poses, valid, touched,
+                            success, fitness, steps, seed=seed, ndr=ndr, rule=self.label_rule, timings=timings)
+        return HandResults(**{f.name: getattr(res, f.name) for f in fields(TrialResults)}, synergy=syn,
+                           q_pregrasp=q_open, q_grasp=q_grasp, q_squeeze=targets)
+
+    def collides(self, poses: np.ndarray) -> np.ndarray:
+        """(N,) bool: the open hand (each pose's assigned spread, else the pre-shape) penetrates the object."""
+        poses = check_poses(poses)
+        keys = pose_keys(poses).tolist()
+        sp = np.array([self._book.get(k, (0, np.nan))[1] for k in keys], float).reshape(-1)
+        return self.penetrates(object_qpos(poses), self.pregrasp(sp))
 
     def weights(self, poses: np.ndarray, mass_factor: np.ndarray | float = 1.0) -> np.ndarray | None:
         """The object's weight (N) in the trial's world frame per pose; None without gravity."""
         return object_weights(self.protocol, self.obj.mass, poses, mass_factor)
 
-    def retrials(self, poses: np.ndarray, synergies: np.ndarray | int, seed: int, ndr: int, first: int = 0
+    def retrials(self, poses: np.ndarray, seed: int, ndr: int, first: int = 0, *,
+                 synergy: np.ndarray | int | None = None, spread: np.ndarray | float | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
         """Randomised re-trials ``first .. first+ndr-1`` of each pose: (N, ndr) held through both
         shakes, and the steps they took per pose. Noise per (seed, pose key, index) as
-        :func:`qdgset.sim.randomise.dr_perturbations`; a perturbed pose that penetrates fails."""
+        :func:`qdgset.sim.randomise.dr_perturbations`; a perturbed pose that penetrates fails.
+        ``synergy`` / ``spread``: as :meth:`evaluate`."""
         poses = check_poses(poses)
+        syn, sp = self._resolve(poses, synergy, spread)
+        return self._retrials(poses, syn, sp, seed, ndr, first)
+
+    def _retrials(self, poses: np.ndarray, syn: np.ndarray, sp: np.ndarray, seed: int, ndr: int, first: int = 0
+                  ) -> tuple[np.ndarray, np.ndarray]:
         n = len(poses)
-        syn = self._synergy_array(synergies, n)
         pert = dr_perturbations(pose_keys(poses), seed, ndr, self.protocol, first)
         base = object_qpos(poses)
         R = np.transpose(poses[:, :3, :3], (0, 2, 1))  # R_G_obj
@@ -509,16 +595,17 @@ class HandEvaluator:
         R2 = np.einsum("nkij,njl->nkil", pert.rotations, R)
         pos2 = com_w[:, None, :] + pert.positions - R2 @ self.obj.com
         flat = np.concatenate([pos2.reshape(-1, 3), mat2quat(R2.reshape(-1, 3, 3))], axis=1)
+        q_open = np.repeat(self.pregrasp(sp), ndr, axis=0)
         holds = np.zeros(n * ndr, bool)
         steps = np.zeros(n * ndr, np.int64)
-        ok = np.flatnonzero(~self.penetrates(flat))
+        ok = np.flatnonzero(~self.penetrates(flat, q_open))
         if len(ok):
             fr = pert.friction.reshape(-1)[ok]
             ma = pert.mass.reshape(-1)[ok]
             models = [self._randomised_model(f, m) for f, m in zip(fr, ma)]
             w = self.weights(np.repeat(poses, ndr, axis=0)[ok], ma)
-            targets = self._targets(np.repeat(syn, ndr)[ok])
-            _, _, fit, stp, _ = self._run(self._states(flat[ok]), targets, models, w)
+            targets = self._targets(np.repeat(syn, ndr)[ok], np.repeat(sp, ndr)[ok])
+            _, _, fit, stp, _ = self._run(self._states(flat[ok], q_open[ok]), targets, models, w)
             holds[ok] = fit == 2
             steps[ok] = stp
         return holds.reshape(n, ndr), steps.reshape(n, ndr).sum(axis=1)
@@ -534,5 +621,5 @@ class HandEvaluator:
         return m
 
 
-__all__ = ["HandEvaluator", "HandProtocol", "HandResults", "QDG_HAND_1", "HAND_PROTOCOLS", "get_hand_protocol",
+__all__ = ["HandEvaluator", "HandProtocol", "HandResults", "QDG_HAND_1", "QDG_HAND_2", "HAND_PROTOCOLS", "get_hand_protocol",
            "build_hand_model", "full_qpos"]
