@@ -35,6 +35,7 @@ import numpy as np
 
 from qdgset.cli.evaluate import add_gripper_option, add_label_options, print_unstable
 from qdgset.errors import ConfigError
+from qdgset.grippers.hand import HandSpec, load_any_gripper
 from qdgset.grippers.load import load_gripper  # already loaded by qdgset.cli.evaluate
 from qdgset.paths import check_output_file
 from qdgset.progress import Progress
@@ -134,7 +135,12 @@ def _check_args(args: argparse.Namespace) -> Path:
         LoopSettings(budget=args.budget, batch_size=args.batch, robust_k=args.robust_k, final_dr=args.dr)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (--budget, --batch, --robust-k, --dr)") from exc
-    with_label(args.protocol, args.p0, args.confidence)  # --p0 / --confidence checked before any work
+    if str(args.protocol).startswith("qdg-hand"):  # a hand protocol: checked by the hand's own rules
+        from qdgset.sim.hand_trial import hand_protocol_for  # lazy: see the module docstring
+
+        hand_protocol_for(args.protocol, args.p0, args.confidence)
+    else:
+        with_label(args.protocol, args.p0, args.confidence)  # --p0 / --confidence checked before any work
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
     if args.stop_after_bootstrap and not args.bootstrap:
@@ -172,10 +178,20 @@ def run_search_cmd(args: argparse.Namespace) -> int:
         from qdgset.learn.model import load_model  # lazy: see the module docstring
 
         model = load_model(args.prior)
-    gripper = load_gripper(args.gripper)
+    gripper = load_any_gripper(args.gripper)
+    hand = isinstance(gripper, HandSpec)
+    if hand and (args.prior or args.bootstrap or args.augmentation):
+        raise ConfigError(f"--gripper {args.gripper} is a hand: --prior, --bootstrap and --augmentation are for "
+                          "parallel-jaw grippers only (so far)")
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = Evaluator(obj, with_label(args.protocol, args.p0, args.confidence), threads=args.threads, robust_k=args.robust_k,
-                   gripper=gripper)
+    if hand:
+        from qdgset.sim.hand_trial import HandEvaluator, hand_protocol_for  # lazy: see the module docstring
+
+        ev = HandEvaluator(obj, gripper, hand_protocol_for(args.protocol, args.p0, args.confidence),
+                           threads=args.threads, robust_k=args.robust_k)
+    else:
+        ev = Evaluator(obj, with_label(args.protocol, args.p0, args.confidence), threads=args.threads,
+                       robust_k=args.robust_k, gripper=gripper)
     init_g = init_p = None
     boot: dict = {}
     if model is not None:
@@ -219,7 +235,7 @@ def _write_result(args: argparse.Namespace, out: Path, obj, ev, result, elapsed:
     """The grasp file of a finished search, and its summary lines."""
     # lazy (see the module docstring): the grasp file
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
-    from qdgset.dataset.runrecord import gripper_fields, search_record
+    from qdgset.dataset.runrecord import gripper_fields, hand_block, search_record
 
     rows = result.output_rows(args.keep)
     smp = result.samples
@@ -234,6 +250,7 @@ def _write_result(args: argparse.Namespace, out: Path, obj, ev, result, elapsed:
         extra_qualities={"search/elite": np.isin(rows, result.elite_rows()).astype(np.int8),
                          "search/generation": smp["generation"][rows]},
         **gripper_fields(ev.gripper),
+        hand=hand_block(ev, smp["poses"][rows]),
     )
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     _print_summary(result, obj.name, elapsed)

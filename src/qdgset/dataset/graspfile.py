@@ -54,6 +54,7 @@ from qdgset.atomic import TEMP_SUFFIX, atomic_path
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.runrecord import normalize_run
 from qdgset.dataset.grasps import (
+    HAND_QPOS_KEYS,
     LABEL_KEYS,
     OBJECT_FLOATS,
     OPTIONAL_LABEL_KEYS,
@@ -147,6 +148,11 @@ def _write_h5(f: Any, g: GraspSet, compression: str | None) -> None:
         f.create_dataset("gripper/configuration", data=cfg, dtype=str_dt)
     else:
         f.create_dataset("gripper/configuration", data=np.asarray(cfg, dtype=np.float64))
+    if g.hand is not None:  # a hand's file only: parallel-jaw files are unchanged
+        for key in ("synergy",) + HAND_QPOS_KEYS:
+            f.create_dataset(f"grasps/hand/{key}", data=g.hand[key], **opts)
+        f.create_dataset("hand/joint_names", data=list(g.hand["joint_names"]), dtype=str_dt)
+        f.create_dataset("hand/synergy_names", data=list(g.hand["synergy_names"]), dtype=str_dt)
     run = f.create_group("run")
     for key, value in g.run.items():
         if value is None:
@@ -557,6 +563,15 @@ class _Reader:
                 kw[key] = _as_str(_read_dataset(self.fid, f"object/{key}"))
         return ObjectInfo(**kw, extra=extra)
 
+    def hand(self) -> dict[str, Any]:
+        """A hand's block (``grasps/hand/*``, ``hand/joint_names``, ``hand/synergy_names``)."""
+        out: dict[str, Any] = {"synergy": self.rows("grasps/hand/synergy")}
+        for k in HAND_QPOS_KEYS:
+            out[k] = self.rows(f"grasps/hand/{k}", 2)
+        for k in ("joint_names", "synergy_names"):
+            out[k] = [_as_str(x) for x in np.asarray(self.need(f"hand/{k}")).reshape(-1)]
+        return out
+
     def gripper(self) -> tuple[str, Any]:
         """(gripper/type, gripper/configuration: a width in m, an array or a JSON string)."""
         gripper_type = _as_str(self.need("gripper/type"))
@@ -625,6 +640,7 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
             genome_rows = r.rows("grasps/genomes", 2) if genomes and r.has("grasps/genomes") else None
             obj = r.object_info()
             gripper_type, cfg = r.gripper()
+            hand = r.hand() if r.has("grasps/hand/synergy") else None
             run = r.run()
         finally:
             r._groups.clear()
@@ -635,7 +651,8 @@ def read_grasp_file(path: str | os.PathLike, *, check: bool = True, image: bytes
         raise DatasetError(f"{p}: corrupt grasp file ({type(exc).__name__}: {exc})") from exc
     try:
         g = GraspSet(transforms=transforms, labels=labels, obj=obj, run=run, descriptors=descriptors, genomes=genome_rows,
-                     gripper_type=gripper_type, gripper_configuration=cfg, extra_qualities=extra_q, path=p)
+                     gripper_type=gripper_type, gripper_configuration=cfg, extra_qualities=extra_q, path=p,
+                     hand=hand)
     except ValueError as exc:
         raise DatasetError(f"{p}: {exc}") from exc
     if not np.array_equal(flex.astype(np.int64), g.labels["robust"].astype(np.int64)):

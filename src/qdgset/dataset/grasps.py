@@ -93,6 +93,28 @@ def _as_label(key: str, value: Any, n: int) -> np.ndarray:
     return a.astype(dt)
 
 
+#: The per-grasp joint vectors of a hand's grasp file (``grasps/hand/<key>``, (N, J) rad).
+HAND_QPOS_KEYS = ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
+
+
+def _hand_block(h: Mapping, n: int) -> dict[str, Any]:
+    """A checked copy of a hand block (see :attr:`GraspSet.hand`); ValueError on wrong shapes."""
+    names = tuple(str(x) for x in h["joint_names"])
+    out: dict[str, Any] = {"joint_names": names, "synergy_names": tuple(str(x) for x in h["synergy_names"])}
+    syn = np.asarray(h["synergy"]).reshape(-1)
+    if len(syn) != n:
+        raise ValueError(f"hand synergy must have shape ({n},), got {syn.shape}")
+    if n and (syn.min() < 0 or syn.max() >= len(out["synergy_names"])):
+        raise ValueError(f"hand synergy indices must lie in 0..{len(out['synergy_names']) - 1}")
+    out["synergy"] = syn.astype(np.int16)
+    for k in HAND_QPOS_KEYS:
+        q = np.asarray(h[k], dtype=np.float64)
+        if q.shape != (n, len(names)):
+            raise ValueError(f"hand {k} must have shape ({n}, {len(names)}), got {q.shape}")
+        out[k] = q
+    return out
+
+
 @dataclass
 class GraspSet:
     """The grasps of one object with their labels, descriptors and provenance (one grasp file).
@@ -114,6 +136,10 @@ class GraspSet:
     gripper_configuration: Any = DEFAULT_GRIPPER_CONFIGURATION
     extra_qualities: dict[str, np.ndarray] = field(default_factory=dict)
     path: Path | None = field(default=None, compare=False, repr=False)
+    #: a multi-finger hand's per-grasp data (docs/file-format.md, "Hands"): ``synergy`` (N,) int,
+    #: ``pregrasp_qpos``, ``grasp_qpos``, ``squeeze_qpos`` (N, J) rad, ``joint_names`` (J,) and
+    #: ``synergy_names``; None for a parallel-jaw gripper (nothing is written)
+    hand: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.transforms, dtype=np.float64)
@@ -141,6 +167,8 @@ class GraspSet:
                 raise ValueError(f"genomes must have shape ({n}, G), got {g.shape}")
             self.genomes = g
         self.extra_qualities = {k.strip("/"): _as_label(k, v, n) for k, v in self.extra_qualities.items()}
+        if self.hand is not None:
+            self.hand = _hand_block(self.hand, n)
         if not isinstance(self.obj, ObjectInfo):
             self.obj = ObjectInfo(**dict(self.obj))
         self.run = dict(self.run)

@@ -118,6 +118,16 @@ def gripper_fields(gripper: GripperSpec) -> dict[str, Any]:
     return {"gripper_type": gripper.acronym_type, "gripper_configuration": round(gripper.max_opening, 9)}
 
 
+def hand_block(engine, poses: np.ndarray) -> dict[str, Any] | None:
+    """``GraspSet.hand`` for ``poses`` searched with a hand (its engine's :meth:`joint_record`:
+    synergy and the pre-grasp, grasp and squeeze joint vectors, with the joint and synergy names);
+    None for a parallel-jaw gripper, whose files carry no hand data."""
+    if not getattr(engine.gripper, "hand_genes", ()):
+        return None
+    hand = engine.gripper
+    return {**engine.joint_record(poses), "joint_names": hand.joints, "synergy_names": tuple(s.name for s in hand.synergies)}
+
+
 def history_rows(result: SearchResult) -> list[dict]:
     """Per-generation counts of a search without wall times (a resumed run writes the same file)."""
     return [{k: v for k, v in g.as_dict().items() if k != "elapsed_s"} for g in result.history]

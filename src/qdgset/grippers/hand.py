@@ -186,6 +186,57 @@ class HandSpec:
                 zs.append(max(p[:, 2].max() for p in self.geom_points(self.targets(s.name, t)).values()))
         return float(max(zs))
 
+    # ---- what the search and the files read of any gripper (docs/grippers.md, "What the search reads")
+    @property
+    def palm_z(self) -> float:
+        """Height (m, ``G`` z) of the palm face: 0, the grasp frame's origin lies on it."""
+        return 0.0
+
+    @property
+    def fingertip_z(self) -> float:
+        """How far the hand reaches along approach (m): :attr:`reach`; the archive's reach and the
+        far end of the spaces' standoff range."""
+        return self.reach
+
+    @property
+    def tcp_z(self) -> float:
+        """The depth (m, ``G`` z) a grasp is centred on: half the reach."""
+        return 0.5 * self.reach
+
+    @property
+    def max_opening(self) -> float:
+        """The widest object the open hand takes (m): :attr:`span`."""
+        return self.span
+
+    @property
+    def acronym_type(self) -> str:
+        """``gripper/type`` of a grasp file: the hand's type (its name unless the YAML says otherwise)."""
+        return self.type
+
+    @property
+    def hand_genes(self) -> tuple[str, ...]:
+        """The genes a search adds to its pose genes: the synergy, and the spread joint's value
+        where the hand has one (a parallel-jaw :class:`~qdgset.grippers.spec.GripperSpec` has none)."""
+        return ("synergy",) + (("spread",) if self.spread else ())
+
+    def to_json(self) -> str:
+        """The hand as JSON (``run/gripper_json``): the YAML's file and everything the loader read."""
+        import json
+
+        return json.dumps({**self.summary(), "path": str(self.path), "model_path": str(self.model_path),
+                           "spread": self.spread, "T_palm_G": np.asarray(self.T_palm_G).tolist()}, sort_keys=True)
+
+    @property
+    def digest(self) -> str:
+        """A short hash of :meth:`to_json` without the file paths (the same hand read from another folder matches)."""
+        import hashlib
+        import json
+
+        d = json.loads(self.to_json())
+        for k in ("path", "model_path", "notes", "sources"):
+            d.pop(k, None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
     def summary(self) -> dict:
         """What ``qdgset gripper check`` prints, as plain data."""
         return {
@@ -552,6 +603,19 @@ def load_hand(path: str | os.PathLike) -> HandSpec:
 @functools.lru_cache(maxsize=16)
 def _cached(path: str, mtime_ns: int, size: int) -> HandSpec:
     return _load(Path(path))
+
+
+def load_any_gripper(spec=None):
+    """A :class:`HandSpec` for a hand YAML (:func:`is_hand_file`), else
+    :func:`qdgset.grippers.load.load_gripper`'s :class:`~qdgset.grippers.spec.GripperSpec` (a
+    built-in name, a parallel-jaw spec file or a spec; None = the Panda): what ``--gripper`` takes."""
+    from qdgset.grippers.load import load_gripper
+
+    if isinstance(spec, HandSpec):
+        return spec
+    if spec is not None and not hasattr(spec, "acronym_type") and is_hand_file(spec):
+        return load_hand(spec)
+    return load_gripper(spec)
 
 
 def is_hand_file(path: str | os.PathLike) -> bool:

@@ -90,6 +90,11 @@ class GripperSpec:
         return self.kinematics == "parallel-linkage"
 
     @property
+    def hand_genes(self) -> tuple[str, ...]:
+        """Genes a search adds for the hand's configuration: none (a hand's are its synergy, spread)."""
+        return ()
+
+    @property
     def max_opening(self) -> float:
         """Distance between the pads fully open (m)."""
         if not self.linkage:

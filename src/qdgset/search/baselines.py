@@ -162,10 +162,38 @@ def polar_sampler(obj: PreparedObject, gripper: GripperSpec | None = None) -> Sa
 SAMPLERS = ("uniform", "surface-normal", "approach", "antipodal", "polar")
 
 
+def with_hand_configs(sampler: Sampler, hand, engine) -> Sampler:
+    """``sampler`` for a hand: each sample also gets a synergy drawn uniformly and, for a hand with
+    a spread joint, a spread uniform over its range (rad), handed to ``engine.assign`` with its pose."""
+    k = len(hand.synergies)
+    spread = None if hand.spread is None else hand.ranges[hand.joints.index(hand.spread)]
+
+    def sample(n: int, rng: np.random.Generator):
+        poses, ok = sampler(n, rng)
+        syn = rng.integers(k, size=len(poses))
+        sp = np.full(len(poses), np.nan) if spread is None else rng.uniform(spread[0], spread[1], len(poses))
+        if ok.any():
+            engine.assign(poses[ok], syn[ok], sp[ok])
+        return poses, ok
+
+    return sample
+
+
 def make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float,
-                 gripper: GripperSpec | None = None) -> Sampler:
+                 gripper: GripperSpec | None = None, engine=None) -> Sampler:
     """The sampler ``name`` on ``obj`` for ``gripper`` (default the Panda: standoffs, depths and
-    widths from its geometry)."""
+    widths from its geometry). A gripper with ``hand_genes`` (a hand) draws each sample's
+    configuration too (:func:`with_hand_configs`) and hands it to ``engine``."""
+    base = _make_sampler(name, obj, center=center, side=side, gripper=gripper)
+    if getattr(gripper, "hand_genes", ()):
+        if engine is None:
+            raise ConfigError(f"the {name} sampler for hand {gripper.name} needs its trial engine (the synergy goes to it)")
+        return with_hand_configs(base, gripper, engine)
+    return base
+
+
+def _make_sampler(name: str, obj: PreparedObject, *, center: np.ndarray, side: float,
+                  gripper: GripperSpec | None = None) -> Sampler:
     if name == "uniform":
         return uniform_sampler(obj, center, side)
     if name == "surface-normal":

@@ -180,7 +180,7 @@ def build_search(
         insert_chunk=spec.insert_chunk,
     )
     gripper = evaluator.gripper
-    space = make_space(spec.space, obj, gripper=gripper) if spec.space else None
+    space = make_space(spec.space, obj, gripper=gripper, engine=evaluator) if spec.space else None
     # under a sequential robust label elites are compared by their hold estimate (archive.py)
     rank = "quality" if evaluator.label_rule.kind == "k-of-k" else "estimate"
     archive = GridArchive.for_object(obj, space.dim if space else 0, cell_size=cell_size, margin=margin,
@@ -192,14 +192,16 @@ def build_search(
             for sel, sigma in spec.emitters
         ]
         if spec.mix_sampler:
-            sampler = make_sampler(spec.mix_sampler, obj, center=archive.center, side=archive.side, gripper=gripper)
+            sampler = make_sampler(spec.mix_sampler, obj, center=archive.center, side=archive.side, gripper=gripper,
+                                   engine=evaluator)
             emitters.append(SamplerEmitter(sampler, spec.mix_sampler, space=space))
         initial = Scheduler(archive, [RandomEmitter(space)], batch_size=batch_size)
     elif spec.kind == "random":
         emitters = [RandomEmitter(space)]
         initial = None
     elif spec.kind == "sampler":
-        sampler = make_sampler(spec.sampler, obj, center=archive.center, side=archive.side, gripper=gripper)
+        sampler = make_sampler(spec.sampler, obj, center=archive.center, side=archive.side, gripper=gripper,
+                               engine=evaluator)
         emitters = [SamplerEmitter(sampler, spec.sampler)]
         initial = None
     else:

@@ -241,6 +241,70 @@ class RawSpace(GenomeSpace):
         return out
 
 
+def synergy_of_gene(g: np.ndarray, k: int) -> np.ndarray:
+    """The synergy index (0 .. k-1) of a categorical gene in [-1, 1]: ``floor(u·k)`` of its position
+    ``u ∈ [0, 1]``, clipped to k-1, so each synergy gets an equal share of the gene (rounding would
+    give the two end ones half shares)."""
+    u = 0.5 * (np.clip(np.asarray(g, float), -1.0, 1.0) + 1.0)
+    return np.minimum(np.floor(u * k), k - 1).astype(np.int64)
+
+
+def gene_of_synergy(s: np.ndarray, k: int) -> np.ndarray:
+    """The centre of synergy ``s``'s share of the gene (the inverse of :func:`synergy_of_gene`)."""
+    return 2.0 * (np.asarray(s, float) + 0.5) / k - 1.0
+
+
+class HandGenes(GenomeSpace):
+    """A pose space's genes plus a hand's configuration genes (docs/method.md, "Hands in the search"):
+    ``synergy`` (categorical, equal shares, :func:`synergy_of_gene`) and, for a hand with a spread
+    joint, ``spread`` (linear over the joint's range, rad). Decoding gives the poses of the pose
+    genes and hands each pose's configuration to the engine (``engine.assign``), where it travels
+    with the pose through the loop, the archive, the final re-trials and the file."""
+
+    def __init__(self, base: GenomeSpace, engine) -> None:
+        super().__init__(base.obj, base._samples, base.gripper)
+        self.base = base
+        self.engine = engine
+        self.name = base.name
+        self.genes = tuple(base.genes) + tuple(base.gripper.hand_genes)
+        hand = base.gripper
+        self._k = len(hand.synergies)
+        self._spread = None if hand.spread is None else tuple(hand.ranges[hand.joints.index(hand.spread)])
+
+    @property
+    def samples(self) -> SurfaceSamples:
+        return self.base.samples
+
+    def configs(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(synergy (n,), spread (n,) rad, NaN without a spread joint) of genomes (n, G)."""
+        d = self.base.dim
+        syn = synergy_of_gene(g[:, d], self._k)
+        spread = np.full(len(g), np.nan) if self._spread is None else _scale(g[:, d + 1], *self._spread)
+        return syn, spread
+
+    def to_poses(self, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = self.check(genomes)
+        poses, ok = self.base.to_poses(g[:, : self.base.dim])
+        syn, spread = self.configs(g)
+        if ok.any():
+            self.engine.assign(poses[ok], syn[ok], spread[ok])
+        return poses, ok
+
+    def from_poses(self, poses: np.ndarray) -> np.ndarray:
+        """The pose genes of the base space and the configuration genes of poses the engine knows
+        (NaN rows for poses it was never given a configuration)."""
+        poses = np.asarray(poses, dtype=float)
+        out = np.full((len(poses), self.dim), np.nan)
+        d = self.base.dim
+        out[:, :d] = self.base.from_poses(poses)
+        syn, spread = self.engine.configuration(poses, strict=False)
+        out[:, d] = gene_of_synergy(syn, self._k)
+        if self._spread is not None:
+            out[:, d + 1] = np.where(np.isnan(spread), np.nan, _unscale(spread, *self._spread))
+        out[syn < 0] = np.nan
+        return out
+
+
 SPACES: dict[str, type[GenomeSpace]] = {
     "contact": ContactSpace,
     "approach": ApproachSpace,
@@ -251,9 +315,17 @@ SPACES: dict[str, type[GenomeSpace]] = {
 
 
 def make_space(name: str, obj: PreparedObject, samples: SurfaceSamples | None = None,
-               gripper: GripperSpec | None = None) -> GenomeSpace:
+               gripper: GripperSpec | None = None, engine=None) -> GenomeSpace:
     """The genome space ``name`` (contact, approach, antipodal, raw) on ``obj`` for ``gripper``
-    (default the Panda): standoffs, depths and widths come from the gripper's geometry."""
+    (default the Panda; a :class:`~qdgset.grippers.hand.HandSpec` too): standoffs, depths and
+    widths come from the gripper's geometry. A gripper with ``hand_genes`` (a hand) gets them after
+    the pose genes (:class:`HandGenes`); ``engine`` (its trial engine) then receives each decoded
+    pose's configuration."""
     if name not in SPACES:
         raise ConfigError(f"unknown genome space {name!r}; known: {', '.join(SPACES)}")
-    return SPACES[name](obj, samples, gripper)
+    space = SPACES[name](obj, samples, gripper)
+    if getattr(space.gripper, "hand_genes", ()):
+        if engine is None:
+            raise ConfigError(f"the {name} space for hand {space.gripper.name} needs its trial engine (the synergy goes to it)")
+        return HandGenes(space, engine)
+    return space

@@ -100,6 +100,29 @@ def get_hand_protocol(name: str | HandProtocol) -> HandProtocol:
     return HAND_PROTOCOLS[key]
 
 
+def hand_protocol_for(protocol: str | HandProtocol, p0: float | None = None, confidence: float | None = None) -> HandProtocol:
+    """The hand protocol a command runs: ``protocol`` when it names a hand protocol, the default
+    hand protocol for a ``qdg-shake`` name (the commands' default: a hand has no shake protocol);
+    ``p0`` / ``confidence`` change the sequential robust label as :func:`qdgset.sim.protocol.with_label`."""
+    if isinstance(protocol, HandProtocol):
+        proto = protocol
+    elif str(protocol).split("@")[0] in ("qdg-shake", "qdg-shake-fine", "qdg-shake-fast"):
+        proto = get_hand_protocol(DEFAULT_HAND_PROTOCOL)
+    else:
+        proto = get_hand_protocol(protocol)
+    if p0 is None and confidence is None:
+        return proto
+    if proto.robust_rule == "k-of-k":
+        raise ConfigError(f"protocol {proto.id} labels robust by k of k: --p0 and --confidence need a sequential label ({DEFAULT_HAND_PROTOCOL})")
+    for name, v in (("--p0", p0), ("--confidence", confidence)):
+        if v is not None and not (0.0 < float(v) < 1.0):
+            raise ConfigError(f"{name} must lie strictly between 0 and 1, got {v}")
+    changes = {"robust_p0": float(p0)} if p0 is not None else {}
+    if confidence is not None:
+        changes["robust_confidence"] = float(confidence)
+    return proto.with_(**changes).validate()
+
+
 @dataclass
 class HandResults(TrialResults):
     """The label columns of :class:`~qdgset.sim.results.TrialResults` plus, per grasp, its synergy
@@ -294,11 +317,15 @@ class HandEvaluator:
         for key, k, v in zip(pose_keys(poses).tolist(), syn.tolist(), sp.tolist()):
             self._book.setdefault(key, (int(k), float(v)))
 
-    def configuration(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def configuration(self, poses: np.ndarray, strict: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(synergy (N,) int, spread (N,) rad, NaN = the pre-shape's) of poses given by :meth:`assign`;
-        ConfigError for a pose that was never given one."""
+        a pose never given one is a ConfigError (``strict``) or gets synergy -1."""
         keys = pose_keys(check_poses(poses)).tolist()
         missing = [i for i, k in enumerate(keys) if k not in self._book]
+        if missing and not strict:
+            rows = [self._book.get(k, (-1, np.nan)) for k in keys]
+            return (np.array([r[0] for r in rows], np.int64).reshape(-1),
+                    np.array([r[1] for r in rows], float).reshape(-1))
         if missing:
             raise ConfigError(f"hand {self.hand.name}: {len(missing)} poses have no synergy (first: index {missing[0]}); "
                               "give synergy= or assign() them first")
@@ -621,5 +648,5 @@ class HandEvaluator:
         return m
 
 
-__all__ = ["HandEvaluator", "HandProtocol", "HandResults", "QDG_HAND_1", "QDG_HAND_2", "HAND_PROTOCOLS", "get_hand_protocol",
-           "build_hand_model", "full_qpos"]
+__all__ = ["HandEvaluator", "HandProtocol", "HandResults", "QDG_HAND_1", "HAND_PROTOCOLS", "get_hand_protocol",
+           "build_hand_model", "full_qpos", "hand_protocol_for", "QDG_HAND_2", "DEFAULT_HAND_PROTOCOL"]
