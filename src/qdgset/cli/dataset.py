@@ -71,12 +71,14 @@ def _register_merge_export(subparsers: Any) -> None:
 
     p = subparsers.add_parser(
         "export",
-        help="export a dataset as ACRONYM h5, JSON or Zarr",
+        help="export a dataset as ACRONYM h5, JSON, Zarr or DexGraspBench grasps",
         description="Export the done objects of DATASET. acronym: OUT/grasps/<name>.h5 with ACRONYM's keys "
         "(mesh root: OUT); json: OUT/<name>.json; zarr: OUT/grasps.zarr with flat arrays (needs zarr).",
     )
     p.add_argument("dataset", metavar="DATASET", type=Path)
-    p.add_argument("--format", required=True, choices=("acronym", "json", "zarr"), dest="fmt")
+    p.add_argument("--format", required=True, choices=("acronym", "json", "zarr", "dexgraspbench"), dest="fmt",
+                   help="dexgraspbench: a hand's grasps as DexGraspBench reads them (DATASET may be one grasp file; "
+                   "docs/file-format.md)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--success-only", action="store_true", help="export only the success archive (success = 1)")
     _workers_option(p)

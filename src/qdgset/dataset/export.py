@@ -53,7 +53,7 @@ from qdgset.util import jsonable
 if TYPE_CHECKING:
     from qdgset.observe.views import ViewSet
 
-FORMATS = ("acronym", "json", "zarr")
+FORMATS = ("acronym", "json", "zarr", "dexgraspbench")
 #: Rows per chunk of the zarr arrays (fewer when the whole export has fewer grasps).
 ZARR_CHUNK = 65536
 #: Version of the zarr store's layout (root attribute ``version``).
@@ -128,7 +128,7 @@ def _zarr_module() -> Any:
 def _export_one(task: tuple) -> dict[str, Any]:
     """Worker: read one object, copy its mesh (and views), write its file; return its index entry
     (and, for zarr, the arrays the main process appends)."""
-    root, rec, out, fmt, success_only = task
+    root, rec, out, fmt, success_only, final = task
     root, out = Path(root), Path(out)
     g = read_grasp_file((root / rec.grasp_file).resolve(), genomes=False)  # no export carries the genomes
     if success_only:
@@ -145,7 +145,11 @@ def _export_one(task: tuple) -> dict[str, Any]:
     if has_views and fmt != "zarr":
         entry["views"] = f"{VIEWS_DIR}/{rec.name}.h5"
         write_bytes_atomic(_parent(out / entry["views"]), views_path.read_bytes(), fsync=False)
-    if fmt == "acronym":
+    if fmt == "dexgraspbench":
+        from qdgset.dataset.dexgraspbench import export_hand_file  # lazy: hands only
+
+        entry.update(export_hand_file(g, out, rec.name, final_out=Path(final)))
+    elif fmt == "acronym":
         entry["file"] = f"grasps/{rec.name}.h5"
         write_acronym_file(out / entry["file"], g, mesh_file, fsync=False)
     elif fmt == "json":
@@ -203,12 +207,31 @@ def export_dataset(
         if notes is not None:
             notes.append(f"removed {p}, a partial export left by a killed run")
     index: dict[str, Any] = {"format": fmt, "source": str(Path(dataset).resolve()), "objects": []}
+    if Path(dataset).is_file():  # one grasp file (a hand's, for DexGraspBench)
+        if fmt != "dexgraspbench":
+            raise DatasetError(f"{dataset}: a grasp file; the {fmt} export takes a dataset folder")
+        from qdgset.dataset.dexgraspbench import export_hand_file  # lazy: hands only
+
+        g = read_grasp_file(dataset, genomes=False)
+        if success_only:
+            g = g.success_archive()
+        name = g.obj.name or Path(dataset).stem
+        from qdgset.dataset.dexgraspbench import hand_from_file
+
+        hand_from_file(g)  # refused (one line) before any folder is made
+        with staged_folder(out) as tmp:
+            index["objects"].append(export_hand_file(g, tmp, name, final_out=out.resolve()))
+            index["protocols"] = [g.run.get("protocol")]
+            write_text_atomic(tmp / "index.json", json.dumps(jsonable(index), indent=1), fsync=False)
+        if progress:
+            progress(1, 1, index["objects"][0]["grasps"])
+        return index
     with open_catalog(dataset) as cat, staged_folder(out) as tmp:
         index["protocols"] = cat.distinct("protocol")
         index["code_versions"] = cat.distinct("code_version")
         filters = dict(status="done", names=names)
         totals = cat.totals(**filters)
-        tasks = ((str(cat.root), rec, str(tmp), fmt, success_only) for rec in cat.iter_objects(**filters))
+        tasks = ((str(cat.root), rec, str(tmp), fmt, success_only, str(out.resolve())) for rec in cat.iter_objects(**filters))
         results = ordered_map(_export_one, tasks, resolve_workers(workers, totals["objects"]))
         writer = _ZarrWriter(zarr, tmp / "grasps.zarr") if fmt == "zarr" else None
         grasps = 0

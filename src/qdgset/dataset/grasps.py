@@ -256,6 +256,7 @@ class GraspSet:
             extra_qualities={k: v[idx] for k, v in self.extra_qualities.items()},
             obj=replace(self.obj, com=self.obj.com.copy(), extra=dict(self.obj.extra)),
             run=dict(self.run),
+            hand=None if self.hand is None else {k: (v[idx] if isinstance(v, np.ndarray) else v) for k, v in self.hand.items()},
         )
 
     def success_archive(self) -> GraspSet:
