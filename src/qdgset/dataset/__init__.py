@@ -30,6 +30,7 @@ Modules:
 - :mod:`~qdgset.dataset.folder` :class:`Dataset`, a folder of catalog, ``grasps/`` and ``meshes/``;
 - :mod:`~qdgset.dataset.ops` subset and merge into new dataset folders;
 - :mod:`~qdgset.dataset.export` export to ACRONYM HDF5, JSON or Zarr;
+- :mod:`~qdgset.dataset.dexgraspbench` a hand's grasps as DexGraspBench reads them (``--format dexgraspbench``);
 - :mod:`~qdgset.dataset.acronym` read ACRONYM files and import them, optionally re-labelled;
 - :mod:`~qdgset.dataset.parallel` per-object work in a process pool, results in order (``--workers``);
 - :mod:`~qdgset.dataset.staging` outputs built in a locked partial folder, renamed when complete;

@@ -80,7 +80,7 @@ def _root(T: np.ndarray) -> np.ndarray:
 def hand_from_file(g: GraspSet):
     """The :class:`~qdgset.grippers.hand.HandSpec` a hand's grasp file was searched with (its YAML, as
     ``run/gripper_json`` records it); DatasetError for a parallel-jaw file or a YAML not found."""
-    from qdgset.grippers.hand import load_hand
+    from qdgset.grippers.hand import load_hand  # lazy: the hand loader brings MuJoCo, only for this export
 
     if g.hand is None:
         raise DatasetError(f"{g.path}: a parallel-jaw grasp file (gripper {g.gripper_type!r}): DexGraspBench "
@@ -99,7 +99,7 @@ def write_object_folder(folder: Path, g: GraspSet) -> None:
     (``urdf/meshes/convex_piece_XXX.obj``, qdgset's own decomposition) and ``info/simplified.json``."""
     import trimesh
 
-    from qdgset.objects.prepare import prepare_object
+    from qdgset.objects.prepare import prepare_object  # lazy: the decomposition, only for this export
 
     obj = prepare_object(g.mesh_path(), mass=g.obj.mass, friction=g.obj.friction)
     mesh = obj.mesh

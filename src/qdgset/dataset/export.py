@@ -1,4 +1,5 @@
-"""Export a dataset to other formats: ACRONYM HDF5 files, JSON, or one flat Zarr store.
+"""Export a dataset to other formats: ACRONYM HDF5 files, JSON, one flat Zarr store, or a hand's
+grasps for DexGraspBench (:mod:`qdgset.dataset.dexgraspbench`).
 
 Every export copies the meshes to ``OUT/meshes/`` and names them relative to ``OUT`` (ACRONYM's
 ``mesh_root_dir`` convention: ``os.path.join(OUT, object/file)``).
@@ -210,14 +211,12 @@ def export_dataset(
     if Path(dataset).is_file():  # one grasp file (a hand's, for DexGraspBench)
         if fmt != "dexgraspbench":
             raise DatasetError(f"{dataset}: a grasp file; the {fmt} export takes a dataset folder")
-        from qdgset.dataset.dexgraspbench import export_hand_file  # lazy: hands only
+        from qdgset.dataset.dexgraspbench import export_hand_file, hand_from_file  # lazy: hands only
 
         g = read_grasp_file(dataset, genomes=False)
         if success_only:
             g = g.success_archive()
         name = g.obj.name or Path(dataset).stem
-        from qdgset.dataset.dexgraspbench import hand_from_file
-
         hand_from_file(g)  # refused (one line) before any folder is made
         with staged_folder(out) as tmp:
             index["objects"].append(export_hand_file(g, tmp, name, final_out=out.resolve()))

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets
+from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets, load_gripper
 from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, package_root, resolve_package_url
 
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
@@ -609,8 +609,6 @@ def load_any_gripper(spec=None):
     """A :class:`HandSpec` for a hand YAML (:func:`is_hand_file`), else
     :func:`qdgset.grippers.load.load_gripper`'s :class:`~qdgset.grippers.spec.GripperSpec` (a
     built-in name, a parallel-jaw spec file or a spec; None = the Panda): what ``--gripper`` takes."""
-    from qdgset.grippers.load import load_gripper
-
     if isinstance(spec, HandSpec):
         return spec
     if spec is not None and not hasattr(spec, "acronym_type") and is_hand_file(spec):
