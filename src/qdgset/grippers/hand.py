@@ -36,12 +36,13 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets
+from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets, load_gripper
 from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, package_root, resolve_package_url
 
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
 _KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
-                           "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits"}
+                           "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits",
+                           "spread"}
 
 
 class HandError(ConfigError):
@@ -92,6 +93,9 @@ class HandSpec:
     opposition: tuple[tuple[str, str], ...]  # finger pairs that can hold from opposite sides
     synergies: tuple[Synergy, ...]
     mass: float  # kg, the whole hand as the trial simulates it
+    #: an actuated joint the search sets per grasp within its range (Barrett's finger spread) and
+    #: holds while closing; None: every grasp opens at the pre-shape
+    spread: str | None = None
     sources: dict = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     _xml: str = field(default="", repr=False)  # the cleaned hand, MJCF; meshes inline
@@ -181,6 +185,57 @@ class HandSpec:
             for t in (0.5, 1.0):
                 zs.append(max(p[:, 2].max() for p in self.geom_points(self.targets(s.name, t)).values()))
         return float(max(zs))
+
+    # ---- what the search and the files read of any gripper (docs/grippers.md, "What the search reads")
+    @property
+    def palm_z(self) -> float:
+        """Height (m, ``G`` z) of the palm face: 0, the grasp frame's origin lies on it."""
+        return 0.0
+
+    @property
+    def fingertip_z(self) -> float:
+        """How far the hand reaches along approach (m): :attr:`reach`; the archive's reach and the
+        far end of the spaces' standoff range."""
+        return self.reach
+
+    @property
+    def tcp_z(self) -> float:
+        """The depth (m, ``G`` z) a grasp is centred on: half the reach."""
+        return 0.5 * self.reach
+
+    @property
+    def max_opening(self) -> float:
+        """The widest object the open hand takes (m): :attr:`span`."""
+        return self.span
+
+    @property
+    def acronym_type(self) -> str:
+        """``gripper/type`` of a grasp file: the hand's type (its name unless the YAML says otherwise)."""
+        return self.type
+
+    @property
+    def hand_genes(self) -> tuple[str, ...]:
+        """The genes a search adds to its pose genes: the synergy, and the spread joint's value
+        where the hand has one (a parallel-jaw :class:`~qdgset.grippers.spec.GripperSpec` has none)."""
+        return ("synergy",) + (("spread",) if self.spread else ())
+
+    def to_json(self) -> str:
+        """The hand as JSON (``run/gripper_json``): the YAML's file and everything the loader read."""
+        import json
+
+        return json.dumps({**self.summary(), "path": str(self.path), "model_path": str(self.model_path),
+                           "spread": self.spread, "T_palm_G": np.asarray(self.T_palm_G).tolist()}, sort_keys=True)
+
+    @property
+    def digest(self) -> str:
+        """A short hash of :meth:`to_json` without the file paths (the same hand read from another folder matches)."""
+        import hashlib
+        import json
+
+        d = json.loads(self.to_json())
+        for k in ("path", "model_path", "notes", "sources"):
+            d.pop(k, None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def summary(self) -> dict:
         """What ``qdgset gripper check`` prints, as plain data."""
@@ -550,6 +605,17 @@ def _cached(path: str, mtime_ns: int, size: int) -> HandSpec:
     return _load(Path(path))
 
 
+def load_any_gripper(spec=None):
+    """A :class:`HandSpec` for a hand YAML (:func:`is_hand_file`), else
+    :func:`qdgset.grippers.load.load_gripper`'s :class:`~qdgset.grippers.spec.GripperSpec` (a
+    built-in name, a parallel-jaw spec file or a spec; None = the Panda): what ``--gripper`` takes."""
+    if isinstance(spec, HandSpec):
+        return spec
+    if spec is not None and not hasattr(spec, "acronym_type") and is_hand_file(spec):
+        return load_hand(spec)
+    return load_gripper(spec)
+
+
 def is_hand_file(path: str | os.PathLike) -> bool:
     """True for a YAML file that describes a hand (it has the ``synergies``, ``effort`` or ``thumb``
     field a gripper spec lacks, or ``kind: hand``)."""
@@ -694,11 +760,18 @@ def _load(p: Path) -> HandSpec:
         (a, b) for i, a in enumerate(names) for b in names[i + 1:])
     closed = _per_joint(doc.get("closed"), joints, "closed", p)
     synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model)
+    spread = doc.get("spread")
+    if spread is not None:
+        if not isinstance(spread, str) or spread not in joints:
+            raise HandError(f"{p}: field 'spread': {spread!r} is not an actuated joint (joints: {', '.join(joints)})")
+        used = [s.name for s in synergies if spread in s.joints]
+        if used:
+            raise HandError(f"{p}: field 'spread': {spread} is moved by synergy {used[0]!r}; a spread joint is held while closing")
     spec_ = HandSpec(
         name=str(doc["name"]), type=str(doc.get("type", doc["name"])), description=str(doc.get("description", "")),
         path=p, model_path=model_path, palm=str(doc["palm"]), T_palm_G=T_palm_G, joints=joints, ranges=ranges,
         effort=np.array(effort), effort_source=tuple(effort_src), preshape=pre, fingers=fingers, thumb=thumb,
-        opposition=opposition, synergies=synergies, mass=float(model.body_mass[1:].sum()),
+        opposition=opposition, synergies=synergies, mass=float(model.body_mass[1:].sum()), spread=spread,
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
         notes=tuple(notes) + tuple(str(n) for n in (doc.get("notes") or [])), _xml=xml,
     )
