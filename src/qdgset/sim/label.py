@@ -220,14 +220,21 @@ class RobustRule:
 
 def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, float], *, min_grasps: int = 30
               ) -> tuple[float, float, int]:
-    """The Beta(a, b) prior of hold probabilities that best explains many grasps' re-trials
-    (empirical Bayes: maximum likelihood of the beta-binomial model). ``holds``/``trials`` per grasp;
-    grasps without re-trials are left out. The likelihood of a sequence of re-trials does not depend
-    on the rule that decided when to stop them (it is ∏ p^h (1-p)^(n-h) whatever the stopping rule),
-    so grasps stopped at their first drop and grasps run to a decision enter alike. With fewer than
-    ``min_grasps`` grasps, or where the fit does not converge, ``fallback`` is returned. Returns
-    (a, b, grasps used). Deterministic: a fixed start and a gradient method."""
-    from scipy.optimize import minimize
+    """An object's own Beta(a, b) prior of hold probabilities from many grasps' re-trials (empirical
+    Bayes): the mean a / (a + b) that maximises the beta-binomial likelihood, at the strength
+    a + b of ``fallback`` (the protocol's prior). ``holds``/``trials`` per grasp; grasps without
+    re-trials are left out. The likelihood of a sequence of re-trials does not depend on the rule
+    that decided when to stop them (it is ∏ p^h (1-p)^(n-h) whatever the stopping rule), so grasps
+    stopped at their first drop and grasps run to a decision enter alike.
+
+    Only the mean is fitted: a search stops most tests at their first re-trial, and one re-trial per
+    grasp tells nothing of how spread the grasps are. Fitted too, the spread collapsed to a point on
+    the YCB tennis ball (Beta(1090, 418)), which put "robust" out of every grasp's reach, so that
+    every later test stopped at its first re-trial and the data could never show otherwise.
+
+    With fewer than ``min_grasps`` grasps, ``fallback`` is returned. Returns (a, b, grasps used).
+    Deterministic (a bounded scalar search)."""
+    from scipy.optimize import minimize_scalar
     from scipy.special import betaln
 
     h = np.asarray(holds, float).reshape(-1)
@@ -236,16 +243,15 @@ def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, floa
     h, n = h[keep], n[keep]
     if len(h) < min_grasps:
         return float(fallback[0]), float(fallback[1]), int(len(h))
+    kappa = float(fallback[0]) + float(fallback[1])
 
-    def nll(x: np.ndarray) -> float:
-        a, b = np.exp(x)
+    def nll(m: float) -> float:
+        a, b = m * kappa, (1.0 - m) * kappa
         return float(-(betaln(a + h, b + n - h) - betaln(a, b)).sum())
 
-    res = minimize(nll, np.log(np.asarray(fallback, float)), method="L-BFGS-B", bounds=[(-4.0, 7.0), (-4.0, 7.0)])
-    if not res.success or not np.all(np.isfinite(res.x)):
-        return float(fallback[0]), float(fallback[1]), int(len(h))
-    a, b = np.exp(res.x)
-    return float(a), float(b), int(len(h))
+    res = minimize_scalar(nll, bounds=(0.005, 0.995), method="bounded", options={"xatol": 1e-6})
+    m = float(res.x)
+    return m * kappa, (1.0 - m) * kappa, int(len(h))
 
 
 #: The paper's rule at k = 3.
