@@ -87,12 +87,16 @@ def test_fit_prior_recovers_a_population_and_ignores_the_stopping_rule():
     _, took = QDG_SHAKE_4.label_rule().decide(holds)  # stopped early, most at their first drop
     h = np.array([holds[i, : took[i]].sum() for i in range(4000)])
     a, b, used = fit_prior(h, took, (3.1, 1.4))
-    # the mean, at the prior's strength (4.5 here against the population's 3: a little off)
-    assert used == 4000 and abs(a / (a + b) - 2 / 3) < 0.05 and a + b == pytest.approx(4.5)
-    # one re-trial per grasp (every test stopped at once) still gives the mean
+    # the mean; the strength no less than the protocol prior's (4.5 here against the population's 3)
+    assert used == 4000 and abs(a / (a + b) - 2 / 3) < 0.05 and 4.5 - 1e-6 <= a + b <= 30.0
+    # one re-trial per grasp (every test stopped at once) still gives the mean, and a bounded strength
     one = rng.random(4000) < p
     a1, b1, _ = fit_prior(one.astype(int), np.ones(4000), (3.1, 1.4))
-    assert abs(a1 / (a1 + b1) - 2 / 3) < 0.03
+    assert abs(a1 / (a1 + b1) - 2 / 3) < 0.03 and a1 + b1 <= 30.0 + 1e-6
+    # near-identical grasps (all hold 72% of the time, 5 re-trials each): a strong prior, never a point
+    same = (rng.random((4000, 5)) < 0.72).sum(axis=1)
+    a2, b2, _ = fit_prior(same, np.full(4000, 5), (3.1, 1.4))
+    assert a2 + b2 == pytest.approx(30.0, rel=1e-3) and abs(a2 / (a2 + b2) - 0.72) < 0.02
     assert fit_prior(h, took, (3.1, 1.4)) == (a, b, used)  # deterministic
     assert fit_prior(h[:10], took[:10], (3.1, 1.4)) == (3.1, 1.4, 10)  # too few grasps: the fallback
     r = QDG_SHAKE_4.label_rule().with_prior(a, b, "object (4000 grasps)")

@@ -218,23 +218,28 @@ class RobustRule:
         return np.where(n > 0, q, np.nan)
 
 
+#: The strength a + b an object's prior may take, as a multiple of the protocol prior's: from its
+#: strength (an object's prior is never vaguer than the protocol's) to 30 (near-identical grasps).
+MAX_STRENGTH = 30.0
+
+
 def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, float], *, min_grasps: int = 30
               ) -> tuple[float, float, int]:
     """An object's own Beta(a, b) prior of hold probabilities from many grasps' re-trials (empirical
-    Bayes): the mean a / (a + b) that maximises the beta-binomial likelihood, at the strength
-    a + b of ``fallback`` (the protocol's prior). ``holds``/``trials`` per grasp; grasps without
-    re-trials are left out. The likelihood of a sequence of re-trials does not depend on the rule
-    that decided when to stop them (it is ∏ p^h (1-p)^(n-h) whatever the stopping rule), so grasps
-    stopped at their first drop and grasps run to a decision enter alike.
+    Bayes): the beta-binomial maximum-likelihood mean a / (a + b) and strength a + b, the strength
+    held between that of ``fallback`` (the protocol's prior) and :data:`MAX_STRENGTH`. ``holds`` /
+    ``trials`` per grasp; grasps without re-trials are left out. The likelihood of a sequence of
+    re-trials does not depend on the rule that decided when to stop them (it is ∏ p^h (1-p)^(n-h)
+    whatever the stopping rule), so grasps stopped at their first drop and grasps run to a decision
+    enter alike.
 
-    Only the mean is fitted: a search stops most tests at their first re-trial, and one re-trial per
-    grasp tells nothing of how spread the grasps are. Fitted too, the spread collapsed to a point on
-    the YCB tennis ball (Beta(1090, 418)), which put "robust" out of every grasp's reach, so that
-    every later test stopped at its first re-trial and the data could never show otherwise.
+    The bounds matter: a search stops most tests at their first re-trial, which says little of how
+    spread the grasps are, and an unbounded fit collapsed to a point on the YCB tennis ball
+    (Beta(1090, 418)); at strength 30 a prior still lets a grasp with a long run of holds show it.
 
     With fewer than ``min_grasps`` grasps, ``fallback`` is returned. Returns (a, b, grasps used).
-    Deterministic (a bounded scalar search)."""
-    from scipy.optimize import minimize_scalar
+    Deterministic (a fixed start and a bounded gradient method)."""
+    from scipy.optimize import minimize
     from scipy.special import betaln
 
     h = np.asarray(holds, float).reshape(-1)
@@ -243,15 +248,17 @@ def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, floa
     h, n = h[keep], n[keep]
     if len(h) < min_grasps:
         return float(fallback[0]), float(fallback[1]), int(len(h))
-    kappa = float(fallback[0]) + float(fallback[1])
+    k0 = float(fallback[0]) + float(fallback[1])
+    m0 = float(fallback[0]) / k0
 
-    def nll(m: float) -> float:
-        a, b = m * kappa, (1.0 - m) * kappa
+    def nll(x: np.ndarray) -> float:
+        m, k = x
+        a, b = m * k, (1.0 - m) * k
         return float(-(betaln(a + h, b + n - h) - betaln(a, b)).sum())
 
-    res = minimize_scalar(nll, bounds=(0.005, 0.995), method="bounded", options={"xatol": 1e-6})
-    m = float(res.x)
-    return m * kappa, (1.0 - m) * kappa, int(len(h))
+    res = minimize(nll, np.array([m0, k0]), method="L-BFGS-B", bounds=[(0.005, 0.995), (k0, max(k0, MAX_STRENGTH))])
+    m, k = (float(v) for v in res.x) if np.all(np.isfinite(res.x)) else (m0, k0)
+    return m * k, (1.0 - m) * k, int(len(h))
 
 
 #: The paper's rule at k = 3.

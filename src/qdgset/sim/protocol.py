@@ -249,9 +249,11 @@ QDG_SHAKE_3 = QDG_SHAKE_2.with_(version=3, hold_time=0.0, settle_time=0.01, clos
 
 #: qdg-shake@4: @3's trial, bit for bit, with the robust label that holds on re-test
 #: (docs/protocols.md, "The robust label"): robust = the hold probability under the randomised
-#: re-trials is at least 0.8 with posterior probability 0.9 (Jeffreys prior), decided by a
-#: sequential test that stops as soon as it is decided (a first drop ends it; a clean run of
-#: holds decides it in 6).
+#: re-trials is at least 0.8 with posterior probability 0.9, decided by a sequential test that stops
+#: as soon as it is decided (under this prior a drop before the 11th re-trial ends it, 11 straight
+#: holds decide it; a search refits the prior's mean to its own object). The prior, Beta(3.1, 1.4),
+#: is the beta-binomial fit to 20 fresh re-trials of 1,084 grasps that survived both shakes in the
+#: default search on the YCB mug and Rubik's cube; evaluate runs the cap, 15 re-trials.
 QDG_SHAKE_4 = QDG_SHAKE_3.with_(version=4, robust_rule="bayes", robust_prior=(3.1, 1.4), robust_max_trials=15,
                                 dr_trials=15)
 
