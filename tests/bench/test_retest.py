@@ -91,3 +91,22 @@ def test_p0_and_confidence_on_search_and_evaluate_are_checked(tmp_path, capsys):
             err = capsys.readouterr().err.strip().splitlines()
             assert len(err) == 1
         assert not (tmp_path / "s.h5").exists() and not (tmp_path / "e.h5").exists()
+
+
+def test_a_dataset_is_retested_object_by_object_with_its_own_preparation(tmp_path, capsys):
+    """A generated dataset (a core and its augmentation, the sequential label): every done object is
+    re-tested, the augmentation with the convex parts the dataset made for it."""
+    from qdgset.pipeline.config import parse_config
+    from qdgset.pipeline.runner import generate
+
+    out = tmp_path / "ds"
+    cfg = parse_config({"budget": 150, "batch_size": 50, "protocol": "qdg-shake-fast", "augmentation": {"count": 1},
+                        "sources": [{"kind": "builtin", "options": {"names": ["box_small"]}}]})
+    generate(cfg, out, workers=0, progress=False, quiet=True, report=False)
+    js = tmp_path / "rt.json"
+    assert main(["bench", "retest", str(out), "--trials", "2", "--workers", "2", "--json", str(js)]) == 0
+    fig = json.loads(js.read_text())
+    assert sorted(r["object"] for r in fig["objects"]) == ["box_small", "box_small_aug000"]
+    assert all(r["rule"].startswith("bayes@1") for r in fig["objects"])
+    assert main(["bench", "retest", str(out), "--objects", "nosuch", "--json", str(tmp_path / "x.json")]) == 2
+    assert "nosuch" in capsys.readouterr().err and not (tmp_path / "x.json").exists()

@@ -61,7 +61,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 def targets(target: str | os.PathLike, objects: list[str] | None = None) -> list[dict[str, Any]]:
     """What to re-test: one entry per grasp file, ``{"name", "grasp_file", "task"}`` (``task``: the
-    dataset's ObjectTask as JSON, None for a lone file)."""
+    dataset's :class:`~qdgset.pipeline.objecttask.ObjectTask`, picklable; None for a lone file)."""
     from qdgset.dataset.catalog import catalog_path, open_catalog  # lazy: see the module docstring
     from qdgset.dataset.errors import DatasetError  # lazy: see the module docstring
     from qdgset.pipeline.objecttask import object_task  # lazy: see the module docstring
@@ -87,7 +87,7 @@ def targets(target: str | os.PathLike, objects: list[str] | None = None) -> list
                 task = object_task(rec, p.resolve(), core)
             except ValueError as e:
                 raise DatasetError(f"{p}: {e}") from e
-            out.append({"name": n, "grasp_file": str(cat.absolute(rec.grasp_file)), "task": task.to_json()})
+            out.append({"name": n, "grasp_file": str(cat.absolute(rec.grasp_file)), "task": task})
     if not out:
         raise ConfigError(f"{p}: no done object to re-test")
     return out
@@ -109,7 +109,6 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     from qdgset.dataset.runrecord import normalize_run  # lazy: see the module docstring
     from qdgset.grippers.spec import spec_from_json  # lazy: see the module docstring
     from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
-    from qdgset.pipeline.objecttask import ObjectTask  # lazy: see the module docstring
     from qdgset.pipeline.tasks import prepare_for_task  # lazy: see the module docstring
     from qdgset.sim.label import rule_from_record  # lazy: see the module docstring
     from qdgset.sim.protocol import Protocol, get_protocol  # lazy: see the module docstring
@@ -129,8 +128,8 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     settings = run.get("protocol_settings")
     proto = Protocol.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else get_protocol(run["protocol"])
     gripper = spec_from_json(str(run["gripper_json"])) if run.get("gripper_json") else None
-    if entry.get("task"):
-        obj = prepare_for_task(ObjectTask.from_json(entry["task"]))
+    if entry.get("task") is not None:  # a dataset's object: prepared as the dataset prepared it
+        obj = prepare_for_task(entry["task"])
     else:
         o = g.obj
         obj = prepare_object(g.mesh_path(), mass=o.mass if np.isfinite(o.mass) else None,
