@@ -18,7 +18,8 @@ def _bench(tmp_path, *extra):
     out = tmp_path / "bench"
     return main(["bench", "transfer", "--objects", "cube_5cm", "--core-budget", "300", "--augmentations", "1", "--seeds", "1",
                  "--aug-budget", "400", "--threshold", "20", "--variants", VARIANTS, "--quiet", "--out", str(out),
-                 "--json", str(tmp_path / "t.json"), *extra]), out
+                 # k of k (@3): the bounds below are 1 + k trials a grasp; @4's transfers: test_transfer_variants.py
+                 "--protocol", "qdg-shake@3", "--json", str(tmp_path / "t.json"), *extra]), out
 
 
 @pytest.mark.slow  # three short searches and their scratch runs: about a minute; CI runs it

@@ -34,8 +34,9 @@ def test_user_gripper_runs_evaluate_and_search(tmp_path, toy_spec, cube_file, ca
         assert f["gripper/configuration"][()] == pytest.approx(0.06)
         assert f["run"].attrs["gripper"] == "toy"
         assert list(f["grasps/qualities/qdgset/fitness"][()]) == [2, 0]
+    # k of k (@3): 600 trials find robust grasps for a toy hand; the sequential label needs more
     assert main(["search", str(cube_file), "--mass", "0.1", "--gripper", str(toy_spec), "--budget", "600", "--batch", "200",
-                 "--quiet", "--out", str(tmp_path / "s.h5")]) == 0
+                 "--protocol", "qdg-shake@3", "--quiet", "--out", str(tmp_path / "s.h5")]) == 0
     with h5py.File(tmp_path / "s.h5") as f:
         assert f["run"].attrs["gripper"] == "toy"
         assert int(np.sum(f["grasps/qualities/qdgset/robust"][()])) > 0

@@ -14,7 +14,8 @@ from qdgset.pipeline.runner import generate
 def dataset(tmp_path_factory) -> Path:
     """Three built-in objects and one augmentation each, 200 fast-protocol trials per object."""
     out = tmp_path_factory.mktemp("learn") / "ds"
-    cfg = parse_config({"budget": 200, "batch_size": 100, "dr_trials": 1, "protocol": "qdg-shake-fast",
+    # k of k with k = 1 (@3): enough robust labels in 200 trials to learn from
+    cfg = parse_config({"budget": 200, "batch_size": 100, "dr_trials": 1, "protocol": "qdg-shake-fast@3",
                         "augmentation": {"count": 1},
                         "sources": [{"kind": "builtin", "options": {"names": ["cube_5cm", "cylinder_can", "box_small"]}}]})
     generate(cfg, out, workers=0, progress=False, quiet=True, report=False)

@@ -246,7 +246,7 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     model = train_model([dataset], seed=0, max_trees=50, log=None)
     model.save(tmp_path / "m.qdgm")
     box = trimesh.creation.box(extents=[0.045, 0.06, 0.09])
-    ev = Evaluator(prepare_object(box, mass=0.15, name="box"), "qdg-shake-fast")
+    ev = Evaluator(prepare_object(box, mass=0.15, name="box"), "qdg-shake-fast@3")
     genomes, info = prior_population(model, ev, "approach-robust", candidates=3000, size=100, seed=1)
     assert len(genomes) == info["chosen"] <= 100 and info["decoded"] <= 3000 and info["cpu_s"] >= 0
     assert info["mean_score_chosen"] > info["mean_score_all"]
@@ -272,7 +272,7 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     mesh = tmp_path / "box.stl"
     box.export(mesh)
     out = tmp_path / "g.h5"
-    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast",
+    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast@3",
                  "--prior", str(tmp_path / "m.qdgm"), "--prior-candidates", "2000", "--quiet", "--out", str(out)]) == 0
     from qdgset.dataset.graspfile import read_grasp_file
 
@@ -287,7 +287,7 @@ def test_the_learned_bootstrap_seeds_generation_0_and_counts_every_trial(dataset
     assert main(["search", str(mesh), "--budget", "50", "--prior", str(tmp_path / "m.qdgm"), "--prior-filter", "-1",
                  "--quiet", "--out", str(tmp_path / "x.h5")]) == 2 and not (tmp_path / "x.h5").exists()
     off = tmp_path / "off.h5"
-    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast",
+    assert main(["search", str(mesh), "--mass", "0.15", "--budget", "150", "--batch", "50", "--protocol", "qdg-shake-fast@3",
                  "--prior", str(tmp_path / "m.qdgm"), "--prior-candidates", "2000", "--prior-filter", "0", "--quiet",
                  "--out", str(off)]) == 0
     assert "filter" not in json.loads(read_grasp_file(off).run["prior"])

@@ -144,7 +144,7 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
     last = lines[-1]
     assert "objects 2/2" in last and "trials" in last and "robust" in last and "ETA" in last
     # the printed summary says what the counts mean, with this run's numbers of re-trials
-    assert "labels: robust = survived both shakes and held in all 3 randomised re-trials" in r.stdout
+    assert "labels: robust = survived both shakes and P(hold probability >= 0.8 | its randomised re-trials) >= 0.9" in r.stdout
     assert "transfer: " in r.stdout and "(auto: 500 x budget / 5000 (budget 200))" in r.stdout
     assert "\x1b[" not in r.stderr and "Traceback" not in r.stderr
     assert os.path.exists(tmp_path / "out" / "run_summary.json")
@@ -153,8 +153,11 @@ def test_generate_prints_progress_lines_in_a_log(tmp_path, boxes):
 def test_label_note_names_the_early_stop_of_the_default_method():
     from qdgset.cli.generate import label_note
 
-    lean = label_note({"dr_trials": 3, "method": "approach-robust"})
+    k3 = {"protocol": "qdg-shake@3"}  # the paper's k-of-k label
+    lean = label_note({**k3, "dr_trials": 3, "method": "approach-robust"})
     assert "stop at its first drop" in lean and "dr_trials says how many ran" in lean
-    assert "stop at" not in label_note({"dr_trials": 3, "method": "contact-me-scs"})
-    assert "fraction of 10 randomised re-trials" in label_note({"dr_trials": 3, "quality_trials": 10, "method": "approach-robust"})
-    assert "fraction of the 3" in label_note({"dr_trials": 3, "method": "no-such-method"})
+    assert "stop at" not in label_note({**k3, "dr_trials": 3, "method": "contact-me-scs"})
+    assert "fraction of 10 randomised re-trials" in label_note({**k3, "dr_trials": 3, "quality_trials": 10, "method": "approach-robust"})
+    assert "fraction of the 3" in label_note({**k3, "dr_trials": 3, "method": "no-such-method"})
+    seq = label_note({"dr_trials": 3, "method": "approach-robust"})  # the default protocol's sequential label
+    assert "P(hold probability >= 0.8" in seq and ">= 0.9" in seq and "sequential test" in seq

@@ -105,14 +105,14 @@ def concave():
 @pytest.mark.slow
 def test_multi_part_object_is_order_batch_and_thread_independent(concave):
     obj, poses = concave
-    ev = Evaluator(obj)
+    ev = Evaluator(obj, "qdg-shake@3")  # k of k: 2 re-trials decide its robust label
     ref = ev.evaluate(poses, seed=2, dr_trials=2)
     assert ref.success.sum() >= 5 and ref.robust.sum() >= 1
     assert_same(TrialResults.concatenate([ev.evaluate(poses[i : i + 7], seed=2, dr_trials=2) for i in range(0, len(poses), 7)]), ref)
     rev = ev.evaluate(poses[::-1], seed=2, dr_trials=2)
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(rev, f)[::-1], getattr(ref, f), err_msg=f)
-    assert_same(Evaluator(obj, threads=2, chunk=16).evaluate(poses, seed=2, dr_trials=2), ref)
+    assert_same(Evaluator(obj, "qdg-shake@3", threads=2, chunk=16).evaluate(poses, seed=2, dr_trials=2), ref)
 
 
 def test_robust_label_reads_only_the_first_k_retrials(setup):

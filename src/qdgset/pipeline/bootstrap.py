@@ -438,7 +438,9 @@ def transfer_outcomes(plan: TransferPlan, result: SearchResult, used: int | None
                 r = _genome_row(s, g0, plan.genomes[i])
             else:
                 r = rows.get(np.ascontiguousarray(plan.poses[i]).tobytes())
-            o, t = ("skipped", 0) if r is None else (_outcome(s["labels"], r), int(s["trials"][r]))
+            # the trials generation 0 spent on it (a sequential label's final re-test came later)
+            t = 0 if r is None else int(s["trials"][r]) - (int(s["settle_trials"][r]) if "settle_trials" in s else 0)
+            o = "skipped" if r is None else _outcome(s["labels"], r)
         out.append(o)
         spent.append(t)
     poses = {c: dict.fromkeys(OUTCOMES, 0) for c in CORE_CLASSES}

@@ -466,6 +466,7 @@ class Search:
         lab["hold_estimate"] = rule.estimate(h, n)
         lab["hold_lower"] = rule.lower(h, n)
         samples["trials"] = samples["trials"] + extra
+        samples["settle_trials"] = extra  # per row: the final re-test's share of its trials
         self.counters.final_dr_retrials += int(extra.sum())
         self.counters.evaluations_total += int(extra.sum())
         cells = self.archive.elites()
