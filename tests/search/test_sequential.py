@@ -89,8 +89,6 @@ def test_archive_ranks_by_the_hold_estimate_not_one_lucky_run():
     poses = np.repeat(np.eye(4)[None], 2, axis=0)
     for rank, winner in (("quality", 0), ("estimate", 1)):
         arch = GridArchive(np.zeros(3), 0.1, 0, rank=rank)
-        lucky_first = {k: v[::-1] if rank == "quality" else v for k, v in labels.items()}
-        arch.add(poses, labels if rank == "estimate" else {k: v for k, v in labels.items()}, np.random.default_rng(0))
+        arch.add(poses, labels, np.random.default_rng(0))
         c = arch.index_of(np.zeros((1, 3)))[0]
         assert arch.quality[c] == labels["quality"][winner], rank
-        del lucky_first
