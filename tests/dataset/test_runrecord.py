@@ -114,3 +114,16 @@ def test_merge_refuses_generate_datasets_whose_protocol_settings_differ(tmp_path
     with pytest.raises(DatasetError, match="different protocols.*settings"):
         merge_datasets([tmp_path / "a", tmp_path / "b"], tmp_path / "m")
     assert merge_datasets([tmp_path / "a", tmp_path / "b"], tmp_path / "m", allow_mixed_protocols=True).objects == 2
+
+
+def test_the_archive_grid_side_is_stored_in_metres():
+    """``archive_stats`` stored the grid's side as ``int(metres)``, i.e. 0, so a reader could not
+    place a wrist in its voxel (``qdgset bench retest`` counts voxels from it)."""
+    from types import SimpleNamespace
+
+    from qdgset.dataset.runrecord import archive_record
+    from qdgset.search.archive import GridArchive
+
+    a = GridArchive(np.zeros(3), 0.317, 0)
+    rec = archive_record(SimpleNamespace(archive=a))
+    assert rec["side"] == pytest.approx(a.side) and rec["side"] > 0.3

@@ -127,3 +127,25 @@ def test_robust_label_reads_only_the_first_k_retrials(setup):
     for f in ("valid", "touched", "success", "fitness", "robust"):
         np.testing.assert_array_equal(getattr(three, f), getattr(ten, f), err_msg=f)
     assert (ten.trials >= three.trials).all()  # the other 7 re-trials ran, and changed no label
+
+
+def test_retrials_build_model_copies_a_slice_at_a_time(setup, monkeypatch):
+    """Each randomised re-trial runs on its own model copy; ``retrials`` of many poses built them all
+    at once (``qdgset evaluate --dr 20`` on ~440 poses of the YCB mug took 24 GB and was killed).
+    It now slices the poses so that one call holds at most ``chunk`` copies; outcomes are unchanged."""
+    obj, poses, _ = setup
+    sub = poses[:12]
+    ref = Evaluator(obj, "qdg-shake@3").retrials(sub, 5, 4)
+    ev = Evaluator(obj, "qdg-shake@3", chunk=8)
+    sizes = []
+    run = ev._run_stages
+
+    def counting(states, models=None, weights=None):
+        sizes.append(0 if models is None else len(models))
+        return run(states, models, weights)
+
+    monkeypatch.setattr(ev, "_run_stages", counting)
+    got = ev.retrials(sub, 5, 4)
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])
+    assert sizes and max(sizes) <= 8
