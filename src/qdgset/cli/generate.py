@@ -20,8 +20,9 @@ def register(sub) -> None:
         description=(
             "Generate a dataset from the sources of CONFIG (TOML or YAML; see qdgset.pipeline.config), or with no "
             "CONFIG the built-in default job (3 procedural shapes and the pybullet mug, 2 augmentations each; a few "
-            "minutes on a laptop). Core objects are searched from scratch; each augmentation is bootstrapped from "
-            "its core's success archive and stopped after that. The catalog drives the run: kill it at any moment "
+            "minutes on a laptop). Core objects are searched from scratch; each augmentation starts from its core's "
+            "grasps carried over, then searches on to its budget (the default transfer; [transfer] variant = "
+            "\"paper\" stops after the transfer, docs/method.md). The catalog drives the run: kill it at any moment "
             "and run the same command again to finish it. The same config and seed give the same dataset."
         ),
     )
