@@ -44,8 +44,7 @@ def test_retest_prints_precision_calibration_and_voxels(searched, tmp_path, caps
 def test_summarise_counts():
     part = {"name": "o", "rule": "r", "p0": 0.8, "protocol": "p", "evaluations_total": 1000,
             "robust": np.array([1, 1, 1, 0], bool), "estimate": np.array([0.9, 0.9, 0.95, 0.3]),
-            "fresh": np.array([10, 7, 8, 2]), "trials": 10, "voxel": np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0], [1, 1, 1]]),
-            "stored_trials": np.array([11, 11, 11, 1])}
+            "fresh": np.array([10, 7, 8, 2]), "trials": 10, "voxel": np.array([[0, 0, 0], [0, 0, 1], [0, 0, 0], [1, 1, 1]])}
     out = summarise([part])
     row = out["objects"][0]
     assert row["robust"] == 3 and row["precision"] == pytest.approx(2 / 3)  # 10 and 8 of 10 hold, 7 does not

@@ -93,24 +93,15 @@ def targets(target: str | os.PathLike, objects: list[str] | None = None) -> list
     return out
 
 
-def _stored_estimate(labels: dict[str, np.ndarray]) -> np.ndarray:
-    """The file's hold estimate, or the Jeffreys posterior mean of its counts (older files)."""
-    if "hold_estimate" in labels:
-        return np.asarray(labels["hold_estimate"], float)
-    h = np.asarray(labels.get("dr_holds", np.zeros(len(labels["robust"]))), float)
-    n = np.asarray(labels.get("dr_trials", np.zeros(len(labels["robust"]))), float)
-    return np.where(n > 0, (h + 0.5) / (n + 1.0), np.nan)
-
-
 def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool = False) -> dict[str, Any]:
     """Re-test one grasp file: per re-tested row its stored labels, voxel and fresh holds."""
     # lazy (the module docstring): meshes, the simulator and the files load only for a re-test
     from qdgset.dataset.graspfile import read_grasp_file  # lazy: see the module docstring
     from qdgset.dataset.runrecord import normalize_run  # lazy: see the module docstring
-    from qdgset.grippers.spec import spec_from_json  # lazy: see the module docstring
+    from qdgset.grippers.retarget import file_gripper  # lazy: see the module docstring
     from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
     from qdgset.pipeline.tasks import prepare_for_task  # lazy: see the module docstring
-    from qdgset.sim.label import rule_from_record  # lazy: see the module docstring
+    from qdgset.sim.label import rule_from_record, stored_estimate  # lazy: see the module docstring
     from qdgset.sim.protocol import Protocol, get_protocol  # lazy: see the module docstring
     from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
 
@@ -127,7 +118,7 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     rows = np.flatnonzero(robust if robust_only else (robust | retried))
     settings = run.get("protocol_settings")
     proto = Protocol.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else get_protocol(run["protocol"])
-    gripper = spec_from_json(str(run["gripper_json"])) if run.get("gripper_json") else None
+    gripper = file_gripper(run)
     if entry.get("task") is not None:  # a dataset's object: prepared as the dataset prepared it
         obj = prepare_for_task(entry["task"])
     else:
@@ -135,10 +126,8 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
         obj = prepare_object(g.mesh_path(), mass=o.mass if np.isfinite(o.mass) else None,
                              friction=o.friction if np.isfinite(o.friction) else 1.0, name=entry["name"])
     ev = Evaluator(obj, proto, gripper=gripper, robust_k=int(run.get("robust_k") or 3))
-    poses = g.transforms[rows]
-    holds = np.zeros((len(rows), trials), bool)
-    for a in range(0, len(rows), 100):
-        holds[a : a + 100] = ev.retrials(poses[a : a + 100], seed, trials)[0]
+    # the engine slices its re-trials to bound memory (Evaluator.retrials)
+    holds = ev.retrials(g.transforms[rows], seed, trials)[0] if len(rows) else np.zeros((0, trials), bool)
     stats = run.get("archive_stats")
     try:
         grid = json.loads(stats) if isinstance(stats, str) else dict(stats or {})
@@ -154,7 +143,7 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     return {
         "name": entry["name"], "rule": rule.id, "p0": float(rule.p0), "protocol": proto.id,
         "evaluations_total": int(run.get("evaluations_total", 0)), "grasps": int(len(g)),
-        "robust": robust[rows], "estimate": _stored_estimate(lab)[rows], "stored_trials": np.asarray(lab.get("dr_trials", np.zeros(len(g))))[rows],
+        "robust": robust[rows], "estimate": stored_estimate(lab, rule)[rows],
         "voxel": vox, "fresh": holds.sum(axis=1), "trials": trials,
     }
 
@@ -165,42 +154,31 @@ def _retest_star(a: tuple) -> dict[str, Any]:
 
 def summarise(parts: list[dict[str, Any]], p0: float | None = None) -> dict[str, Any]:
     """Per-object and pooled figures of :func:`retest_one` outputs (see the module docstring)."""
-    rows = []
 
-    def figures(name: str, robust, fresh, trials, voxels, evals, p) -> dict[str, Any]:
-        rate = fresh / trials
-        r = robust
-        ok = r & (rate >= p - 1e-12)
-        n = int(r.sum())
+    def figures(name: str, robust: np.ndarray, rate: np.ndarray, ok: np.ndarray, voxels: int, evals: int) -> dict[str, Any]:
+        n = int(robust.sum())
         return {
             "object": name, "robust": n,
             "precision": float(ok.sum() / n) if n else float("nan"),
-            "mean_fresh": float(rate[r].mean()) if n else float("nan"),
-            "at_least_9_of_10": float((rate[r] >= 0.9 - 1e-12).mean()) if n else float("nan"),
-            "retest_robust_voxels": int(voxels(ok)), "evaluations_total": int(evals),
-            "retest_robust_per_1000": float(1000.0 * voxels(ok) / evals) if evals else float("nan"),
+            "mean_fresh": float(rate[robust].mean()) if n else float("nan"),
+            "at_least_9_of_10": float((rate[robust] >= 0.9 - 1e-12).mean()) if n else float("nan"),
+            "retest_robust_voxels": int(voxels), "evaluations_total": int(evals),
+            "retest_robust_per_1000": float(1000.0 * voxels / evals) if evals else float("nan"),
         }
 
+    rows, rates, oks = [], [], []
     for part in parts:
-        p = part["p0"] if p0 is None else p0
-        part["_ok_p0"] = p
-        rows.append({**figures(part["name"], part["robust"], part["fresh"], part["trials"],
-                               lambda ok, v=part["voxel"]: len(np.unique(v[ok], axis=0)) if ok.any() else 0,
-                               part["evaluations_total"], p), "rule": part["rule"], "protocol": part["protocol"]})
-    pooled = {
-        "object": "pooled", "robust": sum(r["robust"] for r in rows),
-        "retest_robust_voxels": sum(r["retest_robust_voxels"] for r in rows),
-        "evaluations_total": sum(r["evaluations_total"] for r in rows),
-    }
-    ok_all = np.concatenate([(pt["robust"] & (pt["fresh"] / pt["trials"] >= pt["_ok_p0"] - 1e-12)) for pt in parts])
-    rob_all = np.concatenate([pt["robust"] for pt in parts])
-    rate_all = np.concatenate([pt["fresh"] / pt["trials"] for pt in parts])
-    n = int(rob_all.sum())
-    pooled.update(precision=float(ok_all.sum() / n) if n else float("nan"),
-                  mean_fresh=float(rate_all[rob_all].mean()) if n else float("nan"),
-                  at_least_9_of_10=float((rate_all[rob_all] >= 0.9 - 1e-12).mean()) if n else float("nan"),
-                  retest_robust_per_1000=1000.0 * pooled["retest_robust_voxels"] / pooled["evaluations_total"]
-                  if pooled["evaluations_total"] else float("nan"))
+        rate = part["fresh"] / part["trials"]
+        ok = part["robust"] & (rate >= (part["p0"] if p0 is None else p0) - 1e-12)
+        voxels = len(np.unique(part["voxel"][ok], axis=0)) if ok.any() else 0
+        rows.append({**figures(part["name"], part["robust"], rate, ok, voxels, part["evaluations_total"]),
+                     "rule": part["rule"], "protocol": part["protocol"]})
+        rates.append(rate)
+        oks.append(ok)
+    rate_all = np.concatenate(rates)
+    # voxels are an object's own: the pooled count is their sum
+    pooled = figures("pooled", np.concatenate([pt["robust"] for pt in parts]), rate_all, np.concatenate(oks),
+                     sum(r["retest_robust_voxels"] for r in rows), sum(r["evaluations_total"] for r in rows))
     est = np.concatenate([pt["estimate"] for pt in parts])
     fin = np.isfinite(est)
     dec = np.minimum((est[fin] * 10).astype(int), 9)

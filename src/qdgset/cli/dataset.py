@@ -273,14 +273,11 @@ def grasp_file_info(path: Path) -> dict[str, Any]:
     trials = g.labels.get("dr_trials")
     levels = sorted({int(t) for t in np.asarray(trials)[np.isfinite(q)]}) if trials is not None else []
     from qdgset.dataset.runrecord import normalize_run  # lazy: see the module docstring
-    from qdgset.sim.label import rule_from_record  # lazy: see the module docstring
+    from qdgset.sim.label import rule_from_record, stored_estimate  # lazy: see the module docstring
 
     run = normalize_run(g.run)
     rule = rule_from_record(run.get("robust_label"), run.get("robust_k"))
-    est = g.labels.get("hold_estimate")
-    if est is None and trials is not None:  # files written before the estimate: from the counts, the file's rule
-        est = rule.estimate(g.labels["dr_holds"], trials)
-    est = np.asarray(est if est is not None else np.full(len(g), np.nan), float)
+    est = stored_estimate(g.labels, rule)  # files written before the estimate: from the counts, the file's rule
     fin = np.isfinite(est)
     hist = np.bincount(np.minimum((est[fin] * 10).astype(int), 9), minlength=10).tolist() if fin.any() else [0] * 10
     low = g.labels.get("hold_lower")

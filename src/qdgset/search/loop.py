@@ -478,15 +478,11 @@ class Search:
         self.counters.unstable_rollouts = int(self.ev.unstable_rollouts) - self._unstable0
 
     def _next_retrials(self, poses: np.ndarray, rows: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """Whether each of ``rows`` held its next re-trial (index ``n[row]``), in slices of poses that
-        share that index."""
+        """Whether each of ``rows`` held its next re-trial (index ``n[row]``), one call per index."""
         out = np.zeros(len(rows), bool)
-        step = max(1, int(self.settings.eval_chunk))
-        for j in np.unique(n[rows]):
+        for j in np.unique(n[rows]):  # the engine slices each call to bound memory
             at = np.flatnonzero(n[rows] == j)
-            for a in range(0, len(at), step):
-                sl = at[a : a + step]
-                out[sl] = np.asarray(self.ev.retrials(poses[rows[sl]], self.seed, 1, int(j))[0], bool).reshape(-1)
+            out[at] = np.asarray(self.ev.retrials(poses[rows[at]], self.seed, 1, int(j))[0], bool).reshape(-1)
         return out
 
     def run(self, progress: Callable[[GenerationReport], None] | None = None) -> SearchResult:

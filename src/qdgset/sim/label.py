@@ -29,6 +29,7 @@ prior), so labels never depend on the batch.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from functools import cached_property
 
@@ -143,7 +144,7 @@ class RobustRule:
             if self.kind == "k-of-k":
                 s = np.where(h < n, NOT_ROBUST, np.where(n >= self.k, ROBUST, UNDECIDED))
             else:
-                post = _beta().sf(self.p0, self.prior_a + h, self.prior_b + n - h)
+                post = self.posterior(h, np.full(len(h), n))
                 s = np.where(post >= self.confidence, ROBUST, np.where(post < self.futility, NOT_ROBUST, UNDECIDED))
                 if n == cap:
                     s = np.where(s == UNDECIDED, NOT_ROBUST, s)
@@ -199,27 +200,24 @@ class RobustRule:
         return robust, first + 1
 
     # ------------------------------------------------------------------ estimates
-    def _prior(self) -> tuple[float, float]:
-        return float(self.prior_a), float(self.prior_b)
-
     def estimate(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
         """Posterior mean of the hold probability (NaN where no re-trial ran)."""
         h = np.asarray(holds, float)
         n = np.asarray(trials, float)
-        a, b = self._prior()
+        a, b = self.prior_a, self.prior_b
         return np.where(n > 0, (a + h) / (a + b + np.maximum(n, 0)), np.nan)
 
     def lower(self, holds: np.ndarray, trials: np.ndarray) -> np.ndarray:
         """Posterior ``1 - confidence`` quantile of the hold probability (NaN where none ran)."""
         h = np.asarray(holds, float)
         n = np.asarray(trials, float)
-        a, b = self._prior()
+        a, b = self.prior_a, self.prior_b
         q = _beta().ppf(1.0 - self.confidence, a + h, b + np.maximum(n - h, 0))
         return np.where(n > 0, q, np.nan)
 
 
-#: The strength a + b an object's prior may take, as a multiple of the protocol prior's: from its
-#: strength (an object's prior is never vaguer than the protocol's) to 30 (near-identical grasps).
+#: The largest strength a + b an object's prior may take (near-identical grasps); the smallest is the
+#: protocol prior's (an object's prior is never vaguer than the protocol's).
 MAX_STRENGTH = 30.0
 
 
@@ -261,8 +259,16 @@ def fit_prior(holds: np.ndarray, trials: np.ndarray, fallback: tuple[float, floa
     return m * k, (1.0 - m) * k, int(len(h))
 
 
-#: The paper's rule at k = 3.
-K_OF_K_3 = RobustRule()
+def stored_estimate(labels: Mapping[str, np.ndarray], rule: RobustRule) -> np.ndarray:
+    """A grasp file's hold estimates: its ``hold_estimate`` column, or for files written before it
+    (k of k, record version < 3) the rule's posterior mean of their ``dr_holds``/``dr_trials``
+    (NaN where no re-trial ran, or where the file has no counts)."""
+    if "hold_estimate" in labels:
+        return np.asarray(labels["hold_estimate"], float)
+    n = len(labels["robust"])
+    if "dr_trials" not in labels:
+        return np.full(n, np.nan)
+    return np.asarray(rule.estimate(labels["dr_holds"], labels["dr_trials"]), float)
 
 
 def rule_from_record(robust_label: str | None, robust_k: int | None) -> RobustRule:

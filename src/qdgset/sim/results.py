@@ -109,19 +109,17 @@ def combine_results(
     steps: np.ndarray,
     holds: np.ndarray | None,
     dr_steps: np.ndarray | None,
-    rule: RobustRule | int,
+    rule: RobustRule,
     timings: dict,
 ) -> TrialResults:
     """Labels of a batch from its nominal trials and the re-trials of its successes (any engine).
 
     ``holds`` is (n_success, ndr): whether each re-trial of each success (in index order) survived
     both shakes, or None when no re-trials ran; ``dr_steps`` the steps they cost per success.
-    ``robust`` = both shakes survived and ``rule`` (a :class:`~qdgset.sim.label.RobustRule`; an int
-    k means k of k) decides robust on the re-trials in index order; quality, the hold estimate and
-    its lower bound use every re-trial run.
+    ``robust`` = both shakes survived and ``rule`` (a :class:`~qdgset.sim.label.RobustRule`)
+    decides robust on the re-trials in index order; quality, the hold estimate and its lower bound
+    use every re-trial run.
     """
-    if not isinstance(rule, RobustRule):
-        rule = RobustRule(kind="k-of-k", k=int(rule))
     n = len(valid)
     quality = np.full(n, np.nan)
     dr_holds = np.zeros(n, np.int16)
