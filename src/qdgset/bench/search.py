@@ -171,9 +171,9 @@ def _evaluator(key, mesh, mass, name, protocol, threads, robust_k, engine="mujoc
             del _EVALUATORS[k]
         obj = next((e.obj for k, e in _EVALUATORS.items() if k[:-1] == key), None) or _prepare(mesh, mass, name)
         if engine == "mujoco":
-            from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
+            from qdgset.sim.engines import make_engine  # lazy: see the module docstring
 
-            _EVALUATORS[key + (engine,)] = Evaluator(obj, protocol, threads=threads, robust_k=robust_k, gripper=gripper)
+            _EVALUATORS[key + (engine,)] = make_engine(obj, gripper, protocol, threads=threads, robust_k=robust_k)
         else:
             from qdgset.sim.pybullet_engine import PyBulletEvaluator  # here: PyBullet is an optional extra
 
@@ -421,8 +421,9 @@ def _job(args_tuple):
 
 def run(args: argparse.Namespace) -> int:
     # lazy: see the module docstring
-    from qdgset.grippers.load import canonical_gripper, load_gripper
+    from qdgset.grippers.hand import canonical_any_gripper, load_any_gripper
     from qdgset.search.methods import DEFAULT_METHOD
+    from qdgset.sim.engines import engine_protocol, is_hand
 
     budgets, seeds, methods = _parse_settings(args)
     objects = resolve_objects([o.strip() for o in args.objects.split(",") if o.strip()], args.acronym)
@@ -431,9 +432,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     out = Path(args.out) if args.out else None
     done = _load_results(args, out)
-    proto = get_protocol(args.protocol)
-    spec = load_gripper(args.gripper)
-    gripper = canonical_gripper(args.gripper)  # a built-in by its name, a spec file by its path, as records store it
+    spec = load_any_gripper(args.gripper)
+    proto = engine_protocol(args.protocol, spec)
+    if is_hand(spec) and args.judge != "none":
+        raise ConfigError(f"--gripper {args.gripper} is a hand: the PyBullet judge takes parallel-jaw grippers only (use --judge none)")
+    gripper = canonical_any_gripper(args.gripper)  # a built-in by its name, a spec file by its path, as records store it
     done = _reusable(done, args, budgets, gripper, proto)
     have = {(r["object"], r["method"], r["seed"]) for r in done}
     jobs = [

@@ -37,7 +37,7 @@ from qdgset.errors import ConfigError
 from qdgset.grippers.sampling import demo_poses
 from qdgset.progress import Progress
 from qdgset.sim.metrics import confusion
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 
 def register(sub) -> None:
@@ -92,15 +92,39 @@ def _held_costs(res) -> dict:
     }
 
 
+def hand_configs(gripper, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+    """(synergy (n,), spread (n,) rad, NaN without a spread joint) drawn uniformly for a hand's
+    sampled poses, as the search's samplers draw them; None for a parallel-jaw gripper."""
+    if not getattr(gripper, "hand_genes", ()):
+        return None
+    syn = rng.integers(len(gripper.synergies), size=n)
+    if gripper.spread is None:
+        return syn, np.full(n, np.nan)
+    lo, hi = gripper.ranges[gripper.joints.index(gripper.spread)]
+    return syn, rng.uniform(lo, hi, n)
+
+
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    if args.dr is None:
-        args.dr = get_protocol(args.protocol).label_rule().trials_cap
-    if args.poses < 1 or args.pybullet < 0 or args.dr < 0:
+    from qdgset.grippers.hand import load_any_gripper  # lazy: see the module docstring
+    from qdgset.sim.engines import engine_protocol, is_hand
+
+    if args.poses < 1 or args.pybullet < 0 or (args.dr is not None and args.dr < 0):
         raise ConfigError("--poses must be at least 1, and --pybullet and --dr at least 0")
-    protocol = get_protocol(args.protocol)
-    baseline = get_protocol(args.baseline) if args.baseline else None
+    gripper = load_any_gripper(getattr(args, "gripper", None))
+    protocol = engine_protocol(args.protocol, gripper)
+    if args.dr is None:
+        args.dr = protocol.label_rule().trials_cap
+    baseline = None
+    if is_hand(gripper):  # one hand trial so far, and no PyBullet hand: the half-timestep check only
+        if args.baseline or args.pybullet:
+            print(f"{gripper.name} is a hand: no baseline protocol or PyBullet run (qdg-hand@1 and @2 share one trial; "
+                  "the PyBullet engine takes parallel-jaw grippers only)")
+        args.pybullet = 0
+    elif args.baseline:
+        baseline = engine_protocol(args.baseline, gripper)
+    args.gripper_spec = gripper
     fine = protocol.with_(name=f"{protocol.name}-halfdt", timestep=protocol.timestep / 2)
     console = Console(width=220)
     figures = {}
@@ -118,16 +142,22 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -> None:
-    # lazy: see the module docstring
-    from qdgset.grippers.load import load_gripper
-    from qdgset.sim.trial import Evaluator
+    from qdgset.sim.engines import make_engine  # lazy: see the module docstring
 
-    gripper = load_gripper(getattr(args, "gripper", None))
+    gripper = args.gripper_spec
+
+    def engine(obj, proto):
+        e = make_engine(obj, gripper, proto, threads=1)
+        if configs is not None:  # a hand: every engine gets the same configuration of each pose
+            e.assign(poses, *configs)
+        return e
+
     for k, (name, obj) in enumerate(_objects(names)):
         log(f"{name}: {args.poses} poses")
         rng = np.random.default_rng(args.seed)
         poses = demo_poses(obj.mesh, args.poses, rng, gripper=gripper)
-        ev = Evaluator(obj, protocol, threads=1, gripper=gripper)
+        configs = hand_configs(gripper, len(poses), rng)
+        ev = engine(obj, protocol)
         ev.collides(poses[:20])  # warm-up
         t0 = time.perf_counter()
         invalid = ev.collides(poses)
@@ -155,7 +185,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         res_dr = ev.evaluate(valid_poses, seed=args.seed, dr_trials=dr) if dr else res
         if baseline is not None:
             log(f"{name}: baseline {baseline.id}")
-            bev = Evaluator(obj, baseline, threads=1, gripper=gripper)
+            bev = engine(obj, baseline)
             t0 = time.perf_counter()
             bres = bev.evaluate(valid_poses, seed=args.seed, dr_trials=0)
             t_base = time.perf_counter() - t0
@@ -168,7 +198,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
                 "agreement_dr": _agree(res_dr, bev.evaluate(valid_poses, seed=args.seed, dr_trials=dr)) if dr else None,
             }
         log(f"{name}: half timestep")
-        res_fine = Evaluator(obj, fine, threads=1, gripper=gripper).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
+        res_fine = engine(obj, fine).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
         f["agreement_half_dt"] = _agree(res_dr, res_fine)
         if args.pybullet > 0:
             try:  # here: PyBullet is an optional extra

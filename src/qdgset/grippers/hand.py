@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets, load_gripper
+from qdgset.grippers.load import _grasp_frame, _mimics, _urdf_with_assets, canonical_gripper, load_gripper
 from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, package_root, resolve_package_url
 
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
@@ -614,6 +614,15 @@ def load_any_gripper(spec=None):
     if spec is not None and not hasattr(spec, "acronym_type") and is_hand_file(spec):
         return load_hand(spec)
     return load_gripper(spec)
+
+
+def canonical_any_gripper(value: str) -> str:
+    """How a config or a record names what ``--gripper`` took: a hand YAML's absolute path (the file
+    is read and checked), else :func:`qdgset.grippers.load.canonical_gripper`'s name or path."""
+    if is_hand_file(value):
+        load_hand(value)
+        return str(Path(value).resolve())
+    return canonical_gripper(value)
 
 
 def is_hand_file(path: str | os.PathLike) -> bool:

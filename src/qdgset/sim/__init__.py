@@ -26,7 +26,9 @@ Modules:
   and the pipeline may call), and the routing of MuJoCo's warnings;
 - :mod:`~qdgset.sim.trial` :class:`Evaluator`: batched, deterministic trials with ``mujoco.rollout``;
 - :mod:`~qdgset.sim.randomise` re-trial noise drawn per (seed, grasp, re-trial);
-- :mod:`~qdgset.sim.hand_trial` :class:`HandEvaluator`, the ``qdg-hand@1`` trial of a multi-finger hand;
+- :mod:`~qdgset.sim.hand_trial` :class:`HandEvaluator`, the ``qdg-hand`` trial of a multi-finger hand;
+- :mod:`~qdgset.sim.engines` :func:`make_engine`: the engine of any gripper or hand, so that callers
+  never branch on the kind;
 - :mod:`~qdgset.sim.pybullet_engine` :class:`PyBulletEvaluator`, the same trial on PyBullet;
 - :mod:`~qdgset.sim.metrics` confusion counts and Cohen's kappa between two label sets.
 
@@ -49,6 +51,9 @@ _EXPORTS = {
     "build_scene": "scene",
     "PenetrationScreen": "collision",
     "Evaluator": "trial",
+    "HandEvaluator": "hand_trial",
+    "make_engine": "engines",
+    "is_hand": "engines",
     "TrialEngine": "engine",
     "TrialResults": "results",
     "combine_results": "results",

@@ -1,0 +1,50 @@
+"""One way to build the MuJoCo trial engine of any gripper or hand (docs/grippers.md, "What the search
+reads of a gripper"): a parallel-jaw :class:`~qdgset.grippers.spec.GripperSpec` gets an
+:class:`~qdgset.sim.trial.Evaluator` under a ``qdg-shake`` protocol, a
+:class:`~qdgset.grippers.hand.HandSpec` a :class:`~qdgset.sim.hand_trial.HandEvaluator` under a
+``qdg-hand`` protocol. Both satisfy :class:`qdgset.sim.engine.TrialEngine`, so the search, the
+pipeline, the files and the benches call :func:`make_engine` and never branch on the kind.
+
+A ``qdg-shake`` protocol name given with a hand (the commands' default) means the default hand
+protocol (``qdg-hand@2``: the trial of a hand with ``qdg-shake@4``'s label); a ``qdg-hand`` name given
+with a parallel-jaw gripper is an error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from qdgset.errors import ConfigError
+from qdgset.grippers.hand import load_any_gripper
+from qdgset.sim.hand_trial import HandEvaluator, HandProtocol, hand_protocol_for
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
+from qdgset.sim.trial import Evaluator
+
+
+def is_hand(gripper: Any) -> bool:
+    """True for a multi-finger hand (a spec with hand genes: a synergy, perhaps a spread)."""
+    return bool(getattr(gripper, "hand_genes", ()))
+
+
+def engine_protocol(protocol: Any, gripper: Any = None, p0: float | None = None, confidence: float | None = None):
+    """The protocol object the engine of ``gripper`` (a spec, a built-in name, a spec or hand YAML;
+    None = the Panda) runs for the name ``protocol`` (None = the default), with ``p0``/``confidence``
+    applied to a sequential robust label."""
+    g = load_any_gripper(gripper)
+    if is_hand(g):
+        return hand_protocol_for(DEFAULT_PROTOCOL if protocol is None else protocol, p0, confidence)
+    if isinstance(protocol, HandProtocol) or str(protocol).startswith("qdg-hand"):
+        raise ConfigError(f"protocol {getattr(protocol, 'id', protocol)} is a hand protocol: gripper "
+                          f"{g.name} is a parallel-jaw gripper (use a qdg-shake protocol)")
+    return with_label(DEFAULT_PROTOCOL if protocol is None else protocol, p0, confidence)
+
+
+def make_engine(obj, gripper: Any = None, protocol: Any = None, *, threads: int = 1, robust_k: int = 3,
+                p0: float | None = None, confidence: float | None = None):
+    """The MuJoCo trial engine of ``gripper`` on the prepared object ``obj`` (compiled once; see the
+    module docstring for how ``protocol`` is read)."""
+    g = load_any_gripper(gripper)
+    proto = engine_protocol(protocol, g, p0, confidence)
+    if is_hand(g):
+        return HandEvaluator(obj, g, proto, threads=threads, robust_k=robust_k)
+    return Evaluator(obj, proto, threads=threads, robust_k=robust_k, gripper=g)
