@@ -98,10 +98,10 @@ def run(args: argparse.Namespace) -> int:
 
 def label_note(settings: dict) -> str:
     """What the counts mean, in the words of this run's settings (docs/protocols.md, "The robust label")."""
-    from qdgset.sim.protocol import get_protocol  # lazy: see the module docstring
+    from qdgset.sim.engines import lookup_protocol  # lazy: see the module docstring
 
     try:
-        rule = get_protocol(str(settings.get("protocol", DEFAULT_PROTOCOL))).label_rule(int(settings.get("dr_trials", 3)))
+        rule = lookup_protocol(str(settings.get("protocol", DEFAULT_PROTOCOL))).label_rule(int(settings.get("dr_trials", 3)))
     except ConfigError:
         rule = None
     if rule is not None and rule.kind != "k-of-k":

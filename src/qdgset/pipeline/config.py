@@ -4,7 +4,9 @@ Schema (every key optional; unknown keys are refused with the list of known ones
 
     seed = 0                      # master seed; per-object seeds derive from (seed, object name)
     protocol = "qdg-shake"        # trial protocol (qdgset.sim.protocol; a bare name = its latest version, stored as NAME@VERSION)
-    gripper = "panda"             # panda, wsg50, xarm or a spec file relative to the config (docs/grippers.md)
+    gripper = "panda"             # panda, wsg50, xarm, a spec file or a hand YAML relative to the config
+                                  # (docs/grippers.md; a hand runs qdg-hand@2 for any qdg-shake protocol,
+                                  # and needs [augmentation] count = 0 and no prior)
     method = "approach-robust"    # search method for core objects (default: qdgset.search.DEFAULT_METHOD)
     budget = 5000                 # simulated trials per core object (DR re-trials included)
     dr_trials = 3                 # re-trials per success; robust = held in all of them (paper: k = 3)
@@ -90,14 +92,16 @@ from pathlib import Path
 from typing import Any
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.load import canonical_gripper, load_gripper
+from qdgset.grippers.hand import canonical_any_gripper, load_any_gripper
+from qdgset.grippers.load import load_gripper
 from qdgset.objects.rescale import MEASURES
 from qdgset.objects.sources import ALIASES, SOURCES
 from qdgset.observe.views import ViewSettings
 from qdgset.pipeline.bootstrap import DEFAULT_VARIANT, PAPER_VARIANT, parse_variant, variant_name
 from qdgset.pipeline.searching import check_method
 from qdgset.search.methods import DEFAULT_METHOD, get_method
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol
+from qdgset.sim.engines import engine_protocol_id, names_hand
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 DEFAULT_BUDGET = 5000
 #: ``prior_filter`` when none is given: qdgset.search.prior.PRIOR_FILTER_FACTOR (not imported here:
@@ -203,7 +207,7 @@ class GenerateConfig:
         """
         out = {
             "seed": self.seed,
-            "protocol": get_protocol(self.protocol).id,
+            "protocol": engine_protocol_id(self.protocol, self.gripper),
             "method": self.method,
             "budget": self.budget,
             "dr_trials": self.dr_trials,
@@ -221,10 +225,10 @@ class GenerateConfig:
             out["transfer_budget"] = self.augmentation_budget
         # only where used, so that datasets made before these settings existed resume unchanged
         if self.gripper != "panda":
-            g = load_gripper(self.gripper)
+            g = load_any_gripper(self.gripper)
             out["gripper"] = f"{g.name}@{g.digest}"  # an edited spec file must not resume silently
         # keyed by what the source is, not its position, so that sources may be added later
-        per_source = {json.dumps([s.kind, s.root, s.options], sort_keys=True, default=str): load_gripper(s.gripper)
+        per_source = {json.dumps([s.kind, s.root, s.options], sort_keys=True, default=str): load_any_gripper(s.gripper)
                       for s in self.sources if s.gripper}
         if per_source:
             out["source_grippers"] = {k: f"{g.name}@{g.digest}" for k, g in per_source.items()}
@@ -288,7 +292,7 @@ def _gripper(value: Any, base: Path, where: str) -> str:
     if value.lower().endswith((".yaml", ".yml")):
         value = str((base / os.path.expanduser(value)).resolve())
     try:  # one spelling per gripper in the catalog and the settings hash (aliases resolved)
-        return canonical_gripper(value)
+        return canonical_any_gripper(value)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from exc
 
@@ -447,10 +451,12 @@ def _transfer_variant(tr: dict, name: str) -> dict:
 def validate(cfg: GenerateConfig, name: str = "config") -> None:
     """Check names that need other layers (protocol, method, keep, source kinds)."""
 
-    try:
-        get_protocol(cfg.protocol)
-    except (ConfigError, ValueError) as exc:
-        raise ConfigError(f"{name}: protocol: {exc}") from exc
+    grippers = [("gripper", cfg.gripper)] + [(f"sources[{i}]: gripper", s.gripper) for i, s in enumerate(cfg.sources) if s.gripper]
+    for where, g in grippers:  # the protocol each gripper's engine runs (a hand's: qdg-hand)
+        try:
+            engine_protocol_id(cfg.protocol, g)
+        except (ConfigError, ValueError) as exc:
+            raise ConfigError(f"{name}: protocol: {exc}" + ("" if where == "gripper" else f" ({where})")) from exc
     try:
         cfg.view_settings()
     except (ConfigError, TypeError, ValueError) as exc:
@@ -460,11 +466,17 @@ def validate(cfg: GenerateConfig, name: str = "config") -> None:
     except ConfigError as exc:
         raise ConfigError(f"{name}: method: {exc}") from exc
 
-    for where, g in [("gripper", cfg.gripper)] + [(f"sources[{i}]: gripper", s.gripper) for i, s in enumerate(cfg.sources) if s.gripper]:
+    for where, g in grippers:
         try:
-            load_gripper(g)
+            load_any_gripper(g)
         except ConfigError as exc:
             raise ConfigError(f"{name}: {where}: {exc}") from exc
+    hands = [where for where, g in grippers if names_hand(g)]
+    if hands and cfg.augmentations:  # the transfer maps parallel-jaw grasps (a hand's synergy would not follow)
+        raise ConfigError(f"{name}: {hands[0]} is a hand: augmentations transfer parallel-jaw grasps only (so far); "
+                          "set [augmentation] count = 0")
+    if hands and cfg.prior:
+        raise ConfigError(f"{name}: {hands[0]} is a hand: a prior (a grasp model) scores parallel-jaw grasps only; remove prior")
     if cfg.prior and cfg.prior_sha256 is None:
         raise ConfigError(f"{name}: prior: the model's sha256 is unset (build the config with parse_config)")
     if cfg.prior:
@@ -513,7 +525,7 @@ def _check_prior(cfg: GenerateConfig, name: str) -> None:
     try:
         model = load_model(cfg.prior)
         for g in [cfg.gripper] + [s.gripper for s in cfg.sources if s.gripper]:
-            model.check(load_gripper(g), get_protocol(cfg.protocol).id)
+            model.check(load_gripper(g), engine_protocol_id(cfg.protocol, g))
     except ConfigError as exc:
         raise ConfigError(f"{name}: prior: {exc}") from exc
 

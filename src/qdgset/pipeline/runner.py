@@ -49,7 +49,7 @@ from qdgset.pipeline.summary import (
 )
 from qdgset.pipeline.taskloop import Task, TaskLoop
 from qdgset.pipeline.tasks import grasp_file_matches, grasp_rel, run_object, timeout_message, worker_id
-from qdgset.sim.protocol import get_protocol
+from qdgset.sim.engines import engine_protocol_id
 
 META_SETTINGS = "generate_settings"
 #: Seconds between two refreshes of the progress counters while objects are running.
@@ -355,7 +355,7 @@ class _WorkLoop:
             final = self.ds.root / grasp_rel(rec.name)
             # (with [observations] the task itself reuses the file and renders any views it lacks)
             if not task.settings.observations and final.is_file() \
-                    and grasp_file_matches(final, task, get_protocol(task.settings.protocol).id):
+                    and grasp_file_matches(final, task, engine_protocol_id(task.settings.protocol, task.settings.gripper)):
                 # published by an earlier run that died before recording it
                 _done(cat, rec.name, {"ok": True, "grasp_file": grasp_rel(rec.name), "reused": True, "worker": self.me},
                       self.stats, self.prog)

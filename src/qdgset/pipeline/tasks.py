@@ -35,7 +35,7 @@ import numpy as np
 from qdgset.atomic import fsync_dir, temp_path
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, read_grasp_file, write_grasp_file
-from qdgset.dataset.runrecord import gripper_fields, search_record
+from qdgset.dataset.runrecord import gripper_fields, hand_block, search_record
 from qdgset.dataset.views import VIEWS_DIR, render_object_views, views_match
 from qdgset.objects.decompose import convex_parts
 from qdgset.objects.prepare import PreparedObject, prepare_augmented, prepare_object
@@ -48,8 +48,8 @@ from qdgset.pipeline.bootstrap import PAPER_VARIANT, core_search_cost, parse_var
 from qdgset.search.methods import get_method
 from qdgset.search.records import SearchResult
 from qdgset.search.spaces import make_space
-from qdgset.sim.protocol import get_protocol
-from qdgset.sim.trial import Evaluator
+from qdgset.sim.engine import TrialEngine
+from qdgset.sim.engines import engine_protocol_id, make_engine
 
 __all__ = ["ObjectTask", "object_task", "run_object", "prepare_for_task", "grasp_file_matches", "publish", "grasp_rel"]
 
@@ -131,18 +131,17 @@ class _ObjectRun:
         self.t0 = t0
         self.progress_path = progress_path
         self.deadline = t0 + task.timeout_s if task.timeout_s > 0 else None
-        self.protocol = get_protocol(task.settings.protocol)
+        self.protocol_id = engine_protocol_id(task.settings.protocol, task.settings.gripper)
         self.final = task.root_path / grasp_rel(task.name)
         self.prior: dict | None = None  # what the learned bootstrap chose (run/prior), where there is one
 
     def run(self) -> dict:
         task = self.task
-        if self.final.is_file() and grasp_file_matches(self.final, task, self.protocol.id):
+        if self.final.is_file() and grasp_file_matches(self.final, task, self.protocol_id):
             return {"ok": True, "grasp_file": grasp_rel(task.name), "reused": True, "published": False,
                     "views": self._views()}
         obj = prepare_for_task(task)
-        ev = Evaluator(obj, protocol=self.protocol, threads=1, robust_k=task.settings.robust_k,
-                       gripper=task.settings.gripper)
+        ev = make_engine(obj, task.settings.gripper, task.settings.protocol, threads=1, robust_k=task.settings.robust_k)
         self.final.parent.mkdir(parents=True, exist_ok=True)
         if task.core is None:
             result, transfer = self._search(ev), None
@@ -178,7 +177,7 @@ class _ObjectRun:
             write_task_progress(self.progress_path, trials=int(rep.evaluations_total), robust=int(rep.robust),
                                 successful=int(rep.successful))
 
-    def _search(self, ev: Evaluator) -> SearchResult:
+    def _search(self, ev: TrialEngine) -> SearchResult:
         """A core object's search; with a prior, its generation 0 is the model's choice (docs/learning.md)."""
         s = self.task.settings
         init = wrap = None
@@ -201,7 +200,7 @@ class _ObjectRun:
             self.prior.update(filter=s.prior_filter, filter_cpu_s=filt[-1].cpu_s, filter_scored=filt[-1].scored)
         return res
 
-    def _bootstrap(self, ev: Evaluator) -> tuple[SearchResult, dict]:
+    def _bootstrap(self, ev: TrialEngine) -> tuple[SearchResult, dict]:
         """The core's success archive carried onto this augmentation by the task's transfer variant
         (:mod:`qdgset.pipeline.bootstrap`), evaluated as generation 0, then stopped or searched on."""
         task, s = self.task, self.task.settings
@@ -225,7 +224,7 @@ class _ObjectRun:
                             continue_budget=0 if variant.search else s.budget, threshold=s.transfer_threshold,
                             progress=self.on_generation)
 
-    def _grasp_set(self, obj: Any, ev: Evaluator, result: SearchResult, transfer: dict | None) -> GraspSet:
+    def _grasp_set(self, obj: Any, ev: TrialEngine, result: SearchResult, transfer: dict | None) -> GraspSet:
         task, s = self.task, self.task.settings
         extra: dict[str, Any] = {"task": task.to_json()}
         if self.prior is not None:
@@ -241,13 +240,14 @@ class _ObjectRun:
             transforms=rows["transforms"], labels=rows["labels"],
             obj=ObjectInfo.from_prepared(obj, task.mesh_file, sha256=task.mesh_sha256, name=task.name),
             run=record.attrs(), genomes=rows["genomes"], **gripper_fields(ev.gripper),
+            hand=hand_block(ev, rows["transforms"]),
         )
 
     def _publish(self, grasps: GraspSet) -> bool:
         tmp = temp_path(self.final, tag=".part")
         try:
             write_grasp_file(tmp, grasps, mesh_path=self.task.root_path / self.task.mesh_file)
-            return publish(tmp, self.final, self.task, self.protocol.id)
+            return publish(tmp, self.final, self.task, self.protocol_id)
         finally:
             if tmp.exists():
                 tmp.unlink()

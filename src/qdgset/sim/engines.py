@@ -12,18 +12,43 @@ with a parallel-jaw gripper is an error.
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.hand import load_any_gripper
-from qdgset.sim.hand_trial import HandEvaluator, HandProtocol, hand_protocol_for
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
+from qdgset.grippers.hand import is_hand_file, load_any_gripper
+from qdgset.sim.hand_trial import HandEvaluator, HandProtocol, get_hand_protocol, hand_protocol_for
+from qdgset.sim.protocol import DEFAULT_PROTOCOL, get_protocol, with_label
 from qdgset.sim.trial import Evaluator
 
 
 def is_hand(gripper: Any) -> bool:
     """True for a multi-finger hand (a spec with hand genes: a synergy, perhaps a spread)."""
     return bool(getattr(gripper, "hand_genes", ()))
+
+
+def names_hand(gripper: Any) -> bool:
+    """True when ``gripper`` (a spec, or how a config names one: a built-in name, a spec or hand
+    YAML's path) is a hand; a YAML is only read, not loaded."""
+    if isinstance(gripper, (str, os.PathLike)):
+        return is_hand_file(gripper)
+    return is_hand(gripper)
+
+
+def engine_protocol_id(protocol: Any, gripper: Any = None) -> str:
+    """``NAME@VERSION`` of the protocol the engine of ``gripper`` runs for ``protocol`` (what a
+    grasp file's ``run/protocol`` then says), without loading the gripper or compiling anything."""
+    if names_hand(gripper):
+        return hand_protocol_for(DEFAULT_PROTOCOL if protocol is None else protocol).id
+    if isinstance(protocol, HandProtocol) or str(protocol).startswith("qdg-hand"):
+        raise ConfigError(f"protocol {getattr(protocol, 'id', protocol)} is a hand protocol: the gripper is a "
+                          "parallel-jaw gripper (use a qdg-shake protocol)")
+    return get_protocol(DEFAULT_PROTOCOL if protocol is None else protocol).id
+
+
+def lookup_protocol(name: str):
+    """The registered protocol ``name`` (``NAME@VERSION`` or a bare name), a hand's or a gripper's."""
+    return get_hand_protocol(name) if str(name).startswith("qdg-hand") else get_protocol(name)
 
 
 def engine_protocol(protocol: Any, gripper: Any = None, p0: float | None = None, confidence: float | None = None):
