@@ -16,18 +16,21 @@ from pathlib import Path
 import numpy as np
 
 from qdgset.errors import ConfigError
-from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER, load_gripper
+from qdgset.grippers.load import BUILTIN, DEFAULT_GRIPPER
 from qdgset.grippers.sampling import demo_poses
 from qdgset.paths import check_output_file
 from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="judge given poses (an (N,4,4) .npy of T_object_gripper) on a mesh")
+    p = sub.add_parser("evaluate", help="judge given poses (an (N,4,4) .npy of T_object_gripper, or of a hand's grasp frame) on a mesh")
     p.add_argument("mesh", help="object mesh (any format trimesh reads), metres, object frame")
     p.add_argument("poses", help=".npy file holding an (N,4,4) array of T_object_gripper")
     _physics_options(p)
     p.add_argument("--engine", choices=["mujoco", "pybullet"], default="mujoco", help="physics engine (pybullet: second opinion)")
+    p.add_argument("--synergy", default=None,
+                   help="a hand's synergy for every pose: its name or index (required with a hand YAML as --gripper)")
+    p.add_argument("--spread", type=float, default=None, help="a hand's spread joint value for every pose (rad; default its pre-shape)")
     p.add_argument("--out", required=True, help="grasp file to write (.h5)")
     p.set_defaults(func=run_evaluate)
 
@@ -59,9 +62,9 @@ def add_label_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_gripper_option(p: argparse.ArgumentParser) -> None:
-    """``--gripper``: a built-in name or a spec file (docs/grippers.md)."""
+    """``--gripper``: a built-in name, a spec file or a hand YAML (docs/grippers.md)."""
     p.add_argument("--gripper", default=DEFAULT_GRIPPER,
-                   help=f"gripper: {', '.join(BUILTIN)} or a spec file (.yaml, docs/grippers.md); default {DEFAULT_GRIPPER}")
+                   help=f"gripper: {', '.join(BUILTIN)}, a spec file or a hand YAML (.yaml, docs/grippers.md); default {DEFAULT_GRIPPER}")
 
 
 def print_unstable(n: int) -> None:
@@ -99,7 +102,8 @@ def load_poses(path: str) -> np.ndarray:
 def run_evaluate(args: argparse.Namespace) -> int:
     # lazy (see the module docstring): the grasp file, its run record, the object
     from qdgset.dataset.graspfile import GraspSet, ObjectInfo, file_sha256, write_grasp_file
-    from qdgset.dataset.runrecord import evaluation_record, gripper_fields
+    from qdgset.dataset.runrecord import evaluation_record, gripper_fields, hand_block
+    from qdgset.grippers.hand import load_any_gripper
     from qdgset.objects.prepare import prepare_object
 
     poses = load_poses(args.poses)
@@ -110,10 +114,26 @@ def run_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError("--threads must be at least 1")
     if args.dr is not None and args.dr < 0:
         raise ConfigError(f"--dr must be ≥ 0, got {args.dr}")
-    protocol = with_label(args.protocol, args.p0, args.confidence)
-    gripper = load_gripper(args.gripper)
+    gripper = load_any_gripper(args.gripper)
+    hand = bool(getattr(gripper, "hand_genes", ()))
+    if hand:
+        if args.engine != "mujoco":
+            raise ConfigError(f"--gripper {args.gripper} is a hand: the {args.engine} engine takes parallel-jaw grippers only")
+        if args.synergy is None:
+            raise ConfigError(f"--gripper {args.gripper} is a hand: give --synergy (one of {', '.join(s.name for s in gripper.synergies)})")
+        synergy = gripper.synergies.index(gripper.synergy(int(args.synergy) if args.synergy.isdigit() else args.synergy))
+    elif args.synergy is not None or args.spread is not None:
+        raise ConfigError("--synergy and --spread are for a hand (--gripper HAND.yaml)")
+    if hand and args.spread is not None and gripper.spread is None:
+        raise ConfigError(f"hand {gripper.name} has no spread joint: --spread does not apply")
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    ev = make_evaluator(obj, protocol, args.engine, args.threads, gripper)
+    if hand:
+        from qdgset.sim.engines import make_engine  # lazy: see the module docstring
+
+        ev = make_engine(obj, gripper, args.protocol, threads=args.threads, p0=args.p0, confidence=args.confidence)
+        ev.assign(poses, synergy, args.spread)
+    else:
+        ev = make_evaluator(obj, with_label(args.protocol, args.p0, args.confidence), args.engine, args.threads, gripper)
     t0 = time.perf_counter()
     res = ev.evaluate(poses, seed=args.seed, dr_trials=args.dr)
     elapsed = time.perf_counter() - t0
@@ -123,7 +143,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
         unstable_rollouts=ev.unstable_rollouts, decomposition=obj.decomposition,
     )
     info = ObjectInfo.from_prepared(obj, Path(args.mesh).name, sha256=file_sha256(args.mesh))
-    grasps = GraspSet.from_result(poses, res.labels(), obj=info, run=record.attrs(), **gripper_fields(ev.gripper))
+    grasps = GraspSet.from_result(poses, res.labels(), obj=info, run=record.attrs(), **gripper_fields(ev.gripper),
+                                  hand=hand_block(ev, poses))
     write_grasp_file(out, grasps, mesh_path=args.mesh)
     print(_summary(res, elapsed))
     print_unstable(ev.unstable_rollouts)

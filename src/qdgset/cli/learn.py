@@ -107,10 +107,13 @@ def run_convert(args: argparse.Namespace) -> int:
 def run_score(args: argparse.Namespace) -> int:
     # lazy: see the module docstring
     from qdgset.cli.evaluate import load_poses
+    from qdgset.grippers.hand import is_hand_file
     from qdgset.grippers.load import load_gripper
     from qdgset.learn.model import load_model
     from qdgset.objects.load import load_object_mesh
 
+    if args.gripper is not None and is_hand_file(args.gripper):
+        raise ConfigError(f"--gripper {args.gripper} is a hand: grasp models score parallel-jaw grasps only (so far)")
     model = load_model(args.model)
     gripper = load_gripper(args.gripper if args.gripper is not None else model.meta.get("gripper"))
     model.check(gripper)

@@ -45,8 +45,8 @@ from qdgset.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from qdgset.dataset.catalog import open_catalog
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.folder import MESHES_DIR, VIEWS_DIR
-from qdgset.dataset.graspfile import GraspSet, read_grasp_file
-from qdgset.dataset.grasps import LABEL_DTYPES, LABEL_KEYS
+from qdgset.dataset.graspfile import GraspSet, read_grasp_file, write_hand_block
+from qdgset.dataset.grasps import HAND_QPOS_KEYS, LABEL_DTYPES, LABEL_KEYS
 from qdgset.dataset.parallel import ordered_map, resolve_workers
 from qdgset.dataset.staging import staged_folder, sweep_partials
 from qdgset.util import jsonable
@@ -64,7 +64,9 @@ _STR = np.dtypes.StringDType()
 
 
 def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str, *, fsync: bool = True) -> Path:
-    """One ACRONYM-layout HDF5 file (only ACRONYM's keys), written atomically (flushed unless ``fsync=False``)."""
+    """One ACRONYM-layout HDF5 file (only ACRONYM's keys, and a hand's block for a hand's grasps:
+    ``grasps/hand/*``, ``hand/*``, which ACRONYM's readers skip), written atomically (flushed unless
+    ``fsync=False``)."""
     import h5py
 
     path = Path(path)
@@ -86,7 +88,15 @@ def write_acronym_file(path: str | os.PathLike, g: GraspSet, mesh_file: str, *, 
                 f.create_dataset("gripper/configuration", data=cfg, dtype=s)
             else:
                 f.create_dataset("gripper/configuration", data=np.asarray(cfg, dtype=np.float64))
+            if g.hand is not None:
+                write_hand_block(f, g.hand)
     return path
+
+
+#: What ``transforms`` are, per kind of gripper (the JSON and zarr exports say it in words).
+FRAMES_GRIPPER = "T_object_gripper; gripper: origin at hand base, +z approach, fingers close along x (ACRONYM Franka)"
+FRAMES_HAND = ("T_object_G: the hand's grasp frame G (its YAML's frame: origin on the palm face, +z approach, "
+               "docs/grippers.md 'Hands'); hand: the synergy and the joint vectors in hand.joint_names order (rad)")
 
 
 def _grasp_json(g: GraspSet, mesh_file: str) -> dict[str, Any]:
@@ -109,7 +119,8 @@ def _grasp_json(g: GraspSet, mesh_file: str) -> dict[str, Any]:
         },
         "gripper": {"type": g.gripper_type, "configuration": g.gripper_configuration},
         "run": dict(g.run),
-        "frames": "T_object_gripper; gripper: origin at hand base, +z approach, fingers close along x (ACRONYM Franka)",
+        "frames": FRAMES_GRIPPER if g.hand is None else FRAMES_HAND,
+        **({} if g.hand is None else {"hand": dict(g.hand)}),
     }
 
 
@@ -165,6 +176,9 @@ def _export_one(task: tuple) -> dict[str, Any]:
         entry["file"] = "grasps.zarr"
         res["rows"] = {"transforms": g.transforms, "descriptors": g.descriptors,
                        "object_in_gripper": g.labels["robust"], **g.labels}
+        if g.hand is not None:  # a hand's rows (the store refuses objects of different hands)
+            res["hand"] = {k: g.hand[k] for k in ("synergy",) + HAND_QPOS_KEYS}
+            res["hand_names"] = {"joint_names": list(g.hand["joint_names"]), "synergy_names": list(g.hand["synergy_names"])}
         res["object"] = {"name": rec.name, "mesh": mesh_file, "scale": g.obj.scale, "mass": g.obj.mass,
                          "com": g.obj.com, "density": g.obj.density, "friction": g.obj.friction, "grasps": len(g),
                          "run": json.dumps(jsonable(dict(g.run)), sort_keys=True)}
@@ -321,6 +335,7 @@ class _ZarrWriter:
                                                       "grasps")}
         self.runs: _Appender | None = None
         self.views = _ViewsWriter(self.root)
+        self.hand_names: dict | None = None  # the hand of every object's rows (None: a parallel-jaw gripper)
 
     def _append(self, key: str, rows: np.ndarray) -> None:
         a = self.arrays.get(key)
@@ -342,6 +357,7 @@ class _ZarrWriter:
         self._append("object_in_gripper", rows["object_in_gripper"])
         for k in self.label_keys:
             self._append(k, rows[k])
+        self._add_hand(res, n)
         for key in self.meta:
             self.meta[key].append(obj[key])
         if self.runs is None:
@@ -351,6 +367,19 @@ class _ZarrWriter:
             self.views.add(self.k, res["views"])
         self.k += 1
         self.rows += n
+
+    def _add_hand(self, res: dict[str, Any], n: int) -> None:
+        """A hand's rows under ``hand/`` (one hand per store: the columns are its joints)."""
+        names = res.get("hand_names")
+        if self.k == 0:
+            self.hand_names = names
+        elif names != self.hand_names:
+            raise DatasetError("export --format zarr: the objects were grasped by different grippers or hands "
+                               f"({'a parallel-jaw gripper' if not names else 'hand joints ' + ', '.join(names['joint_names'][:3]) + ', ...'} "
+                               "against the first object's); export them separately (qdgset subset --gripper)")
+        if names:
+            for k, v in res["hand"].items():
+                self._append(f"hand/{k}", v)
 
     def close(self) -> None:
         if self.k == 0:
@@ -365,9 +394,12 @@ class _ZarrWriter:
                 del self.root[key]
         self._close_objects()
         self.views.close()
+        hand = self.hand_names
         self.root.attrs.update({
             "format": "qdgset-zarr", "version": ZARR_VERSION, "objects": self.k, "grasps": self.rows,
-            "frames": "T_object_gripper (ACRONYM Franka gripper frame); object_index indexes the arrays of 'objects'",
+            "frames": ("T_object_gripper (ACRONYM Franka gripper frame)" if not hand else FRAMES_HAND)
+                      + "; object_index indexes the arrays of 'objects'",
+            **({"hand": hand} if hand else {}),
         })
 
     def _close_objects(self) -> None:

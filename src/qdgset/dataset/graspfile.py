@@ -149,10 +149,7 @@ def _write_h5(f: Any, g: GraspSet, compression: str | None) -> None:
     else:
         f.create_dataset("gripper/configuration", data=np.asarray(cfg, dtype=np.float64))
     if g.hand is not None:  # a hand's file only: parallel-jaw files are unchanged
-        for key in ("synergy",) + HAND_QPOS_KEYS:
-            f.create_dataset(f"grasps/hand/{key}", data=g.hand[key], **opts)
-        f.create_dataset("hand/joint_names", data=list(g.hand["joint_names"]), dtype=str_dt)
-        f.create_dataset("hand/synergy_names", data=list(g.hand["synergy_names"]), dtype=str_dt)
+        write_hand_block(f, g.hand, **opts)
     run = f.create_group("run")
     for key, value in g.run.items():
         if value is None:
@@ -160,6 +157,18 @@ def _write_h5(f: Any, g: GraspSet, compression: str | None) -> None:
         if key == "augmentation":
             value = np.asarray(value, dtype=np.float64).reshape(3, 3)
         run.attrs[key] = _attr_value(key, value)
+
+
+def write_hand_block(f: Any, hand: Mapping[str, Any], **opts: Any) -> None:
+    """Write a hand's block (``grasps/hand/*``, ``hand/joint_names``, ``hand/synergy_names``;
+    docs/file-format.md, "Hands") into the open h5py file ``f`` (``opts``: dataset options)."""
+    import h5py
+
+    for key in ("synergy",) + HAND_QPOS_KEYS:
+        f.create_dataset(f"grasps/hand/{key}", data=hand[key], **opts)
+    str_dt = h5py.string_dtype("utf-8")
+    f.create_dataset("hand/joint_names", data=list(hand["joint_names"]), dtype=str_dt)
+    f.create_dataset("hand/synergy_names", data=list(hand["synergy_names"]), dtype=str_dt)
 
 
 def write_grasp_file(

@@ -89,6 +89,9 @@ def train_model(inputs: list[str | os.PathLike], *, label: str = "robust", seed:
             g = read_grasp_file(o.grasp_path)
         except DatasetError as exc:
             raise ConfigError(str(exc)) from exc
+        if g.hand is not None:  # the features are a parallel-jaw hand's swept volume (docs/learning.md)
+            raise ConfigError(f"{o.grasp_path}: grasps of the hand {g.gripper_type!r}: the grasp model learns "
+                              "parallel-jaw grasps only (so far)")
         gr = file_gripper(g.run)
         if gripper is None:
             gripper = gr
