@@ -87,12 +87,15 @@ def test_penetrating_pose_is_invalid(hand):
 
 
 def test_heavy_slippery_object_is_dropped(hand):
-    # the pinched box again, 100 times heavier and nearly frictionless (a wrapped sphere is caged and
-    # stays held whatever its friction: not this case)
+    # the pinched box again, 100 times heavier and nearly frictionless (a wrapped object is caged and
+    # stays held whatever its friction: not this case). The Barrett's three fingers cage the pinch
+    # case's box against the palm, so it holds a 3 cm cube at its fingertips instead, 7 cm out.
     if hand.thumb is None:
-        pytest.xfail("the Barrett's three curled fingers cage the box against the palm: held at any friction (a "
-                     "fingertip-only Barrett case is still to be found)")
-    centre, ext, syn = pinch_case(hand)
+        centre, ext, syn = (0, 0, 0.07), np.full(3, 0.03), "all"
+        light = run(hand, trimesh.creation.box(extents=ext), centre, syn, mass=0.03, friction=1.0)
+        assert light.success[0] and light.fitness[0] == 2  # the same grasp holds a light, grippy cube
+    else:
+        centre, ext, syn = pinch_case(hand)
     res = run(hand, trimesh.creation.box(extents=ext), centre, syn, mass=3.0, friction=0.05)
     assert res.fitness[0] < 2
 
