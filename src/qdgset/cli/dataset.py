@@ -295,7 +295,20 @@ def grasp_file_info(path: Path) -> dict[str, Any]:
         "robust_hold_lower_min": float(np.nanmin(np.asarray(low, float)[rob])) if low is not None and rob.any() else None,
         "method": g.run.get("method"),
         "evaluations_total": g.run.get("evaluations_total"),
+        "hand": _hand_info(g),
     }
+
+
+def _hand_info(g) -> dict | None:
+    """A hand's file: its type, joints and, per synergy, its grasps, successes and robust grasps."""
+    import numpy as np
+
+    if g.hand is None:
+        return None
+    syn = np.asarray(g.hand["synergy"], int)
+    by = {name: [int((syn == k).sum()), int(g.success[syn == k].sum()), int(g.robust[syn == k].sum())]
+          for k, name in enumerate(g.hand["synergy_names"])}
+    return {"type": g.gripper_type, "joints": len(g.hand["joint_names"]), "by_synergy": by}
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -312,6 +325,10 @@ def cmd_info(args: argparse.Namespace) -> int:
             f"{gi['evaluations_total']} simulated trials"
         )
         print(f"robust label: {gi['robust_label']}")
+        if gi["hand"] is not None:
+            hi = gi["hand"]
+            print(f"hand {hi['type']}: {hi['joints']} joints; by synergy (grasps / successes / robust): "
+                  + ", ".join(f"{k} {a}/{b}/{c}" for k, (a, b, c) in hi["by_synergy"].items()))
         h = gi["hold_estimate_deciles"]
         if sum(h):
             print("hold estimate of the re-tried grasps, by decile 0.0-0.1 ... 0.9-1.0: " + " ".join(map(str, h)))
