@@ -33,3 +33,36 @@ def hand_yaml(name: str, folder: Path, **replace: str) -> Path:
     p = folder / f"{name}.yaml"
     p.write_text(text)
     return p
+
+
+TOY_XML = """<mujoco model="toy_hand">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="palm">
+      <geom type="box" size="0.04 0.04 0.01"/>
+      <body name="thumb_base" pos="-0.03 0 0.01">
+        <joint name="thumb_j" axis="0 1 0" range="-0.2 1.2"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.06" size="0.008" mass="0.02"/>
+      </body>
+      <body name="index_base" pos="0.03 0 0.01">
+        <joint name="index_j" axis="0 1 0" range="-1.2 0.2"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.06" size="0.008" mass="0.02"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+TOY_YAML = """name: toy
+model: toy.xml
+palm: palm
+frame: {origin: [0, 0, 0.01], approach: [0, 0, 1], closing: [1, 0, 0]}
+effort: {"*": [0.5, "assumed"]}
+thumb: thumb_base
+synergies: {pinch: {thumb_j: [0, 1.0], index_j: [0, -1.0]}}
+"""
+
+
+def toy_hand(tmp_path: Path) -> Path:
+    """A two-finger toy hand (thumb and index, one hinge each, one pinch synergy) that needs no shared files."""
+    (tmp_path / "toy.xml").write_text(TOY_XML)
+    (tmp_path / "toy.yaml").write_text(TOY_YAML)
+    return tmp_path / "toy.yaml"

@@ -18,41 +18,9 @@ from qdgset.errors import ConfigError
 from qdgset.pipeline.config import load_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from hands_helpers import hand_yaml  # noqa: E402
+from hands_helpers import hand_yaml, toy_hand  # noqa: E402
 
 RUN = [sys.executable, "-m", "qdgset"]
-TOY_XML = """<mujoco model="toy_hand">
-  <compiler angle="radian"/>
-  <worldbody>
-    <body name="palm">
-      <geom type="box" size="0.04 0.04 0.01"/>
-      <body name="thumb_base" pos="-0.03 0 0.01">
-        <joint name="thumb_j" axis="0 1 0" range="-0.2 1.2"/>
-        <geom type="capsule" fromto="0 0 0 0 0 0.06" size="0.008" mass="0.02"/>
-      </body>
-      <body name="index_base" pos="0.03 0 0.01">
-        <joint name="index_j" axis="0 1 0" range="-1.2 0.2"/>
-        <geom type="capsule" fromto="0 0 0 0 0 0.06" size="0.008" mass="0.02"/>
-      </body>
-    </body>
-  </worldbody>
-</mujoco>"""
-TOY_YAML = """name: toy
-model: toy.xml
-palm: palm
-frame: {origin: [0, 0, 0.01], approach: [0, 0, 1], closing: [1, 0, 0]}
-effort: {"*": [0.5, "assumed"]}
-thumb: thumb_base
-synergies: {pinch: {thumb_j: [0, 1.0], index_j: [0, -1.0]}}
-"""
-
-
-def _toy(tmp_path: Path) -> Path:
-    (tmp_path / "toy.xml").write_text(TOY_XML)
-    (tmp_path / "toy.yaml").write_text(TOY_YAML)
-    return tmp_path / "toy.yaml"
-
-
 def _config(tmp_path: Path, hand: Path, body: str = "[augmentation]\ncount = 0\n", budget: int = 60) -> Path:
     p = tmp_path / "job.toml"
     p.write_text(f'gripper = "{hand}"\nbudget = {budget}\nbatch_size = 30\n{body}\n'
@@ -61,7 +29,7 @@ def _config(tmp_path: Path, hand: Path, body: str = "[augmentation]\ncount = 0\n
 
 
 def test_a_hand_job_runs_the_hand_protocol(tmp_path):
-    cfg = load_config(_config(tmp_path, _toy(tmp_path)))
+    cfg = load_config(_config(tmp_path, toy_hand(tmp_path)))
     s = cfg.result_settings()
     assert s["protocol"] == "qdg-hand@2" and s["gripper"].startswith("toy@")
 
@@ -71,7 +39,7 @@ def test_a_hand_job_runs_the_hand_protocol(tmp_path):
     ('[augmentation]\ncount = 0\n', None),
 ])
 def test_a_hand_job_needs_no_augmentations(tmp_path, body, says):
-    path = _config(tmp_path, _toy(tmp_path), body=body)
+    path = _config(tmp_path, toy_hand(tmp_path), body=body)
     if says is None:
         load_config(path)
         return
