@@ -201,29 +201,35 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         res_fine = engine(obj, fine).evaluate(valid_poses, seed=args.seed, dr_trials=dr)
         f["agreement_half_dt"] = _agree(res_dr, res_fine)
         if args.pybullet > 0:
-            try:  # here: PyBullet is an optional extra
-                from qdgset.sim.pybullet_engine import PyBulletEvaluator
-            except ImportError as exc:
-                console.print(f"[yellow]PyBullet engine unavailable: {exc}[/]")
-            else:
-                log(f"{name}: PyBullet on {min(args.pybullet, len(valid_poses))} poses")
-                sub = valid_poses[: args.pybullet]
-                with PyBulletEvaluator(obj, protocol, gripper=gripper) as pb:
-                    t0 = time.perf_counter()
-                    res_pb = pb.evaluate(sub, seed=args.seed, dr_trials=dr)
-                    t_pb = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                res_mj = ev.evaluate(sub, seed=args.seed, dr_trials=dr)
-                t_mj = time.perf_counter() - t0
-                f["pybullet"] = {
-                    "trials": len(sub),
-                    "pybullet_trials_per_s": len(sub) / t_pb,
-                    "mujoco_trials_per_s_same_poses": len(sub) / t_mj,
-                    "speed_ratio_mujoco_over_pybullet": t_pb / t_mj,
-                    "agreement": _agree(res_pb, res_mj),
-                }
+            pb = _pybullet_figures(obj, ev, protocol, gripper, valid_poses[: args.pybullet], args.seed, dr, console, log, name)
+            if pb is not None:
+                f["pybullet"] = pb
         figures[name] = f
         log(f"{name}: done", done=len(figures))
+
+
+def _pybullet_figures(obj, ev, protocol, gripper, sub, seed: int, dr: int, console, log, name: str) -> dict | None:
+    """The same poses on PyBullet and on MuJoCo: speeds and agreement (None where PyBullet is absent)."""
+    try:  # here: PyBullet is an optional extra
+        from qdgset.sim.pybullet_engine import PyBulletEvaluator
+    except ImportError as exc:
+        console.print(f"[yellow]PyBullet engine unavailable: {exc}[/]")
+        return None
+    log(f"{name}: PyBullet on {len(sub)} poses")
+    with PyBulletEvaluator(obj, protocol, gripper=gripper) as pb:
+        t0 = time.perf_counter()
+        res_pb = pb.evaluate(sub, seed=seed, dr_trials=dr)
+        t_pb = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res_mj = ev.evaluate(sub, seed=seed, dr_trials=dr)
+    t_mj = time.perf_counter() - t0
+    return {
+        "trials": len(sub),
+        "pybullet_trials_per_s": len(sub) / t_pb,
+        "mujoco_trials_per_s_same_poses": len(sub) / t_mj,
+        "speed_ratio_mujoco_over_pybullet": t_pb / t_mj,
+        "agreement": _agree(res_pb, res_mj),
+    }
 
 
 def _print(args, figures, protocol, baseline, console) -> None:
