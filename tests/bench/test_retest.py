@@ -109,3 +109,22 @@ def test_a_dataset_is_retested_object_by_object_with_its_own_preparation(tmp_pat
     assert all(r["rule"].startswith("bayes@1") for r in fig["objects"])
     assert main(["bench", "retest", str(out), "--objects", "nosuch", "--json", str(tmp_path / "x.json")]) == 2
     assert "nosuch" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+
+
+def test_a_hand_file_is_retested_with_its_recorded_synergies(tmp_path):
+    """A hand's grasps are re-tried with the synergy each one was found with (its file's hand block)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from hands_helpers import toy_hand
+
+    mesh = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(radius=0.02, subdivisions=2).export(mesh)
+    out = tmp_path / "ball.h5"
+    assert main(["search", str(mesh), "--mass", "0.03", "--gripper", str(toy_hand(tmp_path)), "--budget", "120",
+                 "--batch", "40", "--quiet", "--out", str(out)]) == 0
+    js = tmp_path / "rt.json"
+    assert main(["bench", "retest", str(out), "--trials", "2", "--seed", "303", "--json", str(js)]) == 0
+    doc = json.loads(js.read_text())
+    assert doc["objects"][0]["protocol"] == "qdg-hand@2"

@@ -102,8 +102,8 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
     from qdgset.pipeline.tasks import prepare_for_task  # lazy: see the module docstring
     from qdgset.sim.label import rule_from_record, stored_estimate  # lazy: see the module docstring
-    from qdgset.sim.protocol import Protocol, get_protocol  # lazy: see the module docstring
-    from qdgset.sim.trial import Evaluator  # lazy: see the module docstring
+    from qdgset.dataset.dexgraspbench import hand_from_file  # lazy: see the module docstring
+    from qdgset.sim.engines import lookup_protocol, make_engine  # lazy: see the module docstring
 
     g = read_grasp_file(entry["grasp_file"], genomes=False)
     run = normalize_run(g.run)
@@ -117,15 +117,18 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     retried = np.asarray(lab.get("dr_trials", np.zeros(len(g))), np.int64) > 0
     rows = np.flatnonzero(robust if robust_only else (robust | retried))
     settings = run.get("protocol_settings")
-    proto = Protocol.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else get_protocol(run["protocol"])
-    gripper = file_gripper(run)
+    kind = type(lookup_protocol(run["protocol"]))  # a hand's file: its HandProtocol
+    proto = kind.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else lookup_protocol(run["protocol"])
+    gripper = file_gripper(run) if g.hand is None else hand_from_file(g)
     if entry.get("task") is not None:  # a dataset's object: prepared as the dataset prepared it
         obj = prepare_for_task(entry["task"])
     else:
         o = g.obj
         obj = prepare_object(g.mesh_path(), mass=o.mass if np.isfinite(o.mass) else None,
                              friction=o.friction if np.isfinite(o.friction) else 1.0, name=entry["name"])
-    ev = Evaluator(obj, proto, gripper=gripper, robust_k=int(run.get("robust_k") or 3))
+    ev = make_engine(obj, gripper, proto, robust_k=int(run.get("robust_k") or 3))
+    if g.hand is not None:  # each grasp's synergy (and spread) as the file recorded them
+        ev.assign_recorded(g.transforms[rows], {k: (v[rows] if isinstance(v, np.ndarray) else v) for k, v in g.hand.items()})
     # the engine slices its re-trials to bound memory (Evaluator.retrials)
     holds = ev.retrials(g.transforms[rows], seed, trials)[0] if len(rows) else np.zeros((0, trials), bool)
     stats = run.get("archive_stats")

@@ -317,6 +317,19 @@ class HandEvaluator:
         for key, k, v in zip(pose_keys(poses).tolist(), syn.tolist(), sp.tolist()):
             self._book.setdefault(key, (int(k), float(v)))
 
+    def assign_recorded(self, poses: np.ndarray, block: dict) -> None:
+        """:meth:`assign` ``poses`` the configurations a grasp file recorded for them (its hand block,
+        docs/file-format.md "Hands": ``synergy``; the spread from ``pregrasp_qpos``), by the
+        file's synergy and joint names, which must be this hand's."""
+        names = [s.name for s in self.hand.synergies]
+        if list(block["synergy_names"]) != names or list(block["joint_names"]) != list(self.hand.joints):
+            raise ConfigError(f"hand {self.hand.name}: the file's synergies or joints ({', '.join(block['synergy_names'])}) "
+                              "are not this hand's: was the YAML edited since?")
+        spread = None
+        if self._spread is not None:
+            spread = np.asarray(block["pregrasp_qpos"], float)[:, self._spread]
+        self.assign(poses, np.asarray(block["synergy"], np.int64), spread)
+
     def configuration(self, poses: np.ndarray, strict: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(synergy (N,) int, spread (N,) rad, NaN = the pre-shape's) of poses given by :meth:`assign`;
         a pose never given one is a ConfigError (``strict``) or gets synergy -1."""
