@@ -153,6 +153,41 @@ class HandSpec:
             out.setdefault(owner.get(int(m.geom_bodyid[g]), "palm"), []).append(pts @ T[:3, :3].T + T[:3, 3])
         return {k: np.concatenate(v) for k, v in out.items()}
 
+    @functools.cached_property
+    def links(self) -> tuple[tuple[str, str, np.ndarray], ...]:
+        """The bodies that carry collision geometry, in body order: (finger name or ``palm``, body
+        name, the points of its geoms (as :meth:`geom_points` takes them) in the body's own frame, m).
+        Each moves rigidly: :meth:`link_poses` places them at any joint values."""
+        import mujoco
+
+        m = self.model
+        d = mujoco.MjData(m)
+        d.qpos[:] = self.qpos(self.preshape)
+        mujoco.mj_kinematics(m, d)
+        owner = _body_owner(m, self.fingers)
+        out = []
+        for b in range(m.nbody):
+            geoms = [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) == b]
+            pts = _geom_points(m, d, geoms) if geoms else np.zeros((0, 3))
+            if len(pts):
+                R = d.xmat[b].reshape(3, 3)
+                out.append((owner.get(b, "palm"), m.body(b).name, (pts - d.xpos[b]) @ R))
+        return tuple(out)
+
+    def link_poses(self, q: np.ndarray) -> np.ndarray:
+        """``T_G_body`` (L,4,4) of each of :attr:`links` at actuated joint values ``q``."""
+        import mujoco
+
+        m = self.model
+        d = mujoco.MjData(m)
+        d.qpos[:] = self.qpos(q)
+        mujoco.mj_kinematics(m, d)
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name) for _o, name, _p in self.links]
+        T = np.tile(np.eye(4), (len(ids), 1, 1))
+        T[:, :3, :3] = d.xmat[ids].reshape(-1, 3, 3)
+        T[:, :3, 3] = d.xpos[ids]
+        return self.T_G_palm @ T
+
     def fingertips(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Per finger, its collision point farthest from the finger's root, in ``G`` (m)."""
         import mujoco
