@@ -24,7 +24,8 @@ def register(subparsers: Any) -> None:
         help="write figures and a self-contained HTML page about a dataset",
         description="Write PNG figures (objects per source, core/augmented share, object sizes before/after "
         "rescaling, grasps per object, quality and hold estimates core vs augmented, transfer success, sample "
-        "efficiency, per-object archive maps) and one HTML page embedding them (no network needed to open it).",
+        "efficiency, per-object archive maps; for objects searched with a multi-finger hand, the hand drawn at its "
+        "best grasps) and one HTML page embedding them (no network needed to open it).",
     )
     p.add_argument("dataset", metavar="DATASET", type=Path)
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default DATASET/report)")
@@ -40,8 +41,8 @@ def register(subparsers: Any) -> None:
         "view",
         help="interactive 3-D view of an object and its grasps in the browser",
         description="Serve an interactive page (viser) showing the object and its grasps as gripper markers "
-        "coloured by quality, with filters and a screenshot button. DATASET is a dataset folder (then name the "
-        "OBJECT) or a grasp file.",
+        "coloured by quality (a hand's file: the hand's link outlines where its joints came to rest), with filters "
+        "and a screenshot button. DATASET is a dataset folder (then name the OBJECT) or a grasp file.",
     )
     p.add_argument("dataset", metavar="DATASET", help="dataset folder or grasp file (.h5)")
     p.add_argument("object", metavar="OBJECT", nargs="?", help="object name (with a dataset folder)")
@@ -53,7 +54,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--min-quality", type=float, default=None, metavar="Q",
                    help="show only grasps whose measured quality is at least Q (0-1)")
     p.add_argument("--failures", action="store_true", help="also show grasps that did not succeed (grey)")
-    p.add_argument("--gripper", default=None, help="draw this gripper (default: the one the file records; the Panda where none)")
+    p.add_argument("--gripper", default=None,
+                   help="draw this gripper or hand YAML (default: the one the file records; the Panda where none)")
     p.add_argument("--screenshot-dir", type=Path, default=None, metavar="DIR",
                    help="where the screenshot button saves PNGs (default: the current folder)")
     p.add_argument("--camera-view", type=int, default=None, metavar="V",
@@ -63,7 +65,8 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "show-grasp",
         help="render grasps on their object to a PNG (offscreen, no OpenGL needed)",
-        description="Draw one grasp (or a few) with the gripper's hulls (the file's; the Panda by default) on the object mesh, two views, into a "
+        description="Draw one grasp (or a few) with the gripper's hulls (the file's; the Panda by default; a hand's "
+        "file: the hand's links where its joints came to rest) on the object mesh, two views, into a "
         "PNG. GRASPS is a grasp file, or a dataset folder followed by an object name. Without --index, the best "
         "grasp (robust, highest quality) is shown.",
     )
@@ -72,7 +75,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--index", type=int, nargs="+", metavar="I", help="grasp rows to draw (negative: from the end)")
     p.add_argument("--best", type=int, metavar="K", help="draw the K best grasps instead")
     p.add_argument("--out", type=Path, metavar="PNG", help="output file (default ./<object>_grasp<I>.png)")
-    p.add_argument("--gripper", default=None, help="draw this gripper (default: the one the file records; the Panda where none)")
+    p.add_argument("--gripper", default=None,
+                   help="draw this gripper or hand YAML (default: the one the file records; the Panda where none)")
     p.set_defaults(func=cmd_show_grasp)
 
 
@@ -115,9 +119,9 @@ def cmd_show_grasp(args: argparse.Namespace) -> int:
         raise ConfigError("give either --index or --best, not both")
     g = load_object(args.grasps, args.object)
     if args.gripper is not None:
-        from qdgset.grippers.load import load_gripper  # lazy: see the module docstring
+        from qdgset.grippers.hand import load_any_gripper  # lazy: see the module docstring
 
-        g.gripper = load_gripper(args.gripper)  # overrides the file's record
+        g.gripper = load_any_gripper(args.gripper)  # overrides the file's record
     if args.best is not None:
         if args.best < 1:
             raise ConfigError(f"--best must be at least 1, got {args.best}")

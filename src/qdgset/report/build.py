@@ -23,18 +23,25 @@ from qdgset import __version__
 from qdgset.dataset.errors import DatasetError
 from qdgset.dataset.graspfile import read_grasp_file
 from qdgset.dataset.views import read_views, view_sample
-from qdgset.grippers.retarget import file_gripper
 from qdgset.report import figures as F
 from qdgset.report.data import (
     DatasetSummary,
     ObjectStats,
     collect,
     load_mesh_arrays,
+    load_object,
     read_descriptors,
     recorded_transfer_threshold,
 )
+from qdgset.report.render import default_indices
+from qdgset.report.shape import GraspShapes
 
 REPORT_DIR = "report"
+#: The protocol family of multi-finger hand files (docs/protocols.md, "Hands"): objects with a hand figure.
+HAND_PROTOCOL = "qdg-hand"
+#: Hand figures drawn at most, and grasps per figure.
+MAX_HAND_OBJECTS = 4
+HAND_GRASPS = 3
 #: The paper's criterion: a transfer succeeds when at least 500 grasps carry over.
 DEFAULT_TRANSFER_THRESHOLD = 500
 HTML_NAME = "index.html"
@@ -84,7 +91,9 @@ def _view_figures(s: DatasetSummary, out: Path, *, max_objects: int) -> list[Fig
             g = read_grasp_file(o.grasp_path)
             picks = range(min(3, len(views)))
             samples = [{**view_sample(g.transforms, views, v), "view": v} for v in picks]
-            fig = F.camera_views(o.name, samples, np.flatnonzero(g.robust), gripper=file_gripper(g.run),
+            shapes = GraspShapes.of(g)
+            _note(s, o, shapes.note)
+            fig = F.camera_views(o.name, samples, np.flatnonzero(g.robust), shapes=shapes,
                                  subtitle=f"{len(views)} views, {views.intrinsics.width}x{views.intrinsics.height}")
         except Exception as exc:  # noqa: BLE001 - one object's figure never stops the report
             s.warnings.append(f"{o.name}: camera views skipped ({type(exc).__name__}: {exc})")
@@ -94,6 +103,53 @@ def _view_figures(s: DatasetSummary, out: Path, *, max_objects: int) -> list[Fig
         entries.append(FigureEntry(f"views_{o.name}", f"{o.name}: camera views",
                                    "depth images with the pad centres of robust grasps (red), and the partial "
                                    "point clouds from the side with those grasps", path))
+    return entries
+
+
+def _note(s: DatasetSummary, o: ObjectStats, note: str | None) -> None:
+    """Say once per object why its grasps are not drawn as its hand."""
+    msg = f"{o.name}: {note}"
+    if note and msg not in s.warnings:
+        s.warnings.append(msg)
+
+
+def _is_hand(o: ObjectStats) -> bool:
+    """A finished object searched with a multi-finger hand, from its catalog row (its protocol)."""
+    return (o.record.protocol or "").startswith(HAND_PROTOCOL) and (o.record.successes or 0) > 0 \
+        and o.grasp_path is not None and o.error is None
+
+
+def _hand_figures(s: DatasetSummary, out: Path, *, max_objects: int, per_object: int = HAND_GRASPS) -> list[FigureEntry]:
+    """For the first objects searched with a hand: its best grasps, the hand drawn where its joints
+    came to rest (docs/file-format.md "Hands"; :mod:`qdgset.report.shape`)."""
+    entries = []
+    for o in [o for o in s.done() if _is_hand(o)][:max_objects]:
+        try:
+            og = load_object(o.grasp_path)
+            if og.grasps.hand is None:
+                continue
+            shapes = og.shapes
+            rows = default_indices(og, per_object)
+            lab = og.grasps.labels
+            names = og.grasps.hand["synergy_names"]
+            labels = [f"#{r} {names[int(og.grasps.hand['synergy'][r])]}, quality "
+                      + ("n/a" if not np.isfinite(lab["quality"][r]) else f"{lab['quality'][r]:.2f}")
+                      + (", robust" if lab["robust"][r] else "") for r in rows]
+            hand = getattr(shapes.spec, "name", None) or og.grasps.gripper_type
+            fig = F.grasps_on_object(o.name, og.vertices, og.faces, [shapes.shape(r) for r in rows],
+                                     og.grasps.transforms[rows], labels, subtitle=f"hand {hand}", note=shapes.note)
+        except Exception as exc:  # noqa: BLE001 - one object's figure never stops the report
+            s.warnings.append(f"{o.name}: hand figure skipped ({type(exc).__name__}: {exc})")
+            continue
+        _note(s, o, shapes.note)
+        path = out / f"hand_{_safe_file(o.name)}.png"
+        F.save(fig, path)
+        caption = (f"the {len(rows)} best grasps of hand {hand} (robust first, then by quality, each apart from the "
+                   "others), the hand's collision geometry at the joints where it came to rest (grasp_qpos), "
+                   "placed at the grasp's T_object_G; + marks the grasp frame's origin")
+        if shapes.note:
+            caption = f"the {len(rows)} best grasps of hand {hand}: {shapes.note}"
+        entries.append(FigureEntry(f"hand_{o.name}", f"{o.name}: the hand at its grasps", caption, path))
     return entries
 
 
@@ -206,12 +262,15 @@ def build_report(
     t = time.perf_counter()
     view_figs = _view_figures(s, out, max_objects=4)
     timings["views"] = time.perf_counter() - t
+    t = time.perf_counter()
+    hand_figs = _hand_figures(s, out, max_objects=MAX_HAND_OBJECTS)
+    timings["hands"] = time.perf_counter() - t
 
     html_path = out / HTML_NAME
     total = time.perf_counter() - t_start
     timings["total"] = total
-    _write_summary_json(out / "summary.json", s, entries, archives + view_figs, timings, transfer_threshold)
-    html_path.write_text(_html(s, entries, archives, transfer_threshold, total, view_figs), encoding="utf-8")
+    _write_summary_json(out / "summary.json", s, entries, archives + view_figs + hand_figs, timings, transfer_threshold)
+    html_path.write_text(_html(s, entries, archives, transfer_threshold, total, view_figs, hand_figs), encoding="utf-8")
     timings["total"] = time.perf_counter() - t_start
     say(f"report written in {timings['total']:.1f} s")
     return html_path
@@ -294,7 +353,7 @@ def _table(headers: list[str], rows: list[list[Any]], left: int = 1) -> str:
 
 
 def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEntry], threshold: int,
-          elapsed: float, views: list[FigureEntry] = ()) -> str:
+          elapsed: float, views: list[FigureEntry] = (), hands: list[FigureEntry] = ()) -> str:
 
     esc = html.escape
     tot = _totals(s)
@@ -310,7 +369,8 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
         f"in {elapsed:.1f} s</p>",
         "<nav>" + "".join(f'<a href="#{esc(e.key)}">{esc(e.title)}</a>' for e in entries)
         + ('<a href="#archives">Archive maps</a>' if archives else "")
-        + ('<a href="#views">Camera views</a>' if views else "") + '<a href="#notes">Notes</a></nav>',
+        + ('<a href="#views">Camera views</a>' if views else "") + ('<a href="#hands">Hands</a>' if hands else "")
+        + '<a href="#notes">Notes</a></nav>',
         "<h2>Summary</h2>",
         _table(
             ["objects", "core", "augmented", "done", "pending", "running", "failed", "grasps", "successes", "robust",
@@ -372,6 +432,15 @@ def _html(s: DatasetSummary, entries: list[FigureEntry], archives: list[FigureEn
                      "image), and the partial point cloud seen from the side with those grasps drawn in.</p>")
         for v in views:
             parts.append(f"<figure>{_img(v.path, v.title)}<figcaption>{esc(v.title)}: {esc(v.caption)}</figcaption></figure>")
+    if hands:
+        parts.append('<h2 id="hands">Hands</h2>')
+        parts.append("<p>Objects searched with a multi-finger hand (docs/grippers.md, \"Hands\"): their best grasps, "
+                     "each drawn as the hand's collision geometry (one convex hull per link) at the joints where "
+                     "they came to rest after closing (<code>grasps/hand/grasp_qpos</code>), in three projections "
+                     "of the object frame. A hand whose YAML (recorded in <code>run/gripper_json</code>) is not "
+                     "found here is drawn as grasp frames instead, and the figure and the warnings say so.</p>")
+        for h in hands:
+            parts.append(f"<figure>{_img(h.path, h.title)}<figcaption>{esc(h.title)}: {esc(h.caption)}</figcaption></figure>")
     parts.append('<h2 id="notes">Notes</h2><ul>')
     parts.append(f"<li>Transfer threshold: {threshold} successful grasps on the augmented object. Where a grasp "
                  "file does not mark which successes came from the transferred grasps, all successes of the "

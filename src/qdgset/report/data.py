@@ -28,8 +28,8 @@ from qdgset.dataset.folder import mesh_size
 from qdgset.dataset.graspfile import GraspSet, read_grasp_file
 from qdgset.dataset.summary import QUALITY_EDGES, hold_summary, quality_summary, run_transferred
 from qdgset.dataset.summary import transfer_carried_over as transfer_carried_over  # re-exported: its old home
-from qdgset.grippers.retarget import file_gripper
 from qdgset.report.history import SEARCHED, History, LogIndex, find_history, from_columns
+from qdgset.report.shape import FrameGlyph, GraspShapes, file_spec
 
 _OURS = "grasps/qualities/qdgset"
 
@@ -390,17 +390,32 @@ class ObjectGrasps:
     vertices: np.ndarray
     faces: np.ndarray
     record: ObjectRecord | None = None
+    #: why the grasps are not drawn as the hand that made them (a hand whose YAML is not found here);
+    #: None when they are
+    gripper_note: str | None = None
+    _shapes: Any = field(default=None, repr=False, compare=False)
 
     @functools.cached_property
     def gripper(self):
-        """The gripper the grasps were made with (``run/gripper``; none recorded: the Panda)."""
+        """The gripper (``run/gripper``; none recorded: the Panda) or the hand (its YAML, from
+        ``run/gripper_json``) the grasps were made with; a hand that cannot be loaded here is a
+        :class:`~qdgset.report.shape.FrameGlyph` and :attr:`gripper_note` says why. Assign a spec to
+        draw another gripper."""
+        spec, self.gripper_note = file_spec(self.grasps)
+        return spec
 
-        return file_gripper(self.grasps.run)
+    @property
+    def shapes(self) -> GraspShapes:
+        """What is drawn of each grasp (:class:`~qdgset.report.shape.GraspShapes`), for :attr:`gripper`."""
+        spec = self.gripper
+        if self._shapes is None or self._shapes.spec is not spec:
+            self._shapes = GraspShapes(self.grasps, spec, self.gripper_note if isinstance(spec, FrameGlyph) else None)
+        return self._shapes
 
     @property
     def opening(self) -> float:
         """Opening width of the gripper glyph (m): ``gripper/configuration`` when it is a width."""
-        top = self.gripper.max_opening
+        top = self.gripper.max_opening if hasattr(self.gripper, "max_opening") else float("nan")
         cfg = self.grasps.gripper_configuration
         try:
             w = float(cfg)

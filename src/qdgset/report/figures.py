@@ -16,11 +16,13 @@ from typing import NamedTuple
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from qdgset.dataset.summary import QUALITY_EDGES
 from qdgset.report.data import DatasetSummary, Label, ObjectStats
-from qdgset.report.glyph import colormap, placed_segments
+from qdgset.report.glyph import colormap, transform_points
+from qdgset.report.shape import GraspShapes, Shape
 
 CORE_COLOR = "tab:red"
 AUG_COLOR = "tab:blue"
@@ -574,21 +576,89 @@ def archive_map(name: str, descriptors: np.ndarray, quality: np.ndarray, vertice
     return fig
 
 
+def _outline_2d(points: np.ndarray) -> np.ndarray | None:
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        h = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    v = points[h.vertices]
+    return np.vstack([v, v[:1]])
+
+
+def grasps_on_object(name: str, vertices: np.ndarray | None, faces: np.ndarray | None, shapes: Sequence[Shape],
+                     transforms: np.ndarray, labels: Sequence[str], *, subtitle: str = "",
+                     note: str | None = None) -> Figure:
+    """A few grasps of one object, one row each, in three orthogonal projections of the object frame
+    over the object's silhouette: each grasp's :class:`~qdgset.report.shape.Shape` (a hand's link
+    hulls at its grasp, a gripper's hulls) placed by its ``T_object_G`` as filled outlines, a colour
+    per finger (the palm grey), or its line drawing where it has no hulls (a hand not found here;
+    ``note`` says so)."""
+    k = len(shapes)
+    h = 1.0 + 3.7 * max(k, 1)
+    fig = Figure(figsize=(13, h), dpi=DPI)  # a fixed layout: constrained layout doubles the drawing time
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(max(k, 1), 3, squeeze=False,
+                        gridspec_kw=dict(left=0.07, right=0.98, bottom=0.5 / h, top=1 - 0.9 / h, wspace=0.35, hspace=0.4))
+    fig.suptitle(f"{name}: grasps drawn at their grasp configuration (object frame; + the grasp frame's origin)"
+                 + (f" — {subtitle}" if subtitle else "") + (f"\n{note}" if note else ""), fontsize=10)
+    if vertices is not None and faces is not None:
+        vertices, faces = decimate(vertices, faces)
+    cycle = _palette(10)
+    part_color: dict[str, object] = {}
+    for r, (shape, T, label) in enumerate(zip(shapes, transforms, labels)):
+        parts = [(transform_points(T[None], p.vertices)[0], p.body, p.name) for p in shape.parts]
+        segs = transform_points(T[None], shape.segments)[0]
+        allp = np.concatenate([v for v, _b, _n in parts] + [segs.reshape(-1, 3)]
+                              + ([vertices] if vertices is not None else []))
+        centre = 0.5 * (allp.min(0) + allp.max(0))
+        half = 0.5 * float((allp.max(0) - allp.min(0)).max()) * 1.05 + 1e-3
+        for ax, (i, j, title) in zip(axes[r], _PLANES):
+            ax.set_title(f"{label}: {title}" if i == 0 and j == 1 else title, fontsize=9)
+            ax.set_xlabel(f"{'xyz'[i]} (m, object frame)", fontsize=8)
+            ax.set_ylabel(f"{'xyz'[j]} (m, object frame)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if vertices is not None and faces is not None:
+                _silhouette(ax, vertices, faces, i, j)
+            for v, body, part in parts:
+                o = _outline_2d(v[:, [i, j]])
+                if o is None:
+                    continue
+                first = part not in part_color
+                if first:  # the palm grey, each finger the next colour
+                    part_color[part] = "0.6" if body else cycle[sum(c != "0.6" for c in part_color.values()) % 10]
+                c = part_color[part]
+                ax.fill(o[:, 0], o[:, 1], facecolor=c, alpha=0.45, edgecolor="0.15", linewidth=0.5, zorder=3,
+                        gid="grasp-part", label=part if first else None)
+            if not parts:
+                ax.add_collection(LineCollection(segs[:, :, [i, j]], colors="tab:red", linewidths=1.8, zorder=3,
+                                                 gid="grasp-segment"))
+            ax.plot(T[i, 3], T[j, 3], "k+", ms=8, zorder=4)
+            ax.set_xlim(centre[i] - half, centre[i] + half)
+            ax.set_ylim(centre[j] - half, centre[j] + half)
+            ax.set_aspect("equal")
+    if part_color:
+        fig.legend(loc="upper right", fontsize=8, ncols=min(len(part_color), 6))
+    return fig
+
+
 def save(fig: Figure, path) -> None:
     fig.savefig(path, dpi=DPI, format="png")
     fig.clear()
 
 
-def camera_views(name: str, samples: list[dict], robust_rows: np.ndarray, *, max_grasps: int = 6,
-                 gripper=None, subtitle: str = "") -> Figure:
-    """A few camera views of one object: per view, its depth image with the pad centres of a handful
+def camera_views(name: str, samples: list[dict], robust_rows: np.ndarray, *, shapes: GraspShapes,
+                 max_grasps: int = 6, subtitle: str = "") -> Figure:
+    """A few camera views of one object: per view, its depth image with the centres of a handful
     of robust grasps projected in, and its partial point cloud seen from the side (camera x-z plane)
-    with those grasps' glyphs (:func:`qdgset.report.glyph.placed_segments`) drawn in."""
+    with those grasps' line drawings (:meth:`qdgset.report.shape.GraspShapes.placed_segments`: a
+    parallel-jaw glyph, or a hand at its grasp) drawn in."""
     n = len(samples)
     fig = Figure(figsize=(4.2 * n, 6.4), dpi=DPI)
     FigureCanvasAgg(fig)
     fig.suptitle(f"camera views of {name}" + (f" — {subtitle}" if subtitle else ""), fontsize=11)
-    tcp = 0.1034 if gripper is None else gripper.tcp_z
+    tcp = shapes.tcp_z
     for k, s in enumerate(samples):
         ax_d = fig.add_axes((0.03 + k / n, 0.52, 0.9 / n, 0.38))
         ax_p = fig.add_axes((0.06 + k / n, 0.07, 0.84 / n, 0.36))
@@ -607,8 +677,8 @@ def camera_views(name: str, samples: list[dict], robust_rows: np.ndarray, *, max
         p = s["points_camera"]
         step = max(1, len(p) // 4000)
         ax_p.scatter(p[::step, 0], p[::step, 2], s=1, color="0.35", linewidths=0)
-        for seg in placed_segments(G[seen], gripper=gripper):
-            ax_p.plot(seg[:, 0], seg[:, 2], color="red", linewidth=1.0)
+        seg = shapes.placed_segments(robust_rows[seen], G[seen])[0]
+        ax_p.add_collection(LineCollection(seg[:, :, [0, 2]], colors="red", linewidths=1.0), autolim=True)
         ax_p.set_xlabel("x (m, camera frame)", fontsize=8)
         ax_p.set_ylabel("z = depth (m)", fontsize=8)
         ax_p.set_title(f"point cloud from the side, {len(seen)} robust grasps", fontsize=9)

@@ -2,9 +2,11 @@
 
 Rendered with matplotlib's 3-D axes (Agg), so it works on any machine without an OpenGL context:
 the object mesh and the gripper's convex hulls (the one the file records, ``run/gripper``; the
-Panda where none is recorded; docs/grippers.md), open to the stored opening width, placed at ``T_object_gripper`` go into one shaded
-``Poly3DCollection`` (one collection, so that matplotlib depth-sorts hand and object faces
-together). Two views: for a single grasp, one along the gripper's ``y`` axis (the fingers and their
+Panda where none is recorded; docs/grippers.md), open to the stored opening width, or a hand's link
+hulls at the joints where the grasp came to rest (:mod:`qdgset.report.shape`), placed at
+``T_object_gripper``, go into one shaded ``Poly3DCollection`` (one collection, so that matplotlib
+depth-sorts hand and object faces together); a hand whose YAML is not found here is drawn as its
+grasp frames, and the caption says so. Two views: for a single grasp, one along the gripper's ``y`` axis (the fingers and their
 closing line ``x`` in the image plane) and one oblique; for several grasps, two oblique views.
 """
 
@@ -20,7 +22,7 @@ import numpy as np
 from qdgset.errors import ConfigError
 from qdgset.report.data import ObjectGrasps
 from qdgset.report.figures import decimate, new_figure
-from qdgset.report.glyph import colormap, hand_meshes, quality_colors, transform_points
+from qdgset.report.glyph import colormap, quality_colors, transform_points
 
 OBJECT_RGB = np.array([0.72, 0.76, 0.84])
 LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
@@ -37,7 +39,7 @@ def default_indices(g: ObjectGrasps, k: int = 1) -> list[int]:
     ``k`` > 1 each next one is the best that differs from those chosen (pad centre at least
     :data:`DISTINCT_PAD_M` away or approach at least :data:`DISTINCT_ANGLE_RAD` apart), falling back
     to the next best where no such grasp is left."""
-    tcp_z = g.gripper.tcp_z
+    tcp_z = g.shapes.tcp_z
     labels = g.grasps.labels
     n = len(g.grasps)
     if n == 0:
@@ -155,16 +157,21 @@ def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: i
     t, c = _shade(ov, of, OBJECT_RGB)
     tris.append(t)
     cols.append(c)
+    lines, line_cols = [], []
     for k in range(len(idx)):
-        for v, f, part in hand_meshes(g.opening, g.gripper):
-            vw = transform_points(T[k:k + 1], v)[0]
-            rgb = colors[k] if part == "hand" else 0.6 * colors[k] + 0.4 * np.array([0.2, 0.2, 0.2])
-            t, c = _shade(vw, f, rgb)
+        shape = g.shapes.shape(idx[k])
+        for part in shape.parts:
+            vw = transform_points(T[k:k + 1], part.vertices)[0]
+            rgb = colors[k] if part.body else 0.6 * colors[k] + 0.4 * np.array([0.2, 0.2, 0.2])
+            t, c = _shade(vw, part.faces, rgb)
             tris.append(t)
             cols.append(c)
+        if not shape.parts:  # nothing solid to draw (a hand not found here): its line drawing
+            lines.append(transform_points(T[k:k + 1], shape.segments)[0])
+            line_cols.append(np.repeat(colors[k][None], len(shape.segments), axis=0))
     tris = np.concatenate(tris)
     cols = np.concatenate(cols)
-    pts = tris.reshape(-1, 3)
+    pts = np.concatenate([tris.reshape(-1, 3)] + [seg.reshape(-1, 3) for seg in lines])
     centre = 0.5 * (pts.min(0) + pts.max(0))
     half = 0.5 * float((pts.max(0) - pts.min(0)).max()) * 1.02
 
@@ -177,12 +184,14 @@ def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: i
         views = [((25.0, -60.0), "oblique view"), ((15.0, 30.0), "oblique view, turned")]
         up = None
 
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     fig = new_figure(12, 6.2)
     for n, ((elev, azim), title) in enumerate(views):
         ax = fig.add_subplot(1, 2, n + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(tris, facecolors=cols, edgecolors="none", linewidths=0))
+        if lines:
+            ax.add_collection3d(Line3DCollection(np.concatenate(lines), colors=np.concatenate(line_cols), linewidths=2))
         ax.set_xlim(centre[0] - half, centre[0] + half)
         ax.set_ylim(centre[1] - half, centre[1] + half)
         ax.set_zlim(centre[2] - half, centre[2] + half)
@@ -194,6 +203,8 @@ def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: i
     fig.suptitle(head + " (object mesh frame; hand colour = quality)", fontsize=11)
     caption = _grasp_caption(g, idx[0]) if len(idx) == 1 else "grasps " + ", ".join(str(i) for i in idx[:20]) + (
         " ..." if len(idx) > 20 else "")
+    if g.shapes.note:
+        caption += "\n" + g.shapes.note
     fig.text(0.5, 0.01, caption, ha="center", fontsize=9)
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize

@@ -1,10 +1,12 @@
 """``qdgset view DATASET OBJECT``: an interactive 3-D page of an object and its grasps (viser).
 
-The object mesh and one line glyph per grasp (stem, palm bar, fingers; :mod:`qdgset.report.glyph`)
-coloured by quality, with filters (robust only, minimum quality, maximum count, failures) and a
-screenshot button that asks the browser for a render of the current view and saves it as a PNG on
-the server side (and offers it to the browser as a download). viser serves its own web client
-from the pip package: no CDN, nothing fetched from elsewhere.
+The object mesh and one line drawing per grasp coloured by quality: a parallel-jaw gripper's glyph
+(stem, palm bar, fingers; :mod:`qdgset.report.glyph`), a hand's link hulls as edges at the joints
+where the grasp came to rest (:mod:`qdgset.report.shape`), or, for a hand whose YAML is not found
+here, the grasp frame (the panel says so). Filters (robust only, minimum quality, maximum count,
+failures) and a screenshot button that asks the browser for a render of the current view and
+saves it as a PNG on the server side (and offers it to the browser as a download). viser serves
+its own web client from the pip package: no CDN, nothing fetched from elsewhere.
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ from scipy.spatial.transform import Rotation
 
 from qdgset.dataset.views import find_views, read_views, view_sample
 from qdgset.errors import ConfigError, QdgsetError
-from qdgset.grippers.load import load_gripper
+from qdgset.grippers.hand import load_any_gripper
 from qdgset.report.data import ObjectGrasps, load_object
-from qdgset.report.glyph import colormap, placed_segments, quality_colors
+from qdgset.report.glyph import colormap, quality_colors
 
 OBJECT_COLOR = (176, 186, 204)
 FAILURE_COLOR = (150, 150, 150)
@@ -126,8 +128,8 @@ class Viewer:
                 self._lines.remove()
                 self._lines = None
             if rows.size:
-                seg = placed_segments(self.obj.grasps.transforms[rows], self.obj.opening, self.obj.gripper)
-                rgb = np.repeat(srgb_to_linear_u8(marker_colors(self.obj, rows)), 4, axis=0)
+                seg, per_grasp = self.obj.shapes.placed_segments(rows)
+                rgb = np.repeat(srgb_to_linear_u8(marker_colors(self.obj, rows)), per_grasp, axis=0)
                 colors = np.repeat(rgb[:, None, :], 2, axis=1)
                 self._lines = self.server.scene.add_line_segments(
                     "/grasps", seg.astype(np.float32), colors, thickness=MARKER_PX, thickness_units="screen",
@@ -145,8 +147,9 @@ class Viewer:
 
     def _status_text(self) -> str:
         c = self.obj.grasps.counts()
+        note = self.obj.shapes.note
         return (f"**{self.obj.name}**: {c['grasps']} grasps, {c['successes']} successful, {c['robust']} robust. "
-                f"Showing **{self.shown.size}**.")
+                f"Showing **{self.shown.size}**." + (f"\n\n*{note}.*" if note else ""))
 
     # --- clients ----------------------------------------------------------------------------
     def wait_for_client(self, timeout: float = 30.0) -> Any:
@@ -242,9 +245,8 @@ def start_viewer(
         view = view_sample(obj.grasps.transforms, views, int(camera_view))
         view["aspect"] = views.intrinsics.width / views.intrinsics.height
         view["fov"] = 2 * math.atan(0.5 * views.intrinsics.height / views.intrinsics.fy)
-    if gripper is not None:  # a name, a spec file or a GripperSpec: overrides the file's record
-
-        obj.gripper = load_gripper(gripper)
+    if gripper is not None:  # a name, a spec file, a hand YAML or a spec: overrides the file's record
+        obj.gripper = load_any_gripper(gripper)
     try:
         server = viser.ViserServer(host=host, port=port, label=f"qdgset: {obj.name}", verbose=verbose)
     except OSError as exc:
