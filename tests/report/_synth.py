@@ -122,3 +122,48 @@ def make_synthetic_dataset(root: Path, *, grasps_per_object: int = 300, n_aug: i
             if status == "failed":
                 ds.catalog.mark_failed(name, "MeshError: synthetic failure for the report test")
     return root
+
+
+def synth_hand_grasps(mesh: trimesh.Trimesh, n: int, *, seed: int, hand=None, record: dict | None = None) -> GraspSet:
+    """Fake labels on surface poses of a multi-finger hand's file (docs/file-format.md, "Hands"):
+    each grasp's joints at rest part of the way along a random synergy (``grasp_qpos``; NaN in every
+    fifth row, where the readers fall back to ``pregrasp_qpos``). ``hand``: a HandSpec (its record
+    in ``run/gripper_json``); None: a hand that is nowhere to be found, with the JSON ``record``."""
+    rng = np.random.default_rng(seed)
+    g = synth_grasps(mesh, n, seed=seed, protocol="qdg-hand@2")
+    if hand is not None:
+        joints, syn = hand.joints, tuple(s.name for s in hand.synergies)
+        k = rng.integers(0, len(syn), n)
+        pre = np.tile(hand.preshape, (n, 1))
+        rest = np.stack([hand.targets(int(s), float(t)) for s, t in zip(k, rng.uniform(0.3, 1.0, n))])
+        squeeze = np.stack([hand.targets(int(s)) for s in k])
+        gj, name, span = hand.to_json(), hand.name, hand.span
+    else:
+        rec = {"name": "ghost_hand", "path": "/nonexistent/ghost_hand.yaml", "span_m": 0.12, "reach_m": 0.15,
+               **(record or {})}
+        joints, syn = ("j0", "j1"), ("pinch",)
+        k = np.zeros(n, int)
+        pre = np.zeros((n, 2))
+        rest = squeeze = np.full((n, 2), 0.5)
+        gj, name, span = json.dumps(rec), rec["name"], rec["span_m"]
+    rest = rest.copy()
+    rest[::5] = np.nan  # never simulated (say): drawn at the pre-grasp
+    g.hand = {"joint_names": joints, "synergy_names": syn, "synergy": k, "pregrasp_qpos": pre,
+              "grasp_qpos": rest, "squeeze_qpos": squeeze}
+    g.run.update(gripper=name, gripper_json=gj)
+    g.gripper_type = name
+    g.gripper_configuration = round(float(span), 9)
+    return GraspSet(transforms=g.transforms, labels=g.labels, obj=g.obj, run=g.run, gripper_type=g.gripper_type,
+                    gripper_configuration=g.gripper_configuration, hand=g.hand)
+
+
+def make_hand_dataset(root: Path, hands: dict, *, grasps_per_object: int = 60) -> Path:
+    """A dataset of one object per entry ``{name: HandSpec or None (a hand not found)}`` on a mug-sized
+    cylinder, as :func:`make_synthetic_dataset` writes its objects."""
+    root = Path(root)
+    mesh = trimesh.creation.cylinder(radius=0.035, height=0.1, sections=32)
+    with Dataset.create(root) as ds:
+        for seed, (name, hand) in enumerate(hands.items()):
+            ds.add_mesh(name, mesh, source="ycb", mass=0.1)
+            ds.write_grasps(name, synth_hand_grasps(mesh, grasps_per_object, seed=seed + 1, hand=hand))
+    return root
