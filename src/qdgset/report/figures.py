@@ -677,8 +677,10 @@ def camera_views(name: str, samples: list[dict], robust_rows: np.ndarray, *, sha
         p = s["points_camera"]
         step = max(1, len(p) // 4000)
         ax_p.scatter(p[::step, 0], p[::step, 2], s=1, color="0.35", linewidths=0)
-        seg = shapes.placed_segments(robust_rows[seen], G[seen])[0]
-        ax_p.add_collection(LineCollection(seg[:, :, [0, 2]], colors="red", linewidths=1.0), autolim=True)
+        seg, per = shapes.placed_segments(robust_rows[seen], G[seen])
+        dense = len(per) and per.max() > 16  # a hand's link outlines: thin and light, so the points show
+        ax_p.add_collection(LineCollection(seg[:, :, [0, 2]], colors="red", linewidths=0.4 if dense else 1.0,
+                                           alpha=0.5 if dense else None), autolim=True)
         ax_p.set_xlabel("x (m, camera frame)", fontsize=8)
         ax_p.set_ylabel("z = depth (m)", fontsize=8)
         ax_p.set_title(f"point cloud from the side, {len(seen)} robust grasps", fontsize=9)
