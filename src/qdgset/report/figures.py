@@ -10,6 +10,7 @@ archive maps), sharing the colours, figure size and "not recorded" panels define
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -596,13 +597,16 @@ def grasps_on_object(name: str, vertices: np.ndarray | None, faces: np.ndarray |
     per finger (the palm grey), or its line drawing where it has no hulls (a hand not found here;
     ``note`` says so)."""
     k = len(shapes)
-    h = 1.0 + 3.7 * max(k, 1)
+    lines = [f"{name}: grasps drawn at their grasp configuration (object frame; + the grasp frame's origin)"
+             + (f" — {subtitle}" if subtitle else "")] + (textwrap.wrap(note, 160) if note else [])
+    head = 0.6 + 0.22 * len(lines)  # inches above the first row
+    foot = 0.85  # inches below the last row: its axis labels, then the legend of parts
+    h = head + foot + 3.7 * max(k, 1)
     fig = Figure(figsize=(13, h), dpi=DPI)  # a fixed layout: constrained layout doubles the drawing time
     FigureCanvasAgg(fig)
-    axes = fig.subplots(max(k, 1), 3, squeeze=False,
-                        gridspec_kw=dict(left=0.07, right=0.98, bottom=0.5 / h, top=1 - 0.9 / h, wspace=0.35, hspace=0.4))
-    fig.suptitle(f"{name}: grasps drawn at their grasp configuration (object frame; + the grasp frame's origin)"
-                 + (f" — {subtitle}" if subtitle else "") + (f"\n{note}" if note else ""), fontsize=10)
+    axes = fig.subplots(max(k, 1), 3, squeeze=False, gridspec_kw=dict(left=0.07, right=0.98, bottom=foot / h,
+                                                                       top=1 - head / h, wspace=0.35, hspace=0.4))
+    fig.suptitle("\n".join(lines), fontsize=10)
     if vertices is not None and faces is not None:
         vertices, faces = decimate(vertices, faces)
     cycle = _palette(10)
@@ -639,7 +643,7 @@ def grasps_on_object(name: str, vertices: np.ndarray | None, faces: np.ndarray |
             ax.set_ylim(centre[j] - half, centre[j] + half)
             ax.set_aspect("equal")
     if part_color:
-        fig.legend(loc="upper right", fontsize=8, ncols=min(len(part_color), 6))
+        fig.legend(loc="lower center", bbox_to_anchor=(0.5, 0.02 / h), fontsize=8, ncols=min(len(part_color), 8))
     return fig
 
 

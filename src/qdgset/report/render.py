@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -204,7 +205,7 @@ def grasp_figure(g: ObjectGrasps, indices: Sequence[int] | None, *, max_faces: i
     caption = _grasp_caption(g, idx[0]) if len(idx) == 1 else "grasps " + ", ".join(str(i) for i in idx[:20]) + (
         " ..." if len(idx) > 20 else "")
     if g.shapes.note:
-        caption += "\n" + g.shapes.note
+        caption += "\n" + "\n".join(textwrap.wrap(g.shapes.note, 150))
     fig.text(0.5, 0.01, caption, ha="center", fontsize=9)
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
