@@ -19,6 +19,8 @@ Modules: :mod:`~qdgset.report.build` (the page), :mod:`~qdgset.report.figures` (
 (per-generation search history), :mod:`~qdgset.report.glyph` (gripper line glyphs),
 :mod:`~qdgset.report.gripper_figure` (a gripper spec open and shut, for ``qdgset gripper check``),
 :mod:`~qdgset.report.hand_figure` (a hand open and closed per synergy, the same for a hand),
+:mod:`~qdgset.report.shape` (what is drawn of a grasp: a gripper's glyph and hulls, or a hand at its
+grasp's joints; every drawing of a grasp goes through it),
 :mod:`~qdgset.report.viewer` and :mod:`~qdgset.report.render`.
 
 Layer: above dataset (docs/api.md, "Layers"); it reads datasets and does not import search or

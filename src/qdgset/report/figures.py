@@ -4,8 +4,8 @@ Every function returns a :class:`matplotlib.figure.Figure` whose panels are titl
 carry labels with units. Where the dataset does not record what a panel needs, the panel stays
 (titled and labelled, so the reader sees what would be there) and says "not recorded" and why.
 
-One job, about 600 lines: one short function per figure of the report (objects, grasps,
-archive maps), sharing the colours, figure size and "not recorded" panels defined at the top.
+One job, about 700 lines: one short function per figure of the report (objects, grasps,
+archive maps, camera views, hands at their grasps), sharing the colours, figure size and "not recorded" panels defined at the top.
 """
 
 from __future__ import annotations
