@@ -40,6 +40,7 @@ effort: {{"*": [0.5, "assumed"]}}
 
 def toy(tmp_path: Path, fingers=(("thumb", -0.03, -0.2, 1.2), ("index", 0.03, -1.2, 0.2)), extra: str = "thumb: thumb_base") -> Path:
     xml = TOY.format(fingers="".join(FINGER.format(n=n, x=x, lo=lo, hi=hi) for n, x, lo, hi in fingers))
+    tmp_path.mkdir(parents=True, exist_ok=True)
     (tmp_path / "toy.xml").write_text(xml)
     p = tmp_path / "toy.yaml"
     p.write_text(TOY_YAML.format(extra=extra))
@@ -133,3 +134,67 @@ def test_barrett_without_the_mesh_map_names_the_dae(tmp_path):
     p = hand_yaml("barrett_bh280", tmp_path, **{"  meshes/palm_280.dae: meshes/stl/palm_280.stl\n": ""})
     with pytest.raises(Exception, match="palm_280.dae"):
         load_hand(p)
+
+
+# ------------------------------------------------------------------ models as other publishers ship them
+def test_palm_below_a_forearm_with_its_own_wrist_joint(tmp_path):
+    """Shadow's MJCF: rh_forearm → rh_wrist (a joint) → rh_palm (its own wrist joint): the palm
+    becomes the root at the origin, the forearm and wrist and both wrist joints go."""
+    fingers = "".join(FINGER.format(n=n, x=x, lo=lo, hi=hi) for n, x, lo, hi in (("thumb", -0.03, -0.2, 1.2), ("index", 0.03, -1.2, 0.2)))
+    xml = f"""<mujoco><compiler angle="radian"/><worldbody>
+      <body name="forearm" pos="0.1 0.2 0.3" quat="0 1 0 1"><geom type="box" size="0.03 0.03 0.1" pos="0 0 -0.1"/>
+        <body name="wrist" pos="0 0 0.2"><joint name="wrj2" axis="0 1 0" range="-0.5 0.2"/><geom type="sphere" size="0.01"/>
+          <body name="palm" pos="0 0 0.03" quat="1 0 0 1"><joint name="wrj1" axis="1 0 0" range="-0.7 0.5"/>
+            <geom type="box" size="0.04 0.04 0.01"/>{fingers}</body></body></body></worldbody>
+      <equality><joint joint1="wrj1" joint2="wrj2"/></equality></mujoco>"""
+    p = toy(tmp_path)
+    (tmp_path / "toy.xml").write_text(xml)
+    h = load_hand(p)
+    assert h.joints == ("thumb_j", "index_j")
+    assert h.model.body(1).name == "palm" and np.allclose(h.model.body_pos[1], 0) and np.allclose(h.model.body_quat[1], [1, 0, 0, 0])
+    assert h.model.ngeom == 5 and h.model.nbody == 6  # the palm, two fingers of two bodies; no forearm or wrist
+    assert any("forearm → wrist" in n for n in h.notes) and any("wrj1" in n for n in h.notes)
+    assert h.model.neq == 0 and any("equality" in n and "dropped" in n for n in h.notes)  # it tied the wrist joints
+    assert h.span == pytest.approx(load_hand(toy(tmp_path / "plain")).span)
+
+
+TWO_JOINT = """<body name="{n}_base" pos="{x} 0 0.01">
+        <joint name="{n}_j" axis="0 1 0" range="{lo} {hi}"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008" mass="0.02"/>
+        <body name="{n}_tip" pos="0 0 0.04"><joint name="{n}_j2" axis="0 1 0" range="{lo} {hi}"/>
+          <geom type="capsule" fromto="0 0 0 0 0 0.03" size="0.008" mass="0.005"/></body>
+      </body>"""
+
+
+def tendon_toy(tmp_path: Path, extra: str) -> Path:
+    """Shadow's coupling: each finger's two joints share one fixed tendon (the model's actuator drives the sum)."""
+    p = toy(tmp_path, extra=extra)
+    fingers = "".join(TWO_JOINT.format(n=n, x=x, lo=lo, hi=hi) for n, x, lo, hi in (("thumb", -0.03, -0.2, 1.2), ("index", 0.03, -1.2, 0.2)))
+    tendons = "".join(f'<fixed name="{n}_t"><joint joint="{n}_j" coef="1"/><joint joint="{n}_j2" coef="1"/></fixed>' for n in ("thumb", "index"))
+    (tmp_path / "toy.xml").write_text(TOY.format(fingers=fingers).replace("</mujoco>", f"<tendon>{tendons}</tendon></mujoco>"))
+    return p
+
+
+def test_tendon_coupled_joints_are_said_and_mimic_couples_them(tmp_path):
+    h = load_hand(tendon_toy(tmp_path / "free", "thumb: thumb_base"))
+    assert len(h.joints) == 4 and h.model.ntendon == 0
+    assert sum("tendon" in n and "move independently" in n for n in h.notes) == 2
+    h = load_hand(tendon_toy(tmp_path / "coupled", "thumb: thumb_base\nmimic: {thumb_j2: thumb_j, index_j2: [index_j, 0.5]}"))
+    assert h.joints == ("thumb_j", "index_j") and h.model.neq == 2
+    assert sum("field 'mimic' couples" in n for n in h.notes) == 2
+    q = h.qpos(np.array([0.6, -0.8]))
+    assert q[1] == pytest.approx(0.6) and q[3] == pytest.approx(-0.4)  # thumb_j2 = thumb_j, index_j2 = 0.5 · index_j
+    assert [f.joints for f in h.fingers] == [("thumb_j",), ("index_j",)]
+
+
+@pytest.mark.parametrize("mimic, says", [
+    ("{ghost: index_j}", "no hinge or slide joint 'ghost'"),
+    ("{index_j2: [index_j, x]}", "must be a number"),
+    ("{index_j2: index_j2}", "already follows"),
+    ("[index_j2]", "must map a joint"),
+])
+def test_bad_mimic_is_one_line(tmp_path, mimic, says):
+    with pytest.raises(HandError, match=says) as e:
+        load_hand(tendon_toy(tmp_path, f"thumb: thumb_base\nmimic: {mimic}"))
+    assert "\n" not in str(e.value)
+

@@ -42,7 +42,7 @@ from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, packag
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
 _KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
                            "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits",
-                           "spread"}
+                           "spread", "mimic"}
 
 
 class HandError(ConfigError):
@@ -425,7 +425,32 @@ def _mjcf_source(path: Path, doc: dict, p: Path):
         names = [b.name for b in spec.bodies if b.name]
         raise HandError(f"{p}: field 'palm': no body {doc['palm']!r} in {path.name} (bodies: {', '.join(names[:12])}, ...)")
     if palm.parent.name != "world":
-        raise HandError(f"{p}: field 'palm': body {doc['palm']!r} must be a child of <worldbody> in an MJCF model")
+        # The palm hangs below a forearm or wrist (Shadow's rh_forearm → rh_wrist → rh_palm): its
+        # ancestors become frames (their joints and geometry dropped), then every frame is reset so
+        # the palm sits at the origin, as the root of the hand.
+        chain, b = [], palm.parent
+        while b.name != "world":
+            chain.append(b)
+            b = b.parent
+        for c in reversed(chain):
+            for el in list(c.joints) + list(c.geoms) + list(c.sites) + list(c.cameras) + list(c.lights):
+                spec.delete(el)
+            for other in list(c.bodies):
+                if other.name != palm.name and other.name not in {x.name for x in chain}:
+                    spec.delete(other)
+            c.to_frame()
+        f = spec.body(str(doc["palm"])).frame
+        while f is not None:
+            f.pos, f.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+            f = f.frame
+        notes.append(f"palm {palm.name} is carried by {' → '.join(c.name for c in reversed(chain))} in the model: "
+                     "those bodies, their joints and their geometry are dropped")
+        palm = spec.body(str(doc["palm"]))
+    own = [j.name or "(unnamed)" for j in palm.joints]
+    if own:
+        for j in list(palm.joints):
+            spec.delete(j)
+        notes.append(f"the palm's own joints ({', '.join(own)}: they move the palm, not a finger) dropped: the palm is the hand's fixed root")
     for b in list(spec.worldbody.bodies):
         if b.name != palm.name:
             spec.delete(b)
@@ -473,6 +498,19 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     import mujoco
 
     notes: list[str] = []
+    for t in spec.tendons:  # a fixed tendon couples joints only through the actuator that drives it
+        path = [(w.target.name, float(w.coef)) for w in t.path if w.type == mujoco.mjtWrap.mjWRAP_JOINT]
+        if path:
+            terms = " + ".join(f"{c:g}·{j}" if c != 1 else j for j, c in path)
+            coupled = any(j in (doc.get("mimic") or {}) for j, _ in path)
+            notes.append(f"tendon {t.name or '(unnamed)'} ({terms}) dropped with the actuators: " + (
+                "field 'mimic' couples its joints" if coupled else "its joints move independently unless field 'mimic' couples them"))
+    for e in list(spec.equalities):  # equalities on what is gone (tendons, a dropped forearm's joints)
+        gone = e.type == mujoco.mjtEq.mjEQ_TENDON or (e.type == mujoco.mjtEq.mjEQ_JOINT and any(
+            n and spec.joint(n) is None for n in (e.name1, e.name2)))
+        if gone:
+            notes.append(f"equality {e.name or e.name1!r} dropped: it acts on a tendon or a joint the hand does not keep")
+            spec.delete(e)
     for coll in (spec.actuators, spec.sensors, spec.keys, spec.tendons, spec.excludes, spec.pairs):
         for el in list(coll):
             spec.delete(el)
@@ -546,6 +584,40 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
                 spec.delete(b)
                 changed = True
     return spec, notes
+
+
+def _add_mimics(spec, doc: dict, p: Path) -> list[str]:
+    """The YAML's ``mimic``: ``{FOLLOWER: LEADER}`` or ``{FOLLOWER: [LEADER, multiplier, offset]}``
+    (``q − q0 = offset + multiplier · (q_LEADER − q0_LEADER)``), added as joint equalities: what a
+    URDF's ``<mimic>`` compiles to. For joints the model couples otherwise (Shadow's distal and
+    middle joints share one tendon actuator, which the loader drops with the actuators)."""
+    import mujoco
+
+    v = doc.get("mimic")
+    if v is None:
+        return []
+    if not isinstance(v, dict) or not v:
+        raise HandError(f"{p}: field 'mimic' must map a joint to the joint it follows (FOLLOWER: LEADER, or FOLLOWER: [LEADER, multiplier, offset])")
+    kept = [j.name for j in spec.joints if j.type in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)]
+    already = {e.name1 for e in spec.equalities if e.type == mujoco.mjtEq.mjEQ_JOINT}
+    notes = []
+    for follower, x in v.items():
+        x = [x] if isinstance(x, str) else x
+        if not (isinstance(x, list) and 1 <= len(x) <= 3 and isinstance(x[0], str)):
+            raise HandError(f"{p}: field 'mimic': {follower} must be LEADER or [LEADER, multiplier, offset], got {x!r}")
+        lead = x[0]
+        mult = _num(x[1], f"field 'mimic': {follower}'s multiplier", p) if len(x) > 1 else 1.0
+        off = _num(x[2], f"field 'mimic': {follower}'s offset", p) if len(x) > 2 else 0.0
+        for name in (follower, lead):
+            if name not in kept:
+                raise HandError(f"{p}: field 'mimic': no hinge or slide joint {name!r} in the hand (joints: {', '.join(kept)})")
+        if follower == lead or follower in already:
+            raise HandError(f"{p}: field 'mimic': {follower} already follows a joint (or itself)")
+        already.add(follower)
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=str(follower), name2=lead,
+                          data=[off, mult] + [0.0] * 10, objtype=mujoco.mjtObj.mjOBJ_JOINT)
+        notes.append(f"{follower} follows {lead} (field 'mimic': q = {off:g} + {mult:g}·q_{lead})")
+    return notes
 
 
 def _moving(model) -> set[int]:
@@ -697,6 +769,7 @@ def _load(p: Path) -> HandSpec:
         raise HandError(f"{p}: field 'model': {model_path.name} is neither MJCF (.xml) nor URDF (.urdf, .xacro)")
     spec, more = _clean(spec, doc, p)
     notes += more
+    notes += _add_mimics(spec, doc, p)
     try:
         model = spec.compile()
     except Exception as exc:
