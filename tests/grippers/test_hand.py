@@ -198,3 +198,59 @@ def test_bad_mimic_is_one_line(tmp_path, mimic, says):
         load_hand(tendon_toy(tmp_path, f"thumb: thumb_base\nmimic: {mimic}"))
     assert "\n" not in str(e.value)
 
+
+FLAT = """<body name="{n}_base" pos="{x} 0 0.01">
+        <joint name="{n}_j" axis="0 1 0" range="{lo} {hi}"/>
+        <geom type="capsule" fromto="0 0 0 {dx} 0 0" size="0.008" mass="0.02"/>
+        <body name="{n}_tip" pos="{dx} 0 0"><geom type="sphere" size="0.009" mass="0.005"/></body>
+      </body>"""
+
+
+def flat_toy(tmp_path: Path, extra: str = "thumb: thumb_base") -> Path:
+    """A flat hand (Shadow's and Allegro's fingers at their reference pose): both fingers lie in the
+    palm's plane, pointing away from each other along ±x; lifting them (+z) closes the hand."""
+    p = toy(tmp_path, extra=extra)
+    fingers = FLAT.format(n="thumb", x=-0.04, dx=-0.06, lo=-0.2, hi=1.5) + FLAT.format(n="index", x=0.04, dx=0.06, lo=-1.5, hi=0.2)
+    (tmp_path / "toy.xml").write_text(TOY.format(fingers=fingers))
+    return p
+
+
+def test_a_flat_hand_derives_synergies_that_lift_the_fingers(tmp_path):
+    h = load_hand(flat_toy(tmp_path))
+    (s,) = h.synergies
+    closed = dict(zip(s.joints, s.closed))
+    assert closed == {"thumb_j": pytest.approx(1.5), "index_j": pytest.approx(-1.5)}
+    tips = h.fingertips(h.targets("pinch", 0.5))
+    assert min(t[2] for t in tips.values()) > 0.04  # ahead of the palm face, nearer each other
+    assert h.reach > 0.06
+
+
+def test_span_counts_tips_ahead_of_the_palm_across_the_approach_axis(tmp_path):
+    # upright fingers 60 mm apart, tips 69 mm ahead: the gap at the pre-shape
+    assert load_hand(toy(tmp_path / "upright")).span == pytest.approx(0.060, abs=1e-3)
+    # Allegro's pre-shape: the thumb upright (its tip 69 mm ahead), the index flat on the palm face.
+    # 155 mm apart in space, but the index tip touches no object's side until it stands 10 mm
+    # ahead: at t = 0.1 its tip is at x = 40 + 69·cos 8.6° = 108 mm and the thumb's (closing
+    # too) at x = −30 + 69·sin 6.9° = −22 mm: 130 mm across the approach axis
+    p = toy(tmp_path / "mixed")
+    (tmp_path / "mixed" / "toy.xml").write_text(TOY.format(
+        fingers=FINGER.format(n="thumb", x=-0.03, lo=-0.2, hi=1.2) + FLAT.format(n="index", x=0.04, dx=0.06, lo=-1.5, hi=0.2)))
+    h = load_hand(p)
+    tips = h.fingertips(h.preshape)
+    assert np.linalg.norm(tips["thumb_base"] - tips["index_base"]) == pytest.approx(0.155, abs=1e-3)
+    assert h.span == pytest.approx(0.130, abs=1e-3)
+    ((syn, a, b, t, w),) = h.span_pairs()
+    assert (syn, a, b, t, w) == ("pinch", "thumb_base", "index_base", pytest.approx(0.1), h.span)
+    # fingers 20 mm apart that cross and part again (wider than at the pre-shape): counted until the tips meet
+    h = load_hand(toy(tmp_path / "crossing", fingers=(("thumb", -0.01, -0.2, 1.5), ("index", 0.01, -1.5, 0.2)),
+                      extra="thumb: thumb_base\nsynergies: {pinch: {thumb_j: 1.5, index_j: -1.5}}"))
+    tips = h.fingertips(h.targets("pinch", 0.8))
+    assert tips["thumb_base"][0] - tips["index_base"][0] > 0.05 and min(tips["thumb_base"][2], tips["index_base"][2]) > 0.01
+    assert h.span == pytest.approx(0.020, abs=1e-3)
+
+
+def test_approach_out_of_the_back_of_the_hand_is_refused(tmp_path):
+    p = toy(tmp_path)
+    p.write_text(p.read_text().replace("approach: [0, 0, 1]", "approach: [0, 0, -1]").replace("origin: [0, 0, 0.01]", "origin: [0, 0, -0.01]"))
+    with pytest.raises(HandError, match="frame.approach must point out of the palm face"):
+        load_hand(p)

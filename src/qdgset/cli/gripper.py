@@ -85,9 +85,14 @@ def run_hand_check(args: argparse.Namespace) -> int:
         print(json.dumps(s, indent=1))
     else:
         print(f"{hand.name} ({s['type']}): {s['description']}")
+        syn, a, b, t, _ = max(hand.span_pairs(), key=lambda r: r[4])
         print(f"  hand: {len(hand.fingers)} fingers, {len(hand.joints)} actuated joints, {hand.mass:.4g} kg; span "
-              f"{hand.span * 1000:.0f} mm (widest opposing fingertips at the pre-shape), reach {hand.reach * 1000:.0f} mm "
-              "(ahead of the grasp frame's origin along approach)")
+              f"{hand.span * 1000:.0f} mm (the widest gap across approach between opposing fingertips both 10 mm or more "
+              f"ahead of the palm face: {a}+{b}, {syn} {t:.0%} closed), reach {hand.reach * 1000:.0f} mm (ahead of the "
+              "grasp frame's origin along approach)")
+        palm = hand.geom_points(hand.preshape)["palm"]
+        print(f"  palm: its collision geometry spans z {palm[:, 2].min() * 1000:+.0f} to {palm[:, 2].max() * 1000:+.0f} mm "
+              "along approach (frame.origin on the palm face: the top reads about 0, or a few mm where a bump stands out)")
         print(f"  opposition: {', '.join(a + '+' + b for a, b in hand.opposition)}" + (f" (thumb: {hand.thumb})" if hand.thumb else " (no thumb)"))
         for f in hand.fingers:
             print(f"  finger {f.name}: root {f.root}, joints {', '.join(f.joints)}")

@@ -153,6 +153,16 @@ class HandSpec:
             out.setdefault(owner.get(int(m.geom_bodyid[g]), "palm"), []).append(pts @ T[:3, :3].T + T[:3, 3])
         return {k: np.concatenate(v) for k, v in out.items()}
 
+    @functools.cached_property
+    def _finger_geoms(self) -> dict[str, tuple[int, list[int]]]:
+        """Per finger: its root body's id and its geoms' ids (in :attr:`model`)."""
+        import mujoco
+
+        m = self.model
+        owner = _body_owner(m, self.fingers)
+        return {f.name: (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.root),
+                         [g for g in range(m.ngeom) if owner.get(int(m.geom_bodyid[g])) == f.name]) for f in self.fingers}
+
     def fingertips(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Per finger, its collision point farthest from the finger's root, in ``G`` (m)."""
         import mujoco
@@ -161,20 +171,55 @@ class HandSpec:
         d = mujoco.MjData(m)
         d.qpos[:] = self.qpos(q)
         mujoco.mj_kinematics(m, d)
-        pts = self.geom_points(q)
+        T = self.T_G_palm
         out = {}
-        for f in self.fingers:
-            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.root)
-            root = self.T_G_palm[:3, :3] @ d.xpos[b] + self.T_G_palm[:3, 3]
-            p = pts[f.name]
-            out[f.name] = p[np.argmax(np.linalg.norm(p - root, axis=1))]
+        for name, (b, geoms) in self._finger_geoms.items():
+            p = _geom_points(m, d, geoms)
+            out[name] = T[:3, :3] @ p[np.argmax(np.linalg.norm(p - d.xpos[b], axis=1))] + T[:3, 3]
         return out
+
+    #: how far (m) ahead of the palm face both fingertips of a pair must stand for their gap to count
+    #: in :attr:`span`: where the antipodal space's contacts start (1 cm above the palm)
+    SPAN_MIN_Z = 0.010
 
     @functools.cached_property
     def span(self) -> float:
-        """The widest gap (m) between the fingertips of an opposing pair at the pre-shape."""
-        tips = self.fingertips(self.preshape)
-        return float(max(np.linalg.norm(tips[a] - tips[b]) for a, b in self.opposition))
+        """The widest object (m) the hand can close on, an upper bound: the widest gap across the
+        approach axis between the fingertips of an opposing pair while both stand at least
+        :attr:`SPAN_MIN_Z` ahead of the palm face, at the pre-shape or along a synergy that closes
+        both, until the tips meet (:meth:`span_pairs`)."""
+        return max(w for _, _, _, _, w in self.span_pairs())
+
+    def span_pairs(self, steps: int = 40) -> list[tuple[str, str, str, float, float]]:
+        """(synergy, finger a, finger b, t, gap) per opposing pair that a synergy closes (both
+        fingers in it; the pre-shape alone where no synergy closes a pair): the widest gap (m) across
+        the approach axis (in G's x-y plane) between the two fingertips at a fraction ``t`` of the
+        closing (0: the pre-shape) where both tips stand at least :attr:`SPAN_MIN_Z` ahead of the
+        palm face, counted until the gap is smallest (the tips have met: fingers that cross
+        hold nothing wider); 0 where they never do. The along-approach offset between the tips
+        is left out (an Allegro thumb upright, 125 mm ahead, and an index flat on the palm are not
+        297 mm apart across any object), and so is a fingertip level with or behind the palm face
+        (a flat hand's fingers at its pre-shape): it touches no side of an object held ahead of it."""
+        out = []
+        cases = [(s.name, a, b) for s in self.synergies for a, b in self.opposition
+                 if a in s.fingers and b in s.fingers]
+        ts = np.linspace(0.0, 1.0, steps + 1)
+        if not cases:
+            cases, ts = [(None, a, b) for a, b in self.opposition], np.zeros(1)
+        tips_at = {}
+        for name, a, b in cases:
+            gap, ahead = [], []
+            for t in ts:
+                key = (name, float(t))
+                if key not in tips_at:
+                    tips_at[key] = self.fingertips(self.preshape if name is None else self.targets(name, t))
+                A, B = tips_at[key][a], tips_at[key][b]
+                gap.append(float(np.linalg.norm((A - B)[:2])))
+                ahead.append(min(A[2], B[2]) >= self.SPAN_MIN_Z)
+            upto = int(np.argmin(gap)) + 1
+            k = max(range(upto), key=lambda i: gap[i] if ahead[i] else -1.0)
+            out.append((name or "pre-shape", a, b, float(ts[k]), gap[k] if ahead[k] else 0.0))
+        return out
 
     @functools.cached_property
     def reach(self) -> float:
@@ -841,7 +886,7 @@ def _load(p: Path) -> HandSpec:
     opposition = tuple((thumb, n) for n in names if n != thumb) if thumb else tuple(
         (a, b) for i, a in enumerate(names) for b in names[i + 1:])
     closed = _per_joint(doc.get("closed"), joints, "closed", p)
-    synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model)
+    synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model, T_palm_G)
     spread = doc.get("spread")
     if spread is not None:
         if not isinstance(spread, str) or spread not in joints:
@@ -857,6 +902,10 @@ def _load(p: Path) -> HandSpec:
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
         notes=tuple(notes) + tuple(str(n) for n in (doc.get("notes") or [])), _xml=xml,
     )
+    if spec_.span < 0.005:
+        raise HandError(f"{p}: no opposing pair of fingertips gets ahead of the palm face as the synergies close (span "
+                        f"{spec_.span * 1000:.0f} mm): frame.approach must point out of the palm face, the side the fingers "
+                        "close towards, and frame.origin lie on that face")
     return spec_
 
 
@@ -925,7 +974,7 @@ def _closing_target(model, joints, ranges, pre, j: str, finger: Finger, centre: 
     return float(ranges[i][0] if down < up else ranges[i][1])
 
 
-def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tuple[Synergy, ...]:
+def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model, T_palm_G) -> tuple[Synergy, ...]:
     import mujoco
 
     given = doc.get("synergies")
@@ -961,7 +1010,15 @@ def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tu
     mujoco.mj_kinematics(model, d)
     root = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.root)].copy() for f in fingers}
     tips = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.bodies[-1])].copy() for f in fingers}
-    centre = np.mean(list(tips.values()), axis=0)
+    # The point the fingers close towards: the centre of the fingertips, lifted ahead of the palm
+    # face by half the mean finger length (a flat hand's fingertips lie in the palm's plane: their
+    # own centre is no place to close towards: flexing takes every tip away from it).
+    T_G_palm = np.linalg.inv(T_palm_G)
+    tips_G = np.array([T_G_palm[:3, :3] @ x + T_G_palm[:3, 3] for x in tips.values()])
+    length = float(np.mean([np.linalg.norm(tips[n] - root[n]) for n in tips]))
+    c_G = tips_G.mean(axis=0)
+    c_G[2] = max(c_G[2], 0.0) + 0.5 * length
+    centre = T_palm_G[:3, :3] @ c_G + T_palm_G[:3, 3]
     target = dict(closed)
     for f in fingers:
         for j in f.joints:
