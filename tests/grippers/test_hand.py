@@ -161,27 +161,35 @@ def test_palm_below_a_forearm_with_its_own_wrist_joint(tmp_path):
 TWO_JOINT = """<body name="{n}_base" pos="{x} 0 0.01">
         <joint name="{n}_j" axis="0 1 0" range="{lo} {hi}"/>
         <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008" mass="0.02"/>
+        <site name="{n}_s0" pos="0 0.01 0.01"/>
         <body name="{n}_tip" pos="0 0 0.04"><joint name="{n}_j2" axis="0 1 0" range="{lo} {hi}"/>
-          <geom type="capsule" fromto="0 0 0 0 0 0.03" size="0.008" mass="0.005"/></body>
+          <geom type="capsule" fromto="0 0 0 0 0 0.03" size="0.008" mass="0.005"/><site name="{n}_s1" pos="0 0.01 0.02"/></body>
       </body>"""
 
 
 def tendon_toy(tmp_path: Path, extra: str) -> Path:
-    """Shadow's coupling: each finger's two joints share one fixed tendon (the model's actuator drives the sum)."""
+    """Shadow's coupling: each finger's two joints share one fixed tendon (the model's actuator
+    drives the sum); and the Aero hand's: a spatial cable over sites, driven, and a spatial return spring."""
     p = toy(tmp_path, extra=extra)
     fingers = "".join(TWO_JOINT.format(n=n, x=x, lo=lo, hi=hi) for n, x, lo, hi in (("thumb", -0.03, -0.2, 1.2), ("index", 0.03, -1.2, 0.2)))
     tendons = "".join(f'<fixed name="{n}_t"><joint joint="{n}_j" coef="1"/><joint joint="{n}_j2" coef="1"/></fixed>' for n in ("thumb", "index"))
-    (tmp_path / "toy.xml").write_text(TOY.format(fingers=fingers).replace("</mujoco>", f"<tendon>{tendons}</tendon></mujoco>"))
+    tendons += ('<spatial name="index_cable"><site site="palm_s"/><site site="index_s0"/><site site="index_s1"/></spatial>'
+                '<spatial name="index_spring" stiffness="100"><site site="index_s0"/><site site="index_s1"/></spatial>')
+    acts = "".join(f'<position tendon="{n}" kp="10"/>' for n in ("thumb_t", "index_t", "index_cable"))
+    xml = TOY.format(fingers=fingers).replace('<geom type="box" size="0.04 0.04 0.01"/>', '<geom type="box" size="0.04 0.04 0.01"/><site name="palm_s" pos="0.03 0.01 0.01"/>')
+    (tmp_path / "toy.xml").write_text(xml.replace("</mujoco>", f"<tendon>{tendons}</tendon><actuator>{acts}</actuator></mujoco>"))
     return p
 
 
 def test_tendon_coupled_joints_are_said_and_mimic_couples_them(tmp_path):
     h = load_hand(tendon_toy(tmp_path / "free", "thumb: thumb_base"))
     assert len(h.joints) == 4 and h.model.ntendon == 0
-    assert sum("tendon" in n and "move independently" in n for n in h.notes) == 2
+    assert sum("tendon" in n and "move independently" in n for n in h.notes) == 3
+    assert any("index_cable (spatial: index_j, index_j2)" in n for n in h.notes)
+    assert any("1 spring tendons dropped (index_spring)" in n for n in h.notes)
     h = load_hand(tendon_toy(tmp_path / "coupled", "thumb: thumb_base\nmimic: {thumb_j2: thumb_j, index_j2: [index_j, 0.5]}"))
     assert h.joints == ("thumb_j", "index_j") and h.model.neq == 2
-    assert sum("field 'mimic' couples" in n for n in h.notes) == 2
+    assert sum("field 'mimic' couples" in n for n in h.notes) == 3
     q = h.qpos(np.array([0.6, -0.8]))
     assert q[1] == pytest.approx(0.6) and q[3] == pytest.approx(-0.4)  # thumb_j2 = thumb_j, index_j2 = 0.5 · index_j
     assert [f.joints for f in h.fingers] == [("thumb_j",), ("index_j",)]

@@ -543,13 +543,7 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     import mujoco
 
     notes: list[str] = []
-    for t in spec.tendons:  # a fixed tendon couples joints only through the actuator that drives it
-        path = [(w.target.name, float(w.coef)) for w in t.path if w.type == mujoco.mjtWrap.mjWRAP_JOINT]
-        if path:
-            terms = " + ".join(f"{c:g}·{j}" if c != 1 else j for j, c in path)
-            coupled = any(j in (doc.get("mimic") or {}) for j, _ in path)
-            notes.append(f"tendon {t.name or '(unnamed)'} ({terms}) dropped with the actuators: " + (
-                "field 'mimic' couples its joints" if coupled else "its joints move independently unless field 'mimic' couples them"))
+    notes += _tendon_notes(spec, doc)
     for e in list(spec.equalities):  # equalities on what is gone (tendons, a dropped forearm's joints)
         gone = e.type == mujoco.mjtEq.mjEQ_TENDON or (e.type == mujoco.mjtEq.mjEQ_JOINT and any(
             n and spec.joint(n) is None for n in (e.name1, e.name2)))
@@ -629,6 +623,51 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
                 spec.delete(b)
                 changed = True
     return spec, notes
+
+
+def _tendon_notes(spec, doc: dict) -> list[str]:
+    """What dropping the model's tendons (with the actuators) loses, in notes: a tendon an actuator
+    drives couples the joints it spans (Shadow's fixed J1 + J2, the Aero hand's spatial cables),
+    which then move independently unless the YAML's ``mimic`` couples them; a tendon with stiffness
+    is a return spring (the trial's position servos hold the joints instead)."""
+    import mujoco
+
+    driven = {a.target for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_TENDON}
+    mimic = doc.get("mimic") or {}
+    notes, springs = [], []
+    for t in spec.tendons:
+        name = t.name or "(unnamed)"
+        fixed = [(w.target.name, float(w.coef)) for w in t.path if w.type == mujoco.mjtWrap.mjWRAP_JOINT]
+        if fixed:
+            spanned = [j for j, _ in fixed]
+            what = " + ".join(f"{c:g}·{j}" if c != 1 else j for j, c in fixed)
+        else:  # spatial: the joints between the bodies its sites and wrapping geoms ride on
+            bodies = [w.target.parent for w in t.path if w.target is not None and hasattr(w.target, "parent")]
+            chains = []
+            for b in bodies:
+                chain = []
+                while b is not None and b.name != "world":
+                    chain.append(b)
+                    b = b.parent
+                chains.append(chain)
+            common = set.intersection(*({x.name for x in c} for c in chains)) if chains else set()
+            spanned = []
+            for c in chains:
+                for b in c:
+                    if b.name in common:
+                        break
+                    spanned += [j.name for j in b.joints if j.name not in spanned]
+            what = "spatial: " + (", ".join(spanned) or "no joint")
+        if t.name in driven and spanned:
+            coupled = any(j in mimic for j in spanned)
+            notes.append(f"tendon {name} ({what}) dropped with its actuator: " + (
+                "field 'mimic' couples its joints" if coupled else "its joints move independently unless field 'mimic' couples them"))
+        elif np.any(np.asarray(t.stiffness, float) > 0):
+            springs.append(name)
+    if springs:
+        notes.append(f"{len(springs)} spring tendons dropped ({', '.join(springs[:4])}{', ...' if len(springs) > 4 else ''}): "
+                     "the trial's position servos hold the joints")
+    return notes
 
 
 def _add_mimics(spec, doc: dict, p: Path) -> list[str]:
