@@ -262,3 +262,15 @@ def test_approach_out_of_the_back_of_the_hand_is_refused(tmp_path):
     p.write_text(p.read_text().replace("approach: [0, 0, 1]", "approach: [0, 0, -1]").replace("origin: [0, 0, 0.01]", "origin: [0, 0, -0.01]"))
     with pytest.raises(HandError, match="frame.approach must point out of the palm face"):
         load_hand(p)
+
+
+def test_the_docs_yaml_names_every_hand_field():
+    """docs/grippers.md "Hands": the reference YAML lists every field the loader knows, and no other."""
+    import yaml
+
+    from qdgset.grippers import hand
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "grippers.md").read_text()
+    block = text.split("### The YAML", 1)[1].split("```yaml", 1)[1].split("```", 1)[0]
+    doc = yaml.safe_load(block)
+    assert set(doc) == hand._KNOWN
