@@ -158,6 +158,19 @@ def test_palm_below_a_forearm_with_its_own_wrist_joint(tmp_path):
     assert h.span == pytest.approx(load_hand(toy(tmp_path / "plain")).span)
 
 
+def test_palm_inside_an_mjcf_frame_sits_at_the_origin(tmp_path):
+    p = toy(tmp_path)
+    xml = (tmp_path / "toy.xml").read_text().replace('<body name="palm">', '<frame pos="0.5 0 0" euler="0 1.2 0"><body name="palm" axisangle="1 0 0 0.4">')
+    (tmp_path / "toy.xml").write_text(xml.replace("</worldbody>", "</frame></worldbody>"))
+    import mujoco
+
+    h = load_hand(p)
+    d = mujoco.MjData(h.model)
+    mujoco.mj_kinematics(h.model, d)
+    assert np.allclose(d.xpos[1], 0) and np.allclose(d.xquat[1], [1, 0, 0, 0])
+    assert h.span == pytest.approx(load_hand(toy(tmp_path / "plain")).span)
+
+
 TWO_JOINT = """<body name="{n}_base" pos="{x} 0 0.01">
         <joint name="{n}_j" axis="0 1 0" range="{lo} {hi}"/>
         <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008" mass="0.02"/>

@@ -484,13 +484,14 @@ def _mjcf_source(path: Path, doc: dict, p: Path):
                 if other.name != palm.name and other.name not in {x.name for x in chain}:
                     spec.delete(other)
             c.to_frame()
-        f = spec.body(str(doc["palm"])).frame
-        while f is not None:
-            f.pos, f.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
-            f = f.frame
         notes.append(f"palm {palm.name} is carried by {' → '.join(c.name for c in reversed(chain))} in the model: "
                      "those bodies, their joints and their geometry are dropped")
         palm = spec.body(str(doc["palm"]))
+    f = palm.frame  # the frames the palm sits in (an MJCF <frame>, or its former ancestors): reset
+    while f is not None:
+        f.pos, f.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+        f.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # an euler= or axisangle= would still turn it
+        f = f.frame
     own = [j.name or "(unnamed)" for j in palm.joints]
     if own:
         for j in list(palm.joints):
@@ -559,6 +560,7 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     palm = spec.body(str(doc["palm"]))
     palm.pos = [0.0, 0.0, 0.0]
     palm.quat = [1.0, 0.0, 0.0, 0.0]
+    palm.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # else a palm's euler= or axisangle= stays
     spec.compiler.boundmass = 1e-6
     spec.compiler.boundinertia = 1e-9
     try:
