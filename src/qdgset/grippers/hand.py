@@ -6,8 +6,11 @@ joints, each joint's torque limit and its source, the pre-shape (open joint valu
 synergies (joints with open and closed targets); :func:`load_hand` reads it and the model into a
 :class:`HandSpec`. What the loader does to the model (each step printed by ``qdgset gripper check``):
 
-- only the palm body and what it carries are kept, with the palm at the origin of the hand model;
-  actuators, sensors, keyframes and the model's own options are dropped (the trial adds its own);
+- only the palm body and what it carries are kept, with the palm at the origin of the hand model
+  (an MJCF palm below a forearm or wrist becomes the root; the palm's own joints go);
+  actuators, tendons, sensors, keyframes and the model's own options are dropped (the trial adds
+  its own), each tendon an actuator drove named in a note; the YAML's ``mimic`` couples joints
+  (Shadow's J1 following J2) as joint equalities;
 - meshes are read once (trimesh) and stored in the model, so the hand needs no files afterwards;
   a missing mesh used only by visual geoms (``contype = conaffinity = 0``) is skipped with a note,
   a missing collision mesh is an error; the YAML's ``meshes`` maps a mesh file to another (a
