@@ -287,3 +287,16 @@ def test_the_docs_yaml_names_every_hand_field():
     block = text.split("### The YAML", 1)[1].split("```yaml", 1)[1].split("```", 1)[0]
     doc = yaml.safe_load(block)
     assert set(doc) == hand._KNOWN
+
+
+def test_closing_gaps_say_when_fingertips_pass_each_other(tmp_path):
+    # the toy's derived pinch: the tips come nearest at the end; 20 mm apart and closed to ±1.5 rad, they pass
+    ((a, b, g0, gmin, tmin, g1),) = load_hand(toy(tmp_path / "meet")).closing_gaps("pinch")
+    assert (a, b) == ("thumb_base", "index_base") and g0 == pytest.approx(0.06, abs=1e-3) and gmin < g0
+    h = load_hand(toy(tmp_path / "crossing", fingers=(("thumb", -0.01, -0.2, 1.5), ("index", 0.01, -1.5, 0.2)),
+                      extra="thumb: thumb_base\nsynergies: {pinch: {thumb_j: 1.5, index_j: -1.5}}"))
+    ((a, b, g0, gmin, tmin, g1),) = h.closing_gaps("pinch")
+    assert gmin < 0.01 and 0.05 < tmin < 0.2 and g1 > 0.05  # they meet at 0.069 m · sin θ = 0.01 m, θ = 0.145 rad
+    r = subprocess.run([sys.executable, "-m", "qdgset", "gripper", "check", str(h.path), "--out", str(tmp_path / "c.png")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "the tips pass each other before the end" in r.stdout

@@ -102,6 +102,10 @@ def run_hand_check(args: argparse.Namespace) -> int:
         for syn in hand.synergies:
             moves = ", ".join(f"{n} {a:.3g}→{b:.3g}" for n, a, b in zip(syn.joints, syn.open, syn.closed))
             print(f"  synergy {syn.name}{' (derived)' if syn.derived else ''}: fingers {'+'.join(syn.fingers)}; {moves}")
+            for a, b, g0, gmin, tmin, g1 in hand.closing_gaps(syn.name):
+                crossed = " (the tips pass each other before the end)" if gmin < g1 - 0.005 else ""
+                print(f"    {a}+{b} fingertips: {g0 * 1000:.0f} mm apart open, nearest {gmin * 1000:.0f} mm at "
+                      f"{tmin:.0%}, {g1 * 1000:.0f} mm closed{crossed}")
         for k, v in s["sources"].items():
             print(f"  source, {k}: {v}")
         for note in s["notes"]:

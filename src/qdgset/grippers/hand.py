@@ -209,19 +209,38 @@ class HandSpec:
         ts = np.linspace(0.0, 1.0, steps + 1)
         if not cases:
             cases, ts = [(None, a, b) for a, b in self.opposition], np.zeros(1)
-        tips_at = {}
         for name, a, b in cases:
             gap, ahead = [], []
             for t in ts:
-                key = (name, float(t))
-                if key not in tips_at:
-                    tips_at[key] = self.fingertips(self.preshape if name is None else self.targets(name, t))
-                A, B = tips_at[key][a], tips_at[key][b]
+                tips = self._tips_along(name, float(t))
+                A, B = tips[a], tips[b]
                 gap.append(float(np.linalg.norm((A - B)[:2])))
                 ahead.append(min(A[2], B[2]) >= self.SPAN_MIN_Z)
             upto = int(np.argmin(gap)) + 1
             k = max(range(upto), key=lambda i: gap[i] if ahead[i] else -1.0)
             out.append((name or "pre-shape", a, b, float(ts[k]), gap[k] if ahead[k] else 0.0))
+        return out
+
+    def _tips_along(self, synergy: str | None, t: float) -> dict[str, np.ndarray]:
+        """:meth:`fingertips` a fraction ``t`` along ``synergy`` (None: the pre-shape), memoised."""
+        memo = self.__dict__.setdefault("_tips_memo", {})
+        if (synergy, t) not in memo:
+            memo[(synergy, t)] = self.fingertips(self.preshape if synergy is None else self.targets(synergy, t))
+        return memo[(synergy, t)]
+
+    def closing_gaps(self, synergy: str, steps: int = 40) -> list[tuple[str, str, float, float, float, float]]:
+        """Per opposing pair the synergy moves (both fingers in it): (a, b, gap open, nearest gap, t
+        of the nearest, gap closed), fingertip to fingertip (m). A nearest gap well below the closed
+        one says the tips pass each other before the synergy ends (they cross: an object between them
+        is swept away, not pinched)."""
+        s = self.synergy(synergy)
+        ts = np.linspace(0.0, 1.0, steps + 1)
+        out = []
+        for a, b in self.opposition:
+            if a in s.fingers and b in s.fingers:
+                g = [float(np.linalg.norm(self._tips_along(s.name, float(t))[a] - self._tips_along(s.name, float(t))[b])) for t in ts]
+                k = int(np.argmin(g))
+                out.append((a, b, g[0], g[k], float(ts[k]), g[-1]))
         return out
 
     @functools.cached_property
