@@ -6,8 +6,11 @@ joints, each joint's torque limit and its source, the pre-shape (open joint valu
 synergies (joints with open and closed targets); :func:`load_hand` reads it and the model into a
 :class:`HandSpec`. What the loader does to the model (each step printed by ``qdgset gripper check``):
 
-- only the palm body and what it carries are kept, with the palm at the origin of the hand model;
-  actuators, sensors, keyframes and the model's own options are dropped (the trial adds its own);
+- only the palm body and what it carries are kept, with the palm at the origin of the hand model
+  (an MJCF palm below a forearm or wrist becomes the root; the palm's own joints go);
+  actuators, tendons, sensors, keyframes and the model's own options are dropped (the trial adds
+  its own), each tendon an actuator drove named in a note; the YAML's ``mimic`` couples joints
+  (Shadow's J1 following J2) as joint equalities;
 - meshes are read once (trimesh) and stored in the model, so the hand needs no files afterwards;
   a missing mesh used only by visual geoms (``contype = conaffinity = 0``) is skipped with a note,
   a missing collision mesh is an error; the YAML's ``meshes`` maps a mesh file to another (a
@@ -42,7 +45,7 @@ from qdgset.grippers.ros import compile_xacro, is_xacro, package_folders, packag
 _REQUIRED = ("name", "model", "palm", "frame", "effort")
 _KNOWN = set(_REQUIRED) | {"type", "description", "packages", "args", "meshes", "joints", "fingers", "thumb",
                            "preshape", "closed", "synergies", "masses", "density", "sources", "notes", "limits",
-                           "spread"}
+                           "spread", "mimic"}
 
 
 class HandError(ConfigError):
@@ -188,6 +191,16 @@ class HandSpec:
         T[:, :3, 3] = d.xpos[ids]
         return self.T_G_palm @ T
 
+    @functools.cached_property
+    def _finger_geoms(self) -> dict[str, tuple[int, list[int]]]:
+        """Per finger: its root body's id and its geoms' ids (in :attr:`model`)."""
+        import mujoco
+
+        m = self.model
+        owner = _body_owner(m, self.fingers)
+        return {f.name: (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.root),
+                         [g for g in range(m.ngeom) if owner.get(int(m.geom_bodyid[g])) == f.name]) for f in self.fingers}
+
     def fingertips(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Per finger, its collision point farthest from the finger's root, in ``G`` (m)."""
         import mujoco
@@ -196,20 +209,74 @@ class HandSpec:
         d = mujoco.MjData(m)
         d.qpos[:] = self.qpos(q)
         mujoco.mj_kinematics(m, d)
-        pts = self.geom_points(q)
+        T = self.T_G_palm
         out = {}
-        for f in self.fingers:
-            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f.root)
-            root = self.T_G_palm[:3, :3] @ d.xpos[b] + self.T_G_palm[:3, 3]
-            p = pts[f.name]
-            out[f.name] = p[np.argmax(np.linalg.norm(p - root, axis=1))]
+        for name, (b, geoms) in self._finger_geoms.items():
+            p = _geom_points(m, d, geoms)
+            out[name] = T[:3, :3] @ p[np.argmax(np.linalg.norm(p - d.xpos[b], axis=1))] + T[:3, 3]
         return out
+
+    #: how far (m) ahead of the palm face both fingertips of a pair must stand for their gap to count
+    #: in :attr:`span`: where the antipodal space's contacts start (1 cm above the palm)
+    SPAN_MIN_Z = 0.010
 
     @functools.cached_property
     def span(self) -> float:
-        """The widest gap (m) between the fingertips of an opposing pair at the pre-shape."""
-        tips = self.fingertips(self.preshape)
-        return float(max(np.linalg.norm(tips[a] - tips[b]) for a, b in self.opposition))
+        """The widest object (m) the hand can close on, an upper bound: the widest gap across the
+        approach axis between the fingertips of an opposing pair while both stand at least
+        :attr:`SPAN_MIN_Z` ahead of the palm face, at the pre-shape or along a synergy that closes
+        both, until the tips meet (:meth:`span_pairs`)."""
+        return max(w for _, _, _, _, w in self.span_pairs())
+
+    def span_pairs(self, steps: int = 40) -> list[tuple[str, str, str, float, float]]:
+        """(synergy, finger a, finger b, t, gap) per opposing pair that a synergy closes (both
+        fingers in it; the pre-shape alone where no synergy closes a pair): the widest gap (m) across
+        the approach axis (in G's x-y plane) between the two fingertips at a fraction ``t`` of the
+        closing (0: the pre-shape) where both tips stand at least :attr:`SPAN_MIN_Z` ahead of the
+        palm face, counted until the gap is smallest (the tips have met: fingers that cross
+        hold nothing wider); 0 where they never do. The along-approach offset between the tips
+        is left out (an Allegro thumb upright, 125 mm ahead, and an index flat on the palm are not
+        297 mm apart across any object), and so is a fingertip level with or behind the palm face
+        (a flat hand's fingers at its pre-shape): it touches no side of an object held ahead of it."""
+        out = []
+        cases = [(s.name, a, b) for s in self.synergies for a, b in self.opposition
+                 if a in s.fingers and b in s.fingers]
+        ts = np.linspace(0.0, 1.0, steps + 1)
+        if not cases:
+            cases, ts = [(None, a, b) for a, b in self.opposition], np.zeros(1)
+        for name, a, b in cases:
+            gap, ahead = [], []
+            for t in ts:
+                tips = self._tips_along(name, float(t))
+                A, B = tips[a], tips[b]
+                gap.append(float(np.linalg.norm((A - B)[:2])))
+                ahead.append(min(A[2], B[2]) >= self.SPAN_MIN_Z)
+            upto = int(np.argmin(gap)) + 1
+            k = max(range(upto), key=lambda i: gap[i] if ahead[i] else -1.0)
+            out.append((name or "pre-shape", a, b, float(ts[k]), gap[k] if ahead[k] else 0.0))
+        return out
+
+    def _tips_along(self, synergy: str | None, t: float) -> dict[str, np.ndarray]:
+        """:meth:`fingertips` a fraction ``t`` along ``synergy`` (None: the pre-shape), memoised."""
+        memo = self.__dict__.setdefault("_tips_memo", {})
+        if (synergy, t) not in memo:
+            memo[(synergy, t)] = self.fingertips(self.preshape if synergy is None else self.targets(synergy, t))
+        return memo[(synergy, t)]
+
+    def closing_gaps(self, synergy: str, steps: int = 40) -> list[tuple[str, str, float, float, float, float]]:
+        """Per opposing pair the synergy moves (both fingers in it): (a, b, gap open, nearest gap, t
+        of the nearest, gap closed), fingertip to fingertip (m). A nearest gap well below the closed
+        one says the tips pass each other before the synergy ends (they cross: an object between them
+        is swept away, not pinched)."""
+        s = self.synergy(synergy)
+        ts = np.linspace(0.0, 1.0, steps + 1)
+        out = []
+        for a, b in self.opposition:
+            if a in s.fingers and b in s.fingers:
+                g = [float(np.linalg.norm(self._tips_along(s.name, float(t))[a] - self._tips_along(s.name, float(t))[b])) for t in ts]
+                k = int(np.argmin(g))
+                out.append((a, b, g[0], g[k], float(ts[k]), g[-1]))
+        return out
 
     @functools.cached_property
     def reach(self) -> float:
@@ -460,7 +527,33 @@ def _mjcf_source(path: Path, doc: dict, p: Path):
         names = [b.name for b in spec.bodies if b.name]
         raise HandError(f"{p}: field 'palm': no body {doc['palm']!r} in {path.name} (bodies: {', '.join(names[:12])}, ...)")
     if palm.parent.name != "world":
-        raise HandError(f"{p}: field 'palm': body {doc['palm']!r} must be a child of <worldbody> in an MJCF model")
+        # The palm hangs below a forearm or wrist (Shadow's rh_forearm → rh_wrist → rh_palm): its
+        # ancestors become frames (their joints and geometry dropped), then every frame is reset so
+        # the palm sits at the origin, as the root of the hand.
+        chain, b = [], palm.parent
+        while b.name != "world":
+            chain.append(b)
+            b = b.parent
+        for c in reversed(chain):
+            for el in list(c.joints) + list(c.geoms) + list(c.sites) + list(c.cameras) + list(c.lights):
+                spec.delete(el)
+            for other in list(c.bodies):
+                if other.name != palm.name and other.name not in {x.name for x in chain}:
+                    spec.delete(other)
+            c.to_frame()
+        notes.append(f"palm {palm.name} is carried by {' → '.join(c.name for c in reversed(chain))} in the model: "
+                     "those bodies, their joints and their geometry are dropped")
+        palm = spec.body(str(doc["palm"]))
+    f = palm.frame  # the frames the palm sits in (an MJCF <frame>, or its former ancestors): reset
+    while f is not None:
+        f.pos, f.quat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
+        f.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # an euler= or axisangle= would still turn it
+        f = f.frame
+    own = [j.name or "(unnamed)" for j in palm.joints]
+    if own:
+        for j in list(palm.joints):
+            spec.delete(j)
+        notes.append(f"the palm's own joints ({', '.join(own)}: they move the palm, not a finger) dropped: the palm is the hand's fixed root")
     for b in list(spec.worldbody.bodies):
         if b.name != palm.name:
             spec.delete(b)
@@ -508,6 +601,13 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     import mujoco
 
     notes: list[str] = []
+    notes += _tendon_notes(spec, doc)
+    for e in list(spec.equalities):  # equalities on what is gone (tendons, a dropped forearm's joints)
+        gone = e.type == mujoco.mjtEq.mjEQ_TENDON or (e.type == mujoco.mjtEq.mjEQ_JOINT and any(
+            n and spec.joint(n) is None for n in (e.name1, e.name2)))
+        if gone:
+            notes.append(f"equality {e.name or e.name1!r} dropped: it acts on a tendon or a joint the hand does not keep")
+            spec.delete(e)
     for coll in (spec.actuators, spec.sensors, spec.keys, spec.tendons, spec.excludes, spec.pairs):
         for el in list(coll):
             spec.delete(el)
@@ -517,6 +617,7 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
     palm = spec.body(str(doc["palm"]))
     palm.pos = [0.0, 0.0, 0.0]
     palm.quat = [1.0, 0.0, 0.0, 0.0]
+    palm.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT  # else a palm's euler= or axisangle= stays
     spec.compiler.boundmass = 1e-6
     spec.compiler.boundinertia = 1e-9
     try:
@@ -581,6 +682,85 @@ def _clean(spec, doc: dict, p: Path) -> tuple[object, list[str]]:
                 spec.delete(b)
                 changed = True
     return spec, notes
+
+
+def _tendon_notes(spec, doc: dict) -> list[str]:
+    """What dropping the model's tendons (with the actuators) loses, in notes: a tendon an actuator
+    drives couples the joints it spans (Shadow's fixed J1 + J2, the Aero hand's spatial cables),
+    which then move independently unless the YAML's ``mimic`` couples them; a tendon with stiffness
+    is a return spring (the trial's position servos hold the joints instead)."""
+    import mujoco
+
+    driven = {a.target for a in spec.actuators if a.trntype == mujoco.mjtTrn.mjTRN_TENDON}
+    mimic = doc.get("mimic") or {}
+    notes, springs = [], []
+    for t in spec.tendons:
+        name = t.name or "(unnamed)"
+        fixed = [(w.target.name, float(w.coef)) for w in t.path if w.type == mujoco.mjtWrap.mjWRAP_JOINT]
+        if fixed:
+            spanned = [j for j, _ in fixed]
+            what = " + ".join(f"{c:g}·{j}" if c != 1 else j for j, c in fixed)
+        else:  # spatial: the joints between the bodies its sites and wrapping geoms ride on
+            bodies = [w.target.parent for w in t.path if w.target is not None and hasattr(w.target, "parent")]
+            chains = []
+            for b in bodies:
+                chain = []
+                while b is not None and b.name != "world":
+                    chain.append(b)
+                    b = b.parent
+                chains.append(chain)
+            common = set.intersection(*({x.name for x in c} for c in chains)) if chains else set()
+            spanned = []
+            for c in chains:
+                for b in c:
+                    if b.name in common:
+                        break
+                    spanned += [j.name for j in b.joints if j.name not in spanned]
+            what = "spatial: " + (", ".join(spanned) or "no joint")
+        if t.name in driven and spanned:
+            coupled = any(j in mimic for j in spanned)
+            notes.append(f"tendon {name} ({what}) dropped with its actuator: " + (
+                "field 'mimic' couples its joints" if coupled else "its joints move independently unless field 'mimic' couples them"))
+        elif np.any(np.asarray(t.stiffness, float) > 0):
+            springs.append(name)
+    if springs:
+        notes.append(f"{len(springs)} spring tendons dropped ({', '.join(springs[:4])}{', ...' if len(springs) > 4 else ''}): "
+                     "the trial's position servos hold the joints")
+    return notes
+
+
+def _add_mimics(spec, doc: dict, p: Path) -> list[str]:
+    """The YAML's ``mimic``: ``{FOLLOWER: LEADER}`` or ``{FOLLOWER: [LEADER, multiplier, offset]}``
+    (``q − q0 = offset + multiplier · (q_LEADER − q0_LEADER)``), added as joint equalities: what a
+    URDF's ``<mimic>`` compiles to. For joints the model couples otherwise (Shadow's distal and
+    middle joints share one tendon actuator, which the loader drops with the actuators)."""
+    import mujoco
+
+    v = doc.get("mimic")
+    if v is None:
+        return []
+    if not isinstance(v, dict) or not v:
+        raise HandError(f"{p}: field 'mimic' must map a joint to the joint it follows (FOLLOWER: LEADER, or FOLLOWER: [LEADER, multiplier, offset])")
+    kept = [j.name for j in spec.joints if j.type in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)]
+    already = {e.name1 for e in spec.equalities if e.type == mujoco.mjtEq.mjEQ_JOINT}
+    notes = []
+    for follower, x in v.items():
+        x = [x] if isinstance(x, str) else x
+        if not (isinstance(x, list) and 1 <= len(x) <= 3 and isinstance(x[0], str)):
+            raise HandError(f"{p}: field 'mimic': {follower} must be LEADER or [LEADER, multiplier, offset], got {x!r}")
+        lead = x[0]
+        mult = _num(x[1], f"field 'mimic': {follower}'s multiplier", p) if len(x) > 1 else 1.0
+        off = _num(x[2], f"field 'mimic': {follower}'s offset", p) if len(x) > 2 else 0.0
+        for name in (follower, lead):
+            if name not in kept:
+                raise HandError(f"{p}: field 'mimic': no hinge or slide joint {name!r} in the hand (joints: {', '.join(kept)})")
+        if follower == lead or follower in already:
+            raise HandError(f"{p}: field 'mimic': {follower} already follows a joint (or itself)")
+        already.add(follower)
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=str(follower), name2=lead,
+                          data=[off, mult] + [0.0] * 10, objtype=mujoco.mjtObj.mjOBJ_JOINT)
+        notes.append(f"{follower} follows {lead} (field 'mimic': q = {off:g} + {mult:g}·q_{lead})")
+    return notes
 
 
 def _moving(model) -> set[int]:
@@ -732,6 +912,7 @@ def _load(p: Path) -> HandSpec:
         raise HandError(f"{p}: field 'model': {model_path.name} is neither MJCF (.xml) nor URDF (.urdf, .xacro)")
     spec, more = _clean(spec, doc, p)
     notes += more
+    notes += _add_mimics(spec, doc, p)
     try:
         model = spec.compile()
     except Exception as exc:
@@ -803,7 +984,7 @@ def _load(p: Path) -> HandSpec:
     opposition = tuple((thumb, n) for n in names if n != thumb) if thumb else tuple(
         (a, b) for i, a in enumerate(names) for b in names[i + 1:])
     closed = _per_joint(doc.get("closed"), joints, "closed", p)
-    synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model)
+    synergies = _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model, T_palm_G)
     spread = doc.get("spread")
     if spread is not None:
         if not isinstance(spread, str) or spread not in joints:
@@ -819,6 +1000,10 @@ def _load(p: Path) -> HandSpec:
         sources={str(k): str(v) for k, v in (doc.get("sources") or {}).items()},
         notes=tuple(notes) + tuple(str(n) for n in (doc.get("notes") or [])), _xml=xml,
     )
+    if spec_.span < 0.005:
+        raise HandError(f"{p}: no opposing pair of fingertips gets ahead of the palm face as the synergies close (span "
+                        f"{spec_.span * 1000:.0f} mm): frame.approach must point out of the palm face, the side the fingers "
+                        "close towards, and frame.origin lie on that face")
     return spec_
 
 
@@ -887,7 +1072,7 @@ def _closing_target(model, joints, ranges, pre, j: str, finger: Finger, centre: 
     return float(ranges[i][0] if down < up else ranges[i][1])
 
 
-def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tuple[Synergy, ...]:
+def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model, T_palm_G) -> tuple[Synergy, ...]:
     import mujoco
 
     given = doc.get("synergies")
@@ -923,7 +1108,15 @@ def _synergies(doc, p, joints, ranges, pre, fingers, thumb, closed, model) -> tu
     mujoco.mj_kinematics(model, d)
     root = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.root)].copy() for f in fingers}
     tips = {f.name: d.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f.bodies[-1])].copy() for f in fingers}
-    centre = np.mean(list(tips.values()), axis=0)
+    # The point the fingers close towards: the centre of the fingertips, lifted ahead of the palm
+    # face by half the mean finger length (a flat hand's fingertips lie in the palm's plane: their
+    # own centre is no place to close towards: flexing takes every tip away from it).
+    T_G_palm = np.linalg.inv(T_palm_G)
+    tips_G = np.array([T_G_palm[:3, :3] @ x + T_G_palm[:3, 3] for x in tips.values()])
+    length = float(np.mean([np.linalg.norm(tips[n] - root[n]) for n in tips]))
+    c_G = tips_G.mean(axis=0)
+    c_G[2] = max(c_G[2], 0.0) + 0.5 * length
+    centre = T_palm_G[:3, :3] @ c_G + T_palm_G[:3, 3]
     target = dict(closed)
     for f in fingers:
         for j in f.joints:
