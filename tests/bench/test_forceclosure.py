@@ -135,6 +135,16 @@ def test_fallback_drive_and_bad_settings(allegro):
             ForceClosureTest(**bad).validate()
 
 
+def test_targets_refuses_a_folder_without_grasp_files(tmp_path):
+    from qdgset.bench.forceclosure import targets
+
+    with pytest.raises(ConfigError, match="neither a dataset"):
+        targets([str(tmp_path)])
+    (tmp_path / "b.h5").write_bytes(b"")
+    (tmp_path / "a.h5").write_bytes(b"")
+    assert [e["name"] for e in targets([str(tmp_path)])] == ["a", "b"]
+
+
 @pytest.mark.slow
 def test_command_on_a_hand_grasp_file(allegro, sphere, power, tmp_path, capsys):
     """The command on a grasp file written the way the search writes one (three grasps, two robust)."""
