@@ -168,7 +168,7 @@ def test_command_on_a_hand_grasp_file(allegro, sphere, power, tmp_path, capsys):
     f = tmp_path / "sphere_allegro.h5"
     write_grasp_file(f, g, mesh_path=mesh)
     out = tmp_path / "fc.json"
-    assert main(["bench", "forceclosure", str(f), "--json", str(out)]) == 0
+    assert main(["bench", "forceclosure", str(f), "--grasps", "recorded", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "sphere_allegro" in text and "pooled per hand" in text
     doc = json.loads(out.read_text())
@@ -176,3 +176,39 @@ def test_command_on_a_hand_grasp_file(allegro, sphere, power, tmp_path, capsys):
     assert (row["tested"], row["passed"], row["penetrated"]) == (2, 1, 1)
     assert doc["hands"][0]["hand"] == "allegro_right" and doc["test"]["max_rotation_deg"] == 15.0
     assert [r["row"] for r in doc["grasps"][str(f)]] == [0, 1]
+
+
+def test_settled_grasps_are_the_search_s_own_closing(allegro, tmp_path, capsys):
+    """``--grasps settled`` (the default): a file's grasps where the fingers came to rest on the object;
+    a file without rest poses has its nominal closings run again, and they land where the file says."""
+    from qdgset.cli import main
+    from qdgset.dataset.graspfile import read_grasp_file, write_grasp_file
+    from qdgset.dataset.grasps import GraspSet, ObjectInfo
+    from qdgset.dataset.runrecord import hand_block
+
+    mesh = tmp_path / "sphere.stl"
+    trimesh.creation.icosphere(radius=RADIUS, subdivisions=2).export(mesh)
+    obj = prepare_object(str(mesh), mass=0.1)
+    ev = HandEvaluator(obj, allegro)
+    poses = at(CENTRE)
+    ev.assign(poses, [[s.name for s in allegro.synergies].index("power")])
+    res = ev.evaluate(poses, dr_trials=0)
+    assert res.success[0]
+    labels = {**{k: np.asarray(v) for k, v in res.labels().items()}, "robust": np.ones(1, np.int8)}
+    g = GraspSet(transforms=poses, labels=labels, obj=ObjectInfo(file="sphere.stl", mass=0.1, friction=1.0),
+                 run={"method": "test", "protocol": ev.protocol.id, "protocol_settings": ev.protocol.to_json(), "seed": 0,
+                      "evaluations_total": 1, "evaluations_valid_first": 1, "elapsed_s": 0.0,
+                      "gripper_json": allegro.to_json()},
+                 descriptors=np.zeros((1, 3)), gripper_type=allegro.type, hand=hand_block(ev, poses))
+    for name, keep in (("with_rest.h5", True), ("without_rest.h5", False)):
+        h = dict(g.hand)
+        if not keep:
+            del h["rest_transforms"]
+        f = tmp_path / name
+        write_grasp_file(f, GraspSet(**{**g.__dict__, "hand": h, "path": None}), mesh_path=mesh)
+        assert ("rest_transforms" in read_grasp_file(f).hand) == keep
+        out = tmp_path / f"{name}.json"
+        assert main(["bench", "forceclosure", str(f), "--json", str(out)]) == 0
+        assert "0 of 1 rows then rested elsewhere" in capsys.readouterr().out
+        row = json.loads(out.read_text())["files"][0]
+        assert (row["tested"], row["passed"], row["penetrated"]) == (1, 1, 0), row

@@ -78,3 +78,37 @@ def test_search_with_a_hand_and_export_for_dexgraspbench(tmp_path):
     r = subprocess.run(run + ["export", str(pj), "--format", "dexgraspbench", "--out", str(tmp_path / "no")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "parallel-jaw" in r.stderr and not (tmp_path / "no").exists()
+
+
+def test_settled_grasps_start_where_the_fingers_came_to_rest():
+    """The DexGraspBench export's grasps (dataset.dexgraspbench.settled_grasps): the hand at the
+    object's resting pose, the resting joints, pre-grasp and squeeze 0.05 rad either side of them
+    along the synergy's closing (clipped to the range); rows without a rest pose as recorded."""
+    from qdgset.dataset.dexgraspbench import SETTLE_DELTA, settled_grasps
+
+    T = np.tile(np.eye(4), (2, 1, 1))
+    rest = T.copy()
+    rest[0, :3, 3] = [0.0, 0.01, 0.02]
+    rest[1] = np.nan  # never simulated
+    block = {"pregrasp_qpos": np.array([[0.0, 1.0], [0.0, 1.0]]), "grasp_qpos": np.array([[0.5, 1.0], [np.nan, np.nan]]),
+             "squeeze_qpos": np.array([[1.0, 1.0], [1.0, 0.0]]), "rest_transforms": rest}
+    Ts, pre, grasp, sq, ok = settled_grasps(T, block, np.array([[0.0, 0.52], [0.0, 2.0]]))
+    assert ok.tolist() == [True, False]
+    np.testing.assert_allclose(Ts[0], rest[0])
+    np.testing.assert_allclose(pre[0], [0.5 - SETTLE_DELTA, 1.0])  # the joint the synergy leaves alone stays
+    np.testing.assert_allclose(sq[0], [0.52, 1.0])  # closed by 0.05, clipped at the range's end
+    np.testing.assert_allclose(grasp[1], block["pregrasp_qpos"][1])  # unsimulated: the pre-shape
+    np.testing.assert_allclose(Ts[1], T[1]) and np.testing.assert_allclose(sq[1], block["squeeze_qpos"][1])
+
+
+def test_rest_transforms_round_trip(tmp_path):
+    q = np.zeros((3, 2))
+    rest = np.tile(np.eye(4), (3, 1, 1))
+    rest[:, 2, 3] = [0.01, 0.02, np.nan]
+    hand = {"synergy": [0, 0, 0], "pregrasp_qpos": q, "grasp_qpos": q, "squeeze_qpos": q, "rest_transforms": rest,
+            "joint_names": ("a", "b"), "synergy_names": ("pinch",)}
+    trimesh.creation.box().export(tmp_path / "box.stl")
+    write_grasp_file(tmp_path / "h.h5", _set(hand=hand))
+    g = read_grasp_file(tmp_path / "h.h5")
+    np.testing.assert_array_equal(g.hand["rest_transforms"], rest)
+    assert g.select([1]).hand["rest_transforms"].shape == (1, 4, 4)

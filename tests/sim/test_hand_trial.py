@@ -14,6 +14,7 @@ from qdgset.grippers.hand import load_hand
 from qdgset.objects.prepare import prepare_object
 from qdgset.sim.engine import TrialEngine
 from qdgset.sim.hand_trial import DEFAULT_HAND_PROTOCOL, QDG_HAND_1, QDG_HAND_2, HandEvaluator
+from qdgset.sim.poses import object_qpos
 from qdgset.sim.protocol import QDG_SHAKE_4
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -50,6 +51,27 @@ def test_sphere_held_in_a_power_grasp(hand):
     # the fingers came to rest before their commanded targets: the object stopped them
     moved = [hand.joints.index(j) for j in hand.synergy(syn).joints]
     assert np.any(np.abs(res.q_squeeze[0, moved] - res.q_grasp[0, moved]) > 0.1)
+
+
+def test_the_resting_pose_is_recorded(hand):
+    """joint_record's rest_transforms: T_object_G once the fingers closed on a caged sphere (the fingers
+    push it while they close: the LEAP's 9 cm), a rigid transform at which the hand at its resting
+    joints touches the object without cutting into it (where at the start pose it would); NaN for a
+    pose never simulated."""
+    centre, r, syn = POWER[hand.name]
+    ev = HandEvaluator(prepare_object(trimesh.creation.icosphere(radius=r, subdivisions=2), mass=0.1, name="obj"), hand)
+    k = [s.name for s in hand.synergies].index(syn)
+    poses = np.concatenate([at(centre), at((0, 0, 0))])  # the second cuts into the sphere: never simulated
+    ev.assign(poses, [k, k])
+    res = ev.evaluate(poses, dr_trials=0)
+    assert res.success[0] and not res.valid[1]
+    rec = ev.joint_record(poses)
+    T = rec["rest_transforms"]
+    np.testing.assert_allclose(T[0, :3, :3] @ T[0, :3, :3].T, np.eye(3), atol=1e-9)
+    assert np.linalg.norm(T[0, :3, 3] - poses[0, :3, 3]) < 0.12 and np.isnan(T[1]).all()
+    np.testing.assert_array_equal(rec["grasp_qpos"][0], res.q_grasp[0])
+    rest_q = rec["grasp_qpos"][:1]
+    assert not ev.penetrates(object_qpos(T[:1]), rest_q)[0] and ev.penetrates(object_qpos(poses[:1]), rest_q)[0]
 
 
 def pinch_case(hand):

@@ -458,8 +458,11 @@ def targets(paths: list[str], objects: list[str] | None = None) -> list[dict[str
 
 
 def check_file(entry: dict[str, Any], test: ForceClosureTest, which: str = "robust", max_grasps: int | None = None,
-               threads: int = 1) -> dict[str, Any]:
-    """The test on one grasp file's grasps labelled ``which`` (robust, success or all simulated)."""
+               threads: int = 1, grasps: str = "settled") -> dict[str, Any]:
+    """The test on one grasp file's grasps labelled ``which`` (robust, success or all simulated),
+    ``grasps``: ``settled`` (the hand where its fingers came to rest on the object, pressing a little
+    further: :func:`qdgset.dataset.dexgraspbench.settled_grasps`, what the DexGraspBench export writes) or
+    ``recorded`` (the file's pose before closing, its open pre-shape and the synergy's full closing)."""
     from qdgset.dataset.dexgraspbench import hand_from_file  # lazy: see the module docstring
     from qdgset.dataset.graspfile import read_grasp_file  # lazy: see the module docstring
     from qdgset.objects.prepare import prepare_object  # lazy: see the module docstring
@@ -486,10 +489,18 @@ def check_file(entry: dict[str, Any], test: ForceClosureTest, which: str = "robu
         obj = prepare_object(g.mesh_path(), mass=o.mass if np.isfinite(o.mass) else None,
                              friction=o.friction if np.isfinite(o.friction) else 1.0, name=entry["name"])
     scene = ForceClosureScene(obj, hand, test, threads=threads)
-    res = scene.run(g.transforms[rows], np.asarray(g.hand["pregrasp_qpos"], float)[rows], q_gr[rows],
-                    np.asarray(g.hand["squeeze_qpos"], float)[rows])
+    differ = 0
+    if grasps == "settled":
+        from qdgset.dataset.dexgraspbench import settle, settled_grasps  # lazy: see the module docstring
+
+        block, differ = settle(g, hand, obj, rows)
+        T, pre, gr, sq, _ = settled_grasps(g.transforms[rows], block, hand.ranges)
+        res = scene.run(T, pre, gr, sq)
+    else:
+        res = scene.run(g.transforms[rows], np.asarray(g.hand["pregrasp_qpos"], float)[rows], q_gr[rows],
+                        np.asarray(g.hand["squeeze_qpos"], float)[rows])
     return {"name": entry["name"], "grasp_file": entry["grasp_file"], "hand": hand.name, "which": which,
-            "rows": rows, "file_mass": float(obj.mass), "result": res}
+            "rows": rows, "file_mass": float(obj.mass), "result": res, "grasps": grasps, "resettled_differ": differ}
 
 
 def figures(name: str, hand: str, results: list[ForceClosureResults]) -> dict[str, Any]:
@@ -554,6 +565,10 @@ def register(sub) -> None:
     p.add_argument("--reference", choices=("start", "closed"), default="start",
                    help="measure the object's motion from its pose before the fingers close (default, DexGraspBench's) "
                         "or from where the closing left it (the pushes alone)")
+    p.add_argument("--grasps", choices=("settled", "recorded"), default="settled",
+                   help="settled (default): the hand where its fingers came to rest on the object, pressing 0.05 rad "
+                        "further, as the DexGraspBench export writes it; recorded: the file's pose before closing, "
+                        "the open pre-shape and the synergy's full closing")
     p.add_argument("--max-grasps", type=int, default=None, help="test at most this many grasps per file (the first ones)")
     p.add_argument("--objects", default=None, help="comma-separated object names of a dataset (default: every done object)")
     p.add_argument("--threads", type=int, default=1, help="rollout threads (default 1; results do not depend on it)")
@@ -584,7 +599,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         check_output_file(args.json, arg="--json")
     entries = targets(args.targets, args.objects.split(",") if args.objects else None)
-    parts = [check_file(e, test, args.which, args.max_grasps, args.threads) for e in entries]
+    parts = [check_file(e, test, args.which, args.max_grasps, args.threads, args.grasps) for e in entries]
     out = summarise(parts)
     r0 = parts[0]["result"]
     mass = "the file's mass" if test.mass is None else f"{test.mass:g} kg"
@@ -592,6 +607,13 @@ def run(args: argparse.Namespace) -> int:
           f"{'%.3g N' % test.force if test.force is not None else f'{test.accel:g} N/kg × the mass'} ({mass}), "
           f"2 s each, gravity off; pass: < {100 * test.max_translation:g} cm and < {test.max_rotation_deg:g}° at every check, "
           f"open hand ≤ {100 * test.max_penetration:g} cm into the object; friction {test.friction:g}; drive: {r0.drive['source']}")
+    if args.grasps == "settled":
+        differ = sum(p["resettled_differ"] for p in parts)
+        print("grasps settled: the hand where its fingers came to rest on the object (the file's rest_transforms, or its "
+              f"nominal closing run again: {differ} of {sum(len(p['rows']) for p in parts)} rows then rested elsewhere than "
+              "the file says), pre-grasp / squeeze 0.05 rad open / closed from there")
+    else:
+        print("grasps as recorded: the hand's pose before closing, its open pre-shape, the synergy's full closing")
     head = (f"{'object':<24} {'hand':<16} {'tested':>6} {'passed':>6} {'pass rate':>9} {'penetr.':>7} {'moved':>6} {'turned':>6} "
             f"{'unstab.':>7} {'out@close':>9}  fails by push " + " ".join(f"{d:>3}" for d in DIRECTION_NAMES) + "  pen@grasp mm")
     print(head)
@@ -612,7 +634,7 @@ def run(args: argparse.Namespace) -> int:
     steps = sum(p["result"].steps for p in parts)
     print(f"{steps:,} steps in {secs:.1f} s ({steps / max(secs, 1e-9):,.0f} steps/s, {args.threads} thread(s))")
     if args.json:
-        doc = {"targets": list(args.targets), "which": args.which,
+        doc = {"targets": list(args.targets), "which": args.which, "grasps_as": args.grasps,
                "test": {**asdict(test), "directions": list(DIRECTION_NAMES)}, "drive": r0.drive, **out,
                "grasps": {p["grasp_file"]: _grasp_rows(p) for p in parts}}
         with open(args.json, "w", encoding="utf-8") as fh:

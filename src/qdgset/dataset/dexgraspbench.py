@@ -118,19 +118,98 @@ def _mk(p: Path) -> Path:
     return p
 
 
+#: How far (rad, m for a slide) the settled pre-grasp opens and the settled squeeze closes each
+#: synergy joint from where it came to rest (see :func:`settled_grasps`).
+SETTLE_DELTA = 0.05
+
+
+def settled_grasps(transforms: np.ndarray, block: dict, ranges: np.ndarray, delta: float = SETTLE_DELTA
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(T_object_G (N,4,4), pre-grasp, grasp, squeeze (N,J), settled (N,) bool) of a hand's grasps
+    as a benchmark that starts from a static object wants them (docs/file-format.md, "DexGraspBench").
+
+    Where the file records where the object came to rest in the closed hand
+    (``rest_transforms``) and where the joints did (``grasp_qpos``): the hand at that relative pose,
+    ``grasp`` = the resting joints, ``pre-grasp`` / ``squeeze`` = each joint the synergy moves opened /
+    closed by ``delta`` from there (clipped to ``ranges`` (J,2)): the fingers touch the object and
+    press a little. Elsewhere (older files, grasps never simulated): the file's own values, the open
+    hand around the object where it stood before closing and the synergy's full closing."""
+    T = np.asarray(transforms, float).copy()
+    pre, grasp, squeeze = (np.asarray(block[k], float).copy() for k in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos"))
+    rest = block.get("rest_transforms")
+    ok = np.all(np.isfinite(grasp), axis=1)
+    if rest is not None:
+        rest = np.asarray(rest, float)
+        ok &= np.all(np.isfinite(rest), axis=(1, 2))
+    else:
+        ok[:] = False
+    grasp = np.where(np.isfinite(grasp), grasp, pre)
+    if ok.any():
+        direction = np.sign(squeeze[ok] - pre[ok])
+        r = np.asarray(ranges, float)
+        lo, hi = np.nan_to_num(r[:, 0], nan=-np.inf), np.nan_to_num(r[:, 1], nan=np.inf)  # NaN: an unlimited joint
+        T[ok] = rest[ok]
+        pre[ok] = np.clip(grasp[ok] - delta * direction, lo, hi)
+        squeeze[ok] = np.clip(grasp[ok] + delta * direction, lo, hi)
+    return T, pre, grasp, squeeze, ok
+
+
+def settle(g, hand, obj, rows: np.ndarray) -> tuple[dict, int]:
+    """The hand block of ``g``'s ``rows`` with ``rest_transforms``: the file's where it has them, else
+    from its nominal trials run again (deterministic: the search's own closing of the same pose,
+    synergy and spread; the number of rows whose resting joints then differ from the file's is
+    returned with it, 0 when the file is reproduced)."""
+    from qdgset.sim.engines import lookup_protocol, make_engine  # lazy: the simulator, only for files without rest poses
+
+    block = {k: (v[rows] if isinstance(v, np.ndarray) else v) for k, v in g.hand.items()}
+    if "rest_transforms" in block or not len(rows):
+        return block, 0
+    settings = g.run.get("protocol_settings")
+    kind = type(lookup_protocol(g.run["protocol"]))
+    proto = kind.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else lookup_protocol(g.run["protocol"])
+    ev = make_engine(obj, hand, proto)
+    poses = g.transforms[rows]
+    ev.assign_recorded(poses, block)
+    ev.evaluate(poses, dr_trials=0)
+    again = ev.joint_record(poses)
+    differ = int(np.sum(~np.all(np.isclose(again["grasp_qpos"], block["grasp_qpos"], atol=1e-9, equal_nan=True), axis=1)))
+    return {**block, "grasp_qpos": again["grasp_qpos"], "rest_transforms": again["rest_transforms"]}, differ
+
+
+def _spread_rows(g: GraspSet, sub: dict) -> dict:
+    """A hand block for every row of ``g`` from :func:`settle`'s block of its simulated rows (NaN elsewhere)."""
+    ok = np.flatnonzero(np.all(np.isfinite(np.asarray(g.hand["grasp_qpos"], float)), axis=1))
+    out = dict(g.hand)
+    rest = np.full((len(g), 4, 4), np.nan)
+    rest[ok] = sub["rest_transforms"]
+    grasp = np.asarray(g.hand["grasp_qpos"], float).copy()
+    grasp[ok] = sub["grasp_qpos"]
+    out.update(rest_transforms=rest, grasp_qpos=grasp)
+    return out
+
+
 def grasp_dicts(g: GraspSet, hand, obj_path: str) -> list[dict[str, Any]]:
-    """One DexGraspBench dict per grasp of ``g`` (searched with ``hand``)."""
+    """One DexGraspBench dict per grasp of ``g`` (searched with ``hand``), settled where the file
+    allows it (:func:`settled_grasps`; each dict's ``settled`` says which)."""
     if tuple(g.hand["joint_names"]) != tuple(hand.joints):
         raise DatasetError(f"{g.path}: the file's joints differ from hand {hand.name}'s YAML (it changed since the search)")
     T_W_palm = palm_in_mjcf(hand.model_path, hand.palm)
     T_G_W = hand.T_G_palm @ np.linalg.inv(T_W_palm)
+    block = g.hand
+    if "rest_transforms" not in block and len(g):  # a file written before they were recorded: its closings run again
+        from qdgset.objects.prepare import prepare_object  # lazy: as write_object_folder
+
+        block, _ = settle(g, hand, prepare_object(g.mesh_path(), mass=g.obj.mass, friction=g.obj.friction),
+                          np.flatnonzero(np.all(np.isfinite(np.asarray(g.hand["grasp_qpos"], float)), axis=1)))
+        block = _spread_rows(g, block)
+    T, pre, grasp, squeeze, settled = settled_grasps(g.transforms, block, hand.ranges)
     out = []
     for i in range(len(g)):
-        root = _root(g.transforms[i] @ T_G_W)
+        root = _root(T[i] @ T_G_W)
         d: dict[str, Any] = {"obj_path": obj_path, "obj_scale": 1.0,
-                             "obj_pose": np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])}
-        for key in ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos"):
-            d[key] = np.concatenate([root, hand.qpos(g.hand[key][i])])
+                             "obj_pose": np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), "settled": bool(settled[i])}
+        for key, q in (("pregrasp_qpos", pre), ("grasp_qpos", grasp), ("squeeze_qpos", squeeze)):
+            d[key] = np.concatenate([root, hand.qpos(q[i])])
         out.append(d)
     return out
 
@@ -153,4 +232,5 @@ def export_hand_file(g: GraspSet, out: Path, name: str, final_out: Path | None =
             "graspdata": f"graspdata/{name}/{SCALE_POSE}", "robust": int(g.robust.sum())}
 
 
-__all__ = ["export_hand_file", "grasp_dicts", "hand_from_file", "palm_in_mjcf", "write_object_folder", "SCALE_POSE"]
+__all__ = ["export_hand_file", "grasp_dicts", "hand_from_file", "palm_in_mjcf", "settle", "settled_grasps", "write_object_folder",
+           "SCALE_POSE", "SETTLE_DELTA"]

@@ -178,6 +178,7 @@ def _export_one(task: tuple) -> dict[str, Any]:
                        "object_in_gripper": g.labels["robust"], **g.labels}
         if g.hand is not None:  # a hand's rows (the store refuses objects of different hands)
             res["hand"] = {k: g.hand[k] for k in ("synergy",) + HAND_QPOS_KEYS}
+            res["hand"]["rest_transforms"] = g.hand.get("rest_transforms", np.full((len(g), 4, 4), np.nan))
             res["hand_names"] = {"joint_names": list(g.hand["joint_names"]), "synergy_names": list(g.hand["synergy_names"])}
         res["object"] = {"name": rec.name, "mesh": mesh_file, "scale": g.obj.scale, "mass": g.obj.mass,
                          "com": g.obj.com, "density": g.obj.density, "friction": g.obj.friction, "grasps": len(g),

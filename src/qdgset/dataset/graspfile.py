@@ -164,8 +164,9 @@ def write_hand_block(f: Any, hand: Mapping[str, Any], **opts: Any) -> None:
     docs/file-format.md, "Hands") into the open h5py file ``f`` (``opts``: dataset options)."""
     import h5py
 
-    for key in ("synergy",) + HAND_QPOS_KEYS:
-        f.create_dataset(f"grasps/hand/{key}", data=hand[key], **opts)
+    for key in ("synergy",) + HAND_QPOS_KEYS + ("rest_transforms",):
+        if key in hand:
+            f.create_dataset(f"grasps/hand/{key}", data=hand[key], **opts)
     str_dt = h5py.string_dtype("utf-8")
     f.create_dataset("hand/joint_names", data=list(hand["joint_names"]), dtype=str_dt)
     f.create_dataset("hand/synergy_names", data=list(hand["synergy_names"]), dtype=str_dt)
@@ -577,6 +578,8 @@ class _Reader:
         out: dict[str, Any] = {"synergy": self.rows("grasps/hand/synergy")}
         for k in HAND_QPOS_KEYS:
             out[k] = self.rows(f"grasps/hand/{k}", 2)
+        if self.has("grasps/hand/rest_transforms"):
+            out["rest_transforms"] = self.rows("grasps/hand/rest_transforms", 3)
         for k in ("joint_names", "synergy_names"):
             out[k] = [_as_str(x) for x in np.asarray(self.need(f"hand/{k}")).reshape(-1)]
         return out

@@ -112,6 +112,11 @@ def _hand_block(h: Mapping, n: int) -> dict[str, Any]:
         if q.shape != (n, len(names)):
             raise ValueError(f"hand {k} must have shape ({n}, {len(names)}), got {q.shape}")
         out[k] = q
+    if h.get("rest_transforms") is not None:  # optional: files written before it lack it
+        T = np.asarray(h["rest_transforms"], dtype=np.float64)
+        if T.shape != (n, 4, 4):
+            raise ValueError(f"hand rest_transforms must have shape ({n}, 4, 4), got {T.shape}")
+        out["rest_transforms"] = T
     return out
 
 

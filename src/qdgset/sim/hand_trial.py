@@ -248,6 +248,7 @@ class HandEvaluator:
         #: each pose's hand configuration (synergy index, spread value), by pose key: see :meth:`assign`
         self._book: dict[int, tuple[int, float]] = {}
         self._rest: dict[int, np.ndarray] = {}  # where the joints came to rest, by pose key (last nominal trial)
+        self._rest_T: dict[int, np.ndarray] = {}  # T_object_G where the object came to rest in the closed hand, by pose key
         self._spread = None if self.hand.spread is None else self.hand.joints.index(self.hand.spread)
         self.threads, self.chunk = int(threads), int(chunk)
         self.model = m = build_hand_model(obj, self.hand, self.protocol)
@@ -292,6 +293,7 @@ class HandEvaluator:
         self._pen_model.geom_gap[:] = 0.0
         self._pen_data = mujoco.MjData(self._pen_model)
         self._setconst_data = mujoco.MjData(m)
+        self._pose_data = mujoco.MjData(m)
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
         self.unstable_rollouts = 0
@@ -369,9 +371,25 @@ class HandEvaluator:
         poses = check_poses(poses)
         syn, sp = self.configuration(poses)
         nj = len(self.hand.joints)
-        rest = np.array([self._rest.get(k, np.full(nj, np.nan)) for k in pose_keys(poses).tolist()]).reshape(-1, nj)
+        keys = pose_keys(poses).tolist()
+        rest = np.array([self._rest.get(k, np.full(nj, np.nan)) for k in keys]).reshape(-1, nj)
+        rest_T = np.array([self._rest_T.get(k, np.full((4, 4), np.nan)) for k in keys]).reshape(-1, 4, 4)
         return {"synergy": syn, "pregrasp_qpos": self.pregrasp(sp), "grasp_qpos": rest,
-                "squeeze_qpos": self._targets(syn, sp)}
+                "squeeze_qpos": self._targets(syn, sp), "rest_transforms": rest_T}
+
+    def _rest_transforms(self, states: np.ndarray) -> np.ndarray:
+        """(n,4,4) ``T_object_G`` of each state: the grasp frame in the object's frame once the
+        fingers have closed (the object moves while they close: no gravity, nothing holds it)."""
+        m, d = self.model, self._pose_data
+        out = np.empty((len(states), 4, 4))
+        for i, st in enumerate(states):
+            d.qpos[:] = st[1:1 + m.nq]
+            mujoco.mj_kinematics(m, d)
+            T_w_palm, T_w_obj = np.eye(4), np.eye(4)
+            T_w_palm[:3, :3], T_w_palm[:3, 3] = d.xmat[self._palm_body].reshape(3, 3), d.xpos[self._palm_body]
+            T_w_obj[:3, :3], T_w_obj[:3, 3] = d.xmat[self.object_body].reshape(3, 3), d.xpos[self.object_body]
+            out[i] = np.linalg.inv(self.hand.T_G_palm @ np.linalg.inv(T_w_palm) @ T_w_obj)
+        return out
 
     # ------------------------------------------------------------------ states and controls
     def _states(self, qpos_obj: np.ndarray, q_open: np.ndarray) -> np.ndarray:
@@ -589,14 +607,17 @@ class HandEvaluator:
         targets = self._targets(syn, sp)
         touched, success, fitness, steps = blank_outcomes(n)
         q_grasp = q_open.copy()
+        rest_T = np.full((n, 4, 4), np.nan)
         ok = np.flatnonzero(valid)
         t1 = time.perf_counter()
         if len(ok):
             tch, suc, fit, stp, grasp = self._run(self._states(q[ok], q_open[ok]), targets[ok], None, self.weights(poses[ok]))
             touched[ok], success[ok], fitness[ok], steps[ok] = tch, suc, fit, stp
             q_grasp[ok] = grasp[:, 1 + self._act_qadr]
-        for key, row in zip(pose_keys(poses).tolist(), q_grasp):
+            rest_T[ok] = self._rest_transforms(grasp)
+        for key, row, T in zip(pose_keys(poses).tolist(), q_grasp, rest_T):
             self._rest[key] = row
+            self._rest_T[key] = T
         timings = {"query": t1 - t0, "trial": time.perf_counter() - t1}
         res = with_retrials(lambda p, s, k: self._retrials(p, syn[success], sp[success], s, k), poses, valid, touched,
                             success, fitness, steps, seed=seed, ndr=ndr, rule=self.label_rule, timings=timings)
