@@ -35,11 +35,11 @@ import numpy as np
 
 from qdgset.cli.evaluate import add_gripper_option, add_label_options, print_unstable
 from qdgset.errors import ConfigError
-from qdgset.grippers.hand import HandSpec, load_any_gripper
+from qdgset.grippers.hand import load_any_gripper
 from qdgset.grippers.load import load_gripper  # already loaded by qdgset.cli.evaluate
 from qdgset.paths import check_output_file
 from qdgset.progress import Progress
-from qdgset.sim.protocol import DEFAULT_PROTOCOL, with_label
+from qdgset.sim.protocol import DEFAULT_PROTOCOL
 
 KEEP = ("archive+negatives", "archive", "all")
 
@@ -135,12 +135,9 @@ def _check_args(args: argparse.Namespace) -> Path:
         LoopSettings(budget=args.budget, batch_size=args.batch, robust_k=args.robust_k, final_dr=args.dr)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (--budget, --batch, --robust-k, --dr)") from exc
-    if str(args.protocol).startswith("qdg-hand"):  # a hand protocol: checked by the hand's own rules
-        from qdgset.sim.hand_trial import hand_protocol_for  # lazy: see the module docstring
+    from qdgset.sim.engines import engine_protocol  # lazy: see the module docstring
 
-        hand_protocol_for(args.protocol, args.p0, args.confidence)
-    else:
-        with_label(args.protocol, args.p0, args.confidence)  # --p0 / --confidence checked before any work
+    engine_protocol(args.protocol, args.gripper, args.p0, args.confidence)  # the protocol, --p0 and --confidence, before any work
     if args.threads < 1:
         raise ConfigError("--threads must be at least 1")
     if args.stop_after_bootstrap and not args.bootstrap:
@@ -169,7 +166,7 @@ def run_search_cmd(args: argparse.Namespace) -> int:
     # lazy (see the module docstring): the object, the engine, the search
     from qdgset.objects.prepare import prepare_object
     from qdgset.search.methods import build_search, get_method
-    from qdgset.sim.trial import Evaluator
+    from qdgset.sim.engines import is_hand, make_engine
 
     method = get_method(args.method)
     out = _check_args(args)
@@ -179,19 +176,12 @@ def run_search_cmd(args: argparse.Namespace) -> int:
 
         model = load_model(args.prior)
     gripper = load_any_gripper(args.gripper)
-    hand = isinstance(gripper, HandSpec)
-    if hand and (args.prior or args.bootstrap or args.augmentation):
+    if is_hand(gripper) and (args.prior or args.bootstrap or args.augmentation):
         raise ConfigError(f"--gripper {args.gripper} is a hand: --prior, --bootstrap and --augmentation are for "
                           "parallel-jaw grippers only (so far)")
     obj = prepare_object(args.mesh, mass=args.mass, density=args.density, friction=args.friction)
-    if hand:
-        from qdgset.sim.hand_trial import HandEvaluator, hand_protocol_for  # lazy: see the module docstring
-
-        ev = HandEvaluator(obj, gripper, hand_protocol_for(args.protocol, args.p0, args.confidence),
-                           threads=args.threads, robust_k=args.robust_k)
-    else:
-        ev = Evaluator(obj, with_label(args.protocol, args.p0, args.confidence), threads=args.threads,
-                       robust_k=args.robust_k, gripper=gripper)
+    ev = make_engine(obj, gripper, args.protocol, threads=args.threads, robust_k=args.robust_k, p0=args.p0,
+                     confidence=args.confidence)
     init_g = init_p = None
     boot: dict = {}
     if model is not None:

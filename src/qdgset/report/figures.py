@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from qdgset.dataset.summary import QUALITY_EDGES
 from qdgset.report.data import DatasetSummary, Label, ObjectStats
 from qdgset.report.glyph import colormap, transform_points
-from qdgset.report.shape import GraspShapes, Shape
+from qdgset.report.shape import GraspShapes, Shape, outline_2d
 
 CORE_COLOR = "tab:red"
 AUG_COLOR = "tab:blue"
@@ -577,17 +577,6 @@ def archive_map(name: str, descriptors: np.ndarray, quality: np.ndarray, vertice
     return fig
 
 
-def _outline_2d(points: np.ndarray) -> np.ndarray | None:
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        h = ConvexHull(points)
-    except (QhullError, ValueError):
-        return None
-    v = points[h.vertices]
-    return np.vstack([v, v[:1]])
-
-
 def grasps_on_object(name: str, vertices: np.ndarray | None, faces: np.ndarray | None, shapes: Sequence[Shape],
                      transforms: np.ndarray, labels: Sequence[str], *, subtitle: str = "",
                      note: str | None = None) -> Figure:
@@ -626,7 +615,7 @@ def grasps_on_object(name: str, vertices: np.ndarray | None, faces: np.ndarray |
             if vertices is not None and faces is not None:
                 _silhouette(ax, vertices, faces, i, j)
             for v, body, part in parts:
-                o = _outline_2d(v[:, [i, j]])
+                o = outline_2d(v[:, [i, j]])
                 if o is None:
                     continue
                 first = part not in part_color

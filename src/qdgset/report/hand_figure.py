@@ -12,16 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _outline(points: np.ndarray) -> np.ndarray | None:
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        h = ConvexHull(points)
-    except (QhullError, ValueError):
-        return None
-    v = points[h.vertices]
-    return np.vstack([v, v[:1]])
+from qdgset.report.shape import outline_2d
 
 
 def hand_figure(hand, path: str | Path) -> Path:
@@ -42,7 +33,7 @@ def hand_figure(hand, path: str | Path) -> Path:
                 for n, name in enumerate(names):
                     if name not in pts:
                         continue
-                    o = _outline(pts[name][:, [i, j]])
+                    o = outline_2d(pts[name][:, [i, j]])
                     if o is not None:
                         active = name == "palm" or name in s.fingers
                         ax.fill(o[:, 0], o[:, 1], color="0.6" if name == "palm" else colours[n % len(colours)],

@@ -254,4 +254,19 @@ class GraspShapes:
         return np.concatenate(out), np.array([len(s) for s in out])
 
 
-__all__ = ["FALLBACK", "FrameGlyph", "GraspShapes", "Part", "Shape", "file_spec", "grasp_shape", "is_hand"]
+
+
+def outline_2d(points: np.ndarray) -> np.ndarray | None:
+    """The closed convex outline (k+1, 2) of 2-D ``points`` (the first vertex repeated), None when
+    they span no area (fewer than three, or collinear)."""
+    from scipy.spatial import ConvexHull, QhullError  # lazy: SciPy's spatial module only for figures
+
+    try:
+        h = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    v = points[h.vertices]
+    return np.vstack([v, v[:1]])
+
+
+__all__ = ["FALLBACK", "FrameGlyph", "GraspShapes", "Part", "Shape", "file_spec", "grasp_shape", "is_hand", "outline_2d"]
