@@ -98,3 +98,13 @@ def test_generate_with_the_allegro_and_what_reads_its_files(tmp_path):
     r = subprocess.run(RUN + ["score", str(tmp_path / "m.qdgm"), str(f), str(tmp_path / "p.npy"), "--gripper", str(hand),
                               "--out", str(tmp_path / "s.npy")], capture_output=True, text=True)
     assert r.returncode == 2 and "is a hand" in r.stderr and not (tmp_path / "s.npy").exists()
+
+
+def test_the_example_hand_job_parses():
+    """examples/hands/generate_allegro_ycb.toml (the README's and docs/grippers.md's hand job)."""
+    from hands_helpers import EXAMPLES, hands_dir
+
+    if not (hands_dir() / "wonik_allegro").is_dir():
+        pytest.skip("the Allegro is only in the project's shared/ folder")
+    cfg = load_config(EXAMPLES / "generate_allegro_ycb.toml")
+    assert cfg.result_settings()["protocol"] == "qdg-hand@2" and cfg.augmentations == 0
