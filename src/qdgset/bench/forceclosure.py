@@ -260,11 +260,9 @@ class ForceClosureScene:
         self._data = mujoco.MjData(m)
         mujoco.mj_setConst(m, self._data)
         self._state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-        self._ctrl_force = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
         self.nstate = mujoco.mj_stateSize(m, self._state_spec)
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._runner = mj_rollout.Rollout(nthread=self.threads) if self.threads > 1 else None
-        self._rollout_fn = mj_rollout.rollout
 
     def drive_record(self) -> dict:
         if self.drive is None:
@@ -310,25 +308,10 @@ class ForceClosureScene:
     def rollout(self, states: np.ndarray, control: np.ndarray, force: np.ndarray | None = None) -> np.ndarray:
         """Final states after ``control`` (n, nstep, nu) from ``states``; ``force`` (n,3) N on the
         object's centre of mass (world frame) throughout."""
-        m = self.model
-        n, nstep = control.shape[:2]
-        out = np.empty((n, self.nstate))
-        for a in range(0, n, self.chunk):
-            b = min(n, a + self.chunk)
-            ctrl = control[a:b]
-            kw = {}
-            if force is not None:
-                xfrc = np.zeros((b - a, nstep, m.nbody, 6))
-                xfrc[:, :, self.object_body, :3] = force[a:b, None, :]
-                ctrl = np.concatenate([ctrl, xfrc.reshape(b - a, nstep, -1)], axis=2)
-                kw["control_spec"] = self._ctrl_force
-            warm = np.zeros((b - a, m.nv))
-            if self._runner is not None:
-                st, _ = self._runner.rollout(m, self._datas, states[a:b], ctrl, initial_warmstart=warm, **kw)
-            else:
-                st, _ = self._rollout_fn(m, self._datas[0], states[a:b], ctrl, initial_warmstart=warm, **kw)
-            out[a:b] = st[:, -1]
-        return out
+        from qdgset.sim.hand_trial import final_states  # lazy: see the module docstring
+
+        return final_states(self.model, self._datas, self._runner, states, control, chunk=self.chunk,
+                            body=self.object_body, force=force)
 
     def _ramp(self, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
         """(n, ramp_targets × ramp_hold, nu): targets stepping linearly from ``q_from`` (excluded) to ``q_to``."""

@@ -156,6 +156,33 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
+def final_states(model: mujoco.MjModel, datas: list, runner, states: np.ndarray, control: np.ndarray, *, chunk: int,
+                 body: int, force: np.ndarray | None = None, models=None) -> np.ndarray:
+    """The full-physics state (n, nstate) after ``control`` (n, nstep, nu) from each of ``states``
+    (n, nstate), ``chunk`` rows per ``mujoco.rollout`` call (``runner``'s threads where given, else
+    ``datas[0]``), warm starts zeroed; ``force`` (n,3) N held on ``body``'s centre of mass
+    (world frame) throughout; ``models``: one model per row (default ``model`` for all)."""
+    n = len(states)
+    out = np.empty((n, states.shape[1]))
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        m = model if models is None else list(models[a:b])
+        ctrl = control[a:b]
+        kw = {}
+        if force is not None:
+            xfrc = np.zeros((b - a, ctrl.shape[1], model.nbody, 6))
+            xfrc[:, :, body, :3] = force[a:b, None, :]
+            ctrl = np.concatenate([ctrl, xfrc.reshape(b - a, ctrl.shape[1], -1)], axis=2)
+            kw["control_spec"] = _CTRL_FORCE
+        warm = np.zeros((b - a, model.nv))
+        if runner is not None:
+            st, _ = runner.rollout(m, datas, states[a:b], ctrl, initial_warmstart=warm, **kw)
+        else:
+            st, _ = mj_rollout.rollout(m, datas[0], states[a:b], ctrl, initial_warmstart=warm, **kw)
+        out[a:b] = st[:, -1]
+    return out
+
+
 def build_hand_model(obj: PreparedObject, hand: HandSpec, p: HandProtocol) -> mujoco.MjModel:
     """The scene: the hand (root driven along ``z`` and about ``x``) and the object as a free body."""
     s = mujoco.MjSpec()
@@ -435,26 +462,8 @@ class HandEvaluator:
 
     def _rollout(self, states: np.ndarray, control: np.ndarray, models=None, force: np.ndarray | None = None) -> np.ndarray:
         """Final state after ``control`` (n, nstep, nu) from each state; ``force`` (n,3) N on the object."""
-        n = len(states)
-        out = np.empty((n, self._nstate))
-        m0 = self.model
-        for a in range(0, n, self.chunk):
-            b = min(n, a + self.chunk)
-            model = m0 if models is None else list(models[a:b])
-            ctrl = control[a:b]
-            kw = {}
-            if force is not None:
-                xfrc = np.zeros((b - a, ctrl.shape[1], m0.nbody, 6))
-                xfrc[:, :, self.object_body, :3] = force[a:b, None, :]
-                ctrl = np.concatenate([ctrl, xfrc.reshape(b - a, ctrl.shape[1], -1)], axis=2)
-                kw["control_spec"] = _CTRL_FORCE
-            warm = np.zeros((b - a, m0.nv))
-            if self._runner is not None:
-                st, _ = self._runner.rollout(model, self._datas, states[a:b], ctrl, initial_warmstart=warm, **kw)
-            else:
-                st, _ = mj_rollout.rollout(model, self._datas[0], states[a:b], ctrl, initial_warmstart=warm, **kw)
-            out[a:b] = st[:, -1]
-        return out
+        return final_states(self.model, self._datas, self._runner, states, control, chunk=self.chunk,
+                            body=self.object_body, force=force, models=models)
 
     # ------------------------------------------------------------------ queries
     def penetrates(self, qpos_obj: np.ndarray, q_open: np.ndarray | None = None) -> np.ndarray:
@@ -682,5 +691,5 @@ class HandEvaluator:
         return m
 
 
-__all__ = ["HandEvaluator", "HandProtocol", "HandResults", "QDG_HAND_1", "HAND_PROTOCOLS", "get_hand_protocol",
+__all__ = ["HandEvaluator", "final_states", "HandProtocol", "HandResults", "QDG_HAND_1", "HAND_PROTOCOLS", "get_hand_protocol",
            "build_hand_model", "full_qpos", "hand_protocol_for", "QDG_HAND_2", "DEFAULT_HAND_PROTOCOL"]
