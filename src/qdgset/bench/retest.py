@@ -103,7 +103,7 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     from qdgset.pipeline.tasks import prepare_for_task  # lazy: see the module docstring
     from qdgset.sim.label import rule_from_record, stored_estimate  # lazy: see the module docstring
     from qdgset.dataset.dexgraspbench import hand_from_file  # lazy: see the module docstring
-    from qdgset.sim.engines import lookup_protocol, make_engine  # lazy: see the module docstring
+    from qdgset.sim.engines import make_engine, recorded_protocol  # lazy: see the module docstring
 
     g = read_grasp_file(entry["grasp_file"], genomes=False)
     run = normalize_run(g.run)
@@ -116,9 +116,7 @@ def retest_one(entry: dict[str, Any], trials: int, seed: int, robust_only: bool 
     robust = np.asarray(lab["robust"], bool)
     retried = np.asarray(lab.get("dr_trials", np.zeros(len(g))), np.int64) > 0
     rows = np.flatnonzero(robust if robust_only else (robust | retried))
-    settings = run.get("protocol_settings")
-    kind = type(lookup_protocol(run["protocol"]))  # a hand's file: its HandProtocol
-    proto = kind.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else lookup_protocol(run["protocol"])
+    proto = recorded_protocol(run["protocol"], run.get("protocol_settings"))  # a hand's file: its HandProtocol
     gripper = file_gripper(run) if g.hand is None else hand_from_file(g)
     if entry.get("task") is not None:  # a dataset's object: prepared as the dataset prepared it
         obj = prepare_for_task(entry["task"])

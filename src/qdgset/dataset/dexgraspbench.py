@@ -159,15 +159,12 @@ def settle(g, hand, obj, rows: np.ndarray) -> tuple[dict, int]:
     from its nominal trials run again (deterministic: the search's own closing of the same pose,
     synergy and spread; the number of rows whose resting joints then differ from the file's is
     returned with it, 0 when the file is reproduced)."""
-    from qdgset.sim.engines import lookup_protocol, make_engine  # lazy: the simulator, only for files without rest poses
+    from qdgset.sim.engines import make_engine, recorded_protocol  # lazy: the simulator, only for files without rest poses
 
     block = {k: (v[rows] if isinstance(v, np.ndarray) else v) for k, v in g.hand.items()}
     if "rest_transforms" in block or not len(rows):
         return block, 0
-    settings = g.run.get("protocol_settings")
-    kind = type(lookup_protocol(g.run["protocol"]))
-    proto = kind.from_json(settings) if isinstance(settings, str) and settings.startswith("{") else lookup_protocol(g.run["protocol"])
-    ev = make_engine(obj, hand, proto)
+    ev = make_engine(obj, hand, recorded_protocol(g.run["protocol"], g.run.get("protocol_settings")))
     poses = g.transforms[rows]
     ev.assign_recorded(poses, block)
     ev.evaluate(poses, dr_trials=0)

@@ -35,15 +35,22 @@ def names_hand(gripper: Any) -> bool:
     return is_hand(gripper)
 
 
+def _protocol_for(protocol: Any, hand: bool, p0: float | None = None, confidence: float | None = None,
+                  who: str = "the gripper"):
+    """The protocol a hand's (``hand``) or a parallel-jaw gripper's engine runs for ``protocol``."""
+    name = DEFAULT_PROTOCOL if protocol is None else protocol
+    if hand:
+        return hand_protocol_for(name, p0, confidence)
+    if isinstance(protocol, HandProtocol) or str(protocol).startswith("qdg-hand"):
+        raise ConfigError(f"protocol {getattr(protocol, 'id', protocol)} is a hand protocol: {who} is a "
+                          "parallel-jaw gripper (use a qdg-shake protocol)")
+    return with_label(name, p0, confidence)
+
+
 def engine_protocol_id(protocol: Any, gripper: Any = None) -> str:
     """``NAME@VERSION`` of the protocol the engine of ``gripper`` runs for ``protocol`` (what a
     grasp file's ``run/protocol`` then says), without loading the gripper or compiling anything."""
-    if names_hand(gripper):
-        return hand_protocol_for(DEFAULT_PROTOCOL if protocol is None else protocol).id
-    if isinstance(protocol, HandProtocol) or str(protocol).startswith("qdg-hand"):
-        raise ConfigError(f"protocol {getattr(protocol, 'id', protocol)} is a hand protocol: the gripper is a "
-                          "parallel-jaw gripper (use a qdg-shake protocol)")
-    return get_protocol(DEFAULT_PROTOCOL if protocol is None else protocol).id
+    return _protocol_for(protocol, names_hand(gripper)).id
 
 
 def lookup_protocol(name: str):
@@ -51,17 +58,19 @@ def lookup_protocol(name: str):
     return get_hand_protocol(name) if str(name).startswith("qdg-hand") else get_protocol(name)
 
 
+def recorded_protocol(name: str, settings: Any = None):
+    """The protocol a grasp file recorded: its settings (``run/protocol_settings``, JSON) read as
+    the kind of protocol ``name`` (``run/protocol``) is, or the registered ``name`` without them."""
+    registered = lookup_protocol(name)
+    return type(registered).from_json(settings) if isinstance(settings, str) and settings.startswith("{") else registered
+
+
 def engine_protocol(protocol: Any, gripper: Any = None, p0: float | None = None, confidence: float | None = None):
     """The protocol object the engine of ``gripper`` (a spec, a built-in name, a spec or hand YAML;
     None = the Panda) runs for the name ``protocol`` (None = the default), with ``p0``/``confidence``
     applied to a sequential robust label."""
     g = load_any_gripper(gripper)
-    if is_hand(g):
-        return hand_protocol_for(DEFAULT_PROTOCOL if protocol is None else protocol, p0, confidence)
-    if isinstance(protocol, HandProtocol) or str(protocol).startswith("qdg-hand"):
-        raise ConfigError(f"protocol {getattr(protocol, 'id', protocol)} is a hand protocol: gripper "
-                          f"{g.name} is a parallel-jaw gripper (use a qdg-shake protocol)")
-    return with_label(DEFAULT_PROTOCOL if protocol is None else protocol, p0, confidence)
+    return _protocol_for(protocol, is_hand(g), p0, confidence, f"gripper {g.name}")
 
 
 def make_engine(obj, gripper: Any = None, protocol: Any = None, *, threads: int = 1, robust_k: int = 3,
