@@ -94,14 +94,20 @@ def hand_from_file(g: GraspSet):
     return load_hand(path)
 
 
-def write_object_folder(folder: Path, g: GraspSet) -> None:
-    """DexGraspBench's object folder: the mesh (``mesh/simplified.obj``), its convex pieces
-    (``urdf/meshes/convex_piece_XXX.obj``, qdgset's own decomposition) and ``info/simplified.json``."""
-    import trimesh
-
+def _prepared(g: GraspSet):
+    """``g``'s object prepared as its search prepared it (mesh, convex pieces, mass, friction)."""
     from qdgset.objects.prepare import prepare_object  # lazy: the decomposition, only for this export
 
-    obj = prepare_object(g.mesh_path(), mass=g.obj.mass, friction=g.obj.friction)
+    return prepare_object(g.mesh_path(), mass=g.obj.mass, friction=g.obj.friction)
+
+
+def write_object_folder(folder: Path, g: GraspSet, obj=None) -> None:
+    """DexGraspBench's object folder: the mesh (``mesh/simplified.obj``), its convex pieces
+    (``urdf/meshes/convex_piece_XXX.obj``, qdgset's own decomposition) and ``info/simplified.json``;
+    ``obj``: ``g``'s object already prepared (default: prepared here)."""
+    import trimesh
+
+    obj = _prepared(g) if obj is None else obj
     mesh = obj.mesh
     write_bytes_atomic(_mk(folder / "mesh/simplified.obj"), mesh.export(file_type="obj").encode(), fsync=False)
     for k, part in enumerate(obj.parts):
@@ -173,9 +179,8 @@ def settle(g, hand, obj, rows: np.ndarray) -> tuple[dict, int]:
     return {**block, "grasp_qpos": again["grasp_qpos"], "rest_transforms": again["rest_transforms"]}, differ
 
 
-def _spread_rows(g: GraspSet, sub: dict) -> dict:
-    """A hand block for every row of ``g`` from :func:`settle`'s block of its simulated rows (NaN elsewhere)."""
-    ok = np.flatnonzero(np.all(np.isfinite(np.asarray(g.hand["grasp_qpos"], float)), axis=1))
+def _spread_rows(g: GraspSet, ok: np.ndarray, sub: dict) -> dict:
+    """A hand block for every row of ``g`` from :func:`settle`'s block of its rows ``ok`` (NaN elsewhere)."""
     out = dict(g.hand)
     rest = np.full((len(g), 4, 4), np.nan)
     rest[ok] = sub["rest_transforms"]
@@ -185,20 +190,18 @@ def _spread_rows(g: GraspSet, sub: dict) -> dict:
     return out
 
 
-def grasp_dicts(g: GraspSet, hand, obj_path: str) -> list[dict[str, Any]]:
+def grasp_dicts(g: GraspSet, hand, obj_path: str, obj=None) -> list[dict[str, Any]]:
     """One DexGraspBench dict per grasp of ``g`` (searched with ``hand``), settled where the file
-    allows it (:func:`settled_grasps`; each dict's ``settled`` says which)."""
+    allows it (:func:`settled_grasps`; each dict's ``settled`` says which); ``obj``: ``g``'s object
+    already prepared, for a file whose closings must run again (default: prepared here then)."""
     if tuple(g.hand["joint_names"]) != tuple(hand.joints):
         raise DatasetError(f"{g.path}: the file's joints differ from hand {hand.name}'s YAML (it changed since the search)")
     T_W_palm = palm_in_mjcf(hand.model_path, hand.palm)
     T_G_W = hand.T_G_palm @ np.linalg.inv(T_W_palm)
     block = g.hand
     if "rest_transforms" not in block and len(g):  # a file written before they were recorded: its closings run again
-        from qdgset.objects.prepare import prepare_object  # lazy: as write_object_folder
-
-        block, _ = settle(g, hand, prepare_object(g.mesh_path(), mass=g.obj.mass, friction=g.obj.friction),
-                          np.flatnonzero(np.all(np.isfinite(np.asarray(g.hand["grasp_qpos"], float)), axis=1)))
-        block = _spread_rows(g, block)
+        ok = np.flatnonzero(np.all(np.isfinite(np.asarray(g.hand["grasp_qpos"], float)), axis=1))
+        block = _spread_rows(g, ok, settle(g, hand, _prepared(g) if obj is None else obj, ok)[0])
     T, pre, grasp, squeeze, settled = settled_grasps(g.transforms, block, hand.ranges)
     out = []
     for i in range(len(g)):
@@ -218,8 +221,9 @@ def export_hand_file(g: GraspSet, out: Path, name: str, final_out: Path | None =
     hand = hand_from_file(g)
     folder = out / "object" / name
     obj_path = str(((final_out or out) / "object" / name).resolve())
-    dicts = grasp_dicts(g, hand, obj_path)
-    write_object_folder(folder, g)
+    obj = _prepared(g)  # once, for the object folder and any closing run again
+    dicts = grasp_dicts(g, hand, obj_path, obj)
+    write_object_folder(folder, g, obj)
     gd = out / "graspdata" / name / SCALE_POSE
     gd.mkdir(parents=True, exist_ok=True)
     for i, d in enumerate(dicts):
