@@ -92,18 +92,6 @@ def _held_costs(res) -> dict:
     }
 
 
-def hand_configs(gripper, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-    """(synergy (n,), spread (n,) rad, NaN without a spread joint) drawn uniformly for a hand's
-    sampled poses, as the search's samplers draw them; None for a parallel-jaw gripper."""
-    if not getattr(gripper, "hand_genes", ()):
-        return None
-    syn = rng.integers(len(gripper.synergies), size=n)
-    if gripper.spread is None:
-        return syn, np.full(n, np.nan)
-    lo, hi = gripper.ranges[gripper.joints.index(gripper.spread)]
-    return syn, rng.uniform(lo, hi, n)
-
-
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
@@ -142,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -> None:
-    from qdgset.sim.engines import make_engine  # lazy: see the module docstring
+    from qdgset.search.baselines import draw_hand_configs  # lazy: see the module docstring
+    from qdgset.sim.engines import is_hand, make_engine
 
     gripper = args.gripper_spec
 
@@ -156,7 +145,7 @@ def _run_objects(args, names, protocol, baseline, fine, figures, log, console) -
         log(f"{name}: {args.poses} poses")
         rng = np.random.default_rng(args.seed)
         poses = demo_poses(obj.mesh, args.poses, rng, gripper=gripper)
-        configs = hand_configs(gripper, len(poses), rng)
+        configs = draw_hand_configs(gripper, len(poses), rng) if is_hand(gripper) else None
         ev = engine(obj, protocol)
         ev.collides(poses[:20])  # warm-up
         t0 = time.perf_counter()

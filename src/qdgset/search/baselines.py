@@ -162,16 +162,23 @@ def polar_sampler(obj: PreparedObject, gripper: GripperSpec | None = None) -> Sa
 SAMPLERS = ("uniform", "surface-normal", "approach", "antipodal", "polar")
 
 
+def draw_hand_configs(hand, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(synergy (n,), spread (n,) rad) of ``n`` samples: a synergy drawn uniformly and, for a hand
+    with a spread joint, a spread uniform over its range (NaN without one)."""
+    syn = rng.integers(len(hand.synergies), size=n)
+    if hand.spread is None:
+        return syn, np.full(n, np.nan)
+    lo, hi = hand.ranges[hand.joints.index(hand.spread)]
+    return syn, rng.uniform(lo, hi, n)
+
+
 def with_hand_configs(sampler: Sampler, hand, engine) -> Sampler:
-    """``sampler`` for a hand: each sample also gets a synergy drawn uniformly and, for a hand with
-    a spread joint, a spread uniform over its range (rad), handed to ``engine.assign`` with its pose."""
-    k = len(hand.synergies)
-    spread = None if hand.spread is None else hand.ranges[hand.joints.index(hand.spread)]
+    """``sampler`` for a hand: each sample also gets its configuration (:func:`draw_hand_configs`),
+    handed to ``engine.assign`` with its pose."""
 
     def sample(n: int, rng: np.random.Generator):
         poses, ok = sampler(n, rng)
-        syn = rng.integers(k, size=len(poses))
-        sp = np.full(len(poses), np.nan) if spread is None else rng.uniform(spread[0], spread[1], len(poses))
+        syn, sp = draw_hand_configs(hand, len(poses), rng)
         if ok.any():
             engine.assign(poses[ok], syn[ok], sp[ok])
         return poses, ok
